@@ -1,0 +1,106 @@
+"""The one derivative module: velocities, accelerations and jerks of sampled signals, built on pysindy.
+
+Every time derivative of a motion signal in motionfix goes through :func:`derivative` (or the helpers below it), so
+the whole toolkit shares one documented choice of method.
+
+Methods (``method=``):
+
+* ``"finite_difference"`` (**default**): pysindy's ``FiniteDifference`` (second-order accurate central differences
+  inside, one-sided at the ends). Exact for polynomials up to degree 2, 1 ms on a (1000, 45) array. Metrics use it,
+  because the field's acceleration error is defined on plain second differences.
+* ``"smoothed"``: pysindy's ``SmoothedFiniteDifference`` (a Savitzky-Golay smoother, then finite differences), for
+  noisy signals such as raw estimates; the window adapts to short clips.
+* ``"spectral"``: pysindy's ``SpectralDerivative`` (FFT), for periodic (looping) signals.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from . import rotations as rot
+
+__all__ = ["derivative", "velocity", "acceleration", "jerk", "angular_velocity", "METHODS", "DEFAULT_METHOD"]
+
+METHODS = ("finite_difference", "smoothed", "spectral")
+DEFAULT_METHOD = "finite_difference"
+
+
+def _differentiator(method: str, order: int, n: int):
+    import pysindy as ps
+
+    if method == "finite_difference":
+        return ps.FiniteDifference(order=2, d=order)
+    if method == "smoothed":
+        window = min(11, n if n % 2 == 1 else n - 1)
+        poly = min(3, window - 1)
+        return ps.SmoothedFiniteDifference(d=order, smoother_kws={"window_length": window, "polyorder": poly})
+    if method == "spectral":
+        return ps.SpectralDerivative(d=order)
+    raise ValueError(f"unknown derivative method {method!r}; choose one of {', '.join(METHODS)}")
+
+
+def derivative(x: np.ndarray, dt: float, order: int = 1, method: str = DEFAULT_METHOD) -> np.ndarray:
+    """The ``order``-th time derivative of ``x`` sampled every ``dt`` seconds along axis 0.
+
+    Args:
+        x: (T, ...) samples; any trailing shape.
+        dt: sample spacing, seconds (> 0).
+        order: 1 (velocity), 2 (acceleration) or 3 (jerk).
+        method: see the module docstring.
+
+    Returns:
+        (T, ...) array in units of x per second**order. Fewer than ``order + 1`` samples give zeros (no information).
+    """
+    x = np.asarray(x, dtype=float)
+    if not (dt > 0 and np.isfinite(dt)):
+        raise ValueError(f"dt must be positive, got {dt}")
+    if order not in (1, 2, 3):
+        raise ValueError(f"order must be 1, 2 or 3, got {order}")
+    n = x.shape[0]
+    flat = x.reshape(n, -1)
+    if n < order + 2 or (method == "smoothed" and n < 5):
+        if n < order + 1:
+            return np.zeros_like(x)
+        # too short for pysindy's stencils: plain differences, repeated to length
+        d = np.diff(flat, n=order, axis=0) / dt ** order
+        out = np.concatenate([d, np.repeat(d[-1:], order, axis=0)], axis=0)
+        return out.reshape(x.shape)
+    if order == 3 and method == "finite_difference":
+        # pysindy's FiniteDifference stops at d=2 on short arrays: differentiate the acceleration once more
+        acc = derivative(x, dt, 2, method)
+        return derivative(acc, dt, 1, method)
+    t = np.arange(n) * dt
+    out = _differentiator(method, order, n)._differentiate(flat, t)
+    return np.asarray(out).reshape(x.shape)
+
+
+def velocity(x: np.ndarray, dt: float, method: str = DEFAULT_METHOD) -> np.ndarray:
+    """First derivative along axis 0 (see :func:`derivative`)."""
+    return derivative(x, dt, 1, method)
+
+
+def acceleration(x: np.ndarray, dt: float, method: str = DEFAULT_METHOD) -> np.ndarray:
+    """Second derivative along axis 0 (see :func:`derivative`)."""
+    return derivative(x, dt, 2, method)
+
+
+def jerk(x: np.ndarray, dt: float, method: str = DEFAULT_METHOD) -> np.ndarray:
+    """Third derivative along axis 0 (see :func:`derivative`)."""
+    return derivative(x, dt, 3, method)
+
+
+def angular_velocity(q: np.ndarray, dt: float, frame: str = "world", method: str = DEFAULT_METHOD) -> np.ndarray:
+    """Angular velocity (T, ..., 3), rad/s, of unit quaternions (T, ..., 4) (x, y, z, w) sampled every ``dt``.
+
+    ``frame="world"`` gives omega in the fixed (parent) frame, ``"body"`` in the rotating (child) frame. The
+    quaternions are made hemisphere-continuous first, then differentiated component-wise by :func:`derivative`:
+    omega = 2 q' q* (world) or 2 q* q' (body).
+    """
+    q = rot.continuous(np.asarray(q, float), axis=0)
+    qd = derivative(q, dt, 1, method)
+    if frame == "world":
+        w = 2.0 * rot.multiply(qd, rot.conjugate(q))
+    elif frame == "body":
+        w = 2.0 * rot.multiply(rot.conjugate(q), qd)
+    else:
+        raise ValueError(f"frame must be 'world' or 'body', got {frame!r}")
+    return w[..., :3]

@@ -1,0 +1,67 @@
+"""File helpers shared by every reader and writer: input checks and atomic output."""
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+from typing import Iterable
+
+from .errors import FormatError
+
+__all__ = ["check_input_file", "atomic_write", "check_output_path"]
+
+
+def check_input_file(path: str | Path, *, allow_dir: bool = False) -> Path:
+    """Return ``path`` as a Path after checking that it exists, is readable and (for files) is not empty."""
+    p = Path(path)
+    if not p.exists():
+        raise FileNotFoundError(f"{p}: no such file")
+    if p.is_dir():
+        if allow_dir:
+            return p
+        raise FormatError(p, "is a directory, expected a file")
+    if p.stat().st_size == 0:
+        raise FormatError(p, "file is empty")
+    return p
+
+
+def check_output_path(path: str | Path, inputs: Iterable[str | Path | None] = ()) -> Path:
+    """Check that ``path`` may be written: not one of the ``inputs`` (inputs are never overwritten), parent exists."""
+    p = Path(path)
+    for src in inputs:
+        if src is None:
+            continue
+        try:
+            same = Path(src).exists() and p.exists() and os.path.samefile(src, p)
+        except OSError:
+            same = False
+        if same or Path(src).resolve() == p.resolve():
+            raise ValueError(f"{p}: refusing to overwrite the input file")
+    if p.is_dir():
+        raise ValueError(f"{p}: is a directory, expected an output file path")
+    if not p.parent.exists():
+        raise FileNotFoundError(f"{p.parent}: output directory does not exist")
+    return p
+
+
+def atomic_write(path: str | Path, data: str | bytes, inputs: Iterable[str | Path | None] = ()) -> Path:
+    """Write ``data`` to ``path`` atomically: a temporary file in the same directory, fsync, then rename.
+
+    A crash or interrupt leaves either the old file or the new one, never a partial file.
+    """
+    p = check_output_path(path, inputs)
+    mode = "wb" if isinstance(data, bytes) else "w"
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+    try:
+        with os.fdopen(fd, mode, **({} if mode == "wb" else {"encoding": "utf-8"})) as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, p)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+    return p

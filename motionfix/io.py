@@ -1,0 +1,59 @@
+"""``load`` and ``save`` for every supported format, and the clips embedded with PyBullet."""
+from __future__ import annotations
+
+from pathlib import Path
+
+from .motion import Motion
+
+__all__ = ["load", "save", "resolve", "example_path", "example_clips"]
+
+
+def load(path: str | Path, format: str | None = None, **options) -> Motion:
+    """Read a motion from ``path``, choosing the reader by ``format``, extension and content.
+
+    ``path`` may be ``"example:NAME"`` for a clip shipped in ``pybullet_data`` (see :func:`example_clips`).
+    ``options`` go to the reader (e.g. ``track=`` for VIBE). Raises ``FileNotFoundError`` or
+    :class:`~motionfix.errors.FormatError` (a ``ValueError``) naming the file and field.
+    """
+    from data_formats import reader_for
+    from .fileio import check_input_file
+
+    p = check_input_file(resolve(path), allow_dir=True)
+    return reader_for(p, format=format).load(p, **options)
+
+
+def resolve(path: str | Path) -> Path:
+    """``path`` as a Path, with ``"example:NAME"`` resolved to the shipped clip's file."""
+    s = str(path)
+    if s.startswith("example:"):
+        return example_path(s[len("example:"):] or "walk")
+    return Path(path)
+
+
+def save(motion: Motion, path: str | Path, format: str | None = None, **options) -> Path:
+    """Write ``motion`` to ``path`` atomically, choosing the writer by ``format`` or extension.
+
+    Never overwrites the motion's own source file.
+    """
+    from data_formats import writer_for
+
+    return writer_for(path, format=format).save(motion, path, **options)
+
+
+def _motions_dir() -> Path:
+    from .skeleton import humanoid_urdf_path
+
+    return humanoid_urdf_path().parent.parent / "data" / "motions"
+
+
+def example_clips() -> list[str]:
+    """Names of the humanoid clips shipped in ``pybullet_data`` (``walk``, ``run``, ``jump``, ...)."""
+    return sorted(p.stem[len("humanoid3d_"):] for p in _motions_dir().glob("humanoid3d_*.txt"))
+
+
+def example_path(name: str = "walk") -> Path:
+    """Path of a shipped DeepMimic clip, ``pybullet_data/data/motions/humanoid3d_<name>.txt``."""
+    p = _motions_dir() / f"humanoid3d_{name}.txt"
+    if not p.is_file():
+        raise FileNotFoundError(f"no shipped clip {name!r}; available: {', '.join(example_clips())}")
+    return p

@@ -1,0 +1,1 @@
+"""rl: the compact DeepMimic imitation stage (PyBullet environment, PPO in PyTorch)."""

@@ -1,0 +1,83 @@
+"""Forward kinematics against PyBullet's own (the oracle), and the skeleton against the URDF PyBullet loads."""
+import numpy as np
+import pytest
+
+import motionfix as mf
+from motionfix import rotations as rot
+
+
+def test_fk_matches_pybullet_on_every_frame_of_every_clip(all_clips, bullet):
+    assert len(all_clips) == 15
+    worst = 0.0
+    for name, motion in all_clips.items():
+        fk = motion.kinematics
+        for t in range(motion.n_frames):
+            bullet.reset(motion, t)
+            for j in motion.skeleton.joints[1:]:
+                p, q = bullet.link_frame(j.name)
+                err = np.abs(fk.positions[t, j.index] - p).max()
+                worst = max(worst, err)
+                assert err < 1e-6, (name, t, j.name, err)
+                assert rot.geodesic_angle(rot.from_matrix(fk.rotations[t, j.index]), q) < 1e-5, (name, t, j.name)
+    assert worst < 1e-6
+
+
+def test_link_coms_match_pybullet(walk, bullet):
+    fk = walk.kinematics
+    for t in (0, 10, 20):
+        bullet.reset(walk, t)
+        for j in walk.skeleton.joints[1:]:
+            np.testing.assert_allclose(fk.link_coms[t, j.index], bullet.link_com(j.name), atol=1e-6)
+
+
+def test_skeleton_masses_and_inertias_match_pybullet(skeleton, bullet):
+    pb = bullet.pb
+    for j in skeleton.joints[1:]:
+        info = pb.getDynamicsInfo(bullet.body, bullet.link_index[j.name], physicsClientId=bullet.client)
+        assert info[0] == pytest.approx(j.mass)
+        # PyBullet reports the principal moments in the inertial frame; compare eigenvalues
+        np.testing.assert_allclose(np.sort(np.linalg.eigvalsh(j.inertia)), np.sort(info[2]), rtol=1e-5, atol=1e-9)
+    assert skeleton.total_mass == pytest.approx(45.0)
+
+
+def test_skeleton_structure(skeleton):
+    assert skeleton.joint("right_knee").kind == "revolute"
+    assert skeleton.joint("right_knee").limits == (-3.14, 0.0)
+    assert skeleton.joint("left_elbow").limits == (0.0, 3.14)
+    np.testing.assert_allclose(skeleton.joint("left_knee").axis, [0, 0, 1])
+    assert skeleton.joint("right_wrist").kind == "fixed"
+    assert set(skeleton.spherical) == {"chest", "neck", "right_hip", "left_hip", "right_ankle", "left_ankle",
+                                       "right_shoulder", "left_shoulder"}
+    assert skeleton.pose_size == 43
+    for j in skeleton.joints[1:]:
+        assert skeleton.joints[j.parent_index].name == j.parent
+        assert j.parent_index < j.index
+    with pytest.raises(KeyError, match="unknown joint"):
+        skeleton.index("tail")
+
+
+def test_zero_pose_stands_on_its_soles(skeleton):
+    """In the zero pose the feet's sole points are the lowest points of the body, level with each other."""
+    n = 1
+    joints = {j.name: (rot.identity((n,)) if j.kind == "spherical" else np.zeros(n)) for j in skeleton.movable}
+    m = mf.Motion(skeleton, 30, np.zeros((n, 3)), rot.identity((n,)), joints)
+    fk = m.kinematics
+    soles = fk.foot_points[0, :, 1]
+    np.testing.assert_allclose(soles, soles[0], atol=1e-12)
+    assert fk.lowest_points[0].min() == pytest.approx(soles.min(), abs=1e-9)
+    # the leg: hip offset + thigh + shin + ankle-to-sole is the root height of a standing humanoid (~0.88 m)
+    assert -soles[0] == pytest.approx(0.8815, abs=1e-3)
+
+
+def test_lowest_points_of_a_tilted_box_and_capsule(skeleton):
+    """Analytic case: pitch the whole body by 90 degrees about z; shapes' lowest points follow their extents."""
+    n = 1
+    joints = {j.name: (rot.identity((n,)) if j.kind == "spherical" else np.zeros(n)) for j in skeleton.movable}
+    q = rot.from_axis_angle(np.array([0, 0, 1.0]), np.array([np.pi / 2]))
+    m = mf.Motion(skeleton, 30, np.zeros((n, 3)), q, joints)
+    fk = m.kinematics
+    hip = skeleton.joint("right_hip")
+    cap = hip.shapes[0]
+    # body rotated so the thigh (capsule along link -y) lies horizontal: lowest point is centre height minus radius
+    centre = fk.positions[0, hip.index] + fk.rotations[0, hip.index] @ cap.origin
+    assert fk.lowest_points[0, hip.index] == pytest.approx(centre[1] - cap.radius, abs=1e-12)

@@ -1,0 +1,1 @@
+"""trajopt: the CasADi trajectory optimizer that cleans motions."""
