@@ -1,5 +1,7 @@
-"""The ``motionfix`` command line. Each subcommand lives in a module of :mod:`motionfix.commands` that defines
-``add_parser(subparsers)``; the module's ``run(args)`` returns an exit code.
+"""The ``motionfix`` command line. Each subcommand lives in its own module of :mod:`motionfix.commands`, found
+automatically: the module defines ``ORDER`` (an int, its place in ``--help``) and ``add_parser(subparsers)``, which
+registers the subcommand with ``set_defaults(func=run)``; ``run(args)`` returns an exit code. Modules import heavy
+dependencies inside ``run`` so that ``--help`` stays fast.
 
 Exit codes: 0 success, 1 failure (one line on stderr; ``--debug`` shows the traceback), 2 usage error.
 """
@@ -10,13 +12,18 @@ import importlib
 import sys
 from typing import Sequence
 
-__all__ = ["main", "build_parser", "COMMANDS"]
+__all__ = ["main", "build_parser", "command_modules"]
 
-#: Subcommand modules in the order ``--help`` lists them.
-COMMANDS: tuple[str, ...] = (
-    "motionfix.commands.info",
-    "motionfix.commands.convert",
-)
+
+def command_modules() -> list:
+    """The subcommand modules of :mod:`motionfix.commands`, in ``ORDER``."""
+    import pkgutil
+
+    from . import commands
+
+    mods = [importlib.import_module(f"{commands.__name__}.{m.name}")
+            for m in pkgutil.iter_modules(commands.__path__) if not m.name.startswith("_")]
+    return sorted((m for m in mods if hasattr(m, "add_parser")), key=lambda m: (getattr(m, "ORDER", 100), m.__name__))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -29,8 +36,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"motionfix {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    for name in COMMANDS:
-        importlib.import_module(name).add_parser(sub)
+    for module in command_modules():
+        module.add_parser(sub)
     return parser
 
 

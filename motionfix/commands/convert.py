@@ -2,6 +2,9 @@
 from __future__ import annotations
 
 
+ORDER = 20
+
+
 def add_parser(sub) -> None:
     p = sub.add_parser("convert", help="convert a motion between formats (by extension)",
                        description="Read IN with the reader its extension/content selects, write OUT by its extension "

@@ -6,6 +6,9 @@ import json
 import numpy as np
 
 
+ORDER = 10
+
+
 def add_parser(sub) -> None:
     p = sub.add_parser("info", help="summarise a motion file (frames, fps, joints, root path, foot heights)",
                        description="Print a summary of a motion file in any supported format.")
