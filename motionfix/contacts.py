@@ -1,0 +1,294 @@
+"""Foot contacts: detection from height and speed of the heel and toe points, and user overrides.
+
+Each foot has a heel and a toe point on the sole of its collision box (:attr:`Skeleton.foot_points`). A point is in
+contact where it is close to the ground and slow; hysteresis (separate on/off thresholds) and minimum durations keep
+the schedule from chattering on noisy input. Speeds come from :mod:`motionfix.derivatives` (smoothed differences,
+robust to jitter). When no ground is given it is estimated: a first pass finds candidate stance frames relative to the
+motion's own lowest foot heights, :func:`motionfix.ground.fit_ground` fits a plane to them, and a second pass detects
+contacts against that plane.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Mapping
+
+import numpy as np
+
+from . import derivatives
+from .ground import Ground, PlaneGround, fit_ground
+from .motion import Motion
+
+__all__ = ["ContactConfig", "ContactSchedule", "detect_contacts", "estimate_ground", "apply_overrides",
+           "load_overrides"]
+
+
+@dataclass(frozen=True)
+class ContactConfig:
+    """Contact detection settings (SI units; fps-independent).
+
+    Attributes:
+        height_on: a point may enter contact below this height above the ground, m.
+        height_off: a point in contact leaves it above this height, m (>= height_on: hysteresis).
+        speed_on: a point may enter contact below this speed, m/s.
+        speed_off: a point in contact leaves it above this speed, m/s (>= speed_on).
+        min_duration: contact intervals shorter than this are dropped, s.
+        min_gap: gaps between contacts shorter than this are filled, s.
+        derivative_method: method of :func:`motionfix.derivatives.velocity` for point speeds.
+        fit_tilt: let an estimated ground tilt (for camera-space input whose up axis is uncertain); the default
+            fits a level floor, since a tilt fitted to stance points of level-floor motion is mostly noise.
+    """
+
+    height_on: float = 0.035
+    height_off: float = 0.06
+    speed_on: float = 0.45
+    speed_off: float = 0.8
+    min_duration: float = 0.05
+    min_gap: float = 0.05
+    derivative_method: str = "smoothed"
+    fit_tilt: bool = False
+
+    def __post_init__(self):
+        for name in ("height_on", "height_off", "speed_on", "speed_off"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"ContactConfig.{name} must be positive, got {getattr(self, name)}")
+        if self.height_off < self.height_on or self.speed_off < self.speed_on:
+            raise ValueError("ContactConfig: the 'off' thresholds must not be below the 'on' thresholds")
+        if self.min_duration < 0 or self.min_gap < 0:
+            raise ValueError("ContactConfig: durations must be non-negative")
+
+
+@dataclass(frozen=True, eq=False)
+class ContactSchedule:
+    """Which foot points touch the ground in which frames.
+
+    Attributes:
+        points: foot point names, in :attr:`Skeleton.foot_points` order (e.g. ``left_heel``, ``left_toe``, ...).
+        mask: (T, P) bool, True where the point is in contact.
+        confidence: (T, P) confidence of the label in [0, 1].
+        source: how the schedule was made (``"detected"``, ``"given"``, ``"detected+overrides"``).
+    """
+
+    points: tuple[str, ...]
+    mask: np.ndarray
+    confidence: np.ndarray = None  # type: ignore[assignment]
+    source: str = "detected"
+    notes: tuple[str, ...] = field(default=())
+
+    def __post_init__(self):
+        mask = np.array(self.mask, dtype=bool)
+        if mask.ndim != 2 or mask.shape[1] != len(self.points):
+            raise ValueError(f"contact mask must have shape (T, {len(self.points)}), got {mask.shape}")
+        conf = np.where(mask, 1.0, 0.0) if self.confidence is None else np.array(self.confidence, float)
+        if conf.shape != mask.shape:
+            raise ValueError(f"contact confidence must have shape {mask.shape}, got {conf.shape}")
+        mask.setflags(write=False)
+        conf.setflags(write=False)
+        object.__setattr__(self, "mask", mask)
+        object.__setattr__(self, "confidence", conf)
+        object.__setattr__(self, "points", tuple(self.points))
+
+    @property
+    def n_frames(self) -> int:
+        return self.mask.shape[0]
+
+    def index(self, name: str) -> int:
+        try:
+            return self.points.index(name)
+        except ValueError:
+            raise KeyError(f"unknown foot point {name!r}; points are {', '.join(self.points)}") from None
+
+    def intervals(self, name: str) -> list[tuple[int, int]]:
+        """Contact intervals of one point as ``(start, stop)`` frame ranges (stop exclusive)."""
+        return _runs(self.mask[:, self.index(name)])
+
+    def all_intervals(self) -> dict[str, list[tuple[int, int]]]:
+        return {p: self.intervals(p) for p in self.points}
+
+    @property
+    def flight(self) -> np.ndarray:
+        """(T,) bool, True where no point is in contact."""
+        return ~self.mask.any(axis=1)
+
+    @property
+    def contact_share(self) -> float:
+        """Share of frames with at least one point in contact."""
+        return float(self.mask.any(axis=1).mean()) if self.n_frames else 0.0
+
+    def to_dict(self) -> dict:
+        """JSON-ready ``{"points": ..., "intervals": {point: [[start, stop], ...]}, "source": ...}``."""
+        return {"points": list(self.points), "n_frames": self.n_frames, "source": self.source,
+                "intervals": {p: [list(r) for r in self.intervals(p)] for p in self.points}}
+
+    @classmethod
+    def from_intervals(cls, points, n_frames: int, intervals: Mapping[str, list], source: str = "given"
+                       ) -> "ContactSchedule":
+        mask = np.zeros((n_frames, len(points)), bool)
+        for name, runs in intervals.items():
+            j = list(points).index(name)
+            for a, b in runs:
+                mask[int(a):int(b), j] = True
+        return cls(tuple(points), mask, source=source)
+
+    def slice(self, sl: slice) -> "ContactSchedule":
+        return ContactSchedule(self.points, self.mask[sl], self.confidence[sl], self.source, self.notes)
+
+
+def _runs(m: np.ndarray) -> list[tuple[int, int]]:
+    d = np.diff(np.concatenate([[0], m.astype(np.int8), [0]]))
+    return list(zip(np.flatnonzero(d == 1).tolist(), np.flatnonzero(d == -1).tolist()))
+
+
+def _hysteresis(enter: np.ndarray, stay: np.ndarray) -> np.ndarray:
+    """Per column: on where ``enter``, stays on while ``stay``; (T, P) bool."""
+    out = np.zeros_like(enter)
+    state = enter[0].copy()
+    out[0] = state
+    for t in range(1, len(enter)):
+        state = enter[t] | (state & stay[t])
+        out[t] = state
+    return out
+
+
+def _clean_runs(col: np.ndarray, min_len: int, min_gap: int) -> np.ndarray:
+    col = col.copy()
+    # fill short gaps between contacts first, then drop short contacts
+    for a, b in _runs(~col):
+        if a > 0 and b < len(col) and b - a < min_gap:
+            col[a:b] = True
+    for a, b in _runs(col):
+        if b - a < min_len:
+            col[a:b] = False
+    return col
+
+
+def _point_heights_speeds(motion: Motion, ground: Ground, method: str):
+    pts = np.asarray(motion.kinematics.foot_points)  # (T, P, 3)
+    h = ground.signed_distance(pts)
+    if motion.n_frames >= 2:
+        v = derivatives.velocity(pts, motion.dt, method=method)
+        speed = np.linalg.norm(v, axis=-1)
+    else:
+        speed = np.zeros(h.shape)
+    return pts, h, speed
+
+
+def _detect(motion: Motion, ground: Ground, config: ContactConfig) -> tuple[np.ndarray, np.ndarray]:
+    _, h, speed = _point_heights_speeds(motion, ground, config.derivative_method)
+    enter = (h < config.height_on) & (speed < config.speed_on)
+    stay = (h < config.height_off) & (speed < config.speed_off)
+    mask = _hysteresis(enter, stay)
+    min_len = max(1, int(round(config.min_duration * motion.fps)))
+    min_gap = max(1, int(round(config.min_gap * motion.fps)))
+    mask = np.stack([_clean_runs(mask[:, j], min_len, min_gap) for j in range(mask.shape[1])], axis=1)
+    ch = np.clip(1.0 - np.maximum(h, 0.0) / config.height_off, 0.0, 1.0)
+    cs = np.clip(1.0 - speed / config.speed_off, 0.0, 1.0)
+    conf = np.where(mask, np.sqrt(ch * cs), 1.0 - np.sqrt(ch * cs)) * motion.confidence[:, None]
+    return mask, conf
+
+
+def estimate_ground(motion: Motion, config: ContactConfig = ContactConfig()) -> tuple[PlaneGround, list[str]]:
+    """Estimate the floor from the motion itself (two passes; see the module docstring).
+
+    Returns ``(ground, notes)``. Falls back to a level floor under the lowest foot point, with a note, when no stance
+    frames are found (a swimmer, a flip).
+    """
+    pts, h, speed = _point_heights_speeds(motion, PlaneGround.flat(0.0), config.derivative_method)
+    notes = []
+    # provisional floor: the low end of the heights of slow foot points (stance candidates), robust to a few sunk or
+    # raised outliers; without slow points, a low quantile of the body's lowest points (hands and knees count)
+    slow = speed < config.speed_on
+    if slow.sum() >= 3:
+        floor0 = float(np.quantile(h[slow], 0.25))
+    else:
+        floor0 = float(np.quantile(np.asarray(motion.kinematics.lowest_points).min(axis=1), 0.05))
+    mask, conf = _detect(motion, PlaneGround.flat(floor0), config)
+    if not mask.any():
+        notes.append(f"no stance frames found; ground assumed level at y={floor0:.3f} m")
+        return PlaneGround.flat(floor0), notes
+    if config.fit_tilt:
+        g = fit_ground(pts[mask], weights=np.maximum(conf[mask], 1e-3), level=None)
+    else:
+        # stance heights deviate one way (heel or toe lifting at the ends of a stance), so a low quantile, not a
+        # symmetric fit, finds the floor the soles rest on
+        g = PlaneGround.flat(float(np.quantile(pts[mask][:, 1], 0.25)))
+    notes.append(f"ground fitted to {int(mask.sum())} stance points: {g!r}")
+    return g, notes
+
+
+def detect_contacts(motion: Motion, ground: Ground | None = None, config: ContactConfig = ContactConfig()
+                    ) -> ContactSchedule:
+    """Detect the contact schedule of ``motion``'s foot points against ``ground`` (estimated if ``None``)."""
+    notes: list[str] = []
+    if ground is None:
+        ground, notes = estimate_ground(motion, config)
+    mask, conf = _detect(motion, ground, config)
+    if not mask.any():
+        notes.append("no foot contact detected (flight, swimming or the feet far from the ground)")
+    return ContactSchedule(tuple(p.name for p in motion.skeleton.foot_points), mask, conf, "detected", tuple(notes))
+
+
+def load_overrides(path: str | Path) -> dict:
+    """Read a contact override file (JSON or TOML).
+
+    Schema: ``{"contact": {point: [[start, stop], ...]}, "no_contact": {point: [[start, stop], ...]}}``; ``point``
+    is a foot point name (``left_heel``) or a side (``left``: both its points); frames are ``start`` inclusive,
+    ``stop`` exclusive.
+    """
+    from .errors import FormatError
+    from .fileio import check_input_file
+
+    p = check_input_file(path)
+    text = p.read_text(encoding="utf-8")
+    try:
+        if p.suffix.lower() == ".toml":
+            import tomllib
+
+            return tomllib.loads(text)
+        return json.loads(text)
+    except Exception as e:  # noqa: BLE001 - any parse error is the user's file
+        raise FormatError(p, f"cannot parse contact overrides: {e}") from None
+
+
+def apply_overrides(schedule: ContactSchedule, overrides: Mapping | str | Path) -> ContactSchedule:
+    """The schedule with user frame ranges forced on (``contact``) or off (``no_contact``).
+
+    Raises ``ValueError`` for unknown point names, ranges outside the clip, empty ranges, and contradictory overrides
+    (a frame both forced on and forced off for the same point).
+    """
+    if isinstance(overrides, (str, Path)):
+        overrides = load_overrides(overrides)
+    unknown_keys = set(overrides) - {"contact", "no_contact"}
+    if unknown_keys:
+        raise ValueError(f"contact overrides: unknown sections {sorted(unknown_keys)} (use 'contact', 'no_contact')")
+    n = schedule.n_frames
+    force = {}
+    for section, value in (("contact", True), ("no_contact", False)):
+        for name, runs in dict(overrides.get(section, {})).items():
+            sides = {p.rsplit("_", 1)[0] for p in schedule.points}
+            targets = [p for p in schedule.points if p.startswith(name + "_")] if name in sides else [name]
+            for t in targets:
+                schedule.index(t)  # raises for unknown names
+            for run in runs:
+                if len(run) != 2:
+                    raise ValueError(f"contact overrides: {section}.{name}: expected [start, stop], got {run}")
+                a, b = int(run[0]), int(run[1])
+                if not (0 <= a < b <= n):
+                    raise ValueError(f"contact overrides: {section}.{name}: range [{a}, {b}) outside the clip's "
+                                     f"{n} frames or empty")
+                for t in targets:
+                    for f in range(a, b):
+                        prev = force.get((t, f))
+                        if prev is not None and prev != value:
+                            raise ValueError(f"contradictory contact overrides for {t} at frame {f}: both "
+                                             "'contact' and 'no_contact'")
+                        force[(t, f)] = value
+    mask = schedule.mask.copy()
+    conf = schedule.confidence.copy()
+    for (t, f), value in force.items():
+        j = schedule.index(t)
+        mask[f, j] = value
+        conf[f, j] = 1.0
+    return ContactSchedule(schedule.points, mask, conf, "detected+overrides",
+                           schedule.notes + (f"{len(force)} point-frames set by user overrides",))

@@ -1,0 +1,117 @@
+"""Contact detection and ground fitting on real clips and analytic cases."""
+import json
+
+import numpy as np
+import pytest
+
+import motionfix as mf
+from motionfix.contacts import ContactConfig, ContactSchedule, apply_overrides, detect_contacts, estimate_ground
+from motionfix.ground import PlaneGround, fit_ground
+
+
+def test_walk_alternates_stance_feet(walk):
+    s = detect_contacts(walk, PlaneGround.flat(0.0))
+    left = s.mask[:, s.index("left_heel")] | s.mask[:, s.index("left_toe")]
+    right = s.mask[:, s.index("right_heel")] | s.mask[:, s.index("right_toe")]
+    assert not s.flight.any()  # walking: always a foot down
+    assert 0.3 < left.mean() < 0.8 and 0.3 < right.mean() < 0.8
+    assert (left ^ right).mean() > 0.6  # mostly single support, alternating
+    # during a detected stance the point hardly moves
+    fp = walk.kinematics.foot_points
+    for name in s.points:
+        j = s.index(name)
+        for a, b in s.intervals(name):
+            assert np.ptp(fp[a:b, j, [0, 2]], axis=0).max() < 0.05
+
+
+def test_jump_has_a_flight_phase():
+    jump = mf.load("example:jump")
+    s = detect_contacts(jump)
+    assert 0.1 < s.flight.mean() < 0.5
+    # the flight frames are those where every foot point is high above the ground
+    h = jump.kinematics.foot_points[..., 1].min(axis=1)
+    assert np.median(h[s.flight]) > 0.1
+
+
+def test_ground_follows_a_sunk_or_floating_motion(walk):
+    for dy in (-0.05, 0.04):
+        g, _ = estimate_ground(walk.translated([0, dy, 0]))
+        g0, _ = estimate_ground(walk)
+        assert g.level_height - g0.level_height == pytest.approx(dy, abs=2e-3)
+        s0 = detect_contacts(walk)
+        s = detect_contacts(walk.translated([0, dy, 0]))
+        assert (s.mask == s0.mask).mean() > 0.97
+
+
+def test_contacts_are_robust_to_jitter(walk):
+    rng = np.random.default_rng(3)
+    noisy = walk.replace(root_position=walk.root_position + rng.normal(0, 0.004, walk.root_position.shape))
+    a = detect_contacts(walk, PlaneGround.flat(0.0)).mask
+    b = detect_contacts(noisy, PlaneGround.flat(0.0)).mask
+    assert (a == b).mean() > 0.9
+
+
+def test_hysteresis_and_min_duration():
+    cfg = ContactConfig(min_duration=0.1, min_gap=0.1)
+    assert cfg.height_off >= cfg.height_on
+    with pytest.raises(ValueError, match="must not be below"):
+        ContactConfig(height_on=0.1, height_off=0.05)
+    with pytest.raises(ValueError, match="must be positive"):
+        ContactConfig(speed_on=0)
+
+
+def test_no_contact_for_a_body_in_the_air(walk):
+    s = detect_contacts(walk.translated([0, 1.0, 0]), PlaneGround.flat(0.0))
+    assert not s.mask.any() and s.flight.all()
+    assert any("no foot contact" in n for n in s.notes)
+
+
+def test_fit_ground_is_robust_and_fits_tilts():
+    rng = np.random.default_rng(0)
+    xz = rng.uniform(-2, 2, size=(400, 2))
+    y = 0.1 * xz[:, 0] - 0.05 * xz[:, 1] + 0.02 + rng.normal(0, 0.002, 400)
+    y[:40] += rng.uniform(0.1, 0.5, 40)  # outlier "contacts" far above the floor
+    pts = np.stack([xz[:, 0], y, xz[:, 1]], axis=1)
+    g = fit_ground(pts)
+    assert not g.is_level
+    np.testing.assert_allclose(g.height(np.array([[1.0, 1.0], [-1.0, 0.5]])),
+                               [0.1 - 0.05 + 0.02, -0.1 - 0.025 + 0.02], atol=3e-3)
+    flat = fit_ground(pts * [1, 0, 1] + [0, 0.3, 0])
+    assert flat.is_level and flat.level_height == pytest.approx(0.3)
+    with pytest.raises(ValueError, match="no points"):
+        fit_ground(np.zeros((0, 3)))
+    with pytest.raises(ValueError, match="point upwards"):
+        PlaneGround((0, 0, 0), (1, 0, 0))
+
+
+def test_plane_signed_distance():
+    g = PlaneGround((0, 1, 0), (0, 2, 0))
+    np.testing.assert_allclose(g.signed_distance(np.array([[3, 1.5, 4], [0, 0.2, 0]])), [0.5, -0.8])
+    assert g.describe()["kind"] == "plane"
+
+
+def test_overrides_force_and_refuse_contradictions(walk, tmp_path):
+    s = detect_contacts(walk, PlaneGround.flat(0.0))
+    o = apply_overrides(s, {"contact": {"left": [[0, 5]]}, "no_contact": {"right_toe": [[0, 3]]}})
+    assert o.mask[0:5, o.index("left_heel")].all() and o.mask[0:5, o.index("left_toe")].all()
+    assert not o.mask[0:3, o.index("right_toe")].any()
+    assert o.source == "detected+overrides"
+    with pytest.raises(ValueError, match="contradictory contact overrides for left_toe at frame 2"):
+        apply_overrides(s, {"contact": {"left": [[0, 5]]}, "no_contact": {"left_toe": [[2, 3]]}})
+    with pytest.raises(KeyError, match="unknown foot point"):
+        apply_overrides(s, {"contact": {"tail": [[0, 5]]}})
+    with pytest.raises(ValueError, match="outside the clip"):
+        apply_overrides(s, {"contact": {"left": [[30, 99]]}})
+    f = tmp_path / "c.json"
+    f.write_text(json.dumps({"contact": {"right_heel": [[10, 12]]}}))
+    assert apply_overrides(s, f).mask[10:12, s.index("right_heel")].all()
+    f.write_text("{bad")
+    with pytest.raises(mf.FormatError, match="cannot parse contact overrides"):
+        apply_overrides(s, f)
+
+
+def test_schedule_round_trips_through_intervals(walk):
+    s = detect_contacts(walk)
+    d = s.to_dict()
+    back = ContactSchedule.from_intervals(d["points"], d["n_frames"], d["intervals"])
+    np.testing.assert_array_equal(back.mask, s.mask)
