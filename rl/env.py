@@ -1,0 +1,194 @@
+"""``ImitationEnv``: a Gymnasium environment in which the DeepMimic humanoid imitates a :class:`motionfix.Motion`.
+
+* Simulation at ``EnvConfig.sim_hz`` (240 Hz), control at ``policy_hz`` (30 Hz), stable-PD joints (:mod:`rl.sim`).
+* Reset: reference state initialisation (pose and velocities of the reference at a random phase, or frame 0).
+* Observation (197 floats, DeepMimic's state): phase in [0, 1); root height (m); for every link (skeleton order)
+  its position relative to the root (m), orientation (quaternion x, y, z, w with w >= 0), linear (m/s) and angular
+  (rad/s) velocity, all in the root's heading frame (rotated about y so that the root faces +x).
+* Action (28 floats in [-1, 1]): per movable joint in skeleton order, a rotation vector (spherical) or an angle
+  (revolute), times ``action_scale`` rad; with ``residual_actions`` it rotates the reference pose of the next
+  control step, else it is the PD target itself (times pi).
+* Reward: :func:`rl.reward.imitation_reward`; every term is in ``info`` (``reward_pose``, ``error_pose``, ...).
+* Episode ends: ``terminated`` when a link other than the feet touches the ground (a fall), ``truncated`` at the time
+  limit or the end of a non-looping reference (PPO bootstraps there).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+from motionfix import Motion, Skeleton
+from motionfix import rotations as rot
+
+from .config import EnvConfig
+from .reference import Reference, build_reference
+from .reward import PoseState, imitation_reward
+from .sim import HumanoidSim, SimState
+
+__all__ = ["ImitationEnv", "observation_size", "action_layout"]
+
+
+def observation_size(skeleton: Skeleton) -> int:
+    """Length of the observation vector: 2 + 16 per link (197 for the humanoid)."""
+    return 2 + len(skeleton.joints) * (3 + 4 + 3 + 3)
+
+
+def action_layout(skeleton: Skeleton) -> dict[str, slice]:
+    """Action slices by movable joint name (3 for a spherical joint's rotation vector, 1 for a hinge angle)."""
+    out, c = {}, 0
+    for j in skeleton.movable:
+        n = 3 if j.kind == "spherical" else 1
+        out[j.name] = slice(c, c + n)
+        c += n
+    return out
+
+
+def _heading_rotation(q: np.ndarray) -> np.ndarray:
+    """(3, 3) rotation about y that turns the root's facing direction (its x axis, projected) onto +x."""
+    fwd = rot.rotate(q, np.array([1.0, 0.0, 0.0]))
+    heading = np.arctan2(-fwd[2], fwd[0])
+    c, s = np.cos(-heading), np.sin(-heading)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+class ImitationEnv(gym.Env):
+    """Imitate a reference motion (see the module docstring).
+
+    Args:
+        motion: the reference, a :class:`motionfix.Motion` on the DeepMimic humanoid, or a path / ``example:NAME``.
+        config: :class:`~rl.config.EnvConfig`.
+        render_mode: ``"rgb_array"`` to make :meth:`render` return frames.
+
+    Raises:
+        ValueError: the motion is shorter than one policy step, starts below the ground, or is on another skeleton.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
+
+    def __init__(self, motion: Motion | str | Path, config: EnvConfig = EnvConfig(), render_mode: str | None = None):
+        if not isinstance(motion, Motion):
+            import motionfix as mf
+
+            motion = mf.load(motion)
+        humanoid = Skeleton.humanoid()
+        if motion.skeleton != humanoid:
+            raise ValueError(f"the imitation environment simulates {humanoid.name!r}; the motion is on "
+                             f"{motion.skeleton.name!r} (retarget it first)")
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        self.config = config
+        self.render_mode = render_mode
+        self.metadata = {**self.metadata, "render_fps": config.policy_hz}
+        self.reference: Reference = build_reference(motion, config.policy_hz, config.episode_seconds,
+                                                    config.ground_tolerance)
+        self.skeleton = sk = motion.skeleton
+        self.sim = HumanoidSim(config, sk)
+        ref = self.reference
+        self._ref_sph, self._ref_rev = ref.joint_target_arrays()
+        self._ref_sph_vel = np.stack([ref.joint_velocities[n] for n in sk.spherical], axis=1)
+        self._ref_rev_vel = np.stack([ref.joint_velocities[n] for n in sk.revolute], axis=1)
+        layout = action_layout(sk)
+        self._act_sph = np.stack([np.arange(layout[n].start, layout[n].stop) for n in sk.spherical])  # (S, 3)
+        self._act_rev = np.array([layout[n].start for n in sk.revolute])  # (R,)
+        self.max_steps = int(round(config.episode_seconds * config.policy_hz))
+        n_obs = observation_size(sk)
+        n_act = sum(s.stop - s.start for s in layout.values())
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (n_obs,), np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (n_act,), np.float32)
+        self._k = 0  # reference sample index
+        self._t = 0  # control steps since reset
+        self._start = 0
+
+    # ---- reference ---------------------------------------------------------------------------------------------
+    def reference_pose(self, k: int) -> PoseState:
+        """The :class:`PoseState` of reference sample ``k``."""
+        ref = self.reference
+        return PoseState(root_rotation=ref.root_rotation[k], root_angular_velocity=ref.root_angular_velocity[k],
+                         spherical=self._ref_sph[k], spherical_velocity=self._ref_sph_vel[k],
+                         revolute=self._ref_rev[k], revolute_velocity=self._ref_rev_vel[k],
+                         end_effectors=ref.end_effectors[k], com=ref.com[k])
+
+    def reset_to_reference(self, k: int) -> None:
+        """Teleport the simulated character onto reference sample ``k`` (pose and velocities)."""
+        ref = self.reference
+        self.sim.reset_state(ref.root_position[k], ref.root_rotation[k], ref.root_linear_velocity[k],
+                             ref.root_angular_velocity[k], self._ref_sph[k], self._ref_sph_vel[k],
+                             self._ref_rev[k], self._ref_rev_vel[k])
+
+    @property
+    def reference_step(self) -> int:
+        """Index of the reference sample the character is at now."""
+        return self._k
+
+    # ---- observation -------------------------------------------------------------------------------------------
+    def observe(self, state: SimState, k: int) -> np.ndarray:
+        """DeepMimic's state vector (module docstring) of ``state`` at reference sample ``k``: (197,) float32."""
+        q_root = state.pose.root_rotation
+        h = _heading_rotation(q_root)
+        qh = rot.from_matrix(h)
+        rel = (state.link_positions - state.root_position) @ h.T
+        orn = rot.multiply(qh, state.link_rotations)
+        orn = np.where(orn[:, 3:4] < 0, -orn, orn)
+        lin = state.link_linear_velocities @ h.T
+        ang = state.link_angular_velocities @ h.T
+        return np.concatenate([[self.reference.phase(k), state.root_position[1]], rel.ravel(), orn.ravel(),
+                               lin.ravel(), ang.ravel()]).astype(np.float32)
+
+    # ---- Gymnasium API -----------------------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Start an episode. ``options={"start": k}`` picks the reference sample; else a random phase
+        (``random_start``) or sample 0."""
+        super().reset(seed=seed)
+        ref = self.reference
+        last_start = (ref.cycle_steps - 1) if ref.loop else max(0, ref.n_steps - 2)
+        if options and "start" in options:
+            k = int(options["start"])
+            if not 0 <= k <= last_start:
+                raise ValueError(f"reset option start={k} is outside the reference's 0..{last_start}")
+        elif self.config.random_start:
+            k = int(self.np_random.integers(0, last_start + 1))
+        else:
+            k = 0
+        self._start = self._k = k
+        self._t = 0
+        self.reset_to_reference(k)
+        state = self.sim.read()
+        return self.observe(state, k), {"start_step": k, "phase": ref.phase(k)}
+
+    def pd_targets(self, action: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """(S, 4) spherical quaternion and (R,) hinge targets for ``action`` (clipped to [-1, 1]) at sample ``k``."""
+        a = np.clip(np.asarray(action, dtype=float), -1.0, 1.0)
+        if a.shape != self.action_space.shape:
+            raise ValueError(f"action must have shape {self.action_space.shape}, got {a.shape}")
+        if self.config.residual_actions:
+            a = a * self.config.action_scale
+            q = rot.multiply(self._ref_sph[k], rot.from_rotvec(a[self._act_sph]))
+            return q, self._ref_rev[k] + a[self._act_rev]
+        a = a * np.pi
+        return rot.from_rotvec(a[self._act_sph]), a[self._act_rev]
+
+    def step(self, action):
+        k = self._k + 1
+        q, r = self.pd_targets(action, k)
+        self.sim.set_targets(q, r)
+        self.sim.step(self.config.substeps)
+        self._k = k
+        self._t += 1
+        state = self.sim.read()
+        terms = imitation_reward(state.pose, self.reference_pose(k))
+        fell = self.config.early_termination and self.sim.fallen()
+        end_of_reference = k >= self.reference.n_steps - 1
+        truncated = (not fell) and (self._t >= self.max_steps or end_of_reference)
+        info = terms.as_info()
+        info.update(fell=fell, time=self._t / self.config.policy_hz, reference_step=k)
+        return self.observe(state, k), terms.total, bool(fell), bool(truncated), info
+
+    def render(self):
+        if self.render_mode != "rgb_array":
+            return None
+        return self.sim.render()
+
+    def close(self):
+        self.sim.close()
