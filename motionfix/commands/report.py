@@ -1,0 +1,51 @@
+"""``motionfix report BEFORE AFTER -o report.html``: the HTML quality report comparing two motion files."""
+from __future__ import annotations
+
+ORDER = 60
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "report", help="write a self-contained HTML quality report comparing a motion before and after cleaning",
+        description="Compare BEFORE (the input) with AFTER (the cleaned motion): metrics with units, a verdict in "
+                    "words, foot heights and contacts, per-joint jitter and angular velocity histograms, every "
+                    "assumption and warning, and a 3D player of both skeletons. The page opens offline.")
+    p.add_argument("before", help="the input motion file (any supported format, or example:NAME)")
+    p.add_argument("after", help="the cleaned motion file (same frames and skeleton)")
+    p.add_argument("-o", "--output", required=True, help="report file to write (.html)")
+    p.add_argument("--ground-truth", metavar="GT", help="a reference motion with the same frames, for error metrics")
+    p.add_argument("--json", metavar="METRICS_JSON", help="also write the metrics as JSON here")
+    p.add_argument("--video", metavar="OUT_WEBM",
+                   help="also render a side-by-side before/after video (.webm plays in browsers; .mp4 is mp4v)")
+    p.add_argument("--source-video", metavar="VIDEO",
+                   help="with --video: the source video, to draw the 2D keypoints and reprojected joints on")
+    p.add_argument("--title", help="page title")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from pathlib import Path
+
+    from motionfix import load
+    from motionfix.progress import progress
+    from motionfix.report import write
+
+    out = Path(args.output)
+    if out.suffix.lower() not in (".html", ".htm"):
+        raise ValueError(f"{out}: the report is HTML; give an output path ending in .html")
+    if args.source_video and not args.video:
+        raise ValueError("--source-video needs --video OUT_WEBM")
+    names = [("before", args.before), ("after", args.after)] + (
+        [("ground truth", args.ground_truth)] if args.ground_truth else [])
+    motions = {}
+    for label, path in progress(names, description="reading motions"):
+        motions[label] = load(path)
+    video = None
+    if args.video:
+        from motionfix.video import write_video
+
+        video = write_video(motions["before"], motions["after"], args.video, source_video=args.source_video)
+    write(motions["before"], motions["after"], out, ground_truth=motions.get("ground truth"),
+          json_path=args.json, video=video, title=args.title)
+    print(f"wrote {out}" + (f", {args.json}" if args.json else "") + (f", {video}" if video else ""))
+    return 0

@@ -1,0 +1,62 @@
+"""The HTML quality report: one self-contained page comparing a motion before and after cleaning.
+
+>>> from motionfix import report
+>>> report.write(before, after, "report.html", result=clean_result, ground_truth=None)   # doctest: +SKIP
+
+The page (no network, no CDN; opens offline) holds a verdict in words, the metrics table (units from
+:data:`motionfix.metrics.METRICS`), foot heights with contact intervals and the ground, centre of mass and vertical
+ground reaction force when the cleaner's dynamics stage ran, per-joint jitter, per-joint angular velocity histograms,
+the solver's status / iterations / time / objective terms, every assumption and warning, and a 3D player of the
+before / after (/ ground truth) skeletons overlaid, written in plain JavaScript on a ``<canvas>``.
+
+A failed clean (``after=None``, or a result whose status is ``"failed"`` / ``"infeasible"``) still renders: the page
+shows the input, says that and why the clean failed, and judges the input against the thresholds.
+"""
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+from ..motion import Motion
+from .page import ReportContent, gather, player_data, render_html
+from .verdict import THRESHOLDS, Verdict, judge
+
+__all__ = ["write", "render", "gather", "ReportContent", "Verdict", "judge", "THRESHOLDS", "player_data"]
+
+
+def render(before: Motion, after: Motion | None, result=None, ground_truth: Motion | None = None, *,
+           title: str | None = None, video: str | Path | None = None) -> tuple[str, ReportContent]:
+    """The report page as an HTML string, and the :class:`ReportContent` it shows."""
+    content = gather(before, after, result=result, ground_truth=ground_truth)
+    return render_html(content, title=title, video=video), content
+
+
+def write(before: Motion, after: Motion | None, path: str | Path, result=None, ground_truth: Motion | None = None,
+          *, json_path: str | Path | None = None, video: str | Path | None = None, title: str | None = None) -> Path:
+    """Write the report for ``before`` -> ``after`` to ``path`` (atomically) and return ``path``.
+
+    Args:
+        before: the input motion.
+        after: the cleaned motion, or ``None`` (then ``result.motion`` if a result is given; a failed result is
+            reported as a failure).
+        path: the ``.html`` file to write. The motions' source files are never overwritten.
+        result: the cleaner's :class:`trajopt.CleanResult` (status, stats, objective, contacts, ground, dynamics,
+            warnings), or ``None``.
+        ground_truth: a reference motion with the same frames, for error metrics.
+        json_path: also write the metrics JSON (before / after / ground truth, units, verdict, solver stats) here.
+        video: a video file beside the report to embed with ``<video>`` (see :mod:`motionfix.video`).
+        title: page title (default from the input's source file).
+    """
+    from ..fileio import atomic_write
+
+    path = Path(path)
+    inputs = [m.metadata.get("source") for m in (before, after, ground_truth) if m is not None]
+    if video is not None:  # the page links the video relative to itself
+        video = Path(os.path.relpath(Path(video).resolve(), path.resolve().parent))
+    html, content = render(before, after, result=result, ground_truth=ground_truth, title=title, video=video)
+    atomic_write(path, html, inputs=inputs)
+    if json_path is not None:
+        atomic_write(json_path, json.dumps(content.to_json(), indent=2, allow_nan=False) + "\n",
+                     inputs=inputs + [path])
+    return path

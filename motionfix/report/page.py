@@ -1,0 +1,527 @@
+"""Assemble the report page: gather what the motions, the metrics and the cleaner's result say, then fill the template.
+
+The page is one self-contained HTML file: inline CSS, inline SVG plots, the motion data as JSON in a
+``<script type="application/json">`` element and the player as inline JavaScript. Nothing is fetched.
+"""
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import math
+import re
+from dataclasses import dataclass, field
+from html import escape
+from importlib import resources
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from ..motion import Motion
+from . import plots
+from .plots import Band, Series
+from .verdict import Verdict, judge
+
+__all__ = ["ReportContent", "gather", "render_html", "player_data", "TRACK_COLORS"]
+
+#: Player colours of the tracks (the CSS uses the same values for the plot series).
+TRACK_COLORS = {"ground_truth": "#3b3b3b", "before": "#e4572e", "after": "#1f6fd1"}
+_TRACK_LABELS = {"ground_truth": "ground truth", "before": "before", "after": "after"}
+
+
+@dataclass
+class ReportContent:
+    """Everything the page shows, computed once (the metrics JSON is :meth:`to_json`).
+
+    Attributes:
+        before, after, ground_truth: the motions (``after`` is ``None`` when the clean produced nothing usable).
+        metrics: ``{"before": {...}, "after": {...} | None, "ground_truth": {...} | None}`` from
+            :func:`motionfix.metrics.evaluate` (the ground truth's own values are a reference column).
+        verdict: the summary in words.
+        status: the cleaner's status, or ``None`` when no result was given.
+        failure: why the clean failed (``None`` when it did not).
+        contacts, ground: the contact schedule and ground the metrics and plots use.
+        notes: list of ``(origin, kind, text)`` assumptions and warnings.
+    """
+
+    before: Motion
+    after: Motion | None
+    ground_truth: Motion | None
+    result: Any
+    metrics: dict
+    verdict: Verdict
+    status: str | None
+    failure: str | None
+    contacts: Any
+    ground: Any
+    notes: list = field(default_factory=list)
+
+    def to_json(self) -> dict:
+        """The metrics JSON written beside the report for pipelines."""
+        from ..metrics import METRICS
+
+        out = {
+            "before": _jsonable(self.metrics.get("before")),
+            "after": _jsonable(self.metrics.get("after")),
+            "ground_truth": _jsonable(self.metrics.get("ground_truth")),
+            "units": {k: getattr(v, "unit", "") for k, v in METRICS.items()},
+            "status": self.status,
+            "failure": self.failure,
+            "verdict": self.verdict.to_dict(),
+            "frames": self.before.n_frames,
+            "fps": self.before.fps,
+            "sources": {k: (m.metadata.get("source") if m is not None else None)
+                        for k, m in (("before", self.before), ("after", self.after),
+                                     ("ground_truth", self.ground_truth))},
+            "notes": [{"origin": o, "kind": k, "text": t} for o, k, t in self.notes],
+        }
+        stats = getattr(self.result, "stats", None)
+        if stats is not None:
+            out["solver"] = _jsonable(_fields(stats))
+        objective = getattr(self.result, "objective", None)
+        if objective:
+            out["objective"] = _jsonable(dict(objective))
+        return out
+
+
+def _jsonable(v):
+    if v is None or isinstance(v, (bool, str)):
+        return v
+    if isinstance(v, (int, np.integer)):
+        return int(v)
+    if isinstance(v, (float, np.floating)):
+        return float(v) if math.isfinite(float(v)) else None
+    if isinstance(v, Mapping):
+        return {str(k): _jsonable(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_jsonable(x) for x in v]
+    if isinstance(v, np.ndarray):
+        return _jsonable(v.tolist())
+    return str(v)
+
+
+def _fields(obj) -> dict:
+    import dataclasses
+
+    if dataclasses.is_dataclass(obj):
+        return {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj)}
+    if isinstance(obj, Mapping):
+        return dict(obj)
+    return {k: v for k, v in vars(obj).items() if not k.startswith("_")}
+
+
+# ---- gathering ------------------------------------------------------------------------------------------------------
+def _check_compatible(name: str, a: Motion, ref: Motion) -> None:
+    if a.skeleton != ref.skeleton:
+        raise ValueError(f"{name} motion is on skeleton {a.skeleton.name!r}, the input on {ref.skeleton.name!r}")
+    if a.n_frames != ref.n_frames or abs(a.fps - ref.fps) > 1e-6:
+        raise ValueError(f"{name} motion has {a.n_frames} frames at {a.fps:g} fps, the input "
+                         f"{ref.n_frames} at {ref.fps:g} fps: resample it to compare")
+
+
+def gather(before: Motion, after: Motion | None, result=None, ground_truth: Motion | None = None) -> ReportContent:
+    """Compute what the report shows (metrics, verdict, contacts, notes) from the motions and the cleaner's result."""
+    from ..contacts import detect_contacts, estimate_ground
+    from ..metrics import METRICS, evaluate
+
+    if not isinstance(before, Motion):
+        raise TypeError(f"before must be a Motion, got {type(before).__name__}")
+    status = getattr(result, "status", None) if result is not None else None
+    failure = None
+    if after is None and result is not None:
+        after = getattr(result, "motion", None)
+    if status is not None and status not in ("converged",):
+        if status in ("failed", "infeasible"):
+            failure = f"the cleaner's status is {status!r}"
+            warnings = tuple(getattr(result, "warnings", ()) or ())
+            if warnings:
+                failure += " (" + "; ".join(warnings) + ")"
+    if after is None and failure is None:
+        failure = "no cleaned motion was given" if result is None else "the cleaner returned no motion"
+    if failure is not None and after is not None and after is before:
+        after = None  # the "result" is the input itself: nothing was cleaned
+    if after is not None and failure is not None and status in ("failed", "infeasible"):
+        after = None  # a failed solve's motion is not a result; show the input only, and say why
+    if after is not None:
+        _check_compatible("the cleaned", after, before)
+    if ground_truth is not None:
+        _check_compatible("the ground-truth", ground_truth, before)
+
+    notes: list[tuple[str, str, str]] = []
+    contacts = getattr(result, "contacts", None) if result is not None else None
+    ground = getattr(result, "ground", None) if result is not None else None
+    reference = after if after is not None else before
+    if ground is None:
+        ground, gnotes = estimate_ground(reference)
+        notes += [("report", "assumption", f"{n} (estimated by the report from the "
+                                           f"{'cleaned' if after is not None else 'input'} motion)") for n in gnotes]
+    if contacts is None:
+        contacts = detect_contacts(reference, ground)
+        notes.append(("report", "assumption", "contacts detected by the report on the "
+                      f"{'cleaned' if after is not None else 'input'} motion; the same schedule scores both motions"))
+    notes += [("contacts", "assumption", n) for n in getattr(contacts, "notes", ())]
+
+    metrics = {"before": evaluate(before, ground_truth, contacts=contacts, ground=ground),
+               "after": None if after is None else evaluate(after, ground_truth, contacts=contacts, ground=ground),
+               "ground_truth": None if ground_truth is None else evaluate(ground_truth, contacts=contacts,
+                                                                            ground=ground)}
+    verdict = judge(metrics["before"], metrics["after"], METRICS, status=status, failure=failure)
+
+    for label, m in (("input", before), ("cleaned", after), ("ground truth", ground_truth)):
+        if m is None:
+            continue
+        for kind in ("assumptions", "warnings"):
+            for text in m.metadata.get(kind, ()) or ():
+                notes.append((label, kind[:-1], str(text)))
+        fidelity = m.metadata.get("fidelity")
+        if fidelity:
+            notes.append((label, "assumption", f"retargeting fidelity: {fidelity}"))
+    if result is not None:
+        for text in getattr(result, "warnings", ()) or ():
+            notes.append(("cleaner", "warning", str(text)))
+        for text in getattr(result, "assumptions", ()) or ():
+            notes.append(("cleaner", "assumption", str(text)))
+    # one entry per distinct (origin, kind, text), in order of appearance
+    seen, unique = set(), []
+    for n in notes:
+        if n not in seen:
+            seen.add(n)
+            unique.append(n)
+    return ReportContent(before, after, ground_truth, result, metrics, verdict, status, failure, contacts, ground,
+                         unique)
+
+
+# ---- player data ----------------------------------------------------------------------------------------------------
+def _player_points(motion: Motion) -> tuple[list[str], list[int], list[tuple[str, np.ndarray]]]:
+    """Names and parents of the points the player draws: every joint, the centre of each leaf link's first collision
+    shape (head, hands) and the foot points. Returns (names, parents, [(joint, local offsets)] for extra points)."""
+    sk = motion.skeleton
+    names = list(sk.names)
+    parents = [j.parent_index for j in sk.joints]
+    has_child = {j.parent for j in sk.joints if j.parent is not None}
+    extra: list[tuple[str, np.ndarray]] = []
+    feet = set(sk.feet.values())
+    for j in sk.joints:
+        if j.name not in has_child and j.name not in feet and j.shapes:
+            names.append(f"{j.name}_tip")
+            parents.append(j.index)
+            extra.append((j.name, np.asarray(j.shapes[0].origin, float)))
+    for fp in sk.foot_points:
+        names.append(fp.name)
+        parents.append(sk.index(fp.joint))
+        extra.append((fp.joint, np.asarray(fp.offset, float)))
+    return names, parents, extra
+
+
+def _track_positions(motion: Motion, extra) -> np.ndarray:
+    """(T, P, 3) world positions of the player's points, metres."""
+    fk = motion.kinematics
+    pts = [fk.positions] + [fk.transform_points(joint, off[None]) for joint, off in extra]
+    return np.concatenate(pts, axis=1)
+
+
+def player_data(content: ReportContent, max_frames: int = 2000) -> dict:
+    """The JSON the page's player reads (positions in integer millimetres; frames decimated above ``max_frames``)."""
+    ref = content.before
+    names, parents, extra = _player_points(ref)
+    step = max(1, math.ceil(ref.n_frames / max_frames))
+    tracks = []
+    for key, m in (("ground_truth", content.ground_truth), ("before", content.before), ("after", content.after)):
+        if m is None:
+            continue
+        pos = _track_positions(m, extra)[::step]
+        tracks.append({"name": key, "label": _TRACK_LABELS[key], "color": TRACK_COLORS[key],
+                       "alpha": 0.55 if key == "ground_truth" else 1.0,
+                       "positions": np.rint(pos * 1000).astype(np.int64).ravel().tolist()})
+    contacts = None
+    sched = content.contacts
+    if sched is not None and sched.n_frames == ref.n_frames:
+        idx = [names.index(p) for p in sched.points if p in names]
+        cols = [sched.index(p) for p in sched.points if p in names]
+        mask = np.asarray(sched.mask)[::step][:, cols]
+        contacts = {"points": idx, "mask": mask.astype(np.int8).ravel().tolist()}
+    centre = ref.root_position.mean(axis=0)
+    xz = centre[[0, 2]]
+    g = content.ground
+    gp = [float(xz[0]), float(np.asarray(g.height(xz))), float(xz[1])]
+    gn = [float(v) for v in np.asarray(g.normal(xz)).reshape(3)]
+    return {"fps": ref.fps / step, "frames": int(math.ceil(ref.n_frames / step)), "points": names,
+            "parents": parents, "tracks": tracks, "contacts": contacts, "ground": {"point": gp, "normal": gn}}
+
+
+# ---- sections -------------------------------------------------------------------------------------------------------
+def _fmt(v) -> str:
+    if v is None:
+        return "&ndash;"
+    v = float(v)
+    if not math.isfinite(v):
+        return escape(str(v))
+    a = abs(v)
+    if a != 0 and (a < 1e-3 or a >= 1e5):
+        return f"{v:.2e}"
+    return f"{v:.4g}" if a < 100 else f"{v:,.1f}"
+
+
+def _summary_html(c: ReportContent) -> str:
+    v = c.verdict
+    cls = {"ok": "ok", "warn": "warn", "bad": "bad"}[v.level]
+    label = {"ok": "OK", "warn": "CHECK", "bad": "FAILED"}[v.level]
+    items = "".join(f'<li class="{escape(f.kind)}">{escape(f.text)}</li>' for f in v.findings)
+    what = []
+    b, a = c.before, c.after
+    what.append(f"{b.n_frames} frames at {b.fps:g} fps ({b.duration:.2f} s) on {escape(b.skeleton.name)}")
+    if c.contacts is not None:
+        what.append(f"{c.contacts.contact_share * 100:.0f}% of frames in contact "
+                    f"(contacts {escape(str(c.contacts.source))})")
+    if a is not None:
+        d = np.linalg.norm(a.kinematics.positions - b.kinematics.positions, axis=-1)
+        what.append(f"joints moved by the clean: mean {d.mean() * 1000:.1f} mm, max {d.max() * 1000:.1f} mm")
+    return (f'<div class="verdict"><span class="status {cls}">{label}</span><strong>{escape(v.headline)}</strong>'
+            f'<ul class="findings">{items}</ul></div><p class="legend-note">{"; ".join(what)}.</p>')
+
+
+def _metrics_html(c: ReportContent) -> str:
+    from ..metrics import METRICS
+
+    mb, ma, mg = c.metrics["before"], c.metrics["after"], c.metrics["ground_truth"]
+    names = [n for n in METRICS if n in mb or (ma and n in ma)] + \
+        [n for n in mb if n not in METRICS]
+    head = ["metric", "unit"] + (["ground truth"] if mg is not None else []) + ["before", "after", "change", ""]
+    rows = ["<table><thead><tr>" + "".join(f"<th>{h}</th>" for h in head) + "</tr></thead><tbody>"]
+    for n in names:
+        info = METRICS.get(n)
+        label = getattr(info, "label", n) or n
+        unit = getattr(info, "unit", "") or ""
+        lower = getattr(info, "lower_is_better", True)
+        b = mb.get(n)
+        a = ma.get(n) if ma else None
+        cells = [f'<td title="{escape(n)}">{escape(label)}</td>', f'<td><span class="unit">{escape(unit)}</span></td>']
+        if mg is not None:
+            cells.append(f"<td>{_fmt(mg.get(n))}</td>")
+        cells += [f"<td>{_fmt(b)}</td>"]
+        cls, change = "", "&ndash;"
+        if a is not None and b is not None and math.isfinite(a) and math.isfinite(b):
+            diff = a - b
+            scale = max(abs(a), abs(b), 1e-12)
+            if abs(diff) / scale >= 0.03:
+                cls = "better" if (diff < 0) == bool(lower) else "worse"
+            change = f"{diff:+.3g}" + (f" ({diff / abs(b) * 100:+.0f}%)" if abs(b) > 1e-12 else "")
+        cells += [f'<td class="{cls}">{_fmt(a)}</td>', f'<td class="{cls}">{change}</td>',
+                  f'<td class="desc">{escape(getattr(info, "description", "") or "")}</td>']
+        rows.append("<tr>" + "".join(cells) + "</tr>")
+    rows.append("</tbody></table>")
+    note = ("Ground-truth column: the reference motion's own values. Metrics against the ground truth (errors) are "
+            "those of each motion compared with it." if mg is not None else "No ground truth given: the table shows "
+            "reference-free metrics only.")
+    return "".join(rows) + f'<p class="legend-note">{note} Green: better, red: worse (by 3% or more).</p>'
+
+
+def _foot_plots(c: ReportContent) -> list[str]:
+    sk = c.before.skeleton
+    t = c.before.times
+    out = []
+    for side in sorted(sk.feet):
+        pts = [fp for fp in sk.foot_points if fp.side == side]
+        series, bands = [], []
+        styles = {"heel": "s-a", "toe": "s-c"}
+        for fp in pts:
+            k = [p.name for p in sk.foot_points].index(fp.name)
+            for key, m, dashed in (("before", c.before, True), ("after", c.after, False)):
+                if m is None:
+                    continue
+                y = np.asarray(m.kinematics.foot_points[:, k, 1])
+                css = "s-before" if key == "before" else styles.get(fp.kind, "s-after")
+                series.append(Series(t, y, f"{fp.kind} {key}", css, dashed))
+        # the ground under the (cleaned) foot
+        ref = c.after if c.after is not None else c.before
+        k0 = [p.name for p in sk.foot_points].index(pts[0].name)
+        xz = np.asarray(ref.kinematics.foot_points[:, k0][:, [0, 2]])
+        series.append(Series(t, np.asarray(c.ground.height(xz), float), "ground", "s-ground"))
+        if c.contacts is not None:
+            for lane, fp in enumerate(pts):
+                if fp.name in c.contacts.points:
+                    for a, b in c.contacts.intervals(fp.name):
+                        bands.append(Band(t[a], t[min(b, len(t)) - 1] + c.before.dt, f"band-{side}" if lane == 0
+                                          else "band", lane, len(pts), f"{fp.name} contact frames {a}-{b - 1}"))
+        out.append(plots.line_plot(f"foot-height-{side}", series, title=f"{side.capitalize()} foot height",
+                                   xlabel="time (s)", ylabel="height (m)", bands=bands))
+    return out
+
+
+def _dynamics_plots(c: ReportContent) -> list[str]:
+    dyn = getattr(c.result, "dynamics", None) if c.result is not None else None
+    t = c.before.times
+    if dyn is None:
+        msg = ("the dynamics stage did not run" if c.result is not None else "no cleaner result given")
+        return [plots.empty_plot("com-height", "Centre of mass height", msg),
+                plots.empty_plot("grf-vertical", "Vertical ground reaction force", msg)]
+    com = _first_attr(dyn, ("com", "com_position", "centre_of_mass"))
+    forces = _first_attr(dyn, ("contact_forces", "forces", "grf"))
+    series = []
+    if com is not None:
+        com = np.asarray(com, float)
+        series.append(Series(t[: len(com)], com[:, 1], "CoM (dynamics stage)", "s-after"))
+    series.append(Series(t, np.asarray(c.before.kinematics.com[:, 1]), "CoM before (kinematic)", "s-before", True))
+    if c.after is not None:
+        series.append(Series(t, np.asarray(c.after.kinematics.com[:, 1]), "CoM after (kinematic)", "s-a", True))
+    out = [plots.line_plot("com-height", series, title="Centre of mass height", xlabel="time (s)",
+                           ylabel="height (m)")]
+    if forces is not None:
+        f = np.asarray(forces, float)
+        fy = f[..., 1].sum(axis=1) if f.ndim == 3 else f[:, 1]
+        weight = c.before.skeleton.total_mass * 9.81
+        out.append(plots.line_plot("grf-vertical", [Series(t[: len(fy)], fy, "vertical GRF", "s-after"),
+                                                    Series(t, np.full(len(t), weight), "body weight", "s-ground",
+                                                           True)],
+                                   title="Vertical ground reaction force (sum over contacts)", xlabel="time (s)",
+                                   ylabel="force (N)"))
+    else:
+        out.append(plots.empty_plot("grf-vertical", "Vertical ground reaction force",
+                                    "the dynamics result has no contact forces"))
+    return out
+
+
+def _first_attr(obj, names: Sequence[str]):
+    for n in names:
+        v = obj.get(n) if isinstance(obj, Mapping) else getattr(obj, n, None)
+        if v is not None:
+            return v
+    return None
+
+
+def _histogram_plot(c: ReportContent) -> str:
+    from ..metrics import angular_velocity_histograms
+
+    hb = angular_velocity_histograms(c.before)
+    ha = angular_velocity_histograms(c.after, bins=_shared_bins(hb)) if c.after is not None else {}
+    panels = []
+    for joint, (counts, edges) in hb.items():
+        hists = [("before", "s-before", np.asarray(counts))]
+        if joint in ha:
+            ca, ea = ha[joint]
+            if len(ea) == len(edges) and np.allclose(ea, edges):
+                hists.append(("after", "s-after", np.asarray(ca)))
+        panels.append((joint, np.asarray(edges), hists))
+    return plots.histogram_grid("angular-velocity-histograms", panels,
+                                title="Per-joint angular velocity histograms (share of frames)",
+                                xlabel="angular speed (rad/s)", columns=4, cell=(320, 120))
+
+
+def _shared_bins(hist: Mapping) -> Any:
+    """The bin edges of one motion's histograms, to histogram the other motion on the same bins."""
+    return {joint: np.asarray(edges) for joint, (_, edges) in hist.items()}
+
+
+def _jitter_plot(c: ReportContent) -> str:
+    from ..metrics import per_joint_jitter
+
+    jb = per_joint_jitter(c.before)
+    ja = per_joint_jitter(c.after) if c.after is not None else None
+    joints = list(jb)
+    groups = [("before", "s-before", [jb[j] for j in joints])]
+    if ja is not None:
+        groups.append(("after", "s-after", [ja.get(j, float("nan")) for j in joints]))
+    short = [j.replace("left_", "L ").replace("right_", "R ") for j in joints]
+    return plots.bar_chart("per-joint-jitter", short, groups, title="Per-joint jitter (mean jerk norm)",
+                           ylabel="jerk (m/s\u00b3)", log=True, width=1200, height=260)
+
+
+def _plots_html(c: ReportContent) -> str:
+    foot = _foot_plots(c)
+    dyn = _dynamics_plots(c)
+    return (f'<h3>Foot heights, contacts and the ground</h3><div class="row">{"".join(foot)}</div>'
+            '<p class="legend-note">Shaded: contact intervals of the heel (upper lane) and toe (lower lane) used '
+            'to score both motions; dashed: before, solid: after.</p>'
+            f'<h3>Centre of mass and ground reaction force</h3><div class="row">{"".join(dyn)}</div>'
+            f'<h3>Per-joint jitter</h3>{_jitter_plot(c)}'
+            f'<h3>Angular velocity histograms</h3>{_histogram_plot(c)}')
+
+
+def _solver_html(c: ReportContent) -> str:
+    r = c.result
+    if r is None:
+        return ('<p>No cleaner result was given (the report compares two motion files), so there is no solver '
+                'status, iteration count or objective.</p>')
+    status = c.status or "unknown"
+    cls = "ok" if status == "converged" else ("warn" if status == "iteration_limit" else "bad")
+    parts = [f'<p><span class="status {cls}" style="display:inline-block;padding:2px 10px;border-radius:12px;'
+             f'color:#fff">{escape(status)}</span></p>']
+    stats = getattr(r, "stats", None)
+    if stats is not None:
+        kv = "".join(f"<div>{escape(str(k))}</div><div>{escape(_stat(v))}</div>" for k, v in _fields(stats).items())
+        parts.append(f'<div class="kv">{kv}</div>')
+    obj = getattr(r, "objective", None)
+    if obj:
+        items = sorted(((str(k), float(v)) for k, v in dict(obj).items()), key=lambda kv: -abs(kv[1]))
+        total = sum(abs(v) for _, v in items) or 1.0
+        rows = "".join(f"<tr><td>{escape(k)}</td><td>{_fmt(v)}</td><td>{abs(v) / total * 100:.1f}%</td></tr>"
+                       for k, v in items)
+        parts.append(f"<h3>Objective terms</h3><table><thead><tr><th>term</th><th>value</th><th>share</th></tr>"
+                     f"</thead><tbody>{rows}</tbody></table>")
+        names = [k for k, _ in items]
+        parts.append(plots.bar_chart("objective-terms", names, [("objective", "s-after", [v for _, v in items])],
+                                     title="Objective terms at the solution", ylabel="value", log=True,
+                                     width=900, height=240))
+    return "".join(parts)
+
+
+def _stat(v) -> str:
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    if isinstance(v, (list, tuple)) and len(v) > 8:
+        return f"{len(v)} items"
+    return str(v)
+
+
+def _notes_html(c: ReportContent) -> str:
+    if not c.notes:
+        return "<p>The readers, the contact detector and the cleaner recorded no assumptions or warnings.</p>"
+    rows = []
+    for kind in ("warning", "assumption"):
+        items = [(o, t) for o, k, t in c.notes if k == kind]
+        if items:
+            lis = "".join(f'<li><span class="tag">{escape(o)}</span>{escape(t)}</li>' for o, t in items)
+            rows.append(f"<h3>{kind.capitalize()}s ({len(items)})</h3><ul class=\"notes\">{lis}</ul>")
+    return "".join(rows)
+
+
+def _template(name: str) -> str:
+    return resources.files(__package__).joinpath(name).read_text(encoding="utf-8")
+
+
+def _script_json(data) -> str:
+    """JSON safe inside a ``<script>`` element."""
+    s = json.dumps(data, separators=(",", ":"), allow_nan=False)
+    return s.replace("<", "\\u003c").replace(">", "\\u003e").replace("&", "\\u0026")
+
+
+def render_html(c: ReportContent, *, title: str | None = None, video: str | Path | None = None) -> str:
+    """The page as one HTML string."""
+    from .. import __version__
+
+    src = c.before.metadata.get("source") or "input"
+    title = title or f"motionfix report: {Path(str(src)).name}"
+    subtitle = [f"before: {escape(str(src))}"]
+    if c.after is not None:
+        subtitle.append(f"after: {escape(str(c.after.metadata.get('source') or 'cleaned motion'))}")
+    if c.ground_truth is not None:
+        subtitle.append(f"ground truth: {escape(str(c.ground_truth.metadata.get('source') or 'given'))}")
+    video_html = ""
+    if video is not None:
+        v = escape(Path(video).as_posix())
+        video_html = (f'<h3>Video</h3><video controls loop muted src="{v}"></video>'
+                      f'<p class="legend-note">Side-by-side rendering, file <code>{v}</code> (relative to this report).</p>')
+    note = ("Orange: before, blue: after" + (", grey: ground truth" if c.ground_truth is not None else "")
+            + ("; green rings: foot points in contact." if c.contacts is not None else "."))
+    if c.after is None:
+        note = "Only the input is shown: " + escape(c.failure or "no cleaned motion") + "."
+    fill = {
+        "title": escape(title), "subtitle": " &middot; ".join(subtitle), "version": escape(__version__),
+        "generated": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+        "style": _template("style.css"), "player_js": _template("player.js"),
+        "summary": _summary_html(c), "metrics": _metrics_html(c), "plots": _plots_html(c),
+        "solver": _solver_html(c), "notes": _notes_html(c), "video": video_html, "player_note": note,
+        "motion_data": _script_json(player_data(c)),
+    }
+    # one pass, so that filled-in text is never scanned for placeholders again
+    return re.sub(r"\{\{(\w+)\}\}", lambda m: fill[m.group(1)], _template("template.html"))

@@ -1,0 +1,136 @@
+"""The report's summary in words: what changed and what is still wrong, judged against stated thresholds.
+
+:data:`THRESHOLDS` says, per metric name of :data:`motionfix.metrics.METRICS`, the value at or beyond which a clean
+motion is still considered wrong (in the metric's own unit). Where peers publish a number the threshold is set near
+it (SimPoE on H36M: accel error 6.7 mm/frame^2, foot sliding 3.4 mm, penetration 1.6 mm); the rest follow from what a
+physics-based imitation tolerates (DeepMimic needs feet on, not under, the ground, and no unexplained external force).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Mapping
+
+__all__ = ["THRESHOLDS", "RELATIVE_CHANGE", "Finding", "Verdict", "judge"]
+
+#: metric name -> the value a cleaned motion should stay below (units of the metric). Metrics not listed are only
+#: judged by their change.
+THRESHOLDS: dict[str, float] = {
+    "accel_error_mm_per_frame2": 7.0,
+    "foot_skating_mm_per_frame": 3.5,
+    "foot_skating_mm": 3.5,
+    "penetration_mean_mm": 2.0,
+    "penetration_max_mm": 10.0,
+    "float_mean_mm": 20.0,
+    "dynamics_residual_bw": 0.10,
+    "joint_limit_violation_rad": 0.02,
+    "mpjpe_mm": 60.0,
+}
+
+#: A relative change smaller than this counts as "unchanged".
+RELATIVE_CHANGE: float = 0.03
+
+
+@dataclass(frozen=True)
+class Finding:
+    """One sentence of the verdict. ``kind``: ``"good"`` (improved / within threshold), ``"bad"`` (worse, or still
+    beyond the threshold), ``"warn"`` (a caveat), ``"info"``."""
+
+    kind: str
+    text: str
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """The summary: a headline (``ok``: usable result; ``warn``: usable with problems; ``bad``: failed) and findings."""
+
+    level: str
+    headline: str
+    findings: tuple[Finding, ...]
+
+    def to_dict(self) -> dict:
+        return {"level": self.level, "headline": self.headline,
+                "findings": [{"kind": f.kind, "text": f.text} for f in self.findings]}
+
+
+def _fmt(v: float) -> str:
+    if not math.isfinite(v):
+        return str(v)
+    a = abs(v)
+    return f"{v:.3g}" if a < 1000 else f"{v:,.0f}"
+
+
+def judge(before: Mapping[str, float], after: Mapping[str, float] | None, infos: Mapping, *, status: str | None,
+          failure: str | None = None, thresholds: Mapping[str, float] = THRESHOLDS) -> Verdict:
+    """Compare metric dicts (``before``, ``after`` from :func:`motionfix.metrics.evaluate`) and say what it means.
+
+    Args:
+        before, after: metric name -> value; ``after`` is ``None`` when the clean produced nothing usable.
+        infos: :data:`motionfix.metrics.METRICS` (label, unit, lower_is_better per name).
+        status: the cleaner's status (``"converged"``, ...) or ``None`` when the "after" motion was given directly.
+        failure: why the clean failed, when it did.
+    """
+    findings: list[Finding] = []
+    if after is None or failure is not None:
+        reason = failure or f"the cleaner's status is {status!r}"
+        findings.append(Finding("bad", f"No cleaned motion to judge: {reason}."))
+        for name, v in before.items():
+            t = thresholds.get(name)
+            if t is not None and math.isfinite(v) and v > t:
+                findings.append(Finding("bad", f"The input's {_label(infos, name)} is {_fmt(v)} {_unit(infos, name)}, "
+                                               f"above the {_fmt(t)} threshold."))
+        return Verdict("bad", "Cleaning failed", tuple(findings))
+
+    improved, worse, still = [], [], []
+    for name in after:
+        if name not in before or name not in infos:
+            continue
+        b, a = float(before[name]), float(after[name])
+        if not (math.isfinite(a) and math.isfinite(b)):
+            continue
+        lower = bool(getattr(infos[name], "lower_is_better", True))
+        scale = max(abs(b), abs(a), 1e-12)
+        rel = (a - b) / scale
+        label, unit = _label(infos, name), _unit(infos, name)
+        change = f"{_fmt(b)} \u2192 {_fmt(a)} {unit}".rstrip()
+        if abs(rel) >= RELATIVE_CHANGE:
+            better = (a < b) == lower
+            pct = abs(a - b) / max(abs(b), 1e-12) * 100
+            pct_s = f" ({'-' if a < b else '+'}{pct:.0f}%)" if abs(b) > 1e-12 else ""
+            (improved if better else worse).append(f"{label} {change}{pct_s}")
+        t = thresholds.get(name)
+        if t is not None and lower and a > t:
+            still.append(f"{label} is {_fmt(a)} {unit}, above the {_fmt(t)} threshold".replace("  ", " "))
+    if status is not None and status != "converged":
+        findings.append(Finding("warn", f"The solver stopped with status {status!r}: the result is not an optimum."))
+    if improved:
+        findings.append(Finding("good", "Improved: " + "; ".join(improved) + "."))
+    if worse:
+        findings.append(Finding("bad", "Worse: " + "; ".join(worse) + "."))
+    if not improved and not worse:
+        findings.append(Finding("info", "No metric changed by more than "
+                                        f"{RELATIVE_CHANGE * 100:.0f}%: the motion is essentially unchanged."))
+    if still:
+        findings.append(Finding("bad", "Still wrong: " + "; ".join(still) + "."))
+    else:
+        judged = [n for n in after if n in thresholds]
+        if judged:
+            findings.append(Finding("good", "Every thresholded metric is within its threshold ("
+                                    + ", ".join(_label(infos, n) for n in judged) + ")."))
+    if status is not None and status != "converged":
+        level, head = "warn", f"Cleaned, but the solver did not converge ({status})"
+    elif still or worse:
+        level, head = "warn", "Cleaned, with remaining problems"
+    else:
+        level, head = "ok", "Cleaned: the motion is within every threshold"
+    return Verdict(level, head, tuple(findings))
+
+
+def _label(infos, name: str) -> str:
+    info = infos.get(name)
+    return getattr(info, "label", None) or name
+
+
+def _unit(infos, name: str) -> str:
+    info = infos.get(name)
+    return getattr(info, "unit", "") or ""
