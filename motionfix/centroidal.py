@@ -1,0 +1,225 @@
+"""Centroidal quantities of a motion and its inverse-dynamics residual.
+
+The humanoid's links carry masses and inertias (:attr:`Joint.mass`, :attr:`Joint.inertia` about the link centre of
+mass in the link frame). From a motion's forward kinematics this module computes
+
+* the whole-body centre of mass ``c`` (T, 3), m, and its velocity / acceleration (m/s, m/s^2);
+* the centroidal linear momentum ``p = m c'`` (T, 3), kg m/s, and angular momentum about the CoM
+  ``L = sum_i m_i (c_i - c) x (c_i' - c') + R_i I_i R_i^T w_i`` (T, 3), kg m^2/s, with link angular velocities ``w_i``
+  from :func:`motionfix.derivatives.angular_velocity`;
+* the **required external wrench** about the CoM, ``F = m (c'' - g)`` (N) and ``tau = dL/dt`` (N m): what the
+  environment must push with for the motion to happen;
+* the **dynamics residual**: the part of that wrench the contacts cannot supply. Every foot point in contact may push
+  with any non-negative combination of the four edges ``n +- mu t1``, ``n +- mu t2`` of a friction pyramid (inscribed
+  in the friction cone of coefficient ``mu``, default 0.8) around the ground normal ``n``. Per frame the best contact
+  forces solve the non-negative least-squares problem ``min_{lambda >= 0} |W (A lambda - w_req)|`` (SciPy's
+  ``nnls``), with ``W = diag(1, 1, 1, 1/l, 1/l, 1/l)`` and ``l = 1 m`` (newtons and newton-metres weigh alike). The
+  residual ``w_req - A lambda`` is reported in N and N m per frame and as a share of body weight ``m |g|``.
+
+Consequences, tested: a rigid body in free fall has zero residual; one hovering in the air (no contacts, no
+acceleration) has a residual force equal to its weight; any vertical acceleration other than ``-g`` during flight is
+residual; a body standing still over its feet has (close to) none.
+
+All time derivatives come from :mod:`motionfix.derivatives` (default: second-order finite differences).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import derivatives
+from . import rotations as rot
+from .conventions import GRAVITY, G
+from .motion import Motion
+
+__all__ = ["Centroidal", "DynamicsResidual", "centroidal", "required_wrench", "dynamics_residual",
+           "friction_pyramid", "DEFAULT_MU", "TORQUE_LENGTH_SCALE"]
+
+#: Default friction coefficient of the contact pyramid.
+DEFAULT_MU: float = 0.8
+#: Length (m) that converts residual torque to force units in the least-squares weighting (``W`` above).
+TORQUE_LENGTH_SCALE: float = 1.0
+
+
+def _ro(a) -> np.ndarray:
+    a = np.asarray(a, float)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True, eq=False)
+class Centroidal:
+    """Centroidal state of a motion (read-only arrays).
+
+    Attributes:
+        mass: total mass, kg.
+        com: (T, 3) centre of mass, m.
+        com_velocity: (T, 3) m/s.
+        com_acceleration: (T, 3) m/s^2.
+        linear_momentum: (T, 3) ``m c'``, kg m/s.
+        angular_momentum: (T, 3) about the CoM, world axes, kg m^2/s.
+        angular_momentum_rate: (T, 3) ``dL/dt``, N m.
+    """
+
+    mass: float
+    com: np.ndarray
+    com_velocity: np.ndarray
+    com_acceleration: np.ndarray
+    linear_momentum: np.ndarray
+    angular_momentum: np.ndarray
+    angular_momentum_rate: np.ndarray
+
+
+def centroidal(motion: Motion, method: str = derivatives.DEFAULT_METHOD) -> Centroidal:
+    """CoM, centroidal linear and angular momentum of ``motion`` (see the module docstring)."""
+    sk = motion.skeleton
+    fk = motion.kinematics
+    dt = motion.dt
+    m_i = sk.masses  # (J,)
+    mass = float(m_i.sum())
+    if mass <= 0:
+        raise ValueError(f"skeleton {sk.name!r} has no mass; centroidal dynamics need link masses")
+    c_i = np.asarray(fk.link_coms)  # (T, J, 3)
+    c = np.asarray(fk.com)  # (T, 3)
+    v_i = derivatives.velocity(c_i, dt, method)
+    v = derivatives.velocity(c, dt, method)
+    a = derivatives.acceleration(c, dt, method)
+    # world angular velocity of every link
+    q_world = rot.continuous(fk.quaternions(), axis=0)  # (T, J, 4)
+    w_i = derivatives.angular_velocity(q_world, dt, frame="world", method=method)  # (T, J, 3)
+    inertia_local = np.stack([j.inertia for j in sk.joints])  # (J, 3, 3)
+    r = np.asarray(fk.rotations)  # (T, J, 3, 3)
+    inertia_world = r @ inertia_local[None] @ np.swapaxes(r, -1, -2)
+    spin = np.einsum("tjab,tjb->ta", inertia_world, w_i)
+    orbit = np.einsum("j,tja->ta", m_i, np.cross(c_i - c[:, None], v_i - v[:, None]))
+    ang = orbit + spin
+    ang_rate = derivatives.velocity(ang, dt, method)
+    return Centroidal(mass, _ro(c), _ro(v), _ro(a), _ro(mass * v), _ro(ang), _ro(ang_rate))
+
+
+def required_wrench(motion: Motion, method: str = derivatives.DEFAULT_METHOD,
+                    state: Centroidal | None = None) -> np.ndarray:
+    """(T, 6) external wrench about the CoM the motion needs: force ``m (c'' - g)`` (N) then torque ``dL/dt`` (N m)."""
+    s = state if state is not None else centroidal(motion, method)
+    force = s.mass * (s.com_acceleration - GRAVITY)
+    return np.concatenate([force, s.angular_momentum_rate], axis=1)
+
+
+def friction_pyramid(normal: np.ndarray, mu: float = DEFAULT_MU) -> np.ndarray:
+    """(4, 3) edge directions ``n +- mu t1``, ``n +- mu t2`` of the friction pyramid around unit ``normal`` (3,)."""
+    n = np.asarray(normal, float)
+    n = n / np.linalg.norm(n)
+    helper = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 0.0, 1.0])
+    t1 = np.cross(n, helper)
+    t1 /= np.linalg.norm(t1)
+    t2 = np.cross(n, t1)
+    return np.stack([n + mu * t1, n - mu * t1, n + mu * t2, n - mu * t2])
+
+
+@dataclass(frozen=True, eq=False)
+class DynamicsResidual:
+    """Inverse-dynamics residual of a motion (read-only arrays; ``T`` frames, ``P`` foot points).
+
+    Attributes:
+        required: (T, 6) required external wrench about the CoM: force (N), torque (N m).
+        supplied: (T, 6) the part the contacts supply (best non-negative pyramid forces).
+        residual: (T, 6) ``required - supplied``: force (N), torque (N m).
+        contact_forces: (T, P, 3) the contact forces found, N (zero for points not in contact).
+        contact_mask: (T, P) bool, the contacts used.
+        body_weight: ``m |g|``, N.
+        mu: friction coefficient used.
+    """
+
+    required: np.ndarray
+    supplied: np.ndarray
+    residual: np.ndarray
+    contact_forces: np.ndarray
+    contact_mask: np.ndarray
+    body_weight: float
+    mu: float
+
+    @property
+    def force_n(self) -> np.ndarray:
+        """(T,) norm of the residual force, N."""
+        return np.linalg.norm(self.residual[:, :3], axis=1)
+
+    @property
+    def torque_nm(self) -> np.ndarray:
+        """(T,) norm of the residual torque about the CoM, N m."""
+        return np.linalg.norm(self.residual[:, 3:], axis=1)
+
+    @property
+    def force_share(self) -> np.ndarray:
+        """(T,) residual force as a share of body weight (1.0 = the whole weight unsupported)."""
+        return self.force_n / self.body_weight
+
+    @property
+    def mean_force_share(self) -> float:
+        """Mean over frames of :attr:`force_share` (the ``dynamics_residual_bw`` metric)."""
+        return float(self.force_share.mean())
+
+    @property
+    def mean_force_n(self) -> float:
+        return float(self.force_n.mean())
+
+    @property
+    def mean_torque_nm(self) -> float:
+        return float(self.torque_nm.mean())
+
+
+def _contact_mask(motion: Motion, contacts) -> np.ndarray:
+    n, p = motion.n_frames, len(motion.skeleton.foot_points)
+    if contacts is None:
+        return np.zeros((n, p), bool)
+    mask = np.asarray(getattr(contacts, "mask", contacts), dtype=bool)
+    if mask.shape != (n, p):
+        raise ValueError(f"contact mask must have shape ({n}, {p}) (frames, foot points), got {mask.shape}")
+    return mask
+
+
+def dynamics_residual(motion: Motion, contacts=None, ground=None, *, mu: float = DEFAULT_MU,
+                      method: str = derivatives.DEFAULT_METHOD) -> DynamicsResidual:
+    """The external wrench ``motion`` needs beyond what unilateral friction-pyramid contacts can supply.
+
+    Args:
+        motion: the motion.
+        contacts: a :class:`~motionfix.contacts.ContactSchedule` or a (T, P) bool mask over
+            :attr:`Skeleton.foot_points`; ``None`` means no contacts (everything is residual).
+        ground: a :class:`~motionfix.ground.Ground` for the contact normals (default: level floor, normal +y).
+        mu: friction coefficient (>= 0).
+        method: derivative method (:mod:`motionfix.derivatives`).
+    """
+    from scipy.optimize import nnls
+
+    if not (mu >= 0 and np.isfinite(mu)):
+        raise ValueError(f"friction coefficient mu must be finite and >= 0, got {mu}")
+    mask = _contact_mask(motion, contacts)
+    state = centroidal(motion, method)
+    req = required_wrench(motion, method, state)
+    n_frames, n_points = mask.shape
+    pts = np.asarray(motion.kinematics.foot_points)  # (T, P, 3)
+    if ground is None:
+        normals = np.broadcast_to(np.array([0.0, 1.0, 0.0]), pts.shape)
+    else:
+        normals = np.asarray(ground.normal(pts[..., [0, 2]]))
+    weight = np.array([1.0] * 3 + [1.0 / TORQUE_LENGTH_SCALE] * 3)
+    supplied = np.zeros_like(req)
+    forces = np.zeros((n_frames, n_points, 3))
+    for t in range(n_frames):
+        active = np.flatnonzero(mask[t])
+        if active.size == 0:
+            continue
+        cols, owners = [], []
+        for k in active:
+            lever = pts[t, k] - state.com[t]
+            for e in friction_pyramid(normals[t, k], mu):
+                cols.append(np.concatenate([e, np.cross(lever, e)]))
+                owners.append((k, e))
+        a = np.stack(cols, axis=1)  # (6, 4 * active)
+        lam, _ = nnls(weight[:, None] * a, weight * req[t])
+        supplied[t] = a @ lam
+        for (k, e), l in zip(owners, lam):
+            forces[t, k] += l * e
+    return DynamicsResidual(_ro(req), _ro(supplied), _ro(req - supplied), _ro(forces), _ro(mask),
+                            float(state.mass * G), float(mu))
