@@ -150,22 +150,26 @@ def gather(before: Motion, after: Motion | None, result=None, ground_truth: Moti
     notes: list[tuple[str, str, str]] = []
     contacts = getattr(result, "contacts", None) if result is not None else None
     ground = getattr(result, "ground", None) if result is not None else None
-    reference = after if after is not None else before
+    # contacts and ground, when the cleaner gave none: from the ground truth if given (as metrics.evaluate does),
+    # else from the cleaned motion, else from the input; one schedule scores every motion
+    reference, ref_label = next((m, label) for m, label in ((ground_truth, "ground-truth"), (after, "cleaned"),
+                                                            (before, "input")) if m is not None)
     if ground is None:
         ground, gnotes = estimate_ground(reference)
-        notes += [("report", "assumption", f"{n} (estimated by the report from the "
-                                           f"{'cleaned' if after is not None else 'input'} motion)") for n in gnotes]
+        notes += [("report", "assumption", f"{n} (estimated by the report from the {ref_label} motion)")
+                  for n in gnotes]
     if contacts is None:
         contacts = detect_contacts(reference, ground)
-        notes.append(("report", "assumption", "contacts detected by the report on the "
-                      f"{'cleaned' if after is not None else 'input'} motion; the same schedule scores both motions"))
+        notes.append(("report", "assumption", f"contacts detected by the report on the {ref_label} motion; the same "
+                                              "schedule scores every motion"))
     notes += [("contacts", "assumption", n) for n in getattr(contacts, "notes", ())]
 
     metrics = {"before": evaluate(before, ground_truth, contacts=contacts, ground=ground),
                "after": None if after is None else evaluate(after, ground_truth, contacts=contacts, ground=ground),
                "ground_truth": None if ground_truth is None else evaluate(ground_truth, contacts=contacts,
                                                                             ground=ground)}
-    verdict = judge(metrics["before"], metrics["after"], METRICS, status=status, failure=failure)
+    verdict = judge(metrics["before"], metrics["after"], METRICS, status=status, failure=failure,
+                    ground_truth=metrics["ground_truth"])
 
     for label, m in (("input", before), ("cleaned", after), ("ground truth", ground_truth)):
         if m is None:
@@ -257,7 +261,9 @@ def _fmt(v) -> str:
     if not math.isfinite(v):
         return escape(str(v))
     a = abs(v)
-    if a != 0 and (a < 1e-3 or a >= 1e5):
+    if a < 1e-9:
+        return "0"
+    if a < 1e-3 or a >= 1e5:
         return f"{v:.2e}"
     return f"{v:.4g}" if a < 100 else f"{v:,.1f}"
 
@@ -305,7 +311,8 @@ def _metrics_html(c: ReportContent) -> str:
             scale = max(abs(a), abs(b), 1e-12)
             if abs(diff) / scale >= 0.03:
                 cls = "better" if (diff < 0) == bool(lower) else "worse"
-            change = f"{diff:+.3g}" + (f" ({diff / abs(b) * 100:+.0f}%)" if abs(b) > 1e-12 else "")
+            change = ("+" if diff > 0 else "") + _fmt(diff) + (f" ({diff / abs(b) * 100:+.0f}%)" if abs(b) > 1e-9
+                                                                else "")
         cells += [f'<td class="{cls}">{_fmt(a)}</td>', f'<td class="{cls}">{change}</td>',
                   f'<td class="desc">{escape(getattr(info, "description", "") or "")}</td>']
         rows.append("<tr>" + "".join(cells) + "</tr>")
@@ -341,8 +348,8 @@ def _foot_plots(c: ReportContent) -> list[str]:
             for lane, fp in enumerate(pts):
                 if fp.name in c.contacts.points:
                     for a, b in c.contacts.intervals(fp.name):
-                        bands.append(Band(t[a], t[min(b, len(t)) - 1] + c.before.dt, f"band-{side}" if lane == 0
-                                          else "band", lane, len(pts), f"{fp.name} contact frames {a}-{b - 1}"))
+                        bands.append(Band(t[a], t[min(b, len(t)) - 1] + c.before.dt, f"band-{fp.kind}", lane,
+                                          len(pts), f"{fp.name} contact frames {a}-{b - 1}"))
         out.append(plots.line_plot(f"foot-height-{side}", series, title=f"{side.capitalize()} foot height",
                                    xlabel="time (s)", ylabel="height (m)", bands=bands))
     return out
@@ -393,7 +400,8 @@ def _histogram_plot(c: ReportContent) -> str:
     from ..metrics import angular_velocity_histograms
 
     hb = angular_velocity_histograms(c.before)
-    ha = angular_velocity_histograms(c.after, bins=_shared_bins(hb)) if c.after is not None else {}
+    edges = next(iter(hb.values()))[1] if hb else None
+    ha = angular_velocity_histograms(c.after, bins=edges) if c.after is not None and edges is not None else {}
     panels = []
     for joint, (counts, edges) in hb.items():
         hists = [("before", "s-before", np.asarray(counts))]
@@ -407,23 +415,20 @@ def _histogram_plot(c: ReportContent) -> str:
                                 xlabel="angular speed (rad/s)", columns=4, cell=(320, 120))
 
 
-def _shared_bins(hist: Mapping) -> Any:
-    """The bin edges of one motion's histograms, to histogram the other motion on the same bins."""
-    return {joint: np.asarray(edges) for joint, (_, edges) in hist.items()}
-
-
 def _jitter_plot(c: ReportContent) -> str:
-    from ..metrics import per_joint_jitter
+    from ..metrics import jitter
 
-    jb = per_joint_jitter(c.before)
-    ja = per_joint_jitter(c.after) if c.after is not None else None
-    joints = list(jb)
-    groups = [("before", "s-before", [jb[j] for j in joints])]
-    if ja is not None:
-        groups.append(("after", "s-after", [ja.get(j, float("nan")) for j in joints]))
-    short = [j.replace("left_", "L ").replace("right_", "R ") for j in joints]
+    sk = c.before.skeleton
+    names = list(sk.names) + [fp.name for fp in sk.foot_points]  # metrics.keypoints order: joints, then foot points
+    jb = np.asarray(jitter(c.before).per_joint_m_per_s3, float)
+    groups = [("before", "s-before", jb)]
+    if c.after is not None:
+        groups.append(("after", "s-after", np.asarray(jitter(c.after).per_joint_m_per_s3, float)))
+    if c.ground_truth is not None:
+        groups.append(("ground truth", "s-gt", np.asarray(jitter(c.ground_truth).per_joint_m_per_s3, float)))
+    short = [n.replace("left_", "L ").replace("right_", "R ") for n in names[: len(jb)]]
     return plots.bar_chart("per-joint-jitter", short, groups, title="Per-joint jitter (mean jerk norm)",
-                           ylabel="jerk (m/s\u00b3)", log=True, width=1200, height=260)
+                           ylabel="jerk (m/s\u00b3)", log=True, width=1280, height=260)
 
 
 def _plots_html(c: ReportContent) -> str:
@@ -495,17 +500,24 @@ def _script_json(data) -> str:
     return s.replace("<", "\\u003c").replace(">", "\\u003e").replace("&", "\\u0026")
 
 
+def _source_label(role: str, motion: Motion, default: str) -> str:
+    src = motion.metadata.get("source")
+    if not src:
+        return f"{escape(role)}: {escape(default)}"
+    return f'{escape(role)}: <span title="{escape(str(src))}">{escape(Path(str(src)).name)}</span>'
+
+
 def render_html(c: ReportContent, *, title: str | None = None, video: str | Path | None = None) -> str:
     """The page as one HTML string."""
     from .. import __version__
 
     src = c.before.metadata.get("source") or "input"
     title = title or f"motionfix report: {Path(str(src)).name}"
-    subtitle = [f"before: {escape(str(src))}"]
+    subtitle = [_source_label("before", c.before, "input")]
     if c.after is not None:
-        subtitle.append(f"after: {escape(str(c.after.metadata.get('source') or 'cleaned motion'))}")
+        subtitle.append(_source_label("after", c.after, "cleaned motion"))
     if c.ground_truth is not None:
-        subtitle.append(f"ground truth: {escape(str(c.ground_truth.metadata.get('source') or 'given'))}")
+        subtitle.append(_source_label("ground truth", c.ground_truth, "given"))
     video_html = ""
     if video is not None:
         v = escape(Path(video).as_posix())

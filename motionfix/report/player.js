@@ -21,7 +21,7 @@
     toggles: document.getElementById("player-tracks")
   };
   var state = {
-    frame: 0, playing: false, speed: 1.0, yaw: 0.9, pitch: 0.28, dist: 4.2, follow: true,
+    frame: 0, playing: false, speed: 1.0, yaw: 0.9, pitch: 0.25, dist: 3.3, follow: true,
     visible: data.tracks.map(function () { return true; }), framesDrawn: 0, lastTime: null, acc: 0
   };
   window.motionfixPlayer = state;

@@ -84,7 +84,8 @@ class _Frame:
     """Axes of one plot: data-to-pixel maps, grid, tick labels, axis titles."""
 
     def __init__(self, width: int, height: int, xlim: tuple[float, float], ylim: tuple[float, float],
-                 *, xticks: Sequence[float] | None = None, yticks: Sequence[float] | None = None):
+                 *, xticks: Sequence[float] | None = None, yticks: Sequence[float] | None = None,
+                 top: int = _MARGIN_T):
         self.w, self.h = width, height
         self.xt = list(xticks) if xticks is not None else nice_ticks(*xlim)
         self.yt = list(yticks) if yticks is not None else nice_ticks(*ylim)
@@ -95,7 +96,7 @@ class _Frame:
         if self.y1 <= self.y0:
             self.y1 = self.y0 + 1
         self.pl, self.pr = _MARGIN_L, width - _MARGIN_R
-        self.pt, self.pb = _MARGIN_T, height - _MARGIN_B
+        self.pt, self.pb = top, height - _MARGIN_B
 
     def px(self, x):
         return self.pl + (np.asarray(x, float) - self.x0) / (self.x1 - self.x0) * (self.pr - self.pl)
@@ -127,6 +128,16 @@ class _Frame:
         return out
 
 
+def _legend_width(legend: Sequence[tuple[str, str, bool]]) -> int:
+    return sum(7 * len(label) + 26 for label, _, _ in legend)
+
+
+def _top_margin(title: str, legend: Sequence[tuple[str, str, bool]], width: int) -> int:
+    """Plot-area top: the title row, plus a legend row when the legend does not fit beside the title."""
+    fits = _MARGIN_L + 8 * len(title) + 20 + _legend_width(legend) <= width - _MARGIN_R
+    return _MARGIN_T if fits else _MARGIN_T + 18
+
+
 def _svg(plot_id: str, width: int, height: int, title: str, body: list[str], legend: list[tuple[str, str, bool]]
          ) -> str:
     parts = [f'<svg class="plot" data-plot="{escape(plot_id)}" xmlns="http://www.w3.org/2000/svg" '
@@ -136,12 +147,13 @@ def _svg(plot_id: str, width: int, height: int, title: str, body: list[str], leg
              f'<text class="plot-title" x="{_MARGIN_L}" y="18">{escape(title)}</text>']
     parts += body
     x = width - _MARGIN_R
-    for label, css, dashed in reversed(legend):  # right-aligned legend in the title row
+    row = 0 if _top_margin(title, legend, width) == _MARGIN_T else 18
+    for label, css, dashed in reversed(legend):  # right-aligned legend in the title row, or the row below
         tw = 7 * len(label) + 26
         x -= tw
         dash = ' stroke-dasharray="5 3"' if dashed else ""
-        parts.append(f'<line class="line {css}" x1="{x}" x2="{x + 16}" y1="14" y2="14"{dash}/>')
-        parts.append(f'<text class="legend" x="{x + 20}" y="18">{escape(label)}</text>')
+        parts.append(f'<line class="line {css}" x1="{x}" x2="{x + 16}" y1="{14 + row}" y2="{14 + row}"{dash}/>')
+        parts.append(f'<text class="legend" x="{x + 20}" y="{18 + row}">{escape(label)}</text>')
     parts.append("</svg>")
     return "".join(parts)
 
@@ -191,7 +203,8 @@ def line_plot(plot_id: str, series: Sequence[Series], *, title: str, xlabel: str
         ylim = (float(ys.min()), float(ys.max())) if ys.size else (0.0, 1.0)
         pad = 0.05 * (ylim[1] - ylim[0] or 1.0)
         ylim = (ylim[0] - pad, ylim[1] + pad)
-    fr = _Frame(width, height, xlim, ylim, xticks=None)
+    legend = [(s.label, s.css, s.dashed) for s in series]
+    fr = _Frame(width, height, xlim, ylim, xticks=None, top=_top_margin(title, legend, width))
     fr.x0, fr.x1 = xlim if xlim[1] > xlim[0] else (xlim[0], xlim[0] + 1)
     body = fr.axes(xlabel, ylabel)
     for b in bands:
@@ -207,7 +220,6 @@ def line_plot(plot_id: str, series: Sequence[Series], *, title: str, xlabel: str
         dash = ' stroke-dasharray="5 3"' if s.dashed else ""
         body.append(f'<path class="line {s.css}" d="{_path(fr.px(x), fr.py(y))}"{dash}>'
                     f'<title>{escape(s.label)}</title></path>')
-    legend = [(s.label, s.css, s.dashed) for s in series]
     return _svg(plot_id, width, height, title, body, legend)
 
 

@@ -11,21 +11,27 @@ import math
 from dataclasses import dataclass
 from typing import Mapping
 
-__all__ = ["THRESHOLDS", "RELATIVE_CHANGE", "Finding", "Verdict", "judge"]
+__all__ = ["THRESHOLDS", "GT_FACTOR", "GT_SLACK", "PRIMARY", "RELATIVE_CHANGE", "Finding", "Verdict", "judge"]
 
 #: metric name -> the value a cleaned motion should stay below (units of the metric). Metrics not listed are only
 #: judged by their change.
 THRESHOLDS: dict[str, float] = {
     "accel_error_mm_per_frame2": 7.0,
     "foot_skating_mm_per_frame": 3.5,
-    "foot_skating_mm": 3.5,
     "penetration_mean_mm": 2.0,
-    "penetration_max_mm": 10.0,
-    "float_mean_mm": 20.0,
+    "penetration_max_mm": 20.0,
     "dynamics_residual_bw": 0.10,
     "joint_limit_violation_rad": 0.02,
-    "mpjpe_mm": 60.0,
 }
+
+#: Reference-free metrics that, with a ground truth given, should come within this factor of the ground truth's own
+#: value (plus :data:`GT_SLACK`, in the metric's unit, for values near zero).
+GT_FACTOR: float = 1.5
+GT_SLACK: dict[str, float] = {"jitter_m_per_s3": 5.0, "angular_velocity_p95_rad_per_s": 0.5}
+
+#: The metrics the summary names one by one; changes of the others are counted ("and 5 more").
+PRIMARY: tuple[str, ...] = ("mpjpe_mm", "accel_error_mm_per_frame2", "jitter_m_per_s3", "foot_skating_mm_per_frame",
+                            "penetration_mean_mm", "dynamics_residual_bw", "joint_limit_violation_rad")
 
 #: A relative change smaller than this counts as "unchanged".
 RELATIVE_CHANGE: float = 0.03
@@ -57,11 +63,14 @@ def _fmt(v: float) -> str:
     if not math.isfinite(v):
         return str(v)
     a = abs(v)
+    if a < 1e-9:
+        return "0"
     return f"{v:.3g}" if a < 1000 else f"{v:,.0f}"
 
 
 def judge(before: Mapping[str, float], after: Mapping[str, float] | None, infos: Mapping, *, status: str | None,
-          failure: str | None = None, thresholds: Mapping[str, float] = THRESHOLDS) -> Verdict:
+          failure: str | None = None, thresholds: Mapping[str, float] = THRESHOLDS,
+          ground_truth: Mapping[str, float] | None = None) -> Verdict:
     """Compare metric dicts (``before``, ``after`` from :func:`motionfix.metrics.evaluate`) and say what it means.
 
     Args:
@@ -69,6 +78,8 @@ def judge(before: Mapping[str, float], after: Mapping[str, float] | None, infos:
         infos: :data:`motionfix.metrics.METRICS` (label, unit, lower_is_better per name).
         status: the cleaner's status (``"converged"``, ...) or ``None`` when the "after" motion was given directly.
         failure: why the clean failed, when it did.
+        ground_truth: the ground truth's own metric values: reference-free metrics in :data:`GT_SLACK` (jitter,
+            angular speed) should come within :data:`GT_FACTOR` of them.
     """
     findings: list[Finding] = []
     if after is None or failure is not None:
@@ -97,16 +108,20 @@ def judge(before: Mapping[str, float], after: Mapping[str, float] | None, infos:
             better = (a < b) == lower
             pct = abs(a - b) / max(abs(b), 1e-12) * 100
             pct_s = f" ({'-' if a < b else '+'}{pct:.0f}%)" if abs(b) > 1e-12 else ""
-            (improved if better else worse).append(f"{label} {change}{pct_s}")
+            (improved if better else worse).append((name, f"{label} {change}{pct_s}"))
         t = thresholds.get(name)
         if t is not None and lower and a > t:
-            still.append(f"{label} is {_fmt(a)} {unit}, above the {_fmt(t)} threshold".replace("  ", " "))
+            still.append(f"{label} is {_fmt(a)} {unit}, above the {_fmt(t)} {unit} threshold".replace("  ", " "))
+        g = None if ground_truth is None else ground_truth.get(name)
+        if g is not None and name in GT_SLACK and math.isfinite(g) and a > GT_FACTOR * g + GT_SLACK[name]:
+            still.append(f"{label} is {_fmt(a)} {unit}, {a / max(g, 1e-12):.1f}x the ground truth's {_fmt(g)}"
+                         .replace("  ", " "))
     if status is not None and status != "converged":
         findings.append(Finding("warn", f"The solver stopped with status {status!r}: the result is not an optimum."))
     if improved:
-        findings.append(Finding("good", "Improved: " + "; ".join(improved) + "."))
+        findings.append(Finding("good", "Improved: " + _listing(improved) + "."))
     if worse:
-        findings.append(Finding("bad", "Worse: " + "; ".join(worse) + "."))
+        findings.append(Finding("bad", "Worse: " + _listing(worse) + "."))
     if not improved and not worse:
         findings.append(Finding("info", "No metric changed by more than "
                                         f"{RELATIVE_CHANGE * 100:.0f}%: the motion is essentially unchanged."))
@@ -124,6 +139,17 @@ def judge(before: Mapping[str, float], after: Mapping[str, float] | None, infos:
     else:
         level, head = "ok", "Cleaned: the motion is within every threshold"
     return Verdict(level, head, tuple(findings))
+
+
+def _listing(items: list[tuple[str, str]]) -> str:
+    """The primary metrics' clauses in full, the rest counted; all of them in full when there are few."""
+    if len(items) <= 4:
+        return "; ".join(text for _, text in items)
+    main = [text for name, text in items if name in PRIMARY]
+    rest = len(items) - len(main)
+    if not main:
+        return "; ".join(text for _, text in items[:3]) + f"; and {len(items) - 3} more (see the table)"
+    return "; ".join(main) + (f"; and {rest} more (see the table)" if rest else "")
 
 
 def _label(infos, name: str) -> str:
