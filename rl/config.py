@@ -113,15 +113,19 @@ class TrackConfig:
     Attributes:
         env: the simulation settings (rates, joint gains, collisions).
         seconds: how long to track, s (default: one pass through the clip, at least 2 s for loops).
-        kp_pos: 1/s^2; kd_pos: 1/s; kp_rot: 1/s^2 (torque per kg, N m / kg / rad); kd_rot: 1/s.
+        kp_pos: 1/s^2; kd_pos: 1/s; kp_rot: N m / kg / rad; kd_rot: N m s / kg / rad. The torque gains act on the
+            pelvis, whose own inertia is small, so their damping must stay low for the explicit wrench to be stable.
+        track_velocity: give the joint PD the reference joint velocities as velocity targets (else 0, as DeepMimic's
+            policy PD does); tracking without a policy follows the clip much more closely with them.
     """
 
     env: EnvConfig = field(default_factory=lambda: EnvConfig(random_start=False, early_termination=False))
     seconds: float | None = None
     kp_pos: float = 400.0
     kd_pos: float = 40.0
-    kp_rot: float = 20.0
-    kd_rot: float = 2.0
+    kp_rot: float = 10.0
+    kd_rot: float = 0.1
+    track_velocity: bool = True
 
     def __post_init__(self):
         if isinstance(self.env, Mapping):
@@ -153,6 +157,7 @@ class PPOConfig:
         normalize_obs: running observation normalisation (its statistics are part of the checkpoint).
         seed: seeds torch, numpy and the environments.
         checkpoint_every: updates between checkpoints.
+        torch_threads: intra-op threads of torch in the learner (the simulation workers use the other cores).
     """
 
     total_steps: int = 100_000
@@ -176,6 +181,7 @@ class PPOConfig:
     normalize_obs: bool = True
     seed: int = 0
     checkpoint_every: int = 10
+    torch_threads: int = 1
 
     def __post_init__(self):
         object.__setattr__(self, "hidden", tuple(int(h) for h in self.hidden))

@@ -15,8 +15,6 @@ import os
 from dataclasses import dataclass
 
 import numpy as np
-import pybullet as pb
-import pybullet_data
 
 from motionfix import Skeleton
 from motionfix.conventions import GRAVITY, HUMANOID_URDF_SCALE
@@ -30,19 +28,32 @@ __all__ = ["HumanoidSim", "SimState"]
 
 @contextlib.contextmanager
 def _quiet_stdout():
-    """Silence PyBullet's C-level URDF warnings (written straight to file descriptor 1)."""
+    """Silence PyBullet's C-level messages (URDF warnings, its build time), written straight to file descriptors 1
+    and 2, for the duration of the block."""
+    import sys
+
+    saved = []
     try:
-        fd = os.dup(1)
-    except OSError:  # no usable stdout
-        yield
-        return
-    try:
+        for fd in (1, 2):
+            try:
+                saved.append((fd, os.dup(fd)))
+            except OSError:  # no such descriptor
+                pass
+        sys.stdout.flush()
+        sys.stderr.flush()
         with open(os.devnull, "w") as null:
-            os.dup2(null.fileno(), 1)
+            for fd, _ in saved:
+                os.dup2(null.fileno(), fd)
             yield
     finally:
-        os.dup2(fd, 1)
-        os.close(fd)
+        for fd, copy in saved:
+            os.dup2(copy, fd)
+            os.close(copy)
+
+
+with _quiet_stdout():  # pybullet prints its build time on import
+    import pybullet as pb
+    import pybullet_data
 
 
 @dataclass(frozen=True, eq=False)
@@ -118,6 +129,7 @@ class HumanoidSim:
         self._forces = [[g.max_force] * (3 if k == "spherical" else 1) for g, k in zip(gains, kinds)]
         self._zero_vel = [[0.0, 0.0, 0.0] if k == "spherical" else [0.0] for k in kinds]
         self._targets: list[list[float]] = [[0.0, 0.0, 0.0, 1.0] if k == "spherical" else [0.0] for k in kinds]
+        self._target_vel = self._zero_vel
         # switch off the default velocity motors, which would otherwise brake every joint
         for link, k in zip(self._movable_links, kinds):
             if k == "spherical":
@@ -168,20 +180,31 @@ class HumanoidSim:
                         link_angular_velocities=np.array([s[7] for s in ls]))
 
     # ---- control -------------------------------------------------------------------------------------------------
-    def set_targets(self, spherical: np.ndarray, revolute: np.ndarray) -> None:
-        """PD targets: (S, 4) local quaternions (x, y, z, w) and (R,) hinge angles, rad (skeleton order)."""
+    def set_targets(self, spherical: np.ndarray, revolute: np.ndarray, spherical_velocity: np.ndarray | None = None,
+                    revolute_velocity: np.ndarray | None = None) -> None:
+        """PD targets: (S, 4) local quaternions (x, y, z, w) and (R,) hinge angles, rad (skeleton order); optional
+        target velocities (S, 3) rad/s in the child frame and (R,) rad/s (default 0, DeepMimic's choice)."""
         t: list = [None] * len(self.movable)
         for i, q in zip(self._sph, np.asarray(spherical).tolist()):
             t[i] = q
         for i, a in zip(self._rev, np.asarray(revolute).tolist()):
             t[i] = [a]
         self._targets = t
+        if spherical_velocity is None and revolute_velocity is None:
+            self._target_vel = self._zero_vel
+            return
+        v: list = [None] * len(self.movable)
+        for i, w in zip(self._sph, np.asarray(spherical_velocity).tolist()):
+            v[i] = w
+        for i, w in zip(self._rev, np.asarray(revolute_velocity).tolist()):
+            v[i] = [w]
+        self._target_vel = v
 
     def step(self, n: int, before_step=None) -> None:
         """Advance ``n`` simulation steps under stable PD toward the current targets. ``before_step(sim, i)``, if
         given, runs before each step (external forces are cleared by PyBullet after every step)."""
         c, body = self.client, self.body
-        links, targets, vel, forces, kp, kd = (self._movable_links, self._targets, self._zero_vel, self._forces,
+        links, targets, vel, forces, kp, kd = (self._movable_links, self._targets, self._target_vel, self._forces,
                                                self._kp, self._kd)
         for i in range(n):
             pb.setJointMotorControlMultiDofArray(body, links, pb.STABLE_PD_CONTROL, targetPositions=targets,

@@ -1,0 +1,59 @@
+"""``motionfix imitate MOTION --steps N --out RUN``: train a PPO policy that imitates a motion in PyBullet."""
+from __future__ import annotations
+
+ORDER = 80
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "imitate", help="train a DeepMimic-style policy (PPO) that imitates the motion in PyBullet",
+        description="Reinforcement learning of a controller that makes the simulated DeepMimic humanoid imitate "
+                    "the motion (240 Hz stable PD, 30 Hz policy, the DeepMimic reward). Writes a run folder with "
+                    "config.json, checkpoint.pt, log.csv, log.json and learning_curve.png.")
+    p.add_argument("motion", help="reference motion file or example:NAME")
+    p.add_argument("--steps", type=int, default=100_000, help="environment steps to train for (default 100000)")
+    p.add_argument("--out", required=True, help="run folder to create (or to continue with --resume)")
+    p.add_argument("--envs", type=int, default=None, help="parallel environments (default: the number of cores)")
+    p.add_argument("--rollout", type=int, default=512, help="steps per environment per update (default 512)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--episode-seconds", type=float, default=10.0, help="episode time limit, s (default 10)")
+    p.add_argument("--absolute-actions", action="store_true",
+                   help="actions are absolute PD targets (default: residuals on the reference pose)")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    import os
+
+    from motionfix import load
+    from motionfix.progress import Progress
+    from rl.config import EnvConfig, PPOConfig
+    from rl.imitate import imitate
+
+    if args.steps < 1:
+        raise ValueError(f"--steps must be >= 1, got {args.steps}")
+    envs = args.envs or max(1, os.cpu_count() or 1)
+    ppo = PPOConfig(total_steps=args.steps, num_envs=envs, rollout_steps=args.rollout, seed=args.seed,
+                    minibatches=_minibatches(envs * args.rollout))
+    env = EnvConfig(episode_seconds=args.episode_seconds, residual_actions=not args.absolute_actions)
+    motion = load(args.motion)
+    with Progress(ppo.num_updates * ppo.batch_size, "imitating") as bar:
+        def show(row):
+            bar.update(completed=row["global_step"],
+                       info=f"return {row['mean_return']:.2f}  episode {row['mean_length_s']:.2f} s  "
+                            f"reward/step {row['step_reward']:.3f}")
+        result = imitate(motion, args.out, env, ppo, resume=args.resume, callback=show)
+    final = result.final
+    print(f"{result.out_dir}: {result.global_step} steps in {result.seconds:.0f} s; last update: mean return "
+          f"{final.get('mean_return', float('nan')):.2f}, mean episode {final.get('mean_length_s', float('nan')):.2f}"
+          f" s, pose reward {final.get('reward_pose', float('nan')):.3f}")
+    return 0
+
+
+def _minibatches(batch: int) -> int:
+    """Minibatches of about 256 samples (DeepMimic's size) that divide the batch."""
+    n = max(1, batch // 256)
+    while batch % n:
+        n -= 1
+    return n

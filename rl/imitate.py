@@ -1,0 +1,190 @@
+"""Imitation runs: train a policy on a reference motion (``motionfix imitate``) and evaluate it (``motionfix play``).
+
+A run folder holds ``reference.txt`` (the motion, DeepMimic format), ``config.json`` (:class:`~rl.config.RunConfig`),
+``checkpoint.pt``, ``log.csv``/``log.json`` and ``learning_curve.png`` (see :mod:`rl.ppo`).
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from motionfix import Motion, Skeleton
+from motionfix.fileio import atomic_write
+
+from .config import EnvConfig, PPOConfig, RunConfig
+from .reward import TERMS
+
+__all__ = ["EnvFactory", "imitate", "evaluate", "EvalResult", "load_policy", "policy_identity"]
+
+
+@dataclass(frozen=True)
+class EnvFactory:
+    """A picklable recipe for an :class:`~rl.env.ImitationEnv` (for subprocess workers): the reference file and
+    the config. ``seed_offset`` distinguishes workers."""
+
+    reference: str
+    config: EnvConfig
+
+    def __call__(self):
+        import motionfix as mf
+
+        from .env import ImitationEnv
+
+        return ImitationEnv(mf.load(self.reference), self.config)
+
+
+def policy_identity(skeleton: Skeleton, config: EnvConfig) -> dict:
+    """What a checkpoint must match to drive an environment: skeleton, joints and the action convention."""
+    return {"skeleton": skeleton.name, "joints": list(skeleton.names), "residual_actions": config.residual_actions,
+            "policy_hz": config.policy_hz}
+
+
+def imitate(motion: Motion, out_dir: str | Path, env_config: EnvConfig = EnvConfig(),
+            ppo_config: PPOConfig = PPOConfig(), *, resume: bool = False,
+            callback: Callable[[dict], None] | None = None):
+    """Train a policy that imitates ``motion`` with PPO; returns :class:`rl.ppo.TrainResult`.
+
+    The motion is checked first (``ValueError`` if shorter than one policy step or below the ground), written to
+    ``out_dir/reference.txt`` and the config to ``out_dir/config.json``. ``resume`` continues the run in ``out_dir``.
+    """
+    from data_formats import deepmimic
+
+    from .env import ImitationEnv
+    from .ppo import train
+    from .reference import check_reference_motion
+
+    check_reference_motion(motion, env_config.policy_hz, env_config.ground_tolerance)
+    if motion.skeleton != Skeleton.humanoid():
+        raise ValueError(f"imitation simulates the DeepMimic humanoid; the motion is on {motion.skeleton.name!r}")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    ref_path = out / "reference.txt"
+    if resume:
+        saved = RunConfig.load(out / "config.json")
+        env_config = saved.env
+    else:
+        atomic_write(ref_path, deepmimic.dumps(motion))
+    RunConfig(env_config, ppo_config).save(out / "config.json")
+    factory = EnvFactory(str(ref_path), env_config)
+    probe = ImitationEnv(motion, env_config)  # fail here, in this process, on a bad reference
+    probe.close()
+    identity = {**policy_identity(motion.skeleton, env_config),
+                "title": f"imitating {Path(str(motion.metadata.get('source', 'motion'))).name}"}
+    return train([factory] * ppo_config.num_envs, ppo_config, out, identity=identity, resume=resume,
+                 dt=1.0 / env_config.policy_hz, callback=callback)
+
+
+def load_policy(run_dir: str | Path):
+    """``(agent, run_config, reference_motion)`` of a run folder; the checkpoint is checked against the skeleton."""
+    import motionfix as mf
+
+    from .env import observation_size
+    from .ppo import Agent, load_checkpoint
+
+    run = Path(run_dir)
+    if not run.is_dir():
+        raise FileNotFoundError(f"{run}: no such run folder")
+    cfg = RunConfig.load(run / "config.json")
+    motion = mf.load(run / "reference.txt")
+    sk = motion.skeleton
+    n_act = sum(3 if j.kind == "spherical" else 1 for j in sk.movable)
+    identity = {**policy_identity(sk, cfg.env), "obs_dim": observation_size(sk), "act_dim": n_act}
+    doc = load_checkpoint(run / "checkpoint.pt", identity)
+    agent = Agent(identity["obs_dim"], n_act, cfg.ppo.hidden, cfg.ppo.init_log_std, cfg.ppo.normalize_obs)
+    agent.load_state_dict(doc["model"])
+    agent.eval()
+    return agent, cfg, motion
+
+
+@dataclass(frozen=True)
+class EvalResult:
+    """Evaluation of a policy: per episode lengths (s), returns, falls; mean reward terms over all steps."""
+
+    episode_seconds: tuple[float, ...]
+    returns: tuple[float, ...]
+    falls: int
+    terms: dict = field(default_factory=dict)
+    video: Path | None = None
+
+    @property
+    def mean_episode_seconds(self) -> float:
+        return float(np.mean(self.episode_seconds))
+
+    def as_dict(self) -> dict:
+        return {"episodes": len(self.returns), "mean_episode_seconds": self.mean_episode_seconds,
+                "mean_return": float(np.mean(self.returns)), "falls": self.falls,
+                "episode_seconds": list(self.episode_seconds), **self.terms,
+                "video": None if self.video is None else str(self.video)}
+
+
+def evaluate(run_dir: str | Path, episodes: int = 5, *, deterministic: bool = True, seed: int = 0,
+             random_start: bool = False, video: str | Path | None = None) -> EvalResult:
+    """Run a trained policy for ``episodes`` episodes (from frame 0 unless ``random_start``); optional video
+    (``.mp4`` mp4v, ``.avi`` MJPG or ``.webm`` VP8 through OpenCV) of the first episode."""
+    import dataclasses
+
+    import torch
+
+    from .env import ImitationEnv
+
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    agent, cfg, motion = load_policy(run_dir)
+    env_cfg = dataclasses.replace(cfg.env, random_start=random_start)
+    env = ImitationEnv(motion, env_cfg, render_mode="rgb_array" if video else None)
+    writer, tmp_video = _video_writer(video, env_cfg.policy_hz) if video else (None, None)
+    lengths, returns, falls = [], [], 0
+    sums = {t: 0.0 for t in TERMS}
+    n_steps = 0
+    torch.manual_seed(seed)
+    try:
+        for ep in range(episodes):
+            obs, _ = env.reset(seed=seed + ep)
+            ret = 0.0
+            while True:
+                with torch.no_grad():
+                    action, *_ = agent.act(agent.prepare(obs[None]), deterministic=deterministic)
+                obs, r, terminated, truncated, info = env.step(action[0].numpy())
+                ret += r
+                n_steps += 1
+                for t in TERMS:
+                    sums[t] += info[f"reward_{t}"]
+                if writer is not None and ep == 0:
+                    writer.write(np.ascontiguousarray(env.render()[..., ::-1]))
+                if terminated or truncated:
+                    lengths.append(info["time"])
+                    returns.append(ret)
+                    falls += int(terminated)
+                    break
+    except BaseException:
+        if tmp_video is not None:
+            writer.release()
+            tmp_video.unlink(missing_ok=True)
+        raise
+    finally:
+        env.close()
+    if writer is not None:  # written beside the target, renamed into place when complete (atomic)
+        writer.release()
+        tmp_video.replace(video)
+    terms = {f"reward_{t}": sums[t] / n_steps for t in TERMS}
+    return EvalResult(tuple(lengths), tuple(returns), falls, terms, None if video is None else Path(video))
+
+
+def _video_writer(path: str | Path, fps: float):
+    import cv2
+
+    p = Path(path)
+    codecs = {".mp4": "mp4v", ".avi": "MJPG", ".webm": "VP80"}
+    if p.suffix.lower() not in codecs:
+        raise ValueError(f"{p}: video must end in one of {', '.join(codecs)}")
+    if not p.parent.exists():
+        raise FileNotFoundError(f"{p.parent}: output directory does not exist")
+    tmp = p.with_name(f".{p.stem}.partial{p.suffix}")
+    w = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*codecs[p.suffix.lower()]), fps, (320, 240))
+    if not w.isOpened():
+        raise ValueError(f"{p}: OpenCV cannot write {codecs[p.suffix.lower()]} video")
+    return w, tmp

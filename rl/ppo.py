@@ -1,0 +1,452 @@
+"""Proximal policy optimisation, readable top to bottom (the cleanrl ``ppo_continuous_action`` recipe), importable and
+tested: :func:`compute_gae`, :func:`ppo_loss`, :class:`Agent`, and :func:`train`, the loop.
+
+Episode ends are typed: on ``terminated`` (a fall) the value after the step is 0; on ``truncated`` (time limit) the
+reward is bootstrapped with ``gamma * V(final observation)``, then the episode boundary cuts the GAE recursion.
+
+A run folder holds ``config.json`` (the :class:`~rl.config.RunConfig`), ``checkpoint.pt`` (written atomically, read
+with ``torch.load(weights_only=True)``), ``log.csv`` and ``log.json`` (one row per update) and ``learning_curve.png``.
+"""
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Sequence
+
+import gymnasium as gym
+import numpy as np
+import torch
+from torch import nn
+from torch.distributions import Normal
+
+from motionfix.errors import FormatError
+from motionfix.fileio import atomic_write
+
+from .config import PPOConfig, to_dict
+
+__all__ = ["Agent", "RunningMeanStd", "compute_gae", "ppo_loss", "train", "TrainResult", "save_checkpoint",
+           "load_checkpoint", "CHECKPOINT_FORMAT", "LOG_FIELDS", "plot_learning_curve"]
+
+CHECKPOINT_FORMAT = "motionfix-rl-checkpoint-1"
+#: Reward terms averaged per update when the environment reports them in ``info``.
+TERM_KEYS = ("reward_pose", "reward_velocity", "reward_end_effector", "reward_com")
+
+#: Columns of ``log.csv``.
+LOG_FIELDS = ("update", "global_step", "seconds", "steps_per_s", "episodes", "mean_return", "mean_length",
+              "mean_length_s", "falls", "step_reward", "reward_pose", "reward_velocity", "reward_end_effector",
+              "reward_com", "pg_loss", "v_loss", "entropy", "approx_kl", "clipfrac", "learning_rate")
+
+
+# ---- the network ---------------------------------------------------------------------------------------------------
+class RunningMeanStd(nn.Module):
+    """Running mean and variance of observations (parallel-algorithm update), kept as buffers so that they are saved
+    in the state dict. ``shape``: the observation shape."""
+
+    def __init__(self, shape: tuple[int, ...], epsilon: float = 1e-4):
+        super().__init__()
+        self.register_buffer("mean", torch.zeros(shape, dtype=torch.float64))
+        self.register_buffer("var", torch.ones(shape, dtype=torch.float64))
+        self.register_buffer("count", torch.tensor(epsilon, dtype=torch.float64))
+
+    def update(self, x: torch.Tensor) -> None:
+        """Fold a batch (B, *shape) into the statistics."""
+        x = x.reshape(-1, *self.mean.shape).to(torch.float64)
+        b_mean, b_var, b_count = x.mean(0), x.var(0, unbiased=False), x.shape[0]
+        delta = b_mean - self.mean
+        total = self.count + b_count
+        m2 = self.var * self.count + b_var * b_count + delta ** 2 * self.count * b_count / total
+        self.mean += delta * b_count / total
+        self.var.copy_(m2 / total)
+        self.count.fill_(float(total))
+
+    def normalize(self, x: torch.Tensor, clip: float = 10.0) -> torch.Tensor:
+        return torch.clamp((x - self.mean.float()) / torch.sqrt(self.var.float() + 1e-8), -clip, clip)
+
+
+def _mlp(sizes: Sequence[int], out_std: float) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:])):
+        lin = nn.Linear(a, b)
+        last = i == len(sizes) - 2
+        nn.init.orthogonal_(lin.weight, out_std if last else math.sqrt(2))
+        nn.init.zeros_(lin.bias)
+        layers.append(lin)
+        if not last:
+            layers.append(nn.Tanh())
+    return nn.Sequential(*layers)
+
+
+class Agent(nn.Module):
+    """Gaussian actor and value critic, two separate MLPs with tanh activations.
+
+    Args:
+        obs_dim, act_dim: observation and action sizes.
+        hidden: hidden layer sizes; init_log_std: initial log standard deviation of the actions.
+        normalize_obs: normalise observations with :class:`RunningMeanStd` (updated by :func:`train`).
+    """
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden: Sequence[int] = (256, 256), init_log_std: float = -1.0,
+                 normalize_obs: bool = True):
+        super().__init__()
+        self.obs_dim, self.act_dim = obs_dim, act_dim
+        self.normalize_obs = normalize_obs
+        self.obs_rms = RunningMeanStd((obs_dim,))
+        self.critic = _mlp([obs_dim, *hidden, 1], 1.0)
+        self.actor_mean = _mlp([obs_dim, *hidden, act_dim], 0.01)
+        self.actor_logstd = nn.Parameter(torch.full((act_dim,), float(init_log_std)))
+
+    def prepare(self, obs) -> torch.Tensor:
+        """Raw observations (B, obs_dim) -> the network's (normalised) input."""
+        x = torch.as_tensor(np.asarray(obs), dtype=torch.float32)
+        return self.obs_rms.normalize(x) if self.normalize_obs else x
+
+    def value(self, x: torch.Tensor) -> torch.Tensor:
+        """(B,) state values of prepared inputs."""
+        return self.critic(x).squeeze(-1)
+
+    def distribution(self, x: torch.Tensor) -> Normal:
+        mean = self.actor_mean(x)
+        return Normal(mean, self.actor_logstd.expand_as(mean).exp())
+
+    def act(self, x: torch.Tensor, action: torch.Tensor | None = None, deterministic: bool = False):
+        """Sample (or score) actions: returns ``(action (B, A), log_prob (B,), entropy (B,), value (B,))``."""
+        dist = self.distribution(x)
+        if action is None:
+            action = dist.mean if deterministic else dist.sample()
+        return action, dist.log_prob(action).sum(-1), dist.entropy().sum(-1), self.value(x)
+
+
+# ---- the two formulas ----------------------------------------------------------------------------------------------
+def compute_gae(rewards: torch.Tensor, values: torch.Tensor, dones: torch.Tensor, last_values: torch.Tensor,
+                gamma: float, lam: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """Generalised advantage estimation (Schulman et al. 2016).
+
+    Args:
+        rewards: (T, N) rewards of steps t (truncations already bootstrapped into them).
+        values: (T, N) values of the observations the steps started from.
+        dones: (T, N) 1 where the episode ended at step t (terminated or truncated), else 0.
+        last_values: (N,) values of the observations after the last step.
+        gamma, lam: discount and GAE parameter.
+
+    Returns:
+        ``(advantages (T, N), returns (T, N))`` with ``returns = advantages + values``.
+    """
+    T = rewards.shape[0]
+    adv = torch.zeros_like(rewards)
+    last = torch.zeros_like(last_values)
+    for t in reversed(range(T)):
+        next_values = last_values if t == T - 1 else values[t + 1]
+        nonterminal = 1.0 - dones[t]
+        delta = rewards[t] + gamma * next_values * nonterminal - values[t]
+        last = delta + gamma * lam * nonterminal * last
+        adv[t] = last
+    return adv, adv + values
+
+
+def ppo_loss(new_log_prob: torch.Tensor, old_log_prob: torch.Tensor, advantages: torch.Tensor,
+             new_values: torch.Tensor, old_values: torch.Tensor, returns: torch.Tensor, entropy: torch.Tensor,
+             clip_coef: float, vf_coef: float, ent_coef: float, clip_vloss: bool = False,
+             normalize_advantages: bool = True) -> tuple[torch.Tensor, dict[str, float]]:
+    """The clipped PPO objective on one minibatch (all arguments (B,)).
+
+    ``loss = -mean(min(ratio A, clip(ratio, 1 - c, 1 + c) A)) + vf_coef * 0.5 * mean((V - R)^2) - ent_coef * H``
+    with ``ratio = exp(new_log_prob - old_log_prob)`` and A normalised to zero mean and unit std in the minibatch.
+    ``clip_vloss`` uses the max of the plain and the clipped value error. Returns ``(loss, stats)``.
+    """
+    log_ratio = new_log_prob - old_log_prob
+    ratio = log_ratio.exp()
+    if normalize_advantages and advantages.numel() > 1:
+        advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
+    pg_loss = torch.max(-advantages * ratio, -advantages * torch.clamp(ratio, 1 - clip_coef, 1 + clip_coef)).mean()
+    if clip_vloss:
+        v_clipped = old_values + torch.clamp(new_values - old_values, -clip_coef, clip_coef)
+        v_loss = 0.5 * torch.max((new_values - returns) ** 2, (v_clipped - returns) ** 2).mean()
+    else:
+        v_loss = 0.5 * ((new_values - returns) ** 2).mean()
+    ent = entropy.mean()
+    loss = pg_loss - ent_coef * ent + vf_coef * v_loss
+    with torch.no_grad():
+        stats = {"pg_loss": float(pg_loss), "v_loss": float(v_loss), "entropy": float(ent),
+                 "approx_kl": float(((ratio - 1) - log_ratio).mean()),
+                 "clipfrac": float(((ratio - 1.0).abs() > clip_coef).float().mean())}
+    return loss, stats
+
+
+# ---- checkpoints ---------------------------------------------------------------------------------------------------
+def save_checkpoint(path: str | Path, agent: Agent, optimizer: torch.optim.Optimizer | None, *, update: int,
+                    global_step: int, config: PPOConfig, identity: dict) -> Path:
+    """Write a checkpoint atomically. ``identity`` says what the policy controls (e.g. skeleton joint names and the
+    observation/action sizes); :func:`load_checkpoint` checks it."""
+    doc = {"format": CHECKPOINT_FORMAT, "model": agent.state_dict(),
+           "optimizer": None if optimizer is None else optimizer.state_dict(), "update": int(update),
+           "global_step": int(global_step), "config": to_dict(config), "identity": dict(identity),
+           "torch_rng": torch.get_rng_state()}
+    buf = io.BytesIO()
+    torch.save(doc, buf)
+    return atomic_write(path, buf.getvalue())
+
+
+def load_checkpoint(path: str | Path, identity: dict | None = None) -> dict:
+    """Read a checkpoint safely (``weights_only=True``: tensors and plain containers only, no code).
+
+    Raises:
+        FileNotFoundError: no such file.
+        FormatError: not a readable checkpoint, or (with ``identity``) one made for another skeleton, observation
+            or action size; the message names the file and the field that differs.
+    """
+    from motionfix.fileio import check_input_file
+
+    p = check_input_file(path)
+    try:
+        doc = torch.load(p, map_location="cpu", weights_only=True)
+    except Exception as e:  # truncated zip, garbage bytes, a pickle of code objects ...
+        raise FormatError(p, f"not a readable checkpoint ({type(e).__name__}: {str(e).splitlines()[0][:200]})") \
+            from None
+    if not isinstance(doc, dict) or doc.get("format") != CHECKPOINT_FORMAT:
+        raise FormatError(p, f"not a motionfix checkpoint (expected format {CHECKPOINT_FORMAT!r})", field="format")
+    for k in ("model", "config", "identity", "update", "global_step"):
+        if k not in doc:
+            raise FormatError(p, "missing field", field=k)
+    if identity is not None:
+        have = doc["identity"]
+        for k, v in identity.items():
+            if _plain(have.get(k)) != _plain(v):
+                raise FormatError(p, f"checkpoint was made for {k} = {_short(have.get(k))}, this environment has "
+                                     f"{_short(v)}", field=f"identity.{k}")
+    return doc
+
+
+def _plain(v):
+    return list(v) if isinstance(v, (tuple, list)) else v
+
+
+def _short(v) -> str:
+    s = repr(_plain(v))
+    return s if len(s) < 160 else s[:157] + "..."
+
+
+def plot_learning_curve(rows: list[dict], path: str | Path, title: str = "", labels: dict | None = None) -> Path:
+    """A PNG of mean episode return and length against environment steps (one line per run in ``labels``:
+    ``{label: rows}``; else the single run ``rows``)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    runs = labels or {"run": rows}
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    for label, rs in runs.items():
+        rs = [r for r in rs if r.get("mean_return") is not None and not math.isnan(float(r["mean_return"]))]
+        x = [r["global_step"] for r in rs]
+        axes[0].plot(x, [r["mean_return"] for r in rs], label=label)
+        axes[1].plot(x, [r["mean_length_s"] for r in rs], label=label)
+    axes[0].set(xlabel="environment steps", ylabel="mean episode return")
+    axes[1].set(xlabel="environment steps", ylabel="mean episode length (s)")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    if len(runs) > 1:
+        axes[0].legend()
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100)
+    plt.close(fig)
+    return atomic_write(path, buf.getvalue())
+
+
+# ---- the loop ------------------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class TrainResult:
+    """What :func:`train` did. ``rows``: the log rows (dicts with :data:`LOG_FIELDS`)."""
+
+    out_dir: Path
+    global_step: int
+    updates: int
+    seconds: float
+    rows: tuple[dict, ...]
+
+    @property
+    def final(self) -> dict:
+        return self.rows[-1] if self.rows else {}
+
+
+def _make_vector_env(env_fns: Sequence[Callable[[], gym.Env]], workers: int) -> gym.vector.VectorEnv:
+    mode = gym.vector.AutoresetMode.SAME_STEP
+    if workers == 1 or len(env_fns) == 1:
+        return gym.vector.SyncVectorEnv(env_fns, autoreset_mode=mode)
+    return gym.vector.AsyncVectorEnv(env_fns, autoreset_mode=mode, context="fork")
+
+
+def train(env_fns: Sequence[Callable[[], gym.Env]], config: PPOConfig, out_dir: str | Path, *,
+          identity: dict | None = None, resume: bool = False, dt: float = 1.0,
+          callback: Callable[[dict], None] | None = None) -> TrainResult:
+    """Train a policy with PPO.
+
+    Args:
+        env_fns: ``config.num_envs`` picklable factories of Gymnasium environments with Box spaces.
+        config: :class:`~rl.config.PPOConfig`.
+        out_dir: run folder (created); holds the checkpoint and the logs.
+        identity: what the policy controls, stored in and checked against the checkpoint.
+        resume: continue from ``out_dir/checkpoint.pt`` (same identity required) up to ``config.total_steps``.
+        dt: seconds per environment step (episode lengths are also logged in seconds).
+        callback: called with each log row (progress bars).
+    """
+    if len(env_fns) != config.num_envs:
+        raise ValueError(f"train: got {len(env_fns)} environment factories for num_envs = {config.num_envs}")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    ckpt_path, csv_path, json_path = out / "checkpoint.pt", out / "log.csv", out / "log.json"
+    torch.set_num_threads(config.torch_threads)
+    torch.manual_seed(config.seed)
+    np.random.seed(config.seed)
+
+    envs = _make_vector_env(env_fns, config.workers)
+    try:
+        obs_dim = int(np.prod(envs.single_observation_space.shape))
+        act_space = envs.single_action_space
+        act_dim = int(np.prod(act_space.shape))
+        identity = {**(identity or {}), "obs_dim": obs_dim, "act_dim": act_dim}
+        agent = Agent(obs_dim, act_dim, config.hidden, config.init_log_std, config.normalize_obs)
+        optimizer = torch.optim.Adam(agent.parameters(), lr=config.learning_rate, eps=1e-5)
+        start_update, global_step, rows = 0, 0, []
+        if resume:
+            doc = load_checkpoint(ckpt_path, identity)
+            agent.load_state_dict(doc["model"])
+            if doc.get("optimizer") is not None:
+                optimizer.load_state_dict(doc["optimizer"])
+            start_update, global_step = int(doc["update"]), int(doc["global_step"])
+            torch.set_rng_state(doc["torch_rng"])
+            if json_path.exists():
+                rows = [r for r in json.loads(json_path.read_text())["rows"] if r["update"] <= start_update]
+
+        T, N = config.rollout_steps, config.num_envs
+        obs_buf = torch.zeros((T, N, obs_dim))
+        act_buf = torch.zeros((T, N, act_dim))
+        logp_buf, rew_buf, done_buf, val_buf = (torch.zeros((T, N)) for _ in range(4))
+        raw_obs = np.zeros((T, N, obs_dim), dtype=np.float32)
+        low, high = act_space.low, act_space.high
+
+        next_obs, _ = envs.reset(seed=config.seed + 1000 * start_update)
+        ep_return, ep_length = np.zeros(N), np.zeros(N, dtype=int)
+        t0 = time.perf_counter()
+        for update in range(start_update + 1, config.num_updates + 1):
+            if config.anneal_lr:
+                optimizer.param_groups[0]["lr"] = config.learning_rate * (1.0 - (update - 1) / config.num_updates)
+            finished_returns, finished_lengths, falls = [], [], 0
+            term_sums: dict[str, float] = {}
+            term_counts: dict[str, int] = {}
+            t_update = time.perf_counter()
+            # 1. collect a rollout with the current policy (observation statistics frozen)
+            for t in range(T):
+                raw_obs[t] = next_obs
+                x = agent.prepare(next_obs)
+                with torch.no_grad():
+                    action, logp, _, value = agent.act(x)
+                obs_buf[t], act_buf[t], logp_buf[t], val_buf[t] = x, action, logp, value
+                next_obs, reward, terminated, truncated, info = envs.step(np.clip(action.numpy(), low, high))
+                reward = np.asarray(reward, dtype=np.float64)
+                done = np.logical_or(terminated, truncated)
+                ep_return += reward
+                ep_length += 1
+                # bootstrap the time limit: the episode would have gone on from the final observation
+                if np.any(truncated & ~terminated):
+                    idx = np.flatnonzero(truncated & ~terminated)
+                    final = np.stack([info["final_obs"][i] for i in idx])
+                    with torch.no_grad():
+                        v_final = agent.value(agent.prepare(final)).numpy()
+                    reward[idx] += config.gamma * v_final
+                for key in TERM_KEYS:
+                    vals = _step_values(info, done, key)
+                    term_sums[key] = term_sums.get(key, 0.0) + float(np.nansum(vals))
+                    term_counts[key] = term_counts.get(key, 0) + int(np.sum(~np.isnan(vals)))
+                for i in np.flatnonzero(done):
+                    finished_returns.append(float(ep_return[i]))
+                    finished_lengths.append(int(ep_length[i]))
+                    falls += int(terminated[i])
+                    ep_return[i], ep_length[i] = 0.0, 0
+                rew_buf[t] = torch.as_tensor(reward, dtype=torch.float32)
+                done_buf[t] = torch.as_tensor(done, dtype=torch.float32)
+            global_step += T * N
+            with torch.no_grad():
+                last_values = agent.value(agent.prepare(next_obs))
+            advantages, returns = compute_gae(rew_buf, val_buf, done_buf, last_values, config.gamma,
+                                              config.gae_lambda)
+
+            # 2. optimise the clipped objective for a few epochs of minibatches
+            b_obs, b_act = obs_buf.reshape(T * N, obs_dim), act_buf.reshape(T * N, act_dim)
+            b_logp, b_adv = logp_buf.reshape(-1), advantages.reshape(-1)
+            b_ret, b_val = returns.reshape(-1), val_buf.reshape(-1)
+            stats_acc: dict[str, list[float]] = {}
+            for _epoch in range(config.epochs):
+                perm = torch.randperm(T * N)
+                for start in range(0, T * N, config.minibatch_size):
+                    mb = perm[start:start + config.minibatch_size]
+                    _, new_logp, entropy, new_val = agent.act(b_obs[mb], b_act[mb])
+                    loss, stats = ppo_loss(new_logp, b_logp[mb], b_adv[mb], new_val, b_val[mb], b_ret[mb],
+                                           entropy, config.clip_coef, config.vf_coef, config.ent_coef,
+                                           config.clip_vloss)
+                    optimizer.zero_grad()
+                    loss.backward()
+                    nn.utils.clip_grad_norm_(agent.parameters(), config.max_grad_norm)
+                    optimizer.step()
+                    for k, v in stats.items():
+                        stats_acc.setdefault(k, []).append(v)
+                if config.target_kl is not None and np.mean(stats_acc["approx_kl"][-config.minibatches:]) \
+                        > config.target_kl:
+                    break
+            # 3. fold this rollout into the observation statistics (used from the next rollout on)
+            if config.normalize_obs:
+                agent.obs_rms.update(torch.as_tensor(raw_obs.reshape(T * N, obs_dim)))
+
+            elapsed = time.perf_counter() - t0
+            row = {"update": update, "global_step": global_step, "seconds": round(elapsed, 3),
+                   "steps_per_s": round(T * N / (time.perf_counter() - t_update), 1),
+                   "episodes": len(finished_returns),
+                   "mean_return": float(np.mean(finished_returns)) if finished_returns else float("nan"),
+                   "mean_length": float(np.mean(finished_lengths)) if finished_lengths else float("nan"),
+                   "mean_length_s": float(np.mean(finished_lengths)) * dt if finished_lengths else float("nan"),
+                   "falls": falls, "step_reward": float(rew_buf.mean()),
+                   **{k: term_sums[k] / term_counts[k] if term_counts.get(k) else float("nan") for k in TERM_KEYS},
+                   **{k: float(np.mean(v)) for k, v in stats_acc.items()},
+                   "learning_rate": optimizer.param_groups[0]["lr"]}
+            rows.append(row)
+            if callback is not None:
+                callback(row)
+            if update % config.checkpoint_every == 0 or update == config.num_updates:
+                save_checkpoint(ckpt_path, agent, optimizer, update=update, global_step=global_step, config=config,
+                                identity=identity)
+                _write_logs(rows, csv_path, json_path)
+        _write_logs(rows, csv_path, json_path)
+        if rows:
+            plot_learning_curve(rows, out / "learning_curve.png", title=str(identity.get("title", "")))
+        return TrainResult(out, global_step, len(rows), time.perf_counter() - t0, tuple(rows))
+    finally:
+        envs.close()
+
+
+def _step_values(info: dict, done: np.ndarray, key: str) -> np.ndarray:
+    """(N,) values of step-info ``key`` for every sub-environment (NaN where absent); for the environments whose
+    episode ended, Gymnasium's same-step autoreset moved the step's info to ``final_info``."""
+    vals = np.full(done.shape, np.nan)
+    for src in (info, info.get("final_info") if done.any() else None):
+        if src and key in src:
+            mask = np.asarray(src.get("_" + key, np.ones(done.shape, bool)), bool)
+            vals[mask] = np.asarray(src[key], dtype=float)[mask]
+    return vals
+
+
+def _write_logs(rows: list[dict], csv_path: Path, json_path: Path) -> None:
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(LOG_FIELDS), extrasaction="ignore")
+    w.writeheader()
+    for r in rows:
+        w.writerow(r)
+    atomic_write(csv_path, buf.getvalue())
+    clean = [{k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in r.items()} for r in rows]
+    atomic_write(json_path, json.dumps({"fields": list(LOG_FIELDS), "rows": clean}, indent=1) + "\n")
