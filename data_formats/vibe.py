@@ -1,0 +1,250 @@
+"""VIBE output (``vibe_output.pkl``, a joblib dump) onto the humanoid, with its 3D joints and 2D keypoints kept as
+observations.
+
+File schema: ``{track_id: {pred_cam (n, 3) s, tx, ty crop space; orig_cam (n, 4) sx, sy, tx, ty image space;
+verts (n, 6890, 3); pose (n, 72) SMPL axis-angle in camera axes; betas (n, 10); joints3d (n, 49, 3) SPIN order
+(25 OpenPose joints, then 24 regressed); joints2d (n, 21, 3) or None; joints2d_img_coord (n, 49, 2) pixels;
+bboxes (n, 4) cx, cy, w, h pixels; frame_ids (n,)}}``. Loaded with :mod:`data_formats.safe_pickle`.
+
+VIBE has no world translation. Its weak-perspective camera maps a body point ``X`` (camera axes: x right, y down,
+z forward) to normalised image coordinates ``sx (X + tx), sy (Y + ty)``; a pinhole camera of focal length ``f``
+pixels sees the same image when the body's translation is ``(tx, ty, 2 f / (sx W))`` (``W`` the image width). The
+focal length is an assumption (``focal_length=``, default the image diagonal); the image size follows from
+``pred_cam``, ``bboxes`` and ``orig_cam``. The camera is assumed level; camera axes become y-up by a 180 degree turn
+about x, and the floor is put under the lowest foot point unless ``camera_height=`` is given. Every assumption is
+written to ``metadata["assumptions"]``.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from motionfix import rotations as rot
+from motionfix.errors import FormatError
+from motionfix.fileio import check_input_file
+from motionfix.motion import Camera, Motion, Observations
+from motionfix.retarget import axis_conversion, humanoid_leg_length, source_leg_length
+from motionfix.skeleton import Skeleton
+
+from . import smpl
+from .openpose import BODY_25, TO_HUMANOID as OPENPOSE_TO_HUMANOID
+
+__all__ = ["load", "sniff", "read_tracks", "SPIN_JOINTS", "camera_translation", "image_size_from_cameras"]
+
+EXTENSIONS = (".pkl",)
+
+#: The 49 joints of VIBE/SPIN ``joints3d`` / ``joints2d_img_coord``: OpenPose BODY_25, then 24 regressed joints.
+SPIN_JOINTS: tuple[str, ...] = tuple(f"op_{n}" for n in BODY_25) + (
+    "right_ankle", "right_knee", "right_hip", "left_hip", "left_knee", "left_ankle", "right_wrist", "right_elbow",
+    "right_shoulder", "left_shoulder", "left_elbow", "left_wrist", "neck_lsp", "head_top", "pelvis_mpii",
+    "thorax_mpii", "spine_h36m", "jaw_h36m", "head_h36m", "nose", "left_eye", "right_eye", "left_ear", "right_ear")
+#: SPIN joint -> humanoid joint / foot point observed (the OpenPose part, which includes heels and toes).
+TO_HUMANOID: dict[str, str] = {f"op_{k}": v for k, v in OPENPOSE_TO_HUMANOID.items()}
+
+_REQUIRED = {"pose": "(n, 72) SMPL axis-angle", "orig_cam": "(n, 4) sx, sy, tx, ty", "frame_ids": "(n,) frame ids"}
+
+
+def sniff(path: Path) -> bool:
+    """True if the pickle's first bytes name VIBE's camera fields (``orig_cam`` / ``pred_cam``)."""
+    import zlib
+
+    try:
+        with open(path, "rb") as f:
+            head = f.read(1 << 16)
+    except OSError:
+        return False
+    if head[:1] == b"x":
+        try:
+            head = zlib.decompressobj().decompress(head)
+        except zlib.error:
+            pass
+    return b"orig_cam" in head or b"pred_cam" in head
+
+
+def read_tracks(path: str | Path) -> dict[Any, dict[str, Any]]:
+    """The raw VIBE dict ``{track_id: {field: array}}`` (restricted unpickling), checked to be non-empty."""
+    from .safe_pickle import load as safe_load
+
+    d = safe_load(path)
+    if not isinstance(d, Mapping):
+        raise FormatError(path, f"expected a dict of tracks, got {type(d).__name__}")
+    if not d:
+        raise FormatError(path, "no tracks in the file (VIBE found nobody)")
+    for k, v in d.items():
+        if not isinstance(v, Mapping):
+            raise FormatError(path, f"track {k!r} is a {type(v).__name__}, expected a dict of arrays",
+                              field=f"track {k}")
+    return dict(d)
+
+
+def _field(path, track_id, tr: Mapping, key: str, shape: tuple, desc: str) -> np.ndarray:
+    if key not in tr or tr[key] is None:
+        raise FormatError(path, f"missing field (expected {desc})", field=f"{track_id}.{key}")
+    try:
+        a = np.asarray(tr[key], dtype=float)
+    except (TypeError, ValueError):
+        raise FormatError(path, f"not a numeric array (expected {desc})", field=f"{track_id}.{key}") from None
+    if a.ndim != len(shape) or any(s is not None and s != a.shape[i] for i, s in enumerate(shape)):
+        raise FormatError(path, f"wrong shape {a.shape}, expected {desc}", field=f"{track_id}.{key}")
+    bad = np.argwhere(~np.isfinite(a))
+    if len(bad):
+        raise FormatError(path, "non-finite value", field=f"{track_id}.{key}", frame=int(bad[0][0]))
+    return a
+
+
+def image_size_from_cameras(pred_cam: np.ndarray, orig_cam: np.ndarray, bboxes: np.ndarray) -> tuple[float, float]:
+    """(width, height) pixels that VIBE's crop-to-image camera conversion implies: ``sx = s h / W``, ``sy = s h / H``
+    with ``s`` the crop scale and ``h`` the (square) box size."""
+    w = np.median(pred_cam[:, 0] * bboxes[:, 2] / orig_cam[:, 0])
+    h = np.median(pred_cam[:, 0] * bboxes[:, 2] / orig_cam[:, 1])
+    return float(w), float(h)
+
+
+def camera_translation(orig_cam: np.ndarray, focal_length: float, width: float) -> np.ndarray:
+    """(n, 3) body translation in camera axes that a pinhole camera of ``focal_length`` pixels needs to reproduce
+    VIBE's weak-perspective image: ``(tx, ty, 2 f / (sx W))``, metres."""
+    return np.stack([orig_cam[:, 2], orig_cam[:, 3], 2.0 * focal_length / (orig_cam[:, 0] * width)], axis=1)
+
+
+def load(path: str | Path, *, track: Any = None, fps: float = 30.0, focal_length: float | None = None,
+         image_size: tuple[float, float] | None = None, camera_height: float | None = None,
+         skeleton: Skeleton | None = None) -> Motion:
+    """Read one VIBE track onto the humanoid.
+
+    Args:
+        track: track id (default: the longest track).
+        fps: the video's frame rate (VIBE stores none), Hz.
+        focal_length: assumed focal length in pixels (default: the image diagonal).
+        image_size: (width, height) in pixels (default: from ``pred_cam``, ``bboxes`` and ``orig_cam``).
+        camera_height: height of the camera above the floor, metres (default: the floor goes under the lowest foot
+            point).
+
+    Returns:
+        The motion on the humanoid over frames ``min(frame_ids) .. max(frame_ids)``; frames missing from the track
+        are interpolated (slerp) with confidence 0. ``observations``: ``points3d`` from ``joints3d`` and
+        ``keypoints2d`` from ``joints2d_img_coord`` keyed by humanoid names (heels and toes as foot points), with
+        the assumed :class:`~motionfix.Camera`.
+
+    Raises:
+        UnsafePickleError, FormatError: unsafe, truncated or malformed file, missing fields, wrong shapes, empty or
+            unknown track, bad frame ids.
+    """
+    path = check_input_file(path)
+    fps = float(fps)
+    if not np.isfinite(fps) or fps <= 0 or fps > 1000:
+        raise ValueError(f"{path}: fps must be in (0, 1000], got {fps}")
+    tracks = read_tracks(path)
+    if track is None:
+        track = max(tracks, key=lambda k: len(np.atleast_1d(tracks[k].get("frame_ids", ()))))
+    elif track not in tracks:
+        alt = {str(k): k for k in tracks}
+        if str(track) not in alt:
+            raise FormatError(path, f"no track {track!r}; tracks are {sorted(map(str, tracks))}", field="track")
+        track = alt[str(track)]
+    tr = tracks[track]
+    for key in _REQUIRED:
+        if key not in tr or tr[key] is None:
+            raise FormatError(path, f"missing field (expected {_REQUIRED[key]})", field=f"{track}.{key}")
+    frame_ids = np.asarray(tr["frame_ids"]).ravel()
+    n = len(frame_ids)
+    if n == 0:
+        raise FormatError(path, "track has no frames", field=f"{track}.frame_ids")
+    if not np.issubdtype(frame_ids.dtype, np.number) or np.any(frame_ids != np.round(frame_ids)):
+        raise FormatError(path, "frame ids must be integers", field=f"{track}.frame_ids")
+    frame_ids = frame_ids.astype(int)
+    if np.any(np.diff(frame_ids) <= 0):
+        i = int(np.flatnonzero(np.diff(frame_ids) <= 0)[0]) + 1
+        raise FormatError(path, "frame ids must be strictly increasing", field=f"{track}.frame_ids", frame=i)
+    pose = _field(path, track, tr, "pose", (n, 72), f"({n}, 72) SMPL axis-angle")
+    orig_cam = _field(path, track, tr, "orig_cam", (n, 4), f"({n}, 4) sx, sy, tx, ty")
+    if np.any(orig_cam[:, :2] <= 0):
+        i = int(np.flatnonzero(np.any(orig_cam[:, :2] <= 0, axis=1))[0])
+        raise FormatError(path, "weak-perspective scales sx, sy must be positive", field=f"{track}.orig_cam", frame=i)
+    assumptions = [f"{fps:g} fps (VIBE stores no frame rate)",
+                   "SMPL neutral body proportions (betas not used for the rotations)",
+                   "camera axes (x right, y down, z forward) turned 180 degrees about x to y-up; camera assumed level"]
+    warnings: list[str] = []
+    if image_size is None:
+        pred_cam = _field(path, track, tr, "pred_cam", (n, 3), f"({n}, 3) s, tx, ty (or pass image_size)")
+        bboxes = _field(path, track, tr, "bboxes", (n, 4), f"({n}, 4) cx, cy, w, h (or pass image_size)")
+        width, height = image_size_from_cameras(pred_cam, orig_cam, bboxes)
+        if not (np.isfinite(width) and np.isfinite(height)) or width <= 0 or height <= 0:
+            raise FormatError(path, "cannot infer the image size from pred_cam/bboxes/orig_cam; pass image_size",
+                              field=f"{track}.orig_cam")
+        assumptions.append(f"image size {width:.0f} x {height:.0f} px inferred from pred_cam, bboxes and orig_cam")
+    else:
+        width, height = (float(v) for v in image_size)
+        if width <= 0 or height <= 0:
+            raise ValueError(f"image_size must be positive, got {image_size}")
+    if focal_length is None:
+        focal_length = float(np.hypot(width, height))
+        assumptions.append(f"focal length {focal_length:.0f} px assumed (the image diagonal; pass focal_length=)")
+    else:
+        focal_length = float(focal_length)
+        if not np.isfinite(focal_length) or focal_length <= 0:
+            raise ValueError(f"focal_length must be positive, got {focal_length}")
+        assumptions.append(f"focal length {focal_length:g} px (given)")
+    assumptions.append("root depth from the weak-perspective scale: depth = 2 f / (sx W)")
+    trans = camera_translation(orig_cam, focal_length, width)
+    sk = skeleton or Skeleton.humanoid()
+    scale = humanoid_leg_length(sk) / source_leg_length(smpl.source_skeleton(), smpl.joint_map())
+    assumptions.append(f"positions scaled by {scale:.3f} about the camera (humanoid / neutral SMPL leg length); "
+                       "the image is unchanged")
+    meta = {"source": str(path), "format": "vibe", "track": str(track), "assumptions": assumptions,
+            "warnings": warnings, "focal_length_px": focal_length, "image_size_px": [width, height]}
+    motion = smpl.to_humanoid(pose, trans, fps, world="camera", scale=scale, skeleton=sk, metadata=meta)
+    fidelity = motion.metadata_dict()["fidelity"]
+    w = axis_conversion("camera")
+
+    # ---- gaps: the full frame range, missing frames interpolated with zero confidence
+    full = np.arange(frame_ids[0], frame_ids[-1] + 1)
+    observed = np.isin(full, frame_ids)
+    if not observed.all():
+        from motionfix.resample import interpolate_frames
+
+        motion = interpolate_frames(motion, frame_ids / fps, full / fps, fps, confidence=observed.astype(float))
+        warnings.append(f"{int((~observed).sum())} frames missing from track {track} interpolated "
+                        f"(confidence 0)")
+    rows = np.searchsorted(full, frame_ids)
+
+    def on_grid(a: np.ndarray) -> np.ndarray:
+        out = np.full((len(full),) + a.shape[1:], np.nan)
+        out[rows] = a
+        return out
+
+    # ---- ground and camera
+    if camera_height is None:
+        low = motion.kinematics.foot_points[..., 1].min(axis=1)
+        h = -float(np.percentile(low[observed], 1.0))
+        assumptions.append(f"floor put under the lowest foot point: camera height {h:.3f} m")
+    else:
+        h = float(camera_height)
+        assumptions.append(f"camera height {h:g} m (given)")
+    motion = motion.translated([0.0, h, 0.0])
+    centre = np.array([0.0, h, 0.0])
+    cam = Camera(np.array([[focal_length, 0, width / 2], [0, focal_length, height / 2], [0, 0, 1.0]]),
+                 rotation=w.T, translation=-w.T @ centre, width=int(round(width)), height=int(round(height)))
+
+    # ---- observations
+    conf = observed.astype(float)
+    points3d, conf3d, kp2d, conf2d = {}, {}, {}, {}
+    if tr.get("joints3d") is not None:
+        j3 = _field(path, track, tr, "joints3d", (n, 49, 3), f"({n}, 49, 3) metres")
+        world_pts = scale * ((j3 + trans[:, None, :]) @ w.T) + centre
+        for src, name in TO_HUMANOID.items():
+            points3d[name] = on_grid(world_pts[:, SPIN_JOINTS.index(src)])
+            conf3d[name] = conf
+    if tr.get("joints2d_img_coord") is not None:
+        j2 = _field(path, track, tr, "joints2d_img_coord", (n, 49, 2), f"({n}, 49, 2) pixels")
+        for src, name in TO_HUMANOID.items():
+            kp2d[name] = on_grid(j2[:, SPIN_JOINTS.index(src)])
+            conf2d[name] = conf
+        assumptions.append("2D keypoints are VIBE's reprojected joints (joints2d_img_coord), confidence 1")
+    obs = Observations(points3d, conf3d, kp2d, conf2d, cam)
+    meta = motion.metadata_dict()
+    meta.update(assumptions=assumptions, warnings=warnings, fidelity=fidelity)
+    if len(tracks) > 1:
+        meta["warnings"].append(f"{len(tracks)} tracks in the file; read track {track} (pass track= to choose)")
+    return motion.replace(observations=obs, metadata=meta)
