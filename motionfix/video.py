@@ -19,7 +19,7 @@ import numpy as np
 
 from .motion import Motion
 
-__all__ = ["write_video", "VideoConfig", "CODECS", "render_panel", "OrbitCamera"]
+__all__ = ["write_video", "VideoConfig", "CODECS", "render_panel", "OrbitCamera", "figure_points"]
 
 #: extension -> OpenCV fourcc.
 CODECS: dict[str, str] = {".webm": "VP80", ".mp4": "mp4v", ".avi": "MJPG"}
@@ -66,6 +66,7 @@ class OrbitCamera:
     def __init__(self, target: np.ndarray, yaw: float, pitch: float, distance: float, focal_px: float,
                  size: tuple[int, int]):
         cp, sp = math.cos(pitch), math.sin(pitch)
+        self.target = np.asarray(target, float)
         self.fwd = np.array([-cp * math.sin(yaw), -sp, -cp * math.cos(yaw)])
         self.eye = np.asarray(target, float) - self.fwd * distance
         right = np.array([-self.fwd[2], 0.0, self.fwd[0]])
@@ -73,6 +74,10 @@ class OrbitCamera:
         self.up = np.cross(self.right, self.fwd)
         self.focal = focal_px
         self.size = size
+
+    def depth(self, points: np.ndarray) -> np.ndarray:
+        """Distance (...,) of world points (..., 3) along the viewing direction, metres."""
+        return (np.asarray(points, float) - self.eye) @ self.fwd
 
     def project(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Pixel coordinates (..., 2) of world points (..., 3) and a (...,) mask of points in front of the camera."""
@@ -85,18 +90,53 @@ class OrbitCamera:
         return uv, z > 0.05
 
 
-def _bones(motion: Motion) -> list[tuple[int, int]]:
-    return [(j.index, j.parent_index) for j in motion.skeleton.joints if j.parent_index >= 0]
+def _figure_layout(skeleton) -> tuple[list[str], list[int], list[tuple[str, np.ndarray]]]:
+    names = list(skeleton.names)
+    parents = [j.parent_index for j in skeleton.joints]
+    has_child = {j.parent for j in skeleton.joints if j.parent is not None}
+    feet = set(skeleton.feet.values())
+    extra: list[tuple[str, np.ndarray]] = []
+    for j in skeleton.joints:
+        if j.name not in has_child and j.name not in feet and j.shapes:
+            names.append(f"{j.name}_tip")
+            parents.append(j.index)
+            extra.append((j.name, np.asarray(j.shapes[0].origin, float)))
+    for fp in skeleton.foot_points:
+        names.append(fp.name)
+        parents.append(skeleton.index(fp.joint))
+        extra.append((fp.joint, np.asarray(fp.offset, float)))
+    return names, parents, extra
+
+
+def figure_points(motion: Motion) -> tuple[list[str], list[int], np.ndarray]:
+    """The points a stick figure of ``motion`` is drawn with.
+
+    Every joint, then the centre of each leaf link's first collision shape (``neck_tip`` is the head, ``*_wrist_tip``
+    the hands), then the heel and toe points of :attr:`Skeleton.foot_points`.
+
+    Returns:
+        ``(names (P,), parents (P,) with -1 for the root, positions (T, P, 3) world metres)``.
+    """
+    names, parents, extra = _figure_layout(motion.skeleton)
+    fk = motion.kinematics
+    pos = np.concatenate([fk.positions] + [fk.transform_points(joint, off[None]) for joint, off in extra], axis=1)
+    return names, parents, pos
+
+
+def _bones(parents) -> list[tuple[int, int]]:
+    return [(i, p) for i, p in enumerate(parents) if p >= 0]
 
 
 def render_panel(image: np.ndarray, positions: np.ndarray, bones, camera: OrbitCamera, color, ground_height: float,
-                 label: str) -> np.ndarray:
-    """Draw one skeleton pose ``positions`` (J, 3) on ``image`` (H, W, 3) uint8 (modified and returned)."""
+                 label: str, head: tuple[int, ...] = ()) -> np.ndarray:
+    """Draw one stick-figure pose ``positions`` (P, 3) on ``image`` (H, W, 3) uint8 (modified and returned).
+
+    ``bones`` are (child, parent) index pairs; points in ``head`` are drawn as a head-sized disc."""
     import cv2
 
     h, w = image.shape[:2]
     # ground grid around the followed point
-    cx, cz = camera.eye[0] + camera.fwd[0] * 4, camera.eye[2] + camera.fwd[2] * 4
+    cx, cz = camera.target[0], camera.target[2]
     step, half = 0.5, 4.0
     gx, gz = round(cx / step) * step, round(cz / step) * step
     ticks = np.arange(-half, half + 1e-9, step)
@@ -110,7 +150,9 @@ def render_panel(image: np.ndarray, positions: np.ndarray, bones, camera: OrbitC
             cv2.line(image, _pt(uv[i]), _pt(uv[p]), color, 3, cv2.LINE_AA)
     for i in range(len(positions)):
         if ok[i]:
-            cv2.circle(image, _pt(uv[i]), 4, color, -1, cv2.LINE_AA)
+            r = 4 if i not in head else max(4, int(round(0.09 * camera.focal / max(float(camera.depth(positions[i])),
+                                                                                     0.1))))
+            cv2.circle(image, _pt(uv[i]), r, color, -1, cv2.LINE_AA)
     cv2.putText(image, label, (10, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.65, (40, 40, 40), 1, cv2.LINE_AA)
     return image
 
@@ -219,9 +261,10 @@ def write_video(before: Motion, after: Motion | None, path: str | Path, *, sourc
     if not writer.isOpened():
         os.unlink(tmp)
         raise RuntimeError(f"{path}: OpenCV could not open a {CODECS[ext]} writer")
-    bones = _bones(before)
-    pos_b = before.kinematics.positions
-    pos_a = after.kinematics.positions if after is not None else None
+    names, parents, pos_b = figure_points(before)
+    bones = _bones(parents)
+    head = tuple(i for i, n in enumerate(names) if n == "neck_tip")
+    pos_a = figure_points(after)[2] if after is not None else None
     follow = (pos_a if pos_a is not None else pos_b)[:, 0]
     ground = float(np.min(before.kinematics.foot_points[..., 1])) if after is None else \
         float(np.quantile(after.kinematics.foot_points[..., 1], 0.02))
@@ -243,10 +286,10 @@ def write_video(before: Motion, after: Motion | None, path: str | Path, *, sourc
                     panels.append(_source_panel(last_src, (pw, ph), None if observed is None else observed[t],
                                                 projected[t], bones))
                 panels.append(render_panel(np.full((ph, pw, 3), 250, np.uint8), pos_b[t], bones, cam, _BEFORE,
-                                           ground, "before"))
+                                           ground, "before", head))
                 if pos_a is not None:
                     panels.append(render_panel(np.full((ph, pw, 3), 250, np.uint8), pos_a[t], bones, cam, _AFTER,
-                                               ground, "after"))
+                                               ground, "after", head))
                 writer.write(np.ascontiguousarray(np.concatenate(panels, axis=1)))
                 if show_progress:
                     bar.advance(1)

@@ -48,10 +48,16 @@ def write(before: Motion, after: Motion | None, path: str | Path, result=None, g
         video: a video file beside the report to embed with ``<video>`` (see :mod:`motionfix.video`).
         title: page title (default from the input's source file).
     """
-    from ..fileio import atomic_write
+    from ..fileio import atomic_write, check_output_path
 
+    for role, m in (("before", before), ("after", after), ("ground_truth", ground_truth)):
+        if m is not None and not isinstance(m, Motion):
+            raise TypeError(f"{role} must be a Motion (load files with motionfix.load), got {type(m).__name__}")
+    if before is None:
+        raise TypeError("before must be a Motion, got None")
     path = Path(path)
     inputs = [m.metadata.get("source") for m in (before, after, ground_truth) if m is not None]
+    check_output_path(path, inputs)  # fail before computing anything
     if video is not None:  # the page links the video relative to itself
         video = Path(os.path.relpath(Path(video).resolve(), path.resolve().parent))
     html, content = render(before, after, result=result, ground_truth=ground_truth, title=title, video=video)

@@ -196,44 +196,18 @@ def gather(before: Motion, after: Motion | None, result=None, ground_truth: Moti
 
 
 # ---- player data ----------------------------------------------------------------------------------------------------
-def _player_points(motion: Motion) -> tuple[list[str], list[int], list[tuple[str, np.ndarray]]]:
-    """Names and parents of the points the player draws: every joint, the centre of each leaf link's first collision
-    shape (head, hands) and the foot points. Returns (names, parents, [(joint, local offsets)] for extra points)."""
-    sk = motion.skeleton
-    names = list(sk.names)
-    parents = [j.parent_index for j in sk.joints]
-    has_child = {j.parent for j in sk.joints if j.parent is not None}
-    extra: list[tuple[str, np.ndarray]] = []
-    feet = set(sk.feet.values())
-    for j in sk.joints:
-        if j.name not in has_child and j.name not in feet and j.shapes:
-            names.append(f"{j.name}_tip")
-            parents.append(j.index)
-            extra.append((j.name, np.asarray(j.shapes[0].origin, float)))
-    for fp in sk.foot_points:
-        names.append(fp.name)
-        parents.append(sk.index(fp.joint))
-        extra.append((fp.joint, np.asarray(fp.offset, float)))
-    return names, parents, extra
-
-
-def _track_positions(motion: Motion, extra) -> np.ndarray:
-    """(T, P, 3) world positions of the player's points, metres."""
-    fk = motion.kinematics
-    pts = [fk.positions] + [fk.transform_points(joint, off[None]) for joint, off in extra]
-    return np.concatenate(pts, axis=1)
-
-
 def player_data(content: ReportContent, max_frames: int = 2000) -> dict:
     """The JSON the page's player reads (positions in integer millimetres; frames decimated above ``max_frames``)."""
+    from ..video import figure_points
+
     ref = content.before
-    names, parents, extra = _player_points(ref)
+    names, parents, _ = figure_points(ref.slice(0, 1))
     step = max(1, math.ceil(ref.n_frames / max_frames))
     tracks = []
     for key, m in (("ground_truth", content.ground_truth), ("before", content.before), ("after", content.after)):
         if m is None:
             continue
-        pos = _track_positions(m, extra)[::step]
+        pos = figure_points(m)[2][::step]
         tracks.append({"name": key, "label": _TRACK_LABELS[key], "color": TRACK_COLORS[key],
                        "alpha": 0.55 if key == "ground_truth" else 1.0,
                        "positions": np.rint(pos * 1000).astype(np.int64).ravel().tolist()})
