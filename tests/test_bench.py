@@ -1,0 +1,119 @@
+"""The bench runner: a fast subset, failing cleaners, estimates mode, CLI (issue 4)."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import motionfix as mf
+from motionfix import bench
+from motionfix.cli import main
+from motionfix.metrics import METRICS
+
+
+@pytest.fixture(scope="module")
+def small():
+    return bench.bench(["identity", "gaussian", "butterworth"], clips=["walk", "run"], seeds=1)
+
+
+def test_fast_subset_scores_the_baselines(small):
+    assert [r.cleaner for r in small.rows] == [bench.REFERENCE_ROW, "identity", "gaussian", "butterworth"]
+    assert all(r.ok for r in small.rows)
+    ident, gauss = small.row("identity"), small.row("gaussian")
+    ref = small.row(bench.REFERENCE_ROW)
+    assert ref.metrics["mpjpe_mm"] == 0.0
+    assert ident.metrics["mpjpe_mm"] > 30 and ident.metrics["accel_error_mm_per_frame2"] > 10
+    assert gauss.metrics["accel_error_mm_per_frame2"] < 0.6 * ident.metrics["accel_error_mm_per_frame2"]
+    assert gauss.metrics["jitter_m_per_s3"] < ident.metrics["jitter_m_per_s3"]
+    assert ident.runs == 2 and gauss.frames_per_s > 0 and gauss.peak_mb >= 0
+    # the run records are the per-clip values the row averages
+    per = [r.metrics["mpjpe_mm"] for r in small.runs if r.cleaner == "gaussian"]
+    assert gauss.metrics["mpjpe_mm"] == pytest.approx(np.mean(per))
+
+
+def test_markdown_and_json(small):
+    md = small.to_markdown()
+    for k in small.metric_names():
+        assert METRICS[k].label in md
+    assert "frames/s" in md and "peak MB" in md and "Noise calibration" in md
+    assert md.count("\n| ") == len(small.rows) + 1
+    d = json.loads(json.dumps(small.to_dict()))
+    assert {r["cleaner"] for r in d["rows"]} >= {"identity", "gaussian"}
+    assert len(d["runs"]) == len(small.runs)
+
+
+def test_reproducible():
+    a = bench.bench(["identity"], clips=["walk"], seeds=2, reference=False)
+    b = bench.bench(["identity"], clips=["walk"], seeds=2, reference=False)
+    assert a.row("identity").metrics == b.row("identity").metrics
+    s0, s1 = [r.metrics["mpjpe_mm"] for r in a.runs]
+    assert s0 != s1
+
+
+def _raises(motion):
+    raise RuntimeError("boom")
+
+
+def _drops_frames(motion):
+    return motion.slice(0, motion.n_frames - 1)
+
+
+def _explodes(motion):
+    return motion.replace(root_position=motion.root_position * 1e300)
+
+
+def _not_a_motion(motion):
+    return motion.to_array()
+
+
+def test_failing_cleaners_are_reported_not_scored():
+    cleaners = {"raises": _raises, "drops": _drops_frames, "explodes": _explodes, "array": _not_a_motion,
+                "identity": bench.get_cleaner("identity")}
+    res = bench.bench(cleaners, clips=["walk"], reference=False)
+    reasons = {r.cleaner: r.status for r in res.rows}
+    assert "RuntimeError: boom" in reasons["raises"]
+    assert "38 frames for a 39-frame input" in reasons["drops"]
+    assert "non-finite" in reasons["explodes"]
+    assert "not a Motion" in reasons["array"]
+    for name in ("raises", "drops", "explodes", "array"):
+        row = res.row(name)
+        assert not row.ok and row.metrics == {}
+        line = [ln for ln in res.to_markdown().splitlines() if ln.startswith(f"| {name} |")][0]
+        assert "failed 1/1" in line and " - |" in line
+    assert res.row("identity").ok
+
+
+def test_trajopt_is_registered_lazily():
+    assert "trajopt" in bench.CLEANERS
+    code = "import motionfix.bench, sys; print('trajopt' in sys.modules, 'torch' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    assert out == ["False", "False"]
+
+
+def test_estimates_mode_without_ground_truth():
+    res = bench.bench_estimates([mf.example_path("walk")], ["identity", "gaussian"])
+    assert res.mode == "estimates"
+    for r in res.rows:
+        assert r.ok and "mpjpe_mm" not in r.metrics and "jitter_m_per_s3" in r.metrics
+    assert res.row("gaussian").metrics["jitter_m_per_s3"] < res.row("identity").metrics["jitter_m_per_s3"]
+    with pytest.raises(ValueError, match="at least one"):
+        bench.bench_estimates([])
+
+
+def test_cli(tmp_path, capsys):
+    out = tmp_path / "b.json"
+    md = tmp_path / "b.md"
+    assert main(["bench", "--clips", "walk", "--cleaners", "identity", "--json", str(out),
+                 "--markdown", str(md)]) == 0
+    printed = capsys.readouterr().out
+    assert "| identity | ok |" in printed and md.read_text() == printed
+    assert json.loads(out.read_text())["rows"][1]["cleaner"] == "identity"
+    assert main(["bench", "--clips", "walk", "--estimates", "x.txt"]) == 1
+    assert main(["bench", "--cleaners", "nope"]) == 1
+    assert "unknown cleaner 'nope'" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as e:
+        main(["bench", "--help"])
+    assert e.value.code == 0
