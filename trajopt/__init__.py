@@ -1,1 +1,23 @@
-"""trajopt: the CasADi trajectory optimizer that cleans motions."""
+"""trajopt: the CasADi trajectory optimizer that cleans motions.
+
+``trajopt.clean(motion)`` returns a :class:`CleanResult` whose ``motion`` is smooth, foot-locked, on and above the
+ground and within joint limits while staying close to the input. The pieces, separable:
+
+* :mod:`trajopt.symbolic`: CasADi forward kinematics of the skeleton about an input pose (per-frame features and
+  their Jacobians);
+* :mod:`trajopt.problem`: the problem specification (named, scaled terms and constraints);
+* :mod:`trajopt.solver`: its transcription into a banded least-squares system, solved by Levenberg-Marquardt with an
+  augmented Lagrangian;
+* :mod:`trajopt.clean`: ground, contacts, windows and the result.
+
+CasADi is imported when a stage is built, not at ``import trajopt``.
+"""
+from __future__ import annotations
+
+from .clean import SOLVER_NAME, STATUSES, CleanResult, SolveStats, clean
+from .config import CleanConfig
+from .problem import Problem, Term, build_problem
+from .solver import SolveReport, SolverOptions, solve
+
+__all__ = ["clean", "CleanConfig", "CleanResult", "SolveStats", "STATUSES", "SOLVER_NAME", "Problem", "Term",
+           "build_problem", "SolverOptions", "SolveReport", "solve"]

@@ -1,0 +1,286 @@
+"""``trajopt.clean``: ground, contacts, the kinematic problem per window, the solve, and the result.
+
+Long clips are solved in windows of ``config.window`` frames that overlap by ``config.overlap`` frames: the first
+half of each overlap is *anchored* to the previous window's solution (a stiff prior on the corrections), and over the
+second half the two solutions are *blended* linearly, so seams carry neither jumps nor kinks. Every window is a
+:class:`~trajopt.problem.Problem` solved by :func:`trajopt.solver.solve`; the cost of a window is linear in its
+frames, so the whole clean is linear in the clip's length.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from motionfix.motion import Motion
+
+from .config import CleanConfig
+from .problem import build_problem, ground_plane
+from .solver import SolverOptions, solve
+from .symbolic import apply_corrections
+
+__all__ = ["clean", "CleanResult", "SolveStats", "STATUSES", "SOLVER_NAME"]
+
+STATUSES = ("converged", "iteration_limit", "infeasible", "failed")
+SOLVER_NAME = "levenberg-marquardt (banded Cholesky) + augmented Lagrangian"
+#: a final constraint violation above this many tolerances makes a solve "infeasible" rather than unconverged
+_INFEASIBLE_FACTOR = 100.0
+#: input more than this far below the ground (m) is reported
+_DEEP_BELOW_M = 0.2
+
+
+@dataclass(frozen=True)
+class SolveStats:
+    """Solver statistics of a clean.
+
+    Attributes:
+        solver: the method.
+        iterations: Gauss-Newton iterations, summed over windows.
+        seconds: wall time of the whole clean (ground, contacts, problem, solve, result), s.
+        converged: all windows converged.
+        windows: number of windows.
+        tolerance: the constraint tolerance, m or rad.
+        violations: constraint name -> largest violation over all windows, m or rad.
+        window_status: status of each window.
+    """
+
+    solver: str
+    iterations: int
+    seconds: float
+    converged: bool
+    windows: int
+    tolerance: float
+    violations: dict = field(default_factory=dict)
+    window_status: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True, eq=False)
+class CleanResult:
+    """What :func:`clean` returns.
+
+    Attributes:
+        motion: the cleaned :class:`Motion` (``metadata["clean"]`` records status, objective and config).
+        input: the input motion.
+        contacts: the :class:`~motionfix.contacts.ContactSchedule` used.
+        ground: the :class:`~motionfix.ground.Ground` used.
+        objective: term name -> value at the solution (weighted sums of squares).
+        stats: :class:`SolveStats`.
+        status: ``"converged"``, ``"iteration_limit"``, ``"infeasible"`` or ``"failed"``.
+        warnings: what the user should know (short clip, no contact, input below the ground, ...).
+        config: the resolved :class:`CleanConfig`.
+        dynamics: results of the dynamics stage (``None`` unless it ran).
+    """
+
+    motion: Motion
+    input: Motion
+    contacts: Any
+    ground: Any
+    objective: dict
+    stats: SolveStats
+    status: str
+    warnings: tuple[str, ...]
+    config: CleanConfig
+    dynamics: Any = None
+
+    @property
+    def converged(self) -> bool:
+        return self.status == "converged"
+
+    def summary(self) -> dict:
+        """A JSON-ready summary (status, statistics, objective, warnings, contacts, ground, config)."""
+        return {
+            "status": self.status,
+            "solver": self.stats.solver,
+            "iterations": self.stats.iterations,
+            "seconds": self.stats.seconds,
+            "windows": self.stats.windows,
+            "window_status": list(self.stats.window_status),
+            "constraint_tolerance": self.stats.tolerance,
+            "constraint_violations": dict(self.stats.violations),
+            "objective": dict(self.objective),
+            "warnings": list(self.warnings),
+            "contacts": self.contacts.to_dict() if hasattr(self.contacts, "to_dict") else None,
+            "ground": self.ground.describe() if hasattr(self.ground, "describe") else repr(self.ground),
+            "config": self.config.to_dict(),
+        }
+
+
+def _windows(n: int, size: int, overlap: int) -> list[tuple[int, int]]:
+    if n <= size:
+        return [(0, n)]
+    out = []
+    start = 0
+    while True:
+        stop = min(start + size, n)
+        if n - stop < overlap and stop < n:  # fold a short tail into this window
+            stop = n
+        out.append((start, stop))
+        if stop >= n:
+            return out
+        start = stop - overlap
+
+
+def _resolve_ground(motion: Motion, config: CleanConfig, ground, warnings: list[str]):
+    from motionfix.contacts import ContactConfig, estimate_ground
+    from motionfix.ground import PlaneGround
+
+    if ground is not None:
+        return ground
+    if config.ground_height is not None:
+        return PlaneGround.flat(float(config.ground_height))
+    g, notes = estimate_ground(motion, ContactConfig())
+    warnings.extend(n for n in notes if n.startswith("no stance"))
+    return g
+
+
+def _resolve_contacts(motion: Motion, config: CleanConfig, contacts, ground, warnings: list[str]):
+    from motionfix.contacts import ContactConfig, apply_overrides, detect_contacts
+
+    if contacts is None:
+        contacts = detect_contacts(motion, ground, ContactConfig())
+    elif contacts.n_frames != motion.n_frames:
+        raise ValueError(f"contact schedule has {contacts.n_frames} frames, the motion {motion.n_frames}")
+    if config.contacts_file is not None:
+        contacts = apply_overrides(contacts, config.contacts_file)
+    if not contacts.mask.any():
+        warnings.append("no foot contact detected or given: stance constraints are off (flight, swimming, a flip)")
+    return contacts
+
+
+def clean(motion: Motion, config: CleanConfig = CleanConfig(), contacts=None, ground=None, *,
+          com_target: np.ndarray | None = None, com_sigma: float = 0.01,
+          options: SolverOptions | None = None) -> CleanResult:
+    """Clean ``motion``: smooth, foot-locked, on and above the ground, within joint limits, close to the input.
+
+    Args:
+        motion: the input (never modified).
+        config: :class:`CleanConfig`.
+        contacts: a :class:`~motionfix.contacts.ContactSchedule` (default: detected).
+        ground: a :class:`~motionfix.ground.Ground` (default: ``config.ground_height`` or estimated).
+        com_target: optional (T, 3) whole-body CoM targets, m, weighted by ``com_sigma`` (the dynamics stage's hook).
+        options: solver settings (default: :class:`SolverOptions` with ``config.max_iterations``).
+
+    Returns:
+        :class:`CleanResult`; check ``status`` (a non-converged result must not be used silently).
+
+    Raises:
+        ValueError: a motion with zero confidence in every frame, contradictory contact overrides, or a contact
+            schedule / CoM target of the wrong length.
+    """
+    start = time.perf_counter()
+    if not isinstance(motion, Motion):
+        raise TypeError(f"clean() needs a motionfix.Motion, got {type(motion).__name__}")
+    if not np.any(motion.confidence > 0):
+        raise ValueError("the motion has zero confidence in every frame: there is no data to clean")
+    warnings: list[str] = []
+    n = motion.n_frames
+    if n < 4:
+        warnings.append(f"clip has only {n} frame(s): too short for smoothness terms; only constraints and "
+                        "fidelity are applied")
+    if com_target is not None and np.shape(com_target) != (n, 3):
+        raise ValueError(f"com_target must have shape ({n}, 3), got {np.shape(com_target)}")
+    options = options or SolverOptions(max_iterations=config.max_iterations)
+    ground = _resolve_ground(motion, config, ground, warnings)
+    contacts = _resolve_contacts(motion, config, contacts, ground, warnings)
+    normal, offset = ground_plane(ground)
+    lowest = float(np.min(_signed_lowest(motion, normal, offset)))
+    if lowest < -_DEEP_BELOW_M:
+        warnings.append(f"the input lies up to {-lowest:.3f} m below the ground; it is lifted onto it")
+
+    poses = motion.to_array()
+    size = max(config.window, 2 * config.overlap + 4)
+    spans = _windows(n, size, config.overlap)
+    x_all = np.zeros((n, 0))
+    iterations = 0
+    statuses = []
+    objective: dict[str, float] = {}
+    violations: dict[str, float] = {}
+    prev_x = None
+    prev_span = None
+    for a, b in spans:
+        sub = motion.slice(a, b)
+        sub_contacts = contacts.slice(slice(a, b))
+        anchor = None
+        n_anchor = 0
+        if prev_x is not None:
+            n_anchor = config.overlap // 2
+            xa = np.zeros((b - a, prev_x.shape[1]))
+            shared = prev_span[1] - a
+            xa[:shared] = prev_x[a - prev_span[0]:]
+            mask = np.zeros(b - a, bool)
+            mask[:n_anchor] = True
+            anchor = (mask, xa)
+        sub_com = None if com_target is None else np.asarray(com_target, float)[a:b]
+        problem = build_problem(sub, config, sub_contacts, ground, com_target=sub_com, com_sigma=com_sigma,
+                                anchor=anchor)
+        x0 = anchor[1] if anchor is not None else None
+        with _single_threaded_blas():
+            report = solve(problem, options, x0=x0)
+        iterations += report.iterations
+        status = report.status
+        worst = max(report.violations.values(), default=0.0)
+        if status != "converged" and worst > _INFEASIBLE_FACTOR * problem.tolerance:
+            status = "infeasible"
+        if not np.all(np.isfinite(report.x)):
+            status = "failed"
+        statuses.append(status)
+        for k, v in report.objective.items():
+            objective[k] = objective.get(k, 0.0) + v
+        for k, v in report.violations.items():
+            violations[k] = max(violations.get(k, 0.0), v)
+        x = report.x
+        if prev_x is None:
+            x_all = np.zeros((n, x.shape[1]))
+            x_all[a:b] = x
+        else:
+            shared = prev_span[1] - a
+            blend = np.clip((np.arange(shared) - n_anchor + 1) / max(shared - n_anchor + 1, 1), 0.0, 1.0)
+            x_all[a:a + shared] = (1 - blend[:, None]) * x_all[a:a + shared] + blend[:, None] * x[:shared]
+            x_all[a + shared:b] = x[shared:]
+        prev_x, prev_span = x, (a, b)
+
+    if "failed" in statuses:
+        overall = "failed"
+    elif "infeasible" in statuses:
+        overall = "infeasible"
+    elif "iteration_limit" in statuses:
+        overall = "iteration_limit"
+    else:
+        overall = "converged"
+    if not np.all(np.isfinite(x_all)):
+        overall = "failed"
+        x_all = np.zeros_like(x_all)
+    cleaned_poses = apply_corrections(motion.skeleton, poses, x_all)
+    meta = motion.metadata_dict()
+    meta["clean"] = {"status": overall, "solver": SOLVER_NAME, "iterations": iterations,
+                     "windows": len(spans), "constraint_violations": violations, "objective": objective,
+                     "ground": ground.describe() if hasattr(ground, "describe") else repr(ground),
+                     "config": config.to_dict()}
+    if overall != "converged":
+        meta.setdefault("warnings", []).append(f"trajopt did not converge: status {overall}")
+    meta.setdefault("warnings", []).extend(warnings)
+    out = Motion.from_array(motion.skeleton, motion.fps, cleaned_poses, loop=motion.loop,
+                            confidence=motion.confidence, observations=motion.observations, metadata=meta)
+    stats = SolveStats(SOLVER_NAME, iterations, time.perf_counter() - start, overall == "converged", len(spans),
+                       config.constraint_tolerance, violations, tuple(statuses))
+    return CleanResult(out, motion, contacts, ground, objective, stats, overall, tuple(warnings), config)
+
+
+def _single_threaded_blas():
+    """BLAS pinned to one thread: the banded factorisations are small, and threads only contend (measured)."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # pragma: no cover - threadpoolctl comes with scikit-learn (a pysindy dependency)
+        import contextlib
+
+        return contextlib.nullcontext()
+    return threadpool_limits(limits=1, user_api="blas")
+
+
+def _signed_lowest(motion: Motion, normal: np.ndarray, offset: float) -> np.ndarray:
+    """(T,) lowest body height above the ground plane (approximated by the lowest points along y for a level
+    ground; exact for it)."""
+    low = np.asarray(motion.kinematics.lowest_points).min(axis=1)
+    return (low - offset / max(normal[1], 1e-9)) * normal[1]

@@ -1,0 +1,180 @@
+"""The cleaner's settings: :class:`CleanConfig`, a typed dataclass whose fields are ``motionfix clean``'s options.
+
+Every weight is stated as a *scale* (sigma) in physical units: a term contributes ``(value / sigma)^2`` per residual,
+so doubling a sigma quarters that term's influence. Configs round-trip through TOML and JSON (:meth:`CleanConfig.save`,
+:meth:`CleanConfig.load`).
+"""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass, fields, replace
+from pathlib import Path
+from typing import Any, Mapping
+
+__all__ = ["CleanConfig"]
+
+
+@dataclass(frozen=True)
+class CleanConfig:
+    """Settings of :func:`trajopt.clean` (SI units: metres, radians, seconds).
+
+    Data fidelity (robust Huber loss beyond ``huber`` sigmas, weighted by per-frame confidence; gaps weigh 0):
+        rotation_sigma: geodesic deviation from the input joint rotations, rad.
+        root_rotation_sigma: geodesic deviation from the input root orientation, rad.
+        twist_sigma: deviation of a spherical joint about its own bone axis (weakly observed), rad.
+        translation_sigma: deviation from the input root position, m.
+        point_sigma: deviation from observed 3D joint positions (``motion.observations.points3d``), m.
+        keypoint_sigma: reprojection error of observed 2D keypoints through the observation camera, px.
+        huber: robust-loss threshold in sigmas (residuals beyond it count linearly).
+        regularization: weight of a confidence-independent pull towards the input, relative to the fidelity terms
+            (keeps frames with zero confidence well posed).
+    Smoothness (second and third differences, over every joint, link centre of mass and foot point):
+        accel_sigma: acceleration scale of body points, m/s^2.
+        jerk_sigma: jerk scale of body points, m/s^3 (0 disables the jerk term).
+        hinge_accel_sigma: angular acceleration scale of hinge (knee, elbow) angles, rad/s^2.
+    Constraints (augmented Lagrangian; satisfied to ``constraint_tolerance``):
+        stance: stance points stay fixed in the world during each contact interval.
+        ground_contact: stance points lie on the ground during contact.
+        penetration: no collision shape goes below the ground (by more than ``penetration_margin``, m).
+        joint_limits: hinge angles within their URDF limits.
+        constraint_tolerance: largest allowed violation, m or rad.
+    Ground and contacts:
+        ground_height: a known level floor height, m (``None``: estimate it from stance points).
+        contacts_file: JSON/TOML file of contact overrides (see :func:`motionfix.contacts.apply_overrides`).
+    Solver:
+        max_iterations: Gauss-Newton iterations per window.
+        window: frames per window (long clips are solved in windows with anchored, blended overlaps).
+        overlap: frames shared by consecutive windows.
+    """
+
+    rotation_sigma: float = 0.1
+    root_rotation_sigma: float = 0.05
+    twist_sigma: float = 0.05
+    translation_sigma: float = 0.03
+    point_sigma: float = 0.02
+    keypoint_sigma: float = 8.0
+    huber: float = 2.0
+    regularization: float = 1e-3
+    accel_sigma: float = 4.0
+    jerk_sigma: float = 0.0
+    hinge_accel_sigma: float = 40.0
+    stance: bool = True
+    ground_contact: bool = True
+    penetration: bool = True
+    joint_limits: bool = True
+    constraint_tolerance: float = 1e-5
+    penetration_margin: float = 0.0
+    ground_height: float | None = None
+    contacts_file: str | None = None
+    max_iterations: int = 40
+    window: int = 600
+    overlap: int = 30
+
+    def __post_init__(self):
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if f.name in ("ground_height", "contacts_file") or isinstance(v, bool):
+                continue
+            if not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise ValueError(f"CleanConfig.{f.name} must be a finite number, got {v!r}")
+        positive = ("rotation_sigma", "root_rotation_sigma", "twist_sigma", "translation_sigma", "point_sigma",
+                    "keypoint_sigma", "huber", "accel_sigma", "hinge_accel_sigma", "constraint_tolerance")
+        for name in positive:
+            if not getattr(self, name) > 0:
+                raise ValueError(f"CleanConfig.{name} must be positive, got {getattr(self, name)}")
+        for name in ("jerk_sigma", "regularization", "penetration_margin"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"CleanConfig.{name} must be >= 0, got {getattr(self, name)}")
+        if self.max_iterations < 1:
+            raise ValueError(f"CleanConfig.max_iterations must be >= 1, got {self.max_iterations}")
+        if self.window < 20:
+            raise ValueError(f"CleanConfig.window must be at least 20 frames, got {self.window}")
+        if not 4 <= self.overlap < self.window // 2:
+            raise ValueError(f"CleanConfig.overlap must be in [4, window/2), got {self.overlap}")
+        if self.ground_height is not None and not math.isfinite(float(self.ground_height)):
+            raise ValueError(f"CleanConfig.ground_height must be finite, got {self.ground_height}")
+
+    # ---- (de)serialisation ----------------------------------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], source: str = "config") -> "CleanConfig":
+        """Build from a mapping; unknown keys and wrongly typed values raise ``ValueError`` naming them."""
+        known = {f.name: f for f in fields(cls)}
+        unknown = sorted(set(data) - set(known))
+        if unknown:
+            raise ValueError(f"{source}: unknown clean options {unknown}; known: {', '.join(known)}")
+        values = {}
+        defaults = cls()
+        for k, v in data.items():
+            d = getattr(defaults, k)
+            if isinstance(d, bool):
+                if not isinstance(v, bool):
+                    raise ValueError(f"{source}: option {k!r} must be true or false, got {v!r}")
+            elif isinstance(d, int) and not isinstance(d, bool):
+                if isinstance(v, bool) or not isinstance(v, (int, float)) or int(v) != v:
+                    raise ValueError(f"{source}: option {k!r} must be an integer, got {v!r}")
+                v = int(v)
+            elif isinstance(d, float):
+                if isinstance(v, bool) or not isinstance(v, (int, float)):
+                    raise ValueError(f"{source}: option {k!r} must be a number, got {v!r}")
+                v = float(v)
+            elif k == "ground_height" and v is not None:
+                if isinstance(v, bool) or not isinstance(v, (int, float)):
+                    raise ValueError(f"{source}: option {k!r} must be a number, got {v!r}")
+                v = float(v)
+            elif k == "contacts_file" and v is not None and not isinstance(v, str):
+                raise ValueError(f"{source}: option {k!r} must be a path string, got {v!r}")
+            values[k] = v
+        return cls(**values)
+
+    def replace(self, **changes) -> "CleanConfig":
+        return replace(self, **changes)
+
+    def to_toml(self) -> str:
+        """TOML text (options left at ``None`` are omitted, as TOML has no null)."""
+        lines = ["# motionfix clean configuration (trajopt.CleanConfig)"]
+        for k, v in self.to_dict().items():
+            if v is None:
+                continue
+            if isinstance(v, bool):
+                s = "true" if v else "false"
+            elif isinstance(v, str):
+                s = json.dumps(v)
+            elif isinstance(v, float):
+                s = repr(v)
+            else:
+                s = str(v)
+            lines.append(f"{k} = {s}")
+        return "\n".join(lines) + "\n"
+
+    def save(self, path: str | Path) -> Path:
+        """Write the config atomically as TOML (``.toml``) or JSON (any other extension)."""
+        from motionfix.fileio import atomic_write
+
+        p = Path(path)
+        text = self.to_toml() if p.suffix.lower() == ".toml" else json.dumps(self.to_dict(), indent=2) + "\n"
+        return atomic_write(p, text)
+
+    @classmethod
+    def load(cls, path: str | Path) -> "CleanConfig":
+        """Read a TOML (``.toml``) or JSON config; missing options take their defaults."""
+        from motionfix.errors import FormatError
+        from motionfix.fileio import check_input_file
+
+        p = check_input_file(path)
+        text = p.read_text(encoding="utf-8")
+        try:
+            if p.suffix.lower() == ".toml":
+                import tomllib
+
+                data = tomllib.loads(text)
+            else:
+                data = json.loads(text)
+        except Exception as e:  # noqa: BLE001 - any parse error is the user's file
+            raise FormatError(p, f"cannot parse clean config: {e}") from None
+        if not isinstance(data, dict):
+            raise FormatError(p, "a clean config must be a table/object of options")
+        return cls.from_dict(data, source=str(p))

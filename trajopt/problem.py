@@ -1,0 +1,280 @@
+"""The kinematic cleaning problem, specified independently of how it is solved.
+
+A :class:`Problem` is a list of named :class:`Term` objects over the rows of the per-frame stage function
+(:mod:`trajopt.symbolic`): costs (data fidelity, smoothness, targets) and constraints (stance, ground contact,
+penetration, joint limits), each with its weights already converted from the config's physical scales. How the terms
+become a linear system is :mod:`trajopt.solver`'s business.
+
+Term catalogue (name: residual, unit):
+
+* ``rotation_fidelity``: rotation-vector correction of the root and each spherical joint (geodesic deviation), rad;
+  ``hinge_fidelity``: hinge angle correction, rad; ``translation_fidelity``: root position correction, m.
+* ``regularization``: all corrections, confidence-independent, small.
+* ``points3d``: world joint positions minus observed 3D points, m; ``keypoints2d``: projections minus observed 2D
+  keypoints, px.
+* ``acceleration`` / ``jerk``: second / third differences of joint, link-CoM and foot-point positions, m/s^2, m/s^3;
+  ``hinge_acceleration``: second differences of hinge angles, rad/s^2.
+* ``com_target``: whole-body CoM minus a target trajectory (the dynamics stage's hook), m.
+* ``anchor``: corrections of frames fixed by a previous window, rad or m.
+* constraints ``stance`` (a stance point's motion between consecutive contact frames, m), ``ground_contact`` (stance
+  point height above the ground, m), ``penetration`` (lowest point of every collision shape above the ground, m,
+  inequality), ``joint_limits`` (hinge angles inside their limits, rad, inequality).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from motionfix.motion import Motion
+
+from .config import CleanConfig
+from .symbolic import Stage, pack_globals, stage_function
+
+__all__ = ["Term", "Problem", "build_problem", "ground_plane"]
+
+TermKind = Literal["cost", "equality", "inequality"]
+
+#: constraint penalty weights (1/unit^2) the augmented Lagrangian starts from, relative to the stiffest cost weight
+_PENALTY_RELATIVE = 1e3
+
+
+@dataclass(frozen=True, eq=False)
+class Term:
+    """One named residual block.
+
+    For output frame ``t`` the residual rows are ``sum_a stencil[a] * features[t + a, rows] - target[t]``.
+
+    Attributes:
+        name: term name (see the module docstring).
+        kind: ``"cost"`` (sum of ``weight * residual^2``), ``"equality"`` (residual = 0) or ``"inequality"``
+            (residual >= 0); constraints use ``weight`` as their initial penalty and ignore zero-weight entries.
+        rows: (k,) feature rows.
+        stencil: temporal coefficients (length K: the term couples K consecutive frames).
+        target: (T - K + 1, k) targets, in the feature's unit.
+        weight: (T - K + 1, k) weights, 1/unit^2 (0 switches an entry off).
+        huber: robust-loss threshold on the weighted residual norm of each group (``None``: plain least squares).
+        group: rows per robust group (3 for a point or rotation vector).
+        unit: unit of the residual, for reports.
+    """
+
+    name: str
+    kind: TermKind
+    rows: np.ndarray
+    stencil: tuple[float, ...]
+    target: np.ndarray
+    weight: np.ndarray
+    huber: float | None = None
+    group: int = 1
+    unit: str = ""
+
+    def __post_init__(self):
+        k = len(self.rows)
+        if self.target.shape != self.weight.shape or self.target.ndim != 2 or self.target.shape[1] != k:
+            raise ValueError(f"term {self.name}: target {self.target.shape} / weight {self.weight.shape} do not match "
+                             f"{k} rows")
+        if k % self.group:
+            raise ValueError(f"term {self.name}: {k} rows are not a multiple of the group size {self.group}")
+
+
+@dataclass(frozen=True, eq=False)
+class Problem:
+    """A cleaning problem over ``T`` frames.
+
+    Attributes:
+        stage: the per-frame CasADi stage (:class:`trajopt.symbolic.Stage`).
+        poses: (T, pose_size) input poses the corrections apply to.
+        globals: (GLOBALS_SIZE,) ground normal and camera.
+        terms: the named terms.
+        tolerance: largest constraint violation accepted as converged, m or rad.
+        ground_offset: the ground plane's offset along its normal, m (``normal . x = offset`` on the ground).
+    """
+
+    stage: Stage
+    poses: np.ndarray
+    globals: np.ndarray
+    terms: tuple[Term, ...]
+    tolerance: float
+    ground_offset: float
+
+    @property
+    def n_frames(self) -> int:
+        return self.poses.shape[0]
+
+    @property
+    def variables(self):
+        return self.stage.variables
+
+    @property
+    def features(self):
+        return self.stage.features
+
+    @property
+    def bandwidth(self) -> int:
+        """Frames coupled by the longest stencil (K)."""
+        return max((len(t.stencil) for t in self.terms), default=1)
+
+    def term(self, name: str) -> Term:
+        for t in self.terms:
+            if t.name == name:
+                return t
+        raise KeyError(f"problem has no term {name!r}; terms: {', '.join(t.name for t in self.terms)}")
+
+
+def ground_plane(ground) -> tuple[np.ndarray, float]:
+    """(unit normal (3,), offset) of a ground, ``normal . x = offset`` on it; non-planar grounds are replaced by their
+    tangent plane under the origin."""
+    if hasattr(ground, "normal_vector") and hasattr(ground, "point"):
+        n = np.asarray(ground.normal_vector, float)
+        return n, float(n @ np.asarray(ground.point, float))
+    n = np.asarray(ground.normal(np.zeros(2)), float)
+    p = np.array([0.0, float(ground.height(np.zeros(2))), 0.0])
+    return n, float(n @ p)
+
+
+def _per_frame(values: np.ndarray, k: int) -> np.ndarray:
+    return np.repeat(np.asarray(values, float)[:, None], k, axis=1)
+
+
+def build_problem(motion: Motion, config: CleanConfig, contacts, ground, *, com_target: np.ndarray | None = None,
+                  com_sigma: float = 0.01, anchor: tuple[np.ndarray, np.ndarray] | None = None) -> Problem:
+    """Specify the cleaning problem of ``motion``.
+
+    Args:
+        motion: the input (its poses are the linearisation point; corrections are relative to them).
+        config: weights and switches.
+        contacts: a :class:`motionfix.contacts.ContactSchedule` of ``motion``'s frames.
+        ground: a :class:`motionfix.ground.Ground`.
+        com_target: optional (T, 3) whole-body CoM targets, m (NaN rows are ignored) — the dynamics stage's hook.
+        com_sigma: scale of the CoM target term, m.
+        anchor: optional ``(mask (T,) bool, x (T, n))``: frames whose corrections are pinned to ``x`` (windows).
+    """
+    obs = motion.observations
+    camera = bool(obs.keypoints2d) and obs.camera is not None
+    stage = stage_function(motion.skeleton, camera=camera)
+    vl, fl = stage.variables, stage.features
+    sk = motion.skeleton
+    t = motion.n_frames
+    fps = motion.fps
+    conf = np.asarray(motion.confidence, float)
+    normal, offset = ground_plane(ground)
+    terms: list[Term] = []
+    x_rows = np.arange(fl.size)[fl.slices["x"]]
+
+    # ---- data fidelity -----------------------------------------------------------------------------------------
+    rot_blocks = ["root_rotation", *sk.spherical]
+    rows = np.concatenate([x_rows[vl.slices[b]] for b in rot_blocks])
+    sig = np.concatenate([np.full(3, config.root_rotation_sigma if b == "root_rotation" else config.rotation_sigma)
+                          for b in rot_blocks])
+    for name, idx in vl.twist.items():
+        sig[list(rows).index(x_rows[idx])] = min(config.twist_sigma, config.rotation_sigma)
+    w = conf[:, None] / sig[None] ** 2
+    terms.append(Term("rotation_fidelity", "cost", rows, (1.0,), np.zeros((t, len(rows))), w, config.huber, 3, "rad"))
+    if sk.revolute:
+        rows = np.concatenate([x_rows[vl.slices[n]] for n in sk.revolute])
+        w = _per_frame(conf, len(rows)) / config.rotation_sigma ** 2
+        terms.append(Term("hinge_fidelity", "cost", rows, (1.0,), np.zeros_like(w), w, config.huber, 1, "rad"))
+    rows = x_rows[vl.slices["root_translation"]]
+    w = _per_frame(conf, 3) / config.translation_sigma ** 2
+    terms.append(Term("translation_fidelity", "cost", rows, (1.0,), np.zeros_like(w), w, config.huber, 3, "m"))
+    if config.regularization > 0:
+        w = np.repeat((config.regularization / np.asarray(vl.scales) ** 2)[None], t, axis=0)
+        terms.append(Term("regularization", "cost", x_rows, (1.0,), np.zeros_like(w), w, None, 1, "rad|m"))
+
+    # ---- observations ------------------------------------------------------------------------------------------
+    foot_names = {fp.name for fp in sk.foot_points}
+
+    def point_key(name: str) -> str:
+        if name in foot_names:
+            return f"foot:{name}"
+        sk.index(name)
+        return f"position:{name}"
+
+    if obs.points3d:
+        names = sorted(obs.points3d)
+        rows = fl.rows([point_key(n) for n in names])
+        target = np.concatenate([np.asarray(obs.points3d[n], float) for n in names], axis=1)
+        c = np.concatenate([np.repeat(np.asarray(obs.points3d_confidence.get(n, np.ones(t)), float)[:, None], 3, 1)
+                            for n in names], axis=1)
+        bad = ~np.isfinite(target)
+        c = np.where(bad, 0.0, c)
+        target = np.where(bad, 0.0, target)
+        terms.append(Term("points3d", "cost", rows, (1.0,), target, c / config.point_sigma ** 2, config.huber, 3, "m"))
+    if camera:
+        names = sorted(obs.keypoints2d)
+        rows = fl.rows([f"uv:{n}" for n in names])
+        target = np.concatenate([np.asarray(obs.keypoints2d[n], float) for n in names], axis=1)
+        c = np.concatenate([np.repeat(np.asarray(obs.keypoints2d_confidence.get(n, np.ones(t)), float)[:, None], 2, 1)
+                            for n in names], axis=1)
+        bad = ~np.isfinite(target)
+        c = np.where(bad, 0.0, c)
+        target = np.where(bad, 0.0, target)
+        terms.append(Term("keypoints2d", "cost", rows, (1.0,), target, c / config.keypoint_sigma ** 2, config.huber, 2,
+                          "px"))
+
+    # ---- smoothness ------------------------------------------------------------------------------------------------
+    markers = fl.keys("position:") + fl.keys("com:") + fl.keys("foot:")
+    mrows = fl.rows(markers)
+    if t >= 3:
+        w = np.full((t - 2, len(mrows)), fps ** 4 / config.accel_sigma ** 2)
+        terms.append(Term("acceleration", "cost", mrows, (1.0, -2.0, 1.0), np.zeros_like(w), w, None, 1, "m/s^2"))
+        hrows = fl.rows(fl.keys("hinge:"))
+        if len(hrows):
+            w = np.full((t - 2, len(hrows)), fps ** 4 / config.hinge_accel_sigma ** 2)
+            terms.append(Term("hinge_acceleration", "cost", hrows, (1.0, -2.0, 1.0), np.zeros_like(w), w, None, 1,
+                              "rad/s^2"))
+    if t >= 4 and config.jerk_sigma > 0:
+        w = np.full((t - 3, len(mrows)), fps ** 6 / config.jerk_sigma ** 2)
+        terms.append(Term("jerk", "cost", mrows, (-1.0, 3.0, -3.0, 1.0), np.zeros_like(w), w, None, 1, "m/s^3"))
+
+    # ---- hooks: CoM targets and window anchors ------------------------------------------------------------------
+    if com_target is not None:
+        ct = np.asarray(com_target, float)
+        if ct.shape != (t, 3):
+            raise ValueError(f"com_target must have shape ({t}, 3), got {ct.shape}")
+        bad = ~np.isfinite(ct)
+        w = np.where(bad, 0.0, 1.0 / com_sigma ** 2)
+        terms.append(Term("com_target", "cost", fl.rows(["body_com"]), (1.0,), np.where(bad, 0.0, ct), w, None, 3, "m"))
+    if anchor is not None:
+        mask, xa = anchor
+        w = np.where(np.asarray(mask, bool)[:, None], 1e4 / np.asarray(vl.scales)[None] ** 2, 0.0)
+        terms.append(Term("anchor", "cost", x_rows, (1.0,), np.asarray(xa, float), w, None, 1, "rad|m"))
+
+    # ---- constraints -------------------------------------------------------------------------------------------
+    stiff = max(float(np.max(tm.weight)) for tm in terms
+                if tm.kind == "cost" and tm.weight.size and tm.name not in ("anchor", "regularization"))
+    penalty = _PENALTY_RELATIVE * stiff
+    fp_names = [fp.name for fp in sk.foot_points]
+    mask = np.zeros((t, len(fp_names)), bool)
+    if contacts is not None:
+        for j, name in enumerate(fp_names):
+            if name in contacts.points:
+                mask[:, j] = contacts.mask[:, contacts.index(name)]
+    if config.stance and t >= 2 and mask.any():
+        both = mask[1:] & mask[:-1]  # consecutive frames of the same interval
+        w = np.repeat(np.where(both, penalty, 0.0), 3, axis=1)
+        rows = fl.rows([f"foot:{n}" for n in fp_names])
+        terms.append(Term("stance", "equality", rows, (-1.0, 1.0), np.zeros_like(w), w, None, 1, "m"))
+    if config.ground_contact and mask.any():
+        rows = fl.rows([f"foot_height:{n}" for n in fp_names])
+        w = np.where(mask, penalty, 0.0)
+        terms.append(Term("ground_contact", "equality", rows, (1.0,), np.full(w.shape, offset), w, None, 1, "m"))
+    if config.penetration:
+        rows = fl.rows(fl.keys("shape_low:"))
+        w = np.full((t, len(rows)), penalty)
+        target = np.full(w.shape, offset + config.penetration_margin)
+        terms.append(Term("penetration", "inequality", rows, (1.0,), target, w, None, 1, "m"))
+    if config.joint_limits:
+        lim = [(n, sk.joint(n).limits) for n in sk.revolute if sk.joint(n).limits is not None]
+        if lim:
+            rows = fl.rows([f"hinge:{n}" for n, _ in lim])
+            lo = np.array([l[0] for _, l in lim])
+            hi = np.array([l[1] for _, l in lim])
+            w = np.full((t, len(rows)), penalty)
+            terms.append(Term("joint_limits", "inequality", rows, (1.0,), np.repeat(lo[None], t, 0), w, None, 1, "rad"))
+            terms.append(Term("joint_limits", "inequality", rows, (-1.0,), np.repeat(-hi[None], t, 0), w.copy(), None,
+                              1, "rad"))
+    poses = motion.to_array()
+    return Problem(stage, poses, pack_globals(normal, obs.camera if camera else None), tuple(terms),
+                   config.constraint_tolerance, offset)

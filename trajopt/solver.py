@@ -1,0 +1,308 @@
+"""Transcription and solution of a :class:`~trajopt.problem.Problem`: Levenberg-Marquardt on a banded system.
+
+Every term of a problem is a residual on *feature rows* of the per-frame stage function
+(:func:`trajopt.symbolic.stage_function`) combined over a few consecutive frames by a fixed stencil (``(1,)``: one
+frame; ``(1, -2, 1)``: acceleration; ``(-1, 1)``: a stance point's motion between frames). Because a residual row
+only ever involves one feature row, the Gauss-Newton matrix of all terms together is
+
+    H[s, s + d] = F_s^T diag(q_d[s]) F_{s+d},    d = 0 .. K - 1,
+
+with ``F_s`` the (m, n) feature Jacobian of frame ``s`` from CasADi and ``q_d`` (T, m) weights accumulated from the
+stencils. ``H`` is block-banded (half bandwidth ``K n - 1`` in frame-major order) and is factorised with LAPACK's
+banded Cholesky, so every iteration costs time linear in the number of frames.
+
+Constraints (``equality``/``inequality`` terms) are handled by the method of multipliers (augmented Lagrangian):
+each is a quadratic penalty of weight ``mu`` shifted by its multiplier, and the multipliers are updated between
+Gauss-Newton steps until the largest violation is below the problem's tolerance. Robust (Huber) terms are
+re-weighted at every iteration (IRLS).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .problem import Problem, Term
+from .symbolic import evaluate_stages_buffered
+
+__all__ = ["SolverOptions", "SolveReport", "solve"]
+
+_DEBUG = False
+
+
+@dataclass(frozen=True)
+class SolverOptions:
+    """Levenberg-Marquardt / augmented-Lagrangian settings.
+
+    Attributes:
+        max_iterations: Gauss-Newton iterations in total (each one a banded factorisation).
+        tolerance: relative decrease of the objective below which the problem counts as solved.
+        multiplier_tolerance: relative decrease below which the multipliers are updated.
+        step_tolerance: largest scaled step (step / variable scale) below which it counts as solved.
+        damping: initial Levenberg-Marquardt damping (relative to the diagonal of H).
+        penalty_growth: factor on a constraint's penalty weight when its violation did not shrink enough.
+        max_penalty_growths: cap on how often a penalty may grow.
+    """
+
+    max_iterations: int = 30
+    tolerance: float = 1e-3
+    multiplier_tolerance: float = 1e-2
+    step_tolerance: float = 1e-4
+    damping: float = 1e-6
+    penalty_growth: float = 10.0
+    max_penalty_growths: int = 4
+
+
+@dataclass
+class SolveReport:
+    """What :func:`solve` did.
+
+    Attributes:
+        x: (T, n) corrections at the solution.
+        status: ``"converged"``, ``"iteration_limit"`` or ``"failed"``.
+        iterations: Gauss-Newton iterations.
+        seconds: wall time.
+        objective: term name -> value (sum of weighted squared residuals, robust where the term is robust; for
+            constraints, the squared violation times the penalty weight).
+        violations: constraint term name -> largest violation (in the term's units, m or rad).
+        message: a short explanation of the status.
+    """
+
+    x: np.ndarray
+    status: str
+    iterations: int
+    seconds: float
+    objective: dict = field(default_factory=dict)
+    violations: dict = field(default_factory=dict)
+    message: str = ""
+
+
+def _term_values(term: Term, feats: np.ndarray) -> np.ndarray:
+    """(T', k) stencil values of a term's rows minus its target."""
+    k = len(term.stencil)
+    n_out = feats.shape[0] - k + 1
+    sel = feats[:, term.rows]
+    v = sum(c * sel[a:a + n_out] for a, c in enumerate(term.stencil) if c != 0.0)
+    return v - term.target
+
+
+def _robust_weights(term: Term, v: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """IRLS weights of a Huber term: per group of ``term.group`` rows, ``w * min(1, k / |r|)``."""
+    if term.huber is None:
+        return w
+    t, k = v.shape
+    g = term.group
+    r2 = (w * v * v).reshape(t, k // g, g).sum(-1)
+    norm = np.sqrt(r2)
+    scale = np.where(norm > term.huber, term.huber / np.maximum(norm, 1e-300), 1.0)
+    return w * np.repeat(scale, g, axis=1)
+
+
+def _term_cost(term: Term, v: np.ndarray) -> float:
+    w = term.weight
+    if term.huber is None:
+        return float(np.sum(w * v * v))
+    t, k = v.shape
+    g = term.group
+    norm = np.sqrt((w * v * v).reshape(t, k // g, g).sum(-1))
+    h = term.huber
+    return float(np.sum(np.where(norm <= h, norm ** 2, 2 * h * norm - h * h)))
+
+
+class _Constraint:
+    """Multiplier state of one constraint term."""
+
+    def __init__(self, term: Term):
+        self.term = term
+        self.lam = np.zeros_like(term.target)
+        self.mu = term.weight.copy()
+        self.growths = 0
+        self.last_violation = np.inf
+
+    def violation(self, v: np.ndarray) -> np.ndarray:
+        """(T', k) violations, zero where the constraint is switched off (zero weight)."""
+        on = self.term.weight > 0
+        if self.term.kind == "equality":
+            return np.where(on, np.abs(v), 0.0)
+        return np.where(on, np.maximum(0.0, -v), 0.0)
+
+    def linearization(self, v: np.ndarray):
+        """Effective weights and residual offsets ``(W, e)`` so that the AL term is ``sum W (e + dv)^2``."""
+        mu = self.mu
+        if self.term.kind == "equality":
+            return mu, v + self.lam / np.maximum(mu, 1e-300)
+        active = (self.lam - mu * v) > 0
+        return np.where(active, mu, 0.0), v - self.lam / np.maximum(mu, 1e-300)
+
+    def value(self, v: np.ndarray) -> float:
+        mu = np.maximum(self.mu, 1e-300)
+        if self.term.kind == "equality":
+            return float(np.sum(self.lam * v + 0.5 * mu * v * v))
+        s = np.maximum(0.0, self.lam - mu * v)
+        return float(np.sum((s * s - self.lam * self.lam) / (2 * mu)))
+
+    def update(self, v: np.ndarray, tolerance: float, options: SolverOptions):
+        if self.term.kind == "equality":
+            self.lam = self.lam + self.mu * v
+        else:
+            self.lam = np.maximum(0.0, self.lam - self.mu * v)
+        viol = float(self.violation(v).max()) if v.size else 0.0
+        if viol > 10 * tolerance and viol > 0.5 * self.last_violation and self.growths < options.max_penalty_growths:
+            self.mu = self.mu * options.penalty_growth
+            self.growths += 1
+        self.last_violation = viol
+        return viol
+
+
+def _assemble(problem: Problem, feats, jt, costs, constraints):
+    """Gradient (T, n) and banded Gauss-Newton blocks H_d (T - d, n, n), d < K."""
+    t, m = feats.shape
+    kmax = problem.bandwidth
+    q = np.zeros((kmax, t, m))
+    h = np.zeros((t, m))  # per feature row: sum of c_a W e over the residuals that touch it
+    for term, (w, e) in list(costs) + list(constraints):
+        st = term.stencil
+        n_out = w.shape[0]
+        we = w * e
+        for a, ca_ in enumerate(st):
+            if ca_ == 0.0:
+                continue
+            h[a:a + n_out, term.rows] += ca_ * we
+            for b in range(a, len(st)):
+                cb = st[b]
+                if cb == 0.0:
+                    continue
+                q[b - a][a:a + n_out, term.rows] += ca_ * cb * w
+    grad = np.einsum("tnm,tm->tn", jt, h)
+    blocks = []
+    for d in range(kmax):
+        qd = q[d, :t - d]
+        cols = np.flatnonzero(np.any(qd != 0.0, axis=0))
+        if cols.size == 0:
+            blocks.append(np.zeros((t - d, jt.shape[1], jt.shape[1])))
+            continue
+        a = jt[:t - d][:, :, cols] * qd[:, None, cols]
+        bmat = jt[d:, :, cols]
+        blocks.append(np.matmul(a, bmat.transpose(0, 2, 1)))
+    return grad, blocks
+
+
+class _Banded:
+    """Upper banded storage of the block-banded symmetric H (frame-major variables)."""
+
+    def __init__(self, t: int, n: int, kmax: int):
+        self.t, self.n, self.k = t, n, kmax
+        self.u = kmax * n - 1
+        self.size = t * n
+        a = np.arange(n)[:, None]
+        b = np.arange(n)[None, :]
+        self.index = []
+        for d in range(kmax):
+            rows = self.u + a - b - d * n  # (n, n)
+            s = np.arange(t - d)[:, None, None]
+            cols = (s + d) * n + b  # (t - d, 1, n) -> broadcast
+            mask = np.broadcast_to((a <= b) if d == 0 else np.ones((n, n), bool), (n, n))
+            self.index.append((np.broadcast_to(rows, (t - d, n, n))[:, mask],
+                               np.broadcast_to(cols, (t - d, n, n))[:, mask], mask))
+
+    def matrix(self, blocks) -> np.ndarray:
+        ab = np.zeros((self.u + 1, self.size))
+        for d, hd in enumerate(blocks):
+            rows, cols, mask = self.index[d]
+            ab[rows, cols] = hd[:, mask]
+        return ab
+
+
+def solve(problem: Problem, options: SolverOptions = SolverOptions(), x0: np.ndarray | None = None) -> SolveReport:
+    """Minimise the problem's costs subject to its constraints, starting from ``x0`` (default: no correction)."""
+    from scipy.linalg import LinAlgError, cho_solve_banded, cholesky_banded
+
+    start = time.perf_counter()
+    t, n = problem.n_frames, problem.variables.size
+    x = np.zeros((t, n)) if x0 is None else np.array(x0, float, copy=True)
+    cost_terms = [tm for tm in problem.terms if tm.kind == "cost"]
+    cons = [_Constraint(tm) for tm in problem.terms if tm.kind != "cost"]
+    banded = _Banded(t, n, problem.bandwidth)
+    scales = np.tile(problem.variables.scales, t)
+    evaluator = evaluate_stages_buffered(problem.stage, t)
+
+    def evaluate(xv, jacobian=True):
+        return evaluator(xv, problem.poses, problem.globals, jacobian)
+
+    def merit(feats) -> float:
+        total = sum(_term_cost(tm, _term_values(tm, feats)) for tm in cost_terms)
+        return total + sum(2.0 * c.value(_term_values(c.term, feats)) for c in cons)
+
+    feats, jt = evaluate(x)
+    cur = merit(feats)
+    damping = options.damping
+    status, message = "iteration_limit", f"no convergence within {options.max_iterations} iterations"
+    it = 0
+    inner_done = False
+    while it < options.max_iterations:
+        it += 1
+        costs = []
+        for tm in cost_terms:
+            v = _term_values(tm, feats)
+            costs.append((tm, (_robust_weights(tm, v, tm.weight), v)))
+        lin = [(c.term, c.linearization(_term_values(c.term, feats))) for c in cons]
+        grad, blocks = _assemble(problem, feats, jt, costs, lin)
+        ab = banded.matrix(blocks)
+        diag = ab[banded.u].copy()
+        accepted = False
+        for _ in range(12):
+            ab[banded.u] = diag * (1.0 + damping) + damping * 1e-9 / scales ** 2
+            try:
+                c = cholesky_banded(ab, lower=False, check_finite=False)
+            except LinAlgError:
+                damping = max(damping * 10.0, 1e-6)
+                continue
+            dx = -cho_solve_banded((c, False), grad.reshape(-1), check_finite=False).reshape(t, n)
+            x_new = x + dx
+            f_new = evaluate(x_new, jacobian=False)
+            new = merit(f_new)
+            if not np.isfinite(new):
+                damping = max(damping * 10.0, 1e-6)
+                continue
+            if new <= cur + 1e-12 * abs(cur):
+                accepted = True
+                break
+            damping = max(damping * 10.0, 1e-6)
+        if not accepted:
+            status, message = "failed", "Levenberg-Marquardt could not find a descent step"
+            break
+        damping = max(damping / 10.0, 1e-12)
+        rel = (cur - new) / max(abs(cur), 1e-300)
+        x = x_new
+        step = float(np.max(np.abs(dx.reshape(-1)) / scales)) if dx.size else 0.0
+        feats, jt = evaluate(x)
+        cur = merit(feats)
+        if _DEBUG:
+            print(f"it {it} merit {cur:.6g} rel {rel:.3g} step {step:.3g} damping {damping:.3g}")
+        small = rel < options.tolerance or step < options.step_tolerance
+        if not cons:
+            if small:
+                status, message = "converged", f"converged in {it} iterations"
+                break
+            continue
+        values = [_term_values(c.term, feats) for c in cons]
+        worst = max((float(c.violation(v).max()) if v.size else 0.0 for c, v in zip(cons, values)), default=0.0)
+        if small and worst <= problem.tolerance:
+            status, message = "converged", f"converged in {it} iterations"
+            break
+        if rel < options.multiplier_tolerance or step < options.step_tolerance:
+            viols = [c.update(v, problem.tolerance, options) for c, v in zip(cons, values)]
+            if _DEBUG:
+                print("  multipliers updated; violations", [f"{c.term.name}:{v:.2g}" for c, v in zip(cons, viols)])
+            cur = merit(feats)
+    seconds = time.perf_counter() - start
+    objective = {}
+    for tm in cost_terms:
+        objective[tm.name] = objective.get(tm.name, 0.0) + _term_cost(tm, _term_values(tm, feats))
+    violations = {}
+    for c in cons:
+        v = _term_values(c.term, feats)
+        violations[c.term.name] = max(violations.get(c.term.name, 0.0), float(c.violation(v).max()) if v.size else 0.0)
+    return SolveReport(x=x, status=status, iterations=it, seconds=seconds, objective=objective,
+                       violations=violations, message=message)

@@ -1,0 +1,346 @@
+"""Symbolic (CasADi SX) forward kinematics of a :class:`~motionfix.skeleton.Skeleton` about an input pose.
+
+The optimizer's variables are *local corrections* to the input pose of each frame (see :class:`VariableLayout`):
+
+* ``root_translation`` (3): metres added to the input root position (world frame);
+* ``root_rotation`` (3): rotation vector ``d`` applied in the root's body frame, ``R = R_in exp(d)``;
+* one rotation vector (3) per spherical joint, in the joint's child frame, ``R = R_in exp(d)`` (so ``|d|`` is
+  exactly the geodesic distance to the input rotation);
+* one angle (1) per revolute joint, added to the input angle.
+
+:func:`stage_function` builds, once per skeleton, a CasADi function of one frame ``(x (n,), pose (pose_size,),
+globals (G,)) -> (features (m,), jacobian (m, n))`` where ``pose`` is the input frame in
+:meth:`Skeleton.pose_layout` order and ``globals`` carry the ground normal and the camera. The rows of ``features`` are
+named in :class:`FeatureLayout`: the variables themselves, absolute hinge angles, world positions of every joint, link
+centre of mass, foot point and the whole-body CoM, heights of foot points and of the lowest point of every collision
+shape along the ground normal, and (with a camera) pixel projections.
+"""
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+from typing import Mapping
+
+import numpy as np
+
+from motionfix import rotations as rot
+from motionfix.skeleton import Skeleton
+
+__all__ = ["Stage", "VariableLayout", "FeatureLayout", "stage_function", "evaluate_stages",
+           "evaluate_stages_buffered", "GLOBALS_SIZE",
+           "pack_globals", "apply_corrections"]
+
+#: globals vector: ground normal (3), camera fx, fy, cx, cy (4), world-to-camera rotation row-major (9), translation (3)
+GLOBALS_SIZE = 19
+#: added under the square root of |d|^2 so that exp(d) has finite derivatives at d = 0 (rad^2)
+_ROTVEC_EPS = 1e-30
+
+
+def _ro(a, dtype=float):
+    a = np.array(a, dtype=dtype)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True)
+class VariableLayout:
+    """Names and slices of the per-frame correction vector ``x`` (n,).
+
+    Attributes:
+        skeleton: the skeleton.
+        slices: block name -> slice of ``x``: ``root_translation`` (m), ``root_rotation`` (rad), then every movable
+            joint by name (3 rad for spherical, 1 rad for revolute).
+        size: n, the number of variables per frame.
+        scales: (n,) typical magnitude of each variable (m or rad): the solver's variable scaling.
+        twist: spherical joint name -> index in ``x`` of the component about the joint's bone axis.
+    """
+
+    skeleton: Skeleton
+    slices: Mapping[str, slice]
+    size: int
+    scales: np.ndarray
+    twist: Mapping[str, int]
+
+    @classmethod
+    @functools.lru_cache(maxsize=8)
+    def of(cls, skeleton: Skeleton, translation_scale: float = 0.02, rotation_scale: float = 0.05
+           ) -> "VariableLayout":
+        slices = {"root_translation": slice(0, 3), "root_rotation": slice(3, 6)}
+        c = 6
+        for j in skeleton.movable:
+            k = 3 if j.kind == "spherical" else 1
+            slices[j.name] = slice(c, c + k)
+            c += k
+        scales = np.full(c, rotation_scale)
+        scales[slices["root_translation"]] = translation_scale
+        twist = {name: slices[name].start + _bone_axis(skeleton, name) for name in skeleton.spherical}
+        return cls(skeleton, dict(slices), c, _ro(scales), twist)
+
+    def indices(self, name: str) -> np.ndarray:
+        """Indices of block ``name`` in ``x``."""
+        return np.arange(self.size)[self.slices[name]]
+
+
+def _bone_axis(skeleton: Skeleton, name: str) -> int:
+    """Axis (0, 1, 2) of joint ``name``'s child frame along its bone: towards its farthest child joint, or along its
+    first collision shape's longest extent for a leaf link (the foot)."""
+    j = skeleton.joint(name)
+    children = [c for c in skeleton.joints if c.parent == name]
+    if children:
+        v = max((c.offset for c in children), key=lambda o: float(np.linalg.norm(o)))
+    elif j.shapes and np.linalg.norm(j.shapes[0].origin) > 0:
+        v = j.shapes[0].origin
+    else:
+        v = np.array([0.0, 1.0, 0.0])
+    return int(np.argmax(np.abs(v)))
+
+
+@dataclass(frozen=True)
+class FeatureLayout:
+    """Names and slices of the rows of a stage function's ``features`` (m,).
+
+    Keys: ``"x"`` (the n variables), ``"hinge:<joint>"`` (absolute revolute angle, rad), ``"position:<joint>"``
+    (world joint position, m, (3,)), ``"com:<joint>"`` (world link CoM, (3,)), ``"foot:<point>"`` (world foot point,
+    (3,)), ``"body_com"`` (whole-body CoM, (3,)), ``"foot_height:<point>"`` (foot point's height along the ground
+    normal, before subtracting the plane's offset, m), ``"shape_low:<joint>:<k>"`` (lowest point of the link's k-th
+    collision shape along the ground normal, m), and with a camera ``"uv:<joint or point>"`` (pixels, (2,)).
+
+    Attributes:
+        slices: key -> slice.
+        size: m.
+        camera: whether the ``uv`` rows exist.
+    """
+
+    slices: Mapping[str, slice]
+    size: int
+    camera: bool
+
+    def rows(self, keys) -> np.ndarray:
+        """Concatenated row indices of several keys."""
+        return np.concatenate([np.arange(self.size)[self.slices[k]] for k in keys]) if keys else np.zeros(0, int)
+
+    def keys(self, prefix: str) -> list[str]:
+        """Keys starting with ``prefix`` (e.g. ``"position:"``), in layout order."""
+        return [k for k in self.slices if k.startswith(prefix)]
+
+
+# ---- CasADi helpers -------------------------------------------------------------------------------------------------
+
+def _quat_matrix(ca, q):
+    x, y, z, w = q[0], q[1], q[2], q[3]
+    return ca.vertcat(
+        ca.horzcat(1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
+        ca.horzcat(2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
+        ca.horzcat(2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)))
+
+
+def _rotvec_matrix(ca, v):
+    theta = ca.sqrt(ca.dot(v, v) + _ROTVEC_EPS)
+    s = ca.sin(0.5 * theta) / theta  # sin(theta/2)/theta, stable for small theta
+    q = ca.vertcat(v * s, ca.cos(0.5 * theta))
+    return _quat_matrix(ca, q)
+
+
+def _axis_angle_matrix(ca, axis: np.ndarray, angle):
+    half = 0.5 * angle
+    q = ca.vertcat(ca.DM(axis) * ca.sin(half), ca.cos(half))
+    return _quat_matrix(ca, q)
+
+
+@dataclass(frozen=True, eq=False)
+class Stage:
+    """A per-frame CasADi function with its layouts.
+
+    Attributes:
+        function: ``(x, pose, globals) -> (features (m,), jacobian (m, n))``.
+        values: ``(x, pose, globals) -> features`` (no Jacobian, for line searches).
+        variables: :class:`VariableLayout` of ``x``.
+        features: :class:`FeatureLayout` of the features.
+    """
+
+    function: object
+    values: object
+    variables: VariableLayout
+    features: FeatureLayout
+
+
+@functools.lru_cache(maxsize=8)
+def stage_function(skeleton: Skeleton, camera: bool = False):
+    """The per-frame CasADi functions and their row layouts, as a :class:`Stage`.
+
+    The function maps ``(x (n,), pose (pose_size,), globals (GLOBALS_SIZE,))`` to ``(features (m,), d features / dx
+    (m, n))``; it is built from the skeleton's data (offsets, joint origin rotations, axes, masses, CoMs, shapes,
+    foot points) and expanded to SX, so that mapping it over frames is fast.
+    """
+    import casadi as ca
+
+    vl = VariableLayout.of(skeleton)
+    x = ca.SX.sym("x", vl.size)
+    pose = ca.SX.sym("pose", skeleton.pose_size)
+    glob = ca.SX.sym("globals", GLOBALS_SIZE)
+    normal = glob[0:3]
+    layout = skeleton.pose_layout()
+
+    pos: dict[str, object] = {}
+    mat: dict[str, object] = {}
+    root = skeleton.root
+    q_in = pose[layout["root_position"].stop:layout["root_rotation"].stop]
+    pos[root.name] = pose[layout["root_position"]] + x[vl.slices["root_translation"]]
+    mat[root.name] = ca.mtimes(_quat_matrix(ca, q_in),
+                               _rotvec_matrix(ca, x[vl.slices["root_rotation"]]))
+    hinge_rows = []
+    for j in skeleton.joints[1:]:
+        r0 = ca.DM(rot.to_matrix(j.origin_rotation))
+        if j.kind == "spherical":
+            q = pose[layout[j.name]]
+            local = ca.mtimes(ca.mtimes(r0, _quat_matrix(ca, q)), _rotvec_matrix(ca, x[vl.slices[j.name]]))
+        elif j.kind == "revolute":
+            angle = pose[layout[j.name]][0] + x[vl.slices[j.name]][0]
+            hinge_rows.append((j.name, angle))
+            local = ca.mtimes(r0, _axis_angle_matrix(ca, j.axis, angle))
+        else:
+            local = r0
+        p = j.parent
+        pos[j.name] = pos[p] + ca.mtimes(mat[p], ca.DM(j.offset))
+        mat[j.name] = ca.mtimes(mat[p], local)
+
+    rows: list[tuple[str, object]] = [("x", x)]
+    rows += [(f"hinge:{name}", a) for name, a in hinge_rows]
+    rows += [(f"position:{j.name}", pos[j.name]) for j in skeleton.joints]
+    coms = {j.name: pos[j.name] + ca.mtimes(mat[j.name], ca.DM(j.com)) for j in skeleton.joints}
+    rows += [(f"com:{n}", c) for n, c in coms.items()]
+    feet = {fp.name: pos[fp.joint] + ca.mtimes(mat[fp.joint], ca.DM(fp.offset)) for fp in skeleton.foot_points}
+    rows += [(f"foot:{n}", p) for n, p in feet.items()]
+    total = skeleton.total_mass
+    body_com = sum((j.mass / total) * coms[j.name] for j in skeleton.joints)
+    rows.append(("body_com", body_com))
+    rows += [(f"foot_height:{n}", ca.dot(normal, p)) for n, p in feet.items()]
+    for j in skeleton.joints:
+        for k, s in enumerate(j.shapes):
+            r_link = mat[j.name]
+            centre = pos[j.name] + ca.mtimes(r_link, ca.DM(s.origin))
+            r_shape = ca.mtimes(r_link, ca.DM(rot.to_matrix(s.rotation)))
+            n_local = ca.mtimes(r_shape.T, normal)  # the normal in the shape's axes
+            h = ca.dot(normal, centre)
+            if s.kind == "sphere":
+                low = h - s.radius
+            elif s.kind == "capsule":
+                low = h - 0.5 * s.length * ca.fabs(n_local[2]) - s.radius
+            else:
+                half = 0.5 * np.asarray(s.size)
+                low = h - sum(float(half[a]) * ca.fabs(n_local[a]) for a in range(3))
+            rows.append((f"shape_low:{j.name}:{k}", low))
+    if camera:
+        fx, fy, cx, cy = glob[3], glob[4], glob[5], glob[6]
+        r_cam = ca.reshape(glob[7:16], 3, 3).T  # row-major in the vector
+        t_cam = glob[16:19]
+        points = {**{j.name: pos[j.name] for j in skeleton.joints}, **feet}
+        for n, p in points.items():
+            pc = ca.mtimes(r_cam, p) + t_cam
+            rows.append((f"uv:{n}", ca.vertcat(fx * pc[0] / pc[2] + cx, fy * pc[1] / pc[2] + cy)))
+
+    slices = {}
+    c = 0
+    for name, expr in rows:
+        k = expr.shape[0]
+        slices[name] = slice(c, c + k)
+        c += k
+    f = ca.vertcat(*[e for _, e in rows])
+    jac = ca.jacobian(f, x)
+    fun = ca.Function("stage", [x, pose, glob], [f, ca.densify(jac)], ["x", "pose", "globals"], ["f", "J"])
+    values = ca.Function("stage_values", [x, pose, glob], [f], ["x", "pose", "globals"], ["f"])
+    return Stage(fun, values, vl, FeatureLayout(slices, c, camera))
+
+
+def pack_globals(ground_normal=(0.0, 1.0, 0.0), camera=None) -> np.ndarray:
+    """The (GLOBALS_SIZE,) globals vector from a ground normal (3,) and an optional :class:`motionfix.Camera`."""
+    g = np.zeros(GLOBALS_SIZE)
+    g[0:3] = np.asarray(ground_normal, float)
+    if camera is not None:
+        k = np.asarray(camera.intrinsics, float)
+        g[3:7] = [k[0, 0], k[1, 1], k[0, 2], k[1, 2]]
+        g[7:16] = np.asarray(camera.rotation, float).reshape(9)
+        g[16:19] = np.asarray(camera.translation, float)
+    else:
+        g[3:5] = 1.0
+        g[7:16] = np.eye(3).reshape(9)
+        g[18] = 1.0
+    return g
+
+
+class _MappedEvaluator:
+    """Evaluates a :class:`Stage` over ``T`` frames through CasADi's buffer interface (no DM conversions)."""
+
+    def __init__(self, stage: Stage, n_frames: int):
+        t, n, m = n_frames, stage.variables.size, stage.features.size
+        self.shape = (t, n, m)
+        self._full = stage.function.map(t)
+        self._vals = stage.values.map(t)
+        self._buf_full, self._eval_full = self._full.buffer()
+        self._buf_vals, self._eval_vals = self._vals.buffer()
+        # CasADi is column-major: a C-contiguous (T, k) array is the (k, T) argument of the mapped function
+        self._x = np.zeros((t, n))
+        self._pose = np.zeros((t, stage.variables.skeleton.pose_size))
+        self._glob = np.zeros((t, GLOBALS_SIZE))
+        self._f = np.zeros((t, m))
+        self._jt = np.zeros((t * n, m))  # column-major (m, n T): frame s's transposed Jacobian is rows s n .. s n + n
+        self._f2 = np.zeros((t, m))
+        for buf in (self._buf_full, self._buf_vals):
+            buf.set_arg(0, memoryview(self._x))
+            buf.set_arg(1, memoryview(self._pose))
+            buf.set_arg(2, memoryview(self._glob))
+        self._buf_full.set_res(0, memoryview(self._f))
+        self._buf_full.set_res(1, memoryview(self._jt))
+        self._buf_vals.set_res(0, memoryview(self._f2))
+
+    def __call__(self, x: np.ndarray, poses: np.ndarray, globals_: np.ndarray, jacobian: bool = True):
+        t, n, m = self.shape
+        self._x[...] = x
+        self._pose[...] = poses
+        self._glob[...] = globals_
+        if not jacobian:
+            self._eval_vals()
+            return self._f2.copy()
+        self._eval_full()
+        return self._f.copy(), self._jt.reshape(t, n, m).copy()
+
+
+def evaluate_stages_buffered(stage: Stage, n_frames: int) -> _MappedEvaluator:
+    """A reusable evaluator ``(x (T, n), poses (T, pose_size), globals (G,), jacobian=True) -> features (T, m)
+    [, transposed Jacobians (T, n, m)]`` of ``stage`` over ``n_frames`` frames."""
+    return _MappedEvaluator(stage, n_frames)
+
+
+def evaluate_stages(stage: Stage, x: np.ndarray, poses: np.ndarray, globals_: np.ndarray, jacobian: bool = True):
+    """Evaluate a stage over frames once.
+
+    Args:
+        stage: from :func:`stage_function`.
+        x: (T, n) corrections.
+        poses: (T, pose_size) input poses.
+        globals_: (GLOBALS_SIZE,).
+
+    Returns:
+        features (T, m) and, if ``jacobian``, (T, m, n) Jacobians d features / d x.
+    """
+    out = _MappedEvaluator(stage, x.shape[0])(x, poses, globals_, jacobian)
+    if not jacobian:
+        return out
+    return out[0], np.ascontiguousarray(out[1].transpose(0, 2, 1))
+
+
+def apply_corrections(skeleton: Skeleton, poses: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """(T, pose_size) poses after applying corrections ``x`` (T, n) as :func:`stage_function` does, in numpy."""
+    vl = VariableLayout.of(skeleton)
+    layout = skeleton.pose_layout()
+    out = np.array(poses, float, copy=True)
+    out[:, layout["root_position"]] += x[:, vl.slices["root_translation"]]
+    out[:, layout["root_rotation"]] = rot.multiply(rot.normalize(poses[:, layout["root_rotation"]])[0],
+                                                   rot.from_rotvec(x[:, vl.slices["root_rotation"]]))
+    for j in skeleton.movable:
+        if j.kind == "spherical":
+            out[:, layout[j.name]] = rot.multiply(rot.normalize(poses[:, layout[j.name]])[0],
+                                                  rot.from_rotvec(x[:, vl.slices[j.name]]))
+        else:
+            out[:, layout[j.name]] = poses[:, layout[j.name]] + x[:, vl.slices[j.name]]
+    return out
