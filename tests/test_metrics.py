@@ -8,6 +8,7 @@ import motionfix as mf
 from motionfix import metrics
 from motionfix.ground import PlaneGround
 from motionfix.metrics import METRICS, evaluate
+from motionfix.noise import corrupt
 
 
 def standing(skeleton, n=20, fps=30.0, root_velocity=(0.0, 0.0, 0.0), height=0.0):
@@ -159,8 +160,7 @@ def test_bone_length_variation_of_observed_points(skeleton, walk):
 
 
 def test_evaluate_flat_dict_with_units(walk):
-    noisy = mf.noise.corrupt(walk, seed=3) if hasattr(mf, "noise") else __import__("motionfix.noise").noise.corrupt(
-        walk, seed=3)
+    noisy = corrupt(walk, seed=3)
     scores = evaluate(noisy, walk)
     assert set(scores) <= set(METRICS)
     assert {"mpjpe_mm", "accel_error_mm_per_frame2", "jitter_m_per_s3", "foot_skating_mm_per_frame",
