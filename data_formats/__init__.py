@@ -16,6 +16,11 @@ __all__ = ["FORMATS", "find_format", "reader_for", "writer_for"]
 #: name -> (module, extensions). Formats sharing an extension are told apart by their module's ``sniff(path)``.
 FORMATS: dict[str, tuple[str, tuple[str, ...]]] = {
     "deepmimic": ("data_formats.deepmimic", (".txt",)),
+    "bvh": ("data_formats.bvh", (".bvh",)),
+    "vibe": ("data_formats.vibe", (".pkl",)),
+    "smpl": ("data_formats.smpl", (".npz", ".pkl")),
+    "videopose3d": ("data_formats.videopose3d", (".npy", ".npz")),
+    "openpose": ("data_formats.openpose", ("/",)),
 }
 
 
@@ -48,7 +53,15 @@ def find_format(path: str | Path, *, for_writing: bool = False, format: str | No
 
 
 def reader_for(path: str | Path, format: str | None = None) -> ModuleType:
-    return _module(find_format(path, format=format))
+    """The module whose ``load`` reads ``path`` into a Motion. Formats that hold no motion by themselves (a module
+    with ``MOTION_READER = False``, e.g. OpenPose 2D keypoint folders) raise a FormatError saying what to do."""
+    name = find_format(path, format=format)
+    module = _module(name)
+    if not getattr(module, "MOTION_READER", True):
+        raise FormatError(path, f"{name} data holds 2D keypoints, not a motion: read it with "
+                                f"{module.__name__}.load and attach it to a motion from another reader with "
+                                "data_formats.openpose.attach_keypoints")
+    return module
 
 
 def writer_for(path: str | Path, format: str | None = None) -> ModuleType:

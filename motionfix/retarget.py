@@ -397,11 +397,11 @@ def rescale_to_humanoid(positions: Mapping[str, np.ndarray], skeleton: Skeleton 
     hum = _humanoid_rest(skeleton)
     p = {k: np.asarray(v, float) for k, v in positions.items()}
     out = {"root": p["root"]}
-    root_frame = _frame(p["neck"] - p["root"], p["right_hip"] - p["left_hip"])
+    root_frame = _frame(p.get("chest", p["neck"]) - p["root"], p["right_hip"] - p["left_hip"])
     chest_frame = _frame(p["neck"] - p.get("chest", p["root"]), p["right_shoulder"] - p["left_shoulder"])
     chest = p["root"] + np.einsum("tij,j->ti", root_frame, hum["chest"] - hum["root"])
     out["chest"] = chest
-    out["neck"] = chest + np.einsum("tij,j->ti", root_frame, hum["neck"] - hum["chest"])
+    out["neck"] = chest + np.einsum("tij,j->ti", chest_frame, hum["neck"] - hum["chest"])
     for s in _SIDES:
         out[f"{s}_hip"] = p["root"] + np.einsum("tij,j->ti", root_frame, hum[f"{s}_hip"] - hum["root"])
         out[f"{s}_shoulder"] = out["neck"] + np.einsum("tij,j->ti", chest_frame,
@@ -460,7 +460,7 @@ def positions_to_humanoid(positions: Mapping[str, np.ndarray], fps: float, *, sk
     if bad:
         raise ValueError(f"positions of {bad} must be finite arrays of shape ({n}, 3) (fill gaps first)")
     world: dict[str, np.ndarray] = {}
-    world["root"] = _frame(p["neck"] - p["root"], p["right_hip"] - p["left_hip"])
+    world["root"] = _frame(p.get("chest", p["neck"]) - p["root"], p["right_hip"] - p["left_hip"])
     spine_base = p.get("chest", p["root"])
     world["chest"] = _frame(p["neck"] - spine_base, p["right_shoulder"] - p["left_shoulder"])
     if "head" in p:

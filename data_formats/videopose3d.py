@@ -1,0 +1,232 @@
+"""VideoPose3D files: the exported 3D joints (``.npy``) onto the humanoid by inverse kinematics, and its 2D inputs.
+
+* 3D: ``--viz-export`` ``.npy`` of shape (N, 17, 3), metres, camera axes (x right, y down, z forward), root-relative,
+  Human3.6M-17 order (:data:`H36M_JOINTS`). Frames that are all zeros or hold NaN (no detection) are gaps: filled by
+  linear interpolation and given confidence 0. The joints become humanoid rotations by
+  :func:`motionfix.retarget.positions_to_humanoid`, after the skeleton is rescaled to the humanoid's bone lengths;
+  the root stays above the origin (the file has no translation) with the lowest foot point on y = 0.
+* 2D (:func:`load_2d`, returns :class:`~data_formats.openpose.Keypoints2D` in COCO order): ``data_2d_custom_*.npz``
+  (``positions_2d = {video: {"custom": [(N, 17, 2)]}}`` and ``metadata``) and Detectron2 ``.npz`` from
+  ``infer_video_d2.py`` (``boxes`` per frame (n, 5) with scores, ``keypoints`` per frame (n, 4, 17): x, y, logit,
+  probability; ``metadata`` with ``w``, ``h``); the most confident box per frame is the person. Their pickled fields
+  are read with :mod:`data_formats.safe_pickle`. ``motionfix.load`` of a 2D file explains how to attach it.
+"""
+from __future__ import annotations
+
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from motionfix.errors import FormatError
+from motionfix.fileio import check_input_file
+from motionfix.motion import Motion, Observations
+from motionfix.retarget import (axis_conversion, humanoid_leg_length, leg_length, positions_to_humanoid,
+                                rescale_to_humanoid)
+from motionfix.skeleton import Skeleton
+
+from .openpose import BODY_25B, Keypoints2D
+
+__all__ = ["load", "load_2d", "sniff", "H36M_JOINTS", "TO_HUMANOID", "COCO_JOINTS"]
+
+EXTENSIONS = (".npy", ".npz")
+
+#: Human3.6M-17 joint names in VideoPose3D's order.
+H36M_JOINTS: tuple[str, ...] = (
+    "pelvis", "right_hip", "right_knee", "right_ankle", "left_hip", "left_knee", "left_ankle", "spine", "thorax",
+    "neck_nose", "head", "left_shoulder", "left_elbow", "left_wrist", "right_shoulder", "right_elbow", "right_wrist")
+#: H36M joint -> humanoid joint name for inverse kinematics (``chest``: a mid-spine point; ``head``: the head top).
+TO_HUMANOID: dict[str, str] = {
+    "pelvis": "root", "spine": "chest", "thorax": "neck", "head": "head",
+    **{f"{s}_{j}": f"{s}_{j}" for s in ("left", "right")
+       for j in ("hip", "knee", "ankle", "shoulder", "elbow", "wrist")},
+}
+#: COCO-17 keypoint names (the 2D inputs' order).
+COCO_JOINTS: tuple[str, ...] = BODY_25B[:17]
+
+
+def _npz_members(path: Path) -> set[str]:
+    try:
+        with zipfile.ZipFile(path) as z:
+            return {n[:-4] if n.endswith(".npy") else n for n in z.namelist()}
+    except (zipfile.BadZipFile, OSError):
+        return set()
+
+
+def sniff(path: Path) -> bool:
+    """``.npy`` files are VideoPose3D's; ``.npz`` files if they hold ``positions_2d`` or ``keypoints`` + ``boxes``."""
+    p = Path(path)
+    if p.suffix.lower() == ".npy":
+        return True
+    keys = _npz_members(p)
+    return "positions_2d" in keys or {"keypoints", "boxes"} <= keys
+
+
+def _npz_field(path: Path, name: str) -> Any:
+    """One member of an ``.npz``; object arrays are unpickled with the restricted unpickler."""
+    from .safe_pickle import loads
+
+    try:
+        with zipfile.ZipFile(path) as z:
+            with z.open(name + ".npy") as f:
+                version = np.lib.format.read_magic(f)
+                shape, fortran, dtype = np.lib.format._read_array_header(f, version)
+                data = f.read()
+    except KeyError:
+        raise FormatError(path, "missing field", field=name) from None
+    except (zipfile.BadZipFile, OSError, ValueError, EOFError) as e:
+        raise FormatError(path, f"unreadable .npz member ({e})", field=name) from None
+    if dtype.hasobject:
+        return loads(data, f"{path}:{name}")
+    count = int(np.prod(shape)) if shape else 1
+    if len(data) < count * dtype.itemsize:
+        raise FormatError(path, "truncated array", field=name)
+    a = np.frombuffer(data, dtype=dtype, count=count)
+    return a.reshape(shape[::-1]).T if fortran else a.reshape(shape)
+
+
+def _fill_gaps(path: Path, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(N, K, D) with gap frames (all zero or any NaN) linearly interpolated; confidence (N,) 1 or 0."""
+    gap = np.any(~np.isfinite(x), axis=(1, 2)) | np.all(x == 0, axis=(1, 2))
+    if gap.all():
+        raise FormatError(path, "no frame holds a detection")
+    good = np.flatnonzero(~gap)
+    out = x.copy()
+    t = np.arange(len(x))
+    for k in range(x.shape[1]):
+        for d in range(x.shape[2]):
+            out[:, k, d] = np.interp(t, good, x[good, k, d])
+    return out, (~gap).astype(float)
+
+
+def load(path: str | Path, *, fps: float = 30.0, skeleton: Skeleton | None = None) -> Motion:
+    """Read a VideoPose3D 3D export (``.npy``) onto the humanoid by inverse kinematics.
+
+    Args:
+        fps: the video's frame rate (the file stores none), Hz.
+
+    Raises:
+        FormatError: wrong shape, unreadable file, no detections; for 2D ``.npz`` inputs, a message pointing to
+            :func:`load_2d` and :func:`data_formats.openpose.attach_keypoints`.
+    """
+    path = check_input_file(path)
+    if path.suffix.lower() == ".npz":
+        raise FormatError(path, "VideoPose3D .npz files hold 2D keypoints, not a motion: read them with "
+                                "data_formats.videopose3d.load_2d and attach them to a motion with "
+                                "data_formats.openpose.attach_keypoints")
+    fps = float(fps)
+    if not np.isfinite(fps) or fps <= 0 or fps > 1000:
+        raise ValueError(f"{path}: fps must be in (0, 1000], got {fps}")
+    try:
+        x = np.load(path, allow_pickle=False)
+    except ValueError as e:
+        raise FormatError(path, f"not a numeric .npy array ({e})") from None
+    except (OSError, EOFError) as e:
+        raise FormatError(path, f"unreadable .npy (truncated or corrupt): {e}") from None
+    if x.ndim != 3 or x.shape[1:] != (17, 3) or x.shape[0] < 1:
+        raise FormatError(path, f"wrong shape {x.shape}, expected (N, 17, 3) Human3.6M joints")
+    x = np.asarray(x, float)
+    x, conf = _fill_gaps(path, x)
+    sk = skeleton or Skeleton.humanoid()
+    w = axis_conversion("camera")
+    world = x @ w.T
+    named = {TO_HUMANOID[n]: world[:, i] for i, n in enumerate(H36M_JOINTS) if n in TO_HUMANOID}
+    scale = humanoid_leg_length(sk) / leg_length(named)
+    named = {k: v * scale for k, v in named.items()}
+    fitted = rescale_to_humanoid(named, sk)
+    fitted["head"] = fitted["neck"] + (named["head"] - named["neck"])
+    assumptions = [f"{fps:g} fps (the file stores none)",
+                   "camera axes (x right, y down, z forward) turned 180 degrees about x to y-up; camera assumed level",
+                   f"bone lengths rescaled to the humanoid's (overall scale {scale:.3f})",
+                   "no translation in the file: the root stays above the origin",
+                   "no foot keypoints in Human3.6M-17: ankles keep the shank's orientation"]
+    warnings = []
+    if (conf == 0).any():
+        warnings.append(f"{int((conf == 0).sum())} frames without detections interpolated (confidence 0)")
+    meta = {"source": str(path), "format": "videopose3d", "assumptions": assumptions, "warnings": warnings}
+    motion = positions_to_humanoid(fitted, fps, skeleton=sk, confidence=conf, metadata=meta)
+    low = motion.kinematics.foot_points[..., 1].min(axis=1)
+    h = -float(np.percentile(low[conf > 0], 1.0))
+    motion = motion.translated([0.0, h, 0.0]).with_note("assumptions", f"lowest foot point put on y = 0 "
+                                                                         f"(shift {h:+.3f} m)")
+    offset = np.array([0.0, h, 0.0])
+    pts = {k: np.where(conf[:, None] > 0, v + offset, np.nan) for k, v in fitted.items() if k != "head"}
+    obs = Observations(pts, {k: conf for k in pts})
+    return motion.replace(observations=obs)
+
+
+def load_2d(path: str | Path, *, video: str | None = None, fps: float = 30.0) -> Keypoints2D:
+    """Read VideoPose3D's 2D inputs (``data_2d_custom_*.npz`` or a Detectron2 ``.npz``) as COCO-order keypoints.
+
+    Args:
+        video: which video of a ``data_2d_custom`` file (default: the only one; required if several).
+        fps: frame rate, Hz.
+    """
+    path = check_input_file(path)
+    keys = _npz_members(path)
+    if not keys:
+        raise FormatError(path, "not a readable .npz archive")
+    assumptions = [f"{fps:g} fps (the file stores none)"]
+    if "positions_2d" in keys:
+        pos = _npz_field(path, "positions_2d")
+        if isinstance(pos, np.ndarray) and pos.dtype == object and pos.shape == ():
+            pos = pos.item()
+        if not isinstance(pos, dict) or not pos:
+            raise FormatError(path, "expected {video: {'custom': [array (N, 17, 2)]}}", field="positions_2d")
+        if video is None:
+            if len(pos) > 1:
+                raise FormatError(path, f"several videos {sorted(pos)}; pass video=", field="positions_2d")
+            video = next(iter(pos))
+        if video not in pos:
+            raise FormatError(path, f"no video {video!r}; videos are {sorted(pos)}", field="positions_2d")
+        try:
+            a = np.asarray(pos[video]["custom"][0], float)
+        except (KeyError, IndexError, TypeError, ValueError):
+            raise FormatError(path, "expected {'custom': [array (N, 17, 2)]}", field=f"positions_2d.{video}") from None
+        if a.ndim != 3 or a.shape[1:] != (17, 2):
+            raise FormatError(path, f"wrong shape {a.shape}, expected (N, 17, 2)", field=f"positions_2d.{video}")
+        size = (0, 0)
+        if "metadata" in keys:
+            md = _npz_field(path, "metadata")
+            md = md.item() if isinstance(md, np.ndarray) and md.shape == () else md
+            vm = md.get("video_metadata", {}).get(video, {}) if isinstance(md, dict) else {}
+            size = (int(vm.get("w", 0)), int(vm.get("h", 0)))
+        conf = np.where(np.all(np.isfinite(a), axis=2), 1.0, 0.0)
+        assumptions.append("no detector confidences in data_2d_custom: confidence 1")
+        return Keypoints2D(COCO_JOINTS, a, conf, fps, "COCO", (), size,
+                           {"source": str(path), "format": "videopose3d_2d", "video": video,
+                            "assumptions": assumptions, "warnings": []})
+    if {"keypoints", "boxes"} <= keys:
+        boxes = _npz_field(path, "boxes")
+        kps = _npz_field(path, "keypoints")
+        if len(boxes) != len(kps) or len(kps) == 0:
+            raise FormatError(path, f"{len(boxes)} box frames vs {len(kps)} keypoint frames", field="keypoints")
+        n = len(kps)
+        pts = np.full((n, 17, 2), np.nan)
+        conf = np.zeros((n, 17))
+        for t in range(n):
+            b, k = boxes[t], kps[t]
+            if b is None or k is None or len(b) == 0 or len(k) == 0:
+                continue
+            b = np.asarray(b, float).reshape(len(b), -1)
+            k = np.asarray(k, float)
+            if k.ndim != 3 or k.shape[1:] != (4, 17):
+                raise FormatError(path, f"wrong keypoint shape {k.shape}, expected (n, 4, 17)", field="keypoints",
+                                  frame=t)
+            best = int(np.argmax(b[:, 4])) if b.shape[1] > 4 else 0
+            pts[t] = k[best, :2].T
+            conf[t] = np.clip(k[best, 3], 0.0, 1.0)
+        size = (0, 0)
+        if "metadata" in keys:
+            md = _npz_field(path, "metadata")
+            md = md.item() if isinstance(md, np.ndarray) and md.shape == () else md
+            if isinstance(md, dict):
+                size = (int(md.get("w", 0)), int(md.get("h", 0)))
+        missing = int((conf.sum(axis=1) == 0).sum())
+        return Keypoints2D(COCO_JOINTS, pts, conf, fps, "COCO", (), size,
+                           {"source": str(path), "format": "detectron2", "assumptions":
+                            assumptions + ["the most confident box of each frame is the person"],
+                            "warnings": [f"{missing} frames without detections"] if missing else []})
+    raise FormatError(path, f"neither a data_2d_custom file (positions_2d) nor a Detectron2 file (keypoints, "
+                            f"boxes); members are {sorted(keys)}")
