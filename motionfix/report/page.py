@@ -183,6 +183,8 @@ def gather(before: Motion, after: Motion | None, result=None, ground_truth: Moti
     if result is not None:
         for text in getattr(result, "warnings", ()) or ():
             notes.append(("cleaner", "warning", str(text)))
+        for text in getattr(getattr(result, "dynamics", None), "warnings", ()) or ():
+            notes.append(("dynamics stage", "warning", str(text)))
         for text in getattr(result, "assumptions", ()) or ():
             notes.append(("cleaner", "assumption", str(text)))
     # one entry per distinct (origin, kind, text), in order of appearance
@@ -330,27 +332,29 @@ def _foot_plots(c: ReportContent) -> list[str]:
 
 
 def _dynamics_plots(c: ReportContent) -> list[str]:
+    """CoM height, vertical GRF and the dynamics residual from ``result.dynamics`` (trajopt's DynamicsResult)."""
     dyn = getattr(c.result, "dynamics", None) if c.result is not None else None
     t = c.before.times
     if dyn is None:
         msg = ("the dynamics stage did not run" if c.result is not None else "no cleaner result given")
         return [plots.empty_plot("com-height", "Centre of mass height", msg),
                 plots.empty_plot("grf-vertical", "Vertical ground reaction force", msg)]
-    com = _first_attr(dyn, ("com", "com_position", "centre_of_mass"))
-    forces = _first_attr(dyn, ("contact_forces", "forces", "grf"))
-    series = []
+    com = _first_attr(dyn, ("com",))
+    com_input = _first_attr(dyn, ("com_input",))
+    forces = _first_attr(dyn, ("contact_forces",))
+    series = [Series(t, np.asarray(c.before.kinematics.com[:, 1]), "before", "s-before", True)]
+    if com_input is not None:
+        ci = np.asarray(com_input, float)
+        series.append(Series(t[: len(ci)], ci[:, 1], "kinematic stage", "s-a", True))
     if com is not None:
-        com = np.asarray(com, float)
-        series.append(Series(t[: len(com)], com[:, 1], "CoM (dynamics stage)", "s-after"))
-    series.append(Series(t, np.asarray(c.before.kinematics.com[:, 1]), "CoM before (kinematic)", "s-before", True))
-    if c.after is not None:
-        series.append(Series(t, np.asarray(c.after.kinematics.com[:, 1]), "CoM after (kinematic)", "s-a", True))
+        cc = np.asarray(com, float)
+        series.append(Series(t[: len(cc)], cc[:, 1], "after (dynamics stage)", "s-after"))
     out = [plots.line_plot("com-height", series, title="Centre of mass height", xlabel="time (s)",
                            ylabel="height (m)")]
+    weight = float(_first_attr(dyn, ("body_weight",)) or c.before.skeleton.total_mass * 9.81)
     if forces is not None:
         f = np.asarray(forces, float)
         fy = f[..., 1].sum(axis=1) if f.ndim == 3 else f[:, 1]
-        weight = c.before.skeleton.total_mass * 9.81
         out.append(plots.line_plot("grf-vertical", [Series(t[: len(fy)], fy, "vertical GRF", "s-after"),
                                                     Series(t, np.full(len(t), weight), "body weight", "s-ground",
                                                            True)],
@@ -359,6 +363,13 @@ def _dynamics_plots(c: ReportContent) -> list[str]:
     else:
         out.append(plots.empty_plot("grf-vertical", "Vertical ground reaction force",
                                     "the dynamics result has no contact forces"))
+    share, share_in = _first_attr(dyn, ("residual_share",)), _first_attr(dyn, ("input_residual_share",))
+    if share is not None:
+        rs = [Series(t[: len(share)], np.asarray(share, float), "after", "s-after")]
+        if share_in is not None:
+            rs.insert(0, Series(t[: len(share_in)], np.asarray(share_in, float), "kinematic stage", "s-a", True))
+        out.append(plots.line_plot("dynamics-residual", rs, title="Dynamics residual (external force beyond "
+                                   "contacts)", xlabel="time (s)", ylabel="share of body weight"))
     return out
 
 
@@ -429,6 +440,12 @@ def _solver_html(c: ReportContent) -> str:
     if stats is not None:
         kv = "".join(f"<div>{escape(str(k))}</div><div>{escape(_stat(v))}</div>" for k, v in _fields(stats).items())
         parts.append(f'<div class="kv">{kv}</div>')
+    dyn = getattr(r, "dynamics", None)
+    if dyn is not None:
+        keys = ("status", "iterations", "seconds", "body_weight")
+        kv = "".join(f"<div>dynamics {escape(k)}</div><div>{escape(_stat(getattr(dyn, k)))}</div>"
+                     for k in keys if getattr(dyn, k, None) is not None)
+        parts.append(f'<h3>Dynamics stage</h3><div class="kv">{kv}</div>')
     obj = getattr(r, "objective", None)
     if obj:
         items = sorted(((str(k), float(v)) for k, v in dict(obj).items()), key=lambda kv: -abs(kv[1]))
@@ -445,10 +462,18 @@ def _solver_html(c: ReportContent) -> str:
 
 
 def _stat(v) -> str:
-    if isinstance(v, float):
-        return f"{v:.4g}"
-    if isinstance(v, (list, tuple)) and len(v) > 8:
-        return f"{len(v)} items"
+    if isinstance(v, (bool, np.bool_)):
+        return "yes" if v else "no"
+    if isinstance(v, (float, np.floating)):
+        return f"{float(v):.4g}"
+    if isinstance(v, Mapping):
+        return ", ".join(f"{k} {_stat(x)}" for k, x in v.items()) or "none"
+    if isinstance(v, (list, tuple)):
+        if len(v) > 8:
+            from collections import Counter
+
+            return ", ".join(f"{n} x {k}" for k, n in Counter(map(str, v)).items())
+        return ", ".join(_stat(x) for x in v) or "none"
     return str(v)
 
 

@@ -208,7 +208,7 @@ def line_plot(plot_id: str, series: Sequence[Series], *, title: str, xlabel: str
     fr.x0, fr.x1 = xlim if xlim[1] > xlim[0] else (xlim[0], xlim[0] + 1)
     body = fr.axes(xlabel, ylabel)
     for b in bands:
-        x0, x1 = float(fr.px(b.start)), float(fr.px(b.stop))
+        x0, x1 = (float(np.clip(fr.px(v), fr.pl, fr.pr)) for v in (b.start, b.stop))
         lane_h = (fr.pb - fr.pt) / b.lanes
         y = fr.pt + b.lane * lane_h
         title_el = f"<title>{escape(b.label)}</title>" if b.label else ""
@@ -232,7 +232,7 @@ def bar_chart(plot_id: str, categories: Sequence[str], groups: Sequence[tuple[st
         return empty_plot(plot_id, title, "no data", width=width, height=height)
     if log:
         pos = finite[finite > 0]
-        lo = 10 ** math.floor(math.log10(pos.min())) if pos.size else 1e-3
+        lo = 10 ** math.floor(math.log10(pos.min()) - 0.3) if pos.size else 1e-3  # bars at least 0.3 decades
         hi = 10 ** math.ceil(math.log10(max(pos.max(), lo * 10))) if pos.size else 1.0
         yt = [10 ** e for e in range(int(round(math.log10(lo))), int(round(math.log10(hi))) + 1)]
         tr = np.log10
