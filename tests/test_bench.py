@@ -117,3 +117,20 @@ def test_cli(tmp_path, capsys):
     with pytest.raises(SystemExit) as e:
         main(["bench", "--help"])
     assert e.value.code == 0
+
+
+def test_trajopt_row_follows_the_solver_status():
+    """The real optimizer: its row is scored exactly when ``trajopt.clean`` reports convergence."""
+    import trajopt
+
+    from motionfix.noise import corrupt
+    from motionfix.resample import resample
+
+    res = bench.bench(["trajopt"], clips=["walk"], reference=False)
+    status = trajopt.clean(corrupt(resample(mf.load("example:walk"), 30.0), seed=0)).status
+    row = res.row("trajopt")
+    assert row.ok == (status == "converged")
+    if row.ok:
+        assert np.isfinite(row.metrics["mpjpe_mm"])
+    else:
+        assert f"status '{status}'" in row.status and row.metrics == {}
