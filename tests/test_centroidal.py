@@ -116,3 +116,65 @@ def test_friction_pyramid_and_bad_input(skeleton):
         cd.dynamics_residual(m, mu=-1)
     with pytest.raises(ValueError, match="shape"):
         cd.dynamics_residual(m, np.ones((4, 4), bool))
+
+
+def simulate_free_tumble(skeleton, seconds=0.5, fps=120.0, dt=1.0 / 1200.0, seed=0):
+    """A limp humanoid thrown and tumbling in PyBullet (no ground, no damping, no motors), sampled at ``fps``."""
+    import pybullet as pb
+
+    c = pb.connect(pb.DIRECT)
+    try:
+        body = pb.loadURDF(str(mf.skeleton.humanoid_urdf_path()), [0, 2, 0], globalScaling=0.25,
+                           flags=pb.URDF_MAINTAIN_LINK_ORDER, physicsClientId=c)
+        pb.setGravity(*GRAVITY, physicsClientId=c)
+        pb.setTimeStep(dt, physicsClientId=c)
+        idx = {pb.getJointInfo(body, i, physicsClientId=c)[12].decode(): i
+               for i in range(pb.getNumJoints(body, physicsClientId=c))}
+        rng = np.random.default_rng(seed)
+        pb.changeDynamics(body, -1, linearDamping=0, angularDamping=0, physicsClientId=c)
+        for name, i in idx.items():
+            pb.changeDynamics(body, i, linearDamping=0, angularDamping=0, jointDamping=0, physicsClientId=c)
+            j = skeleton.joint(name)
+            if j.kind == "spherical":
+                pb.setJointMotorControlMultiDof(body, i, pb.POSITION_CONTROL, targetPosition=[0, 0, 0, 1],
+                                                force=[0, 0, 0], physicsClientId=c)
+                pb.resetJointStateMultiDof(body, i, rot.from_rotvec(rng.normal(size=3) * 0.3).tolist(),
+                                           rng.normal(size=3).tolist(), physicsClientId=c)
+            elif j.kind == "revolute":
+                pb.setJointMotorControl2(body, i, pb.VELOCITY_CONTROL, force=0, physicsClientId=c)
+                pb.resetJointState(body, i, 0.5 * sum(j.limits), 1.0, physicsClientId=c)
+        pb.resetBaseVelocity(body, [0.5, 1.0, 0.0], [1.0, 2.0, -0.5], physicsClientId=c)
+        every = int(round(1.0 / (fps * dt)))
+        rp, rr, jr = [], [], {j.name: [] for j in skeleton.movable}
+        for step in range(int(round(seconds / dt)) + 1):
+            if step % every == 0:
+                p, q = pb.getBasePositionAndOrientation(body, physicsClientId=c)
+                rp.append(p)
+                rr.append(q)
+                for j in skeleton.movable:
+                    s = pb.getJointStateMultiDof(body, idx[j.name], physicsClientId=c)
+                    jr[j.name].append(s[0] if j.kind == "spherical" else s[0][0])
+            pb.stepSimulation(physicsClientId=c)
+    finally:
+        pb.disconnect(c)
+    return mf.Motion(skeleton, fps, rp, rr, {k: np.array(v) for k, v in jr.items()})
+
+
+def test_tumbling_ragdoll_in_pybullet_conserves_angular_momentum(skeleton):
+    """Oracle: PyBullet's articulated dynamics. In free flight, c'' = g and L about the CoM is constant (internal
+    joint forces only), so the residual vanishes; this checks masses, link inertias and angular velocities."""
+    m = simulate_free_tumble(skeleton)
+    st = cd.centroidal(m)
+    inner = slice(2, -2)  # one-sided differences at the ends
+    big = np.linalg.norm(st.angular_momentum[inner], axis=1).mean()
+    assert big > 1.0  # a real tumble, kg m^2/s
+    assert np.ptp(st.angular_momentum[inner], axis=0).max() < 0.01 * big
+    np.testing.assert_allclose(st.com_acceleration[inner], np.tile(GRAVITY, (m.n_frames - 4, 1)), atol=0.02)
+    res = cd.dynamics_residual(m)
+    assert res.force_share[inner].max() < 2e-3
+    assert res.torque_nm[inner].max() < 0.05
+    # the link inertias' spin part varies (as much as the orbital part, oppositely): without it L is not conserved
+    spin = st.angular_momentum - np.einsum("j,tja->ta", skeleton.masses, np.cross(
+        m.kinematics.link_coms - st.com[:, None],
+        mf.derivatives.velocity(m.kinematics.link_coms, m.dt) - st.com_velocity[:, None]))
+    assert np.ptp(spin[inner], axis=0).max() > 10 * np.ptp(st.angular_momentum[inner], axis=0).max()
