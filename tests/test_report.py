@@ -219,3 +219,72 @@ def test_report_command(tmp_path, walk):
     assert r.returncode == 1 and "no such file" in r.stderr
     r = subprocess.run([sys.executable, "-m", "motionfix", "report", "--help"], capture_output=True, text=True)
     assert r.returncode == 0 and "--ground-truth" in r.stdout and "--video" in r.stdout
+
+
+@pytest.fixture(scope="module")
+def cleaned(walk):
+    import trajopt
+
+    noisy = corrupt(walk.slice(0, 24), seed=7)
+    return noisy, trajopt.clean(noisy)
+
+
+def test_report_of_a_clean_result_shows_the_solver(tmp_path, cleaned, walk):
+    noisy, r = cleaned
+    path = report.write(noisy, r.motion, tmp_path / "clean.html", result=r, ground_truth=walk.slice(0, 24),
+                        json_path=tmp_path / "clean.json")
+    html = path.read_text()
+    solver = html[html.index('<section id="solver">'): html.index('<section id="notes">')]
+    assert f">{r.status}<" in solver and f"<div>iterations</div><div>{r.stats.iterations}</div>" in solver
+    for term in r.objective:
+        assert f"<td>{term}</td>" in solver
+    out = json.loads((tmp_path / "clean.json").read_text())
+    assert out["status"] == r.status and out["solver"]["iterations"] == r.stats.iterations
+    assert out["objective"] == pytest.approx(r.objective)
+    # the cleaner's own contacts and ground score both motions, and its warnings are listed
+    expect = metrics.evaluate(r.motion, walk.slice(0, 24), contacts=r.contacts, ground=r.ground)
+    assert out["after"]["foot_skating_mm_per_frame"] == pytest.approx(expect["foot_skating_mm_per_frame"])
+    notes = html[html.index('<section id="notes">'):]
+    for w in r.warnings:
+        assert w in notes
+    assert out["verdict"]["level"] in ("ok", "warn") if r.status == "converged" else "did not converge" in html
+
+
+def test_infeasible_clean_is_shown_but_flagged(tmp_path, cleaned):
+    import dataclasses
+
+    noisy, r = cleaned
+    bad = dataclasses.replace(r, status="infeasible")
+    path = report.write(noisy, bad.motion, tmp_path / "inf.html", result=bad, json_path=tmp_path / "inf.json")
+    out = json.loads((tmp_path / "inf.json").read_text())
+    assert out["verdict"]["level"] == "bad" and "infeasible" in out["verdict"]["headline"]
+    assert out["after"] is not None  # the motion is shown, so the user can see what went wrong
+    assert "do not use this motion" in path.read_text()
+
+
+def test_failed_clean_result_shows_the_input_and_why(tmp_path, cleaned):
+    import dataclasses
+
+    noisy, r = cleaned
+    failed = dataclasses.replace(r, motion=r.input, status="failed",
+                                 warnings=("Levenberg-Marquardt could not find a descent step",))
+    path = report.write(noisy, None, tmp_path / "failed.html", result=failed, json_path=tmp_path / "f.json")
+    html = path.read_text()
+    assert "Cleaning failed" in html and "could not find a descent step" in html
+    out = json.loads((tmp_path / "f.json").read_text())
+    assert out["after"] is None and out["status"] == "failed" and "'failed'" in out["failure"]
+    assert [t["name"] for t in json.loads(parse(path).scripts["motion-data"])["tracks"]] == ["before"]
+
+
+def test_report_command_embeds_the_video(tmp_path, walk):
+    from motionfix.cli import main
+
+    before = tmp_path / "before.txt"
+    mf.save(corrupt(walk.slice(0, 12), seed=1), before)
+    after = tmp_path / "after.txt"
+    mf.save(walk.slice(0, 12), after)
+    (tmp_path / "media").mkdir()
+    out = tmp_path / "r.html"
+    assert main(["report", str(before), str(after), "-o", str(out), "--video", str(tmp_path / "media" / "v.webm")]) == 0
+    assert (tmp_path / "media" / "v.webm").stat().st_size > 1000
+    assert '<video controls loop muted src="media/v.webm">' in out.read_text()

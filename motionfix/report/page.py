@@ -130,18 +130,18 @@ def gather(before: Motion, after: Motion | None, result=None, ground_truth: Moti
     failure = None
     if after is None and result is not None:
         after = getattr(result, "motion", None)
-    if status is not None and status not in ("converged",):
-        if status in ("failed", "infeasible"):
-            failure = f"the cleaner's status is {status!r}"
-            warnings = tuple(getattr(result, "warnings", ()) or ())
-            if warnings:
-                failure += " (" + "; ".join(warnings) + ")"
-    if after is None and failure is None:
+    if status == "failed":
+        # a failed solve's motion is not a result (trajopt returns the input): show the input only, and say why
+        failure = "the cleaner's status is 'failed'"
+        warnings = tuple(getattr(result, "warnings", ()) or ())
+        if warnings:
+            failure += " (" + "; ".join(warnings) + ")"
+        after = None
+    elif after is None:
         failure = "no cleaned motion was given" if result is None else "the cleaner returned no motion"
-    if failure is not None and after is not None and after is before:
-        after = None  # the "result" is the input itself: nothing was cleaned
-    if after is not None and failure is not None and status in ("failed", "infeasible"):
-        after = None  # a failed solve's motion is not a result; show the input only, and say why
+    elif after is before:
+        failure = "the cleaner returned its input unchanged"
+        after = None
     if after is not None:
         _check_compatible("the cleaned", after, before)
     if ground_truth is not None:

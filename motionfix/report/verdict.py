@@ -116,7 +116,10 @@ def judge(before: Mapping[str, float], after: Mapping[str, float] | None, infos:
         if g is not None and name in GT_SLACK and math.isfinite(g) and a > GT_FACTOR * g + GT_SLACK[name]:
             still.append(f"{label} is {_fmt(a)} {unit}, {a / max(g, 1e-12):.1f}x the ground truth's {_fmt(g)}"
                          .replace("  ", " "))
-    if status is not None and status != "converged":
+    if status == "infeasible":
+        findings.append(Finding("bad", "The solver could not satisfy the constraints (status 'infeasible'): "
+                                       "do not use this motion as it is."))
+    elif status is not None and status != "converged":
         findings.append(Finding("warn", f"The solver stopped with status {status!r}: the result is not an optimum."))
     if improved:
         findings.append(Finding("good", "Improved: " + _listing(improved) + "."))
@@ -132,7 +135,9 @@ def judge(before: Mapping[str, float], after: Mapping[str, float] | None, infos:
         if judged:
             findings.append(Finding("good", "Every thresholded metric is within its threshold ("
                                     + ", ".join(_label(infos, n) for n in judged) + ")."))
-    if status is not None and status != "converged":
+    if status == "infeasible":
+        level, head = "bad", "Clean infeasible: the result violates its constraints"
+    elif status is not None and status != "converged":
         level, head = "warn", f"Cleaned, but the solver did not converge ({status})"
     elif still or worse:
         level, head = "warn", "Cleaned, with remaining problems"
