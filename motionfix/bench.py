@@ -82,7 +82,7 @@ def get_cleaner(name: str) -> Cleaner:
         raise KeyError(f"unknown cleaner {name!r}; known: {', '.join(CLEANERS)}") from None
 
 
-# ---- records --------------------------------------------------------------------------------------------------------
+# ---- records ------------------------------------------------------------------------------------------------------
 @dataclass
 class RunRecord:
     """One cleaner on one clip (and seed).
@@ -221,7 +221,7 @@ def _json_float(v):
     return None if v is None or not math.isfinite(v) else float(v)
 
 
-# ---- running ----------------------------------------------------------------------------------------------------------
+# ---- running --------------------------------------------------------------------------------------------------------
 def run_cleaner(cleaner: Cleaner, motion: Motion) -> tuple[Motion, float, float]:
     """Clean ``motion``; returns ``(cleaned, seconds, peak_mb)`` or raises :class:`CleanerFailure` saying why."""
     started_tracing = not tracemalloc.is_tracing()

@@ -2,13 +2,13 @@
 
 Every metric states its unit in its name (``_mm``, ``_mm_per_frame2``, ``_m_per_s3``, ``_share`` = fraction in [0, 1],
 ``_bw`` = share of body weight). Positions are the humanoid's keypoints (:func:`keypoints`: the 15 joint positions and
-the 4 heel/toe points, from forward kinematics), in metres internally and reported in millimetres where the name says so. All velocities, accelerations and
-jerks come from :mod:`motionfix.derivatives` (default: second-order finite differences; in the interior of the clip
+the 4 heel/toe points, from forward kinematics), in metres internally and reported in millimetres where the name says
+so. All velocities, accelerations and jerks come from :mod:`motionfix.derivatives` (default: second-order finite differences; in the interior of the clip
 they equal the plain central differences the literature uses).
 
 With ground truth (same skeleton, frame count and fps):
 
-* ``mpjpe_mm``: mean per-joint position error after aligning the roots (pelvis) frame by frame, mm (VIBE/3DPW).
+* ``mpjpe_mm``: mean per-keypoint position error after aligning the roots (pelvis) frame by frame, mm (VIBE/3DPW).
 * ``pa_mpjpe_mm``: the same after a per-frame similarity (Procrustes: scale, rotation, translation) alignment, mm.
 * ``mpjpe_world_mm``: without any alignment (world positions), mm.
 * ``accel_error_mm_per_frame2``: mean norm of the difference of the second differences per frame (no ``dt``) of the
