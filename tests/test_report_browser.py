@@ -225,13 +225,17 @@ def noisy(motion: mf.Motion, seed: int = 0, sigma: float = 0.03) -> mf.Motion:
 
 
 def test_report_in_chromium(chromium_binary, tmp_path, walk):
+    import trajopt
     from motionfix import report
 
-    html = report.write(noisy(walk), walk, tmp_path / "report.html", ground_truth=walk)
+    gt = walk.slice(0, 30)
+    before = noisy(gt)
+    result = trajopt.clean(before)
+    html = report.write(before, result.motion, tmp_path / "report.html", result=result, ground_truth=gt)
     browser = open_page(chromium_binary, tmp_path, html)
     try:
         present = browser.evaluate("Array.from(document.querySelectorAll('svg.plot')).map(s => s.dataset.plot)")
-        for plot in PLOTS:
+        for plot in PLOTS + ["objective-terms"]:
             assert plot in present, f"plot {plot!r} missing from the page ({present})"
         # every plot has drawn content (lines, bars or a message), not just an empty frame
         drawn = browser.evaluate("Array.from(document.querySelectorAll('svg.plot')).map(s => "
@@ -239,6 +243,8 @@ def test_report_in_chromium(chromium_binary, tmp_path, walk):
         assert all(n > 0 for n in drawn), drawn
         rows = browser.evaluate("document.querySelectorAll('#metrics tbody tr').length")
         assert rows >= 3
+        solver = browser.evaluate("document.getElementById('solver').innerText")
+        assert result.status in solver and "iterations" in solver
         assert browser.evaluate("document.getElementById('player-canvas').dataset.frame") == "0"
         # the canvas shows something: pixels that are not the background colour
         ink = browser.evaluate("""(() => { const c = document.getElementById('player-canvas');

@@ -88,8 +88,9 @@ def judge(before: Mapping[str, float], after: Mapping[str, float] | None, infos:
         for name, v in before.items():
             t = thresholds.get(name)
             if t is not None and math.isfinite(v) and v > t:
-                findings.append(Finding("bad", f"The input's {_label(infos, name)} is {_fmt(v)} {_unit(infos, name)}, "
-                                               f"above the {_fmt(t)} threshold."))
+                unit = _unit(infos, name)
+                findings.append(Finding("bad", f"The input's {_label(infos, name)} is {_fmt(v)} {unit}, above the "
+                                               f"{_fmt(t)} {unit} threshold.".replace("  ", " ")))
         return Verdict("bad", "Cleaning failed", tuple(findings))
 
     improved, worse, still = [], [], []
