@@ -36,7 +36,9 @@ Without ground truth:
 * ``contact_share``: share of frames with at least one foot point in contact (context for the above).
 
 :func:`evaluate` detects contacts with :func:`motionfix.contacts.detect_contacts` on the ground truth when it is given
-(else on the motion) against the ground (level ``y = 0`` unless given).
+(else on the motion) against the ground (level ``y = 0`` unless given). The contact-based metrics (skating, dynamics
+residual) apply that one schedule to the scored motion's own foot points, so every cleaner of a clip is judged on the
+same frames.
 """
 from __future__ import annotations
 

@@ -176,3 +176,25 @@ def test_evaluate_flat_dict_with_units(walk):
         assert info.unit and info.label and info.description
     with pytest.raises(ValueError, match="frames"):
         evaluate(walk.slice(0, 10), walk)
+
+
+def test_accel_error_and_pa_mpjpe_match_reference_implementations(walk):
+    """VIBE's ``compute_error_accel`` and a per-frame SciPy orthogonal-Procrustes PA-MPJPE, on random errors."""
+    from scipy.linalg import orthogonal_procrustes
+
+    gt = metrics.keypoints(walk)
+    rng = np.random.default_rng(7)
+    pred = gt + rng.normal(scale=0.03, size=gt.shape)
+    # VIBE: second differences of root-aligned joints, norm, mean over joints then frames, x1000
+    g, p = gt - gt[:, :1], pred - pred[:, :1]
+    accel_gt = g[:-2] - 2 * g[1:-1] + g[2:]
+    accel_pred = p[:-2] - 2 * p[1:-1] + p[2:]
+    vibe = np.mean(np.linalg.norm(accel_pred - accel_gt, axis=2), axis=1).mean() * 1000
+    assert metrics.acceleration_error(pred, gt, 30.0).mm_per_frame2 == pytest.approx(vibe, rel=1e-12)
+    errs = []
+    for a, b in zip(pred, gt):
+        a0, b0 = a - a.mean(0), b - b.mean(0)
+        r, s = orthogonal_procrustes(a0, b0)  # a0 @ r ~ b0, s = sum of singular values
+        scale = s / np.sum(a0 ** 2)
+        errs.append(np.linalg.norm(scale * a0 @ r - b0, axis=1).mean() * 1000)
+    assert metrics.pa_mpjpe(pred, gt).mean_mm == pytest.approx(np.mean(errs), rel=1e-9)
