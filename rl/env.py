@@ -20,7 +20,6 @@ import gymnasium as gym
 import numpy as np
 
 from motionfix import Motion, Skeleton
-from motionfix import rotations as rot
 
 from .config import EnvConfig
 from .reference import Reference, build_reference
@@ -45,12 +44,39 @@ def action_layout(skeleton: Skeleton) -> dict[str, slice]:
     return out
 
 
-def _heading_rotation(q: np.ndarray) -> np.ndarray:
-    """(3, 3) rotation about y that turns the root's facing direction (its x axis, projected) onto +x."""
-    fwd = rot.rotate(q, np.array([1.0, 0.0, 0.0]))
-    heading = np.arctan2(-fwd[2], fwd[0])
-    c, s = np.cos(-heading), np.sin(-heading)
-    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+def _heading_frame(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The heading frame of a root orientation ``q`` (4,): the rotation about y that turns the root's facing direction
+    (its x axis, projected on the ground) onto +x, as a (3, 3) matrix and as the (4, 4) matrix ``L`` with
+    ``quat_multiply(q_heading, p) = L @ p`` for quaternions ``p`` (x, y, z, w)."""
+    x, y, z, w = q
+    # the root's x axis in the world: first column of its rotation matrix
+    fx, fz = 1 - 2 * (y * y + z * z), 2 * (x * z - w * y)
+    heading = np.arctan2(-fz, fx)
+    c, s = np.cos(heading), np.sin(heading)
+    m = np.array([[c, 0.0, -s], [0.0, 1.0, 0.0], [s, 0.0, c]])  # rotation by -heading about y
+    hs, hw = np.sin(-heading / 2), np.cos(-heading / 2)  # q_heading = (0, hs, 0, hw)
+    left = np.array([[hw, 0.0, hs, 0.0], [0.0, hw, 0.0, hs], [-hs, 0.0, hw, 0.0], [0.0, -hs, 0.0, hw]])
+    return m, left
+
+
+def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton products of (N, 4) quaternions (x, y, z, w), row by row (a lean :func:`motionfix.rotations.multiply`
+    for the per-step hot path)."""
+    ax, ay, az, aw = a.T
+    bx, by, bz, bw = b.T
+    out = np.empty_like(a)
+    out[:, 0] = aw * bx + ax * bw + ay * bz - az * by
+    out[:, 1] = aw * by - ax * bz + ay * bw + az * bx
+    out[:, 2] = aw * bz + ax * by - ay * bx + az * bw
+    out[:, 3] = aw * bw - ax * bx - ay * by - az * bz
+    return out
+
+
+def _rotvec_to_quat(r: np.ndarray) -> np.ndarray:
+    """(N, 4) quaternions of (N, 3) rotation vectors (hot-path version of :func:`motionfix.rotations.from_rotvec`)."""
+    angle = np.sqrt(np.einsum("ij,ij->i", r, r))
+    k = np.where(angle > 1e-8, np.sin(0.5 * angle) / np.maximum(angle, 1e-8), 0.5)
+    return np.concatenate([r * k[:, None], np.cos(0.5 * angle)[:, None]], axis=1)
 
 
 class ImitationEnv(gym.Env):
@@ -125,12 +151,10 @@ class ImitationEnv(gym.Env):
     # ---- observation -------------------------------------------------------------------------------------------
     def observe(self, state: SimState, k: int) -> np.ndarray:
         """DeepMimic's state vector (module docstring) of ``state`` at reference sample ``k``: (197,) float32."""
-        q_root = state.pose.root_rotation
-        h = _heading_rotation(q_root)
-        qh = rot.from_matrix(h)
+        h, left = _heading_frame(state.pose.root_rotation)
         rel = (state.link_positions - state.root_position) @ h.T
-        orn = rot.multiply(qh, state.link_rotations)
-        orn = np.where(orn[:, 3:4] < 0, -orn, orn)
+        orn = state.link_rotations @ left.T
+        orn *= np.where(orn[:, 3:4] < 0, -1.0, 1.0)
         lin = state.link_linear_velocities @ h.T
         ang = state.link_angular_velocities @ h.T
         return np.concatenate([[self.reference.phase(k), state.root_position[1]], rel.ravel(), orn.ravel(),
@@ -164,10 +188,10 @@ class ImitationEnv(gym.Env):
             raise ValueError(f"action must have shape {self.action_space.shape}, got {a.shape}")
         if self.config.residual_actions:
             a = a * self.config.action_scale
-            q = rot.multiply(self._ref_sph[k], rot.from_rotvec(a[self._act_sph]))
+            q = _quat_mul(self._ref_sph[k], _rotvec_to_quat(a[self._act_sph]))
             return q, self._ref_rev[k] + a[self._act_rev]
         a = a * np.pi
-        return rot.from_rotvec(a[self._act_sph]), a[self._act_rev]
+        return _rotvec_to_quat(a[self._act_sph]), a[self._act_rev]
 
     def step(self, action):
         k = self._k + 1

@@ -74,7 +74,7 @@ class RewardTerms:
 
 def _quat_angle_sq(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Squared rotation angle between unit quaternions (..., 4): (...) rad^2."""
-    d = np.abs(np.sum(a * b, axis=-1))
+    d = np.abs((a * b).sum(axis=-1))
     return (2.0 * np.arccos(np.minimum(d, 1.0))) ** 2
 
 

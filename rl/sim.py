@@ -165,19 +165,17 @@ class HumanoidSim:
         js = pb.getJointStatesMultiDof(body, self._movable_links, physicsClientId=c)
         ls = pb.getLinkStates(body, self._link_list, computeLinkVelocity=1, computeForwardKinematics=1,
                               physicsClientId=c)
-        sph = np.array([js[i][0] for i in self._sph])
-        sph_vel = np.array([js[i][1] for i in self._sph])
-        rev = np.array([js[i][0][0] for i in self._rev])
-        rev_vel = np.array([js[i][1][0] for i in self._rev])
-        com_pos = np.array([s[0] for s in ls])
-        link_pos = np.array([s[4] for s in ls])
-        pose = PoseState(root_rotation=np.array(root_rot), root_angular_velocity=np.array(ang), spherical=sph,
-                         spherical_velocity=sph_vel, revolute=rev, revolute_velocity=rev_vel,
-                         end_effectors=link_pos[self._ee], com=self._masses @ com_pos)
+        # one array per query: (L, 16) = com position, frame position, frame orientation, linear, angular velocity
+        links = np.array([s[0] + s[4] + s[5] + s[6] + s[7] for s in ls])
+        sph = np.array([js[i][0] + js[i][1] for i in self._sph])  # (S, 7) quaternion, angular velocity
+        rev = np.array([(js[i][0][0], js[i][1][0]) for i in self._rev])  # (R, 2) angle, rate
+        link_pos = links[:, 3:6]
+        pose = PoseState(root_rotation=np.array(root_rot), root_angular_velocity=np.array(ang), spherical=sph[:, :4],
+                         spherical_velocity=sph[:, 4:], revolute=rev[:, 0], revolute_velocity=rev[:, 1],
+                         end_effectors=link_pos[self._ee], com=self._masses @ links[:, 0:3])
         return SimState(pose=pose, root_position=np.array(root_pos), root_linear_velocity=np.array(lin),
-                        link_positions=link_pos, link_rotations=np.array([s[5] for s in ls]),
-                        link_linear_velocities=np.array([s[6] for s in ls]),
-                        link_angular_velocities=np.array([s[7] for s in ls]))
+                        link_positions=link_pos, link_rotations=links[:, 6:10],
+                        link_linear_velocities=links[:, 10:13], link_angular_velocities=links[:, 13:16])
 
     # ---- control -------------------------------------------------------------------------------------------------
     def set_targets(self, spherical: np.ndarray, revolute: np.ndarray, spherical_velocity: np.ndarray | None = None,
