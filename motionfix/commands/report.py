@@ -27,7 +27,7 @@ def run(args) -> int:
     from pathlib import Path
 
     from motionfix import load
-    from motionfix.progress import progress
+    from motionfix.progress import Progress
     from motionfix.report import write
 
     out = Path(args.output)
@@ -38,14 +38,22 @@ def run(args) -> int:
     names = [("before", args.before), ("after", args.after)] + (
         [("ground truth", args.ground_truth)] if args.ground_truth else [])
     motions = {}
-    for label, path in progress(names, description="reading motions"):
-        motions[label] = load(path)
     video = None
-    if args.video:
-        from motionfix.video import write_video
+    with Progress(len(names) + 1 + bool(args.video), "report") as bar:
+        for label, path in names:
+            bar.update(info=f"reading {label}")
+            motions[label] = load(path)
+            bar.advance(1)
+        if args.video:
+            from motionfix.video import write_video
 
-        video = write_video(motions["before"], motions["after"], args.video, source_video=args.source_video)
-    write(motions["before"], motions["after"], out, ground_truth=motions.get("ground truth"),
-          json_path=args.json, video=video, title=args.title)
+            bar.update(info="rendering the video")
+            video = write_video(motions["before"], motions["after"], args.video, source_video=args.source_video,
+                                show_progress=False)
+            bar.advance(1)
+        bar.update(info="metrics and page")
+        write(motions["before"], motions["after"], out, ground_truth=motions.get("ground truth"),
+              json_path=args.json, video=video, title=args.title)
+        bar.advance(1)
     print(f"wrote {out}" + (f", {args.json}" if args.json else "") + (f", {video}" if video else ""))
     return 0
