@@ -1,0 +1,851 @@
+"""The physically consistent stage: centroidal dynamics with contact forces, ballistic flight, terrain normals.
+
+A smooth, foot-locked motion can still be impossible (a centre of mass that accelerates with nothing to push it, a
+jump that hangs in the air). This stage moves the body so that its centroidal dynamics can be produced by the contacts:
+
+1. **Problem** (:class:`CentroidalProblem`): the kinematic CoM ``c_ref`` (T, 3), the angular-momentum rate ``dL/dt``
+   (T, 3) of the current pose (link masses *and* inertias, time-varying with pose, from
+   :func:`motionfix.centroidal.centroidal`), the foot points ``p`` (T, P, 3), the terrain normals under them, and where a
+   contact force may act (the contact schedule, plus candidate frames a few frames outside each contact interval, so
+   contact timing can shift where that removes residual).
+2. **Transcription** (:func:`transcribe`) into a sparse convex QP over named variables, in body-weight units:
+   ``com`` (T, 3) m and ``lambda`` (A, 4) >= 0, the non-negative weights of the friction-pyramid edges
+   ``n +- mu t1, n +- mu t2`` (:func:`motionfix.centroidal.friction_pyramid`) of every allowed (frame, point) pair.
+   Outside contact there is no force variable at all, so flight is ballistic. Least-squares terms:
+
+   * force residual ``m D2 c - m g - sum f`` (``D2``: the exact stencil of :mod:`motionfix.derivatives`, the one the
+     residual metric uses, so a zero residual here is a zero residual there), weight ``1 / residual_sigma^2``;
+   * torque residual ``dL/dt - sum (p - c) x f``, bilinear ``c x f`` linearised about the previous iterate (SQP);
+   * ``|c - c_ref| / com_sigma`` (stay close to the kinematic CoM) with a hard box ``|c - c_ref| <= max_com_shift``;
+   * small force regularisation and smoothness; a linear price on force at timing-shift candidate frames.
+
+   Solved by a CasADi QP plugin (PIQP, a sparse proximal interior-point method, by default; OSQP's first-order
+   iterations stall on this problem's conditioning) with an iteration limit; the time limit is checked between solves.
+3. **Re-fit** (:func:`refit_com`): a damped Gauss-Newton IK on every frame moves root and joints so the pose's CoM
+   hits the optimised CoM (to micrometres) while all foot points stay where the kinematic stage put them (lifted out
+   of the terrain where they penetrate). The pose changes, so ``dL/dt`` changes: steps 1-3 repeat ``iterations`` times.
+
+The result (:class:`DynamicsResult`) reports the residual of the final motion as the metric computes it
+(:func:`motionfix.centroidal.dynamics_residual`: N and N m per frame, and share of body weight), the contact forces,
+the CoM, the contact schedule after timing shifts, and how far each flight phase's CoM is from a ballistic parabola.
+Infeasible input (no contacts, mostly flying, terrain without faces under the feet) gives status ``"infeasible"`` and
+the input motion; the time limit gives ``"time_limit"`` and the best motion so far; nothing hangs.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from motionfix import derivatives
+from motionfix import rotations as rot
+from motionfix.conventions import GRAVITY, G, UP_AXIS
+from motionfix.contacts import ContactSchedule
+from motionfix.ground import Ground
+from motionfix.motion import Motion
+
+__all__ = ["DynamicsConfig", "DynamicsResult", "FlightPhase", "CentroidalProblem", "CentroidalSolution",
+           "solve_dynamics", "transcribe", "residual", "solve_centroidal", "refit_com", "flight_phases", "difference_operator",
+           "DynamicsStatus", "QP_SOLVERS"]
+
+DynamicsStatus = Literal["converged", "infeasible", "time_limit", "failed", "skipped"]
+
+#: CasADi QP plugins this stage can use (``DynamicsConfig.solver``).
+QP_SOLVERS = ("piqp", "osqp")
+
+
+@dataclass(frozen=True)
+class DynamicsConfig:
+    """Settings of the dynamics stage (SI units unless stated; ``bw`` = share of body weight).
+
+    Attributes:
+        mu: friction coefficient of the contact pyramids.
+        com_sigma: CoM deviation from the kinematic CoM that costs as much as ``residual_sigma`` of residual, m.
+        max_com_shift: hard bound on that deviation per axis, m.
+        residual_sigma: residual force scale, bw (small: the residual is driven to zero where feasible).
+        torque_sigma: residual torque scale, bw m.
+        force_regularization: weight of ``|f|^2`` (bw^-2), keeps the force split well posed.
+        force_smoothness: weight of frame-to-frame changes of the pyramid weights (bw^-2).
+        timing_shift: contact intervals may grow by up to this many frames at each end (0 disables).
+        timing_height: a candidate frame's foot point must be within this height of the ground, m.
+        timing_price: price of force at candidate frames, per bw (forces appear there only to remove residual).
+        iterations: outer iterations (QP, then pose re-fit).
+        sqp_iterations: QP solves per outer iteration (re-linearising ``c x f``).
+        refit_iterations: Gauss-Newton steps of the pose re-fit.
+        time_limit: wall-clock limit of the whole stage, s; the best motion so far is returned when it is hit.
+        solver: CasADi QP plugin (:data:`QP_SOLVERS`).
+        max_qp_iterations: iteration limit handed to the QP solver.
+        tolerance_bw: mean residual force (bw) at or below which the stage reports ``"converged"``.
+        flight_tolerance: largest CoM deviation from a ballistic parabola in flight for ``"converged"``, m.
+        max_flight_share: clips with a larger share of frames without any allowed contact are infeasible.
+    """
+
+    mu: float = 0.8
+    com_sigma: float = 0.02
+    max_com_shift: float = 0.10
+    residual_sigma: float = 0.002
+    torque_sigma: float = 0.01
+    force_regularization: float = 1e-4
+    force_smoothness: float = 1e-3
+    timing_shift: int = 3
+    timing_height: float = 0.06
+    timing_price: float = 0.02
+    iterations: int = 2
+    sqp_iterations: int = 2
+    refit_iterations: int = 6
+    time_limit: float = 30.0
+    solver: str = "piqp"
+    max_qp_iterations: int = 20000
+    tolerance_bw: float = 0.05
+    flight_tolerance: float = 0.01
+    max_flight_share: float = 0.8
+
+    def __post_init__(self):
+        positive = ("com_sigma", "max_com_shift", "residual_sigma", "torque_sigma", "time_limit", "tolerance_bw",
+                    "flight_tolerance", "timing_height")
+        for name in positive:
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f"DynamicsConfig.{name} must be positive and finite, got {v!r}")
+        for name in ("force_regularization", "force_smoothness", "timing_price"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0):
+                raise ValueError(f"DynamicsConfig.{name} must be finite and >= 0, got {v!r}")
+        if not (np.isfinite(self.mu) and self.mu >= 0):
+            raise ValueError(f"DynamicsConfig.mu (friction coefficient) must be finite and >= 0, got {self.mu!r}")
+        for name in ("iterations", "sqp_iterations", "refit_iterations", "max_qp_iterations"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"DynamicsConfig.{name} must be at least 1, got {getattr(self, name)!r}")
+        if int(self.timing_shift) < 0:
+            raise ValueError(f"DynamicsConfig.timing_shift must be >= 0 frames, got {self.timing_shift!r}")
+        if not 0 < self.max_flight_share <= 1:
+            raise ValueError(f"DynamicsConfig.max_flight_share must lie in (0, 1], got {self.max_flight_share!r}")
+        if self.solver not in QP_SOLVERS:
+            raise ValueError(f"DynamicsConfig.solver must be one of {', '.join(QP_SOLVERS)}, got {self.solver!r}")
+
+
+def _ro(a, dtype=float) -> np.ndarray:
+    a = np.array(a, dtype=dtype, copy=True)
+    a.setflags(write=False)
+    return a
+
+
+# ---- the derivative stencil as a matrix ---------------------------------------------------------------------------
+
+def difference_operator(n: int, dt: float, order: int, method: str = derivatives.DEFAULT_METHOD):
+    """(n, n) sparse matrix ``D`` with ``D @ x == motionfix.derivatives.derivative(x, dt, order, method)``.
+
+    The derivative module's finite-difference stencils are linear and local: the matrix is read off the module's own
+    answer for unit impulses (a small identity for the interior stencil and the one-sided boundary rows), so the QP
+    differentiates exactly as the residual metric does. Only ``method="finite_difference"`` is local.
+    """
+    import scipy.sparse as sp
+
+    if method != "finite_difference":
+        raise ValueError(f"difference_operator needs the local 'finite_difference' method, got {method!r}")
+    small, half, edge = 33, 4, 4
+    if n <= small:
+        return sp.csr_matrix(derivatives.derivative(np.eye(n), dt, order, method))
+    d = derivatives.derivative(np.eye(small), dt, order, method)  # d[i, j]: derivative at frame i of impulse at j
+    mid = small // 2
+    rows, cols, vals = [], [], []
+
+    def put(r, c, v):
+        nz = np.abs(v) > 0
+        rows.append(np.full(int(nz.sum()), r))
+        cols.append(np.asarray(c)[nz])
+        vals.append(v[nz])
+
+    for i in range(edge):
+        put(i, np.arange(small), d[i])
+        put(n - edge + i, np.arange(n - small, n), d[small - edge + i])
+    stencil = d[mid, mid - half: mid + half + 1]
+    for i in range(edge, n - edge):
+        put(i, np.arange(i - half, i + half + 1), stencil)
+    return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n))
+
+
+# ---- problem spec ---------------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True, eq=False)
+class CentroidalProblem:
+    """The centroidal problem of one clip (``T`` frames, ``P`` foot points); all arrays read-only.
+
+    Attributes:
+        mass: total mass, kg.
+        dt: frame duration, s.
+        com_reference: (T, 3) kinematic CoM to stay close to, m.
+        torque_required: (T, 3) rate of centroidal angular momentum of the current pose, N m.
+        points: (T, P, 3) foot point positions, m.
+        normals: (T, P, 3) unit terrain normals under the points.
+        allowed: (T, P) bool, where a contact force may act.
+        optional: (T, P) bool, the allowed pairs that are timing-shift candidates (their force is priced).
+        com_linearization: (T, 3) CoM about which ``c x f`` is linearised, m.
+        force_linearization: (T, 3) total contact force about which ``c x f`` is linearised, N.
+        mu: friction coefficient.
+    """
+
+    mass: float
+    dt: float
+    com_reference: np.ndarray
+    torque_required: np.ndarray
+    points: np.ndarray
+    normals: np.ndarray
+    allowed: np.ndarray
+    optional: np.ndarray
+    com_linearization: np.ndarray
+    force_linearization: np.ndarray
+    mu: float = 0.8
+
+    def __post_init__(self):
+        t = np.asarray(self.com_reference).shape[0]
+        p = np.asarray(self.points).shape[1]
+        shapes = {"com_reference": (t, 3), "torque_required": (t, 3), "points": (t, p, 3), "normals": (t, p, 3),
+                  "allowed": (t, p), "optional": (t, p), "com_linearization": (t, 3),
+                  "force_linearization": (t, 3)}
+        for name, shape in shapes.items():
+            a = np.asarray(getattr(self, name))
+            if a.shape != shape:
+                raise ValueError(f"CentroidalProblem.{name} must have shape {shape}, got {a.shape}")
+            if not np.all(np.isfinite(a)):
+                raise ValueError(f"CentroidalProblem.{name} has non-finite values")
+            object.__setattr__(self, name, _ro(a, bool if name in ("allowed", "optional") else float))
+
+    @property
+    def n_frames(self) -> int:
+        return self.com_reference.shape[0]
+
+    @property
+    def weight(self) -> float:
+        """Body weight ``m |g|``, N."""
+        return self.mass * G
+
+
+@dataclass(frozen=True, eq=False)
+class _QP:
+    """A transcribed QP: ``min 1/2 x'Hx + g'x`` s.t. ``lbx <= x <= ubx``, with named variable slices."""
+
+    h: object  # scipy.sparse csc (n, n)
+    g: np.ndarray
+    lbx: np.ndarray
+    ubx: np.ndarray
+    slices: dict
+    pairs: np.ndarray  # (A, 2) (frame, point) of every force variable block
+    edges: np.ndarray  # (A, 4, 3) pyramid edge directions
+
+
+def _skew(v: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) cross-product matrices: ``skew(a) @ b == a x b``."""
+    v = np.asarray(v, float)
+    z = np.zeros(v.shape[:-1])
+    x, y, w = v[..., 0], v[..., 1], v[..., 2]
+    return np.stack([np.stack([z, -w, y], -1), np.stack([w, z, -x], -1), np.stack([-y, x, z], -1)], -2)
+
+
+def _pyramids(normals: np.ndarray, mu: float) -> np.ndarray:
+    """(..., 4, 3) friction-pyramid edges of unit normals (..., 3): :func:`motionfix.centroidal.friction_pyramid`,
+    vectorised (same tangent construction, so the same edges)."""
+    n = np.asarray(normals, float)
+    n = n / np.linalg.norm(n, axis=-1, keepdims=True)
+    helper = np.where((np.abs(n[..., 0]) < 0.9)[..., None], np.array([1.0, 0.0, 0.0]), np.array([0.0, 0.0, 1.0]))
+    t1 = np.cross(n, helper)
+    t1 /= np.linalg.norm(t1, axis=-1, keepdims=True)
+    t2 = np.cross(n, t1)
+    return np.stack([n + mu * t1, n - mu * t1, n + mu * t2, n - mu * t2], axis=-2)
+
+
+def residual(motion: Motion, contacts, ground: Ground | None = None, mu: float = 0.8, state=None):
+    """:func:`motionfix.centroidal.dynamics_residual` of ``motion``, vectorised (same wrench, pyramids, weighting
+    and per-frame NNLS, so the same numbers; tested against it) -- the metric's loop is too slow to call inside a
+    solver loop. ``contacts``: schedule or (T, P) bool mask. Returns the metric's ``DynamicsResidual``."""
+    from scipy.optimize import nnls
+
+    from motionfix.centroidal import TORQUE_LENGTH_SCALE, DynamicsResidual, centroidal, required_wrench
+
+    mask = np.asarray(getattr(contacts, "mask", contacts), bool)
+    state = centroidal(motion) if state is None else state
+    req = required_wrench(motion, state=state)
+    pts = np.asarray(motion.kinematics.foot_points)
+    normals = (np.broadcast_to(np.array([0.0, 1.0, 0.0]), pts.shape) if ground is None
+               else np.asarray(ground.normal(pts[..., [0, 2]]), float))
+    edges = _pyramids(normals, mu)  # (T, P, 4, 3)
+    lever = pts - np.asarray(state.com)[:, None]
+    cols = np.concatenate([edges, np.cross(lever[:, :, None, :], edges)], axis=-1)  # (T, P, 4, 6)
+    weight = np.array([1.0] * 3 + [1.0 / TORQUE_LENGTH_SCALE] * 3)
+    supplied = np.zeros_like(req)
+    forces = np.zeros(pts.shape)
+    for t in np.flatnonzero(mask.any(axis=1)):
+        active = np.flatnonzero(mask[t])
+        a = cols[t, active].reshape(-1, 6).T  # (6, 4 * active), point-major like the metric
+        lam, _ = nnls(weight[:, None] * a, weight * req[t])
+        supplied[t] = a @ lam
+        forces[t, active] = np.einsum("pe,pei->pi", lam.reshape(-1, 4), edges[t, active])
+    return DynamicsResidual(_ro(req), _ro(supplied), _ro(req - supplied), _ro(forces), _ro(mask),
+                            float(state.mass * G), float(mu))
+
+
+def transcribe(problem: CentroidalProblem, config: DynamicsConfig = DynamicsConfig()) -> _QP:
+    """The sparse QP of ``problem`` (see the module docstring), in body-weight units.
+
+    Variables (named in ``slices``): ``com`` (3T, frame-major, m), ``lambda`` (4A, bw): the pyramid-edge weights of the
+    A allowed (frame, point) pairs in ``pairs``.
+    """
+    import scipy.sparse as sp
+
+    from motionfix.centroidal import TORQUE_LENGTH_SCALE
+
+    T = problem.n_frames
+    pairs = np.argwhere(problem.allowed)  # (A, 2) frame-major
+    n_pairs = len(pairs)
+    n_c, n_l = 3 * T, 4 * n_pairs
+    edges = _pyramids(problem.normals[pairs[:, 0], pairs[:, 1]], problem.mu) if n_pairs else np.zeros((0, 4, 3))
+    weight = problem.weight
+    ell = TORQUE_LENGTH_SCALE
+    lam_cols = n_c + np.arange(n_l).reshape(n_pairs, 4)  # (A, 4)
+    blocks_a, blocks_b = [], []
+
+    # force residual rows (3T): (D2 c)/G - sum_e E lambda = g/G, scaled by 1/residual_sigma
+    d2 = difference_operator(T, problem.dt, 2)
+    a_force_c = sp.kron(d2, sp.eye(3), format="csr") / G
+    rows = (3 * pairs[:, 0])[:, None, None] + np.arange(3)[None, :, None]  # (A, 3, 1)
+    rows = np.broadcast_to(rows, (n_pairs, 3, 4))
+    cols = np.broadcast_to(lam_cols[:, None, :], (n_pairs, 3, 4))
+    vals = -np.swapaxes(edges, 1, 2)  # (A, 3 comps, 4 edges)
+    a_force_l = sp.csr_matrix((vals.ravel(), (rows.ravel(), cols.ravel() - n_c)), shape=(n_c, n_l))
+    b_force = np.tile(GRAVITY / G, T)
+    s = 1.0 / config.residual_sigma
+    blocks_a.append(sp.hstack([a_force_c, a_force_l]) * s)
+    blocks_b.append(b_force * s)
+
+    # torque residual rows (3T): sum (p - c0) x E lambda + [F0] x c = tau/(m g l) + [F0] x c0
+    f0 = problem.force_linearization / weight  # (T, 3) bw
+    c0 = problem.com_linearization
+    a_torque_c = sp.block_diag(list(_skew(f0) / ell), format="csr")
+    lever = (problem.points[pairs[:, 0], pairs[:, 1]] - c0[pairs[:, 0]]) / ell  # (A, 3)
+    tvals = np.cross(lever[:, None, :], edges)  # (A, 4, 3) torque of each edge
+    a_torque_l = sp.csr_matrix((np.swapaxes(tvals, 1, 2).ravel(), (rows.ravel(), cols.ravel() - n_c)),
+                               shape=(n_c, n_l))
+    b_torque = (problem.torque_required / (weight * ell) + np.einsum("tij,tj->ti", _skew(f0), c0) / ell).ravel()
+    s = 1.0 / config.torque_sigma
+    blocks_a.append(sp.hstack([a_torque_c, a_torque_l]) * s)
+    blocks_b.append(b_torque * s)
+
+    # CoM tracking rows (3T)
+    s = 1.0 / config.com_sigma
+    blocks_a.append(sp.hstack([sp.eye(n_c) * s, sp.csr_matrix((n_c, n_l))]))
+    blocks_b.append(problem.com_reference.ravel() * s)
+
+    # force regularisation and smoothness
+    if n_l:
+        if config.force_regularization > 0:
+            blocks_a.append(sp.hstack([sp.csr_matrix((n_l, n_c)), sp.eye(n_l) * np.sqrt(config.force_regularization)]))
+            blocks_b.append(np.zeros(n_l))
+        if config.force_smoothness > 0:
+            index = {(int(t), int(k)): i for i, (t, k) in enumerate(pairs)}
+            nxt = np.array([[i, index[(int(t) + 1, int(k))]] for i, (t, k) in enumerate(pairs)
+                            if (int(t) + 1, int(k)) in index], dtype=int).reshape(-1, 2)
+            if len(nxt):
+                m = len(nxt) * 4
+                r = np.arange(m)
+                ca = lam_cols[nxt[:, 0]].ravel() - n_c
+                cb = lam_cols[nxt[:, 1]].ravel() - n_c
+                diff = sp.csr_matrix((np.concatenate([-np.ones(m), np.ones(m)]),
+                                      (np.concatenate([r, r]), np.concatenate([ca, cb]))), shape=(m, n_l))
+                blocks_a.append(sp.hstack([sp.csr_matrix((m, n_c)), diff * np.sqrt(config.force_smoothness)]))
+                blocks_b.append(np.zeros(m))
+    a = sp.vstack(blocks_a, format="csc")
+    b = np.concatenate(blocks_b)
+    h = (a.T @ a).tocsc()
+    g = -(a.T @ b)
+    if n_l and config.timing_price > 0:
+        optional = problem.optional[pairs[:, 0], pairs[:, 1]]
+        # every edge has unit normal component: sum of an optional pair's lambdas is its normal force in bw
+        g[lam_cols[optional].ravel()] += config.timing_price
+    lbx = np.concatenate([(problem.com_reference - config.max_com_shift).ravel(), np.zeros(n_l)])
+    ubx = np.concatenate([(problem.com_reference + config.max_com_shift).ravel(), np.full(n_l, np.inf)])
+    return _QP(h, g, lbx, ubx, {"com": slice(0, n_c), "lambda": slice(n_c, n_c + n_l)}, pairs, edges)
+
+
+@dataclass(frozen=True, eq=False)
+class CentroidalSolution:
+    """A solved centroidal QP.
+
+    Attributes:
+        com: (T, 3) optimised CoM, m.
+        forces: (T, P, 3) contact forces, N (zero where no force may act).
+        success: whether the QP solver reported success.
+        solver_status: the solver's own status text.
+        iterations: QP solver iterations.
+        seconds: wall time of transcription and solve, s.
+    """
+
+    com: np.ndarray
+    forces: np.ndarray
+    success: bool
+    solver_status: str
+    iterations: int
+    seconds: float
+
+
+def solve_centroidal(problem: CentroidalProblem, config: DynamicsConfig = DynamicsConfig(),
+                     time_limit: float | None = None) -> CentroidalSolution:
+    """Transcribe and solve ``problem`` with the configured CasADi QP plugin."""
+    import casadi as ca
+
+    t0 = time.perf_counter()
+    qp = transcribe(problem, config)
+    n = qp.h.shape[0]
+    h = qp.h
+    h_sp = ca.Sparsity(n, n, h.indptr.tolist(), h.indices.tolist())
+    a_sp = ca.Sparsity(0, n)
+    opts: dict = {"error_on_fail": False}
+    if config.solver == "osqp":
+        opts["osqp"] = {"verbose": False, "eps_abs": 1e-7, "eps_rel": 1e-7, "max_iter": int(config.max_qp_iterations),
+                        "polish": True, "scaled_termination": False}
+    elif config.solver == "piqp":
+        opts["piqp"] = {"max_iter": int(config.max_qp_iterations)}
+    solver = ca.conic("centroidal", config.solver, {"h": h_sp, "a": a_sp}, opts)
+    lbx, ubx = qp.lbx, qp.ubx
+    x0 = np.concatenate([problem.com_reference.ravel(), np.zeros(qp.slices["lambda"].stop - qp.slices["com"].stop)])
+    sol = solver(h=ca.DM(h_sp, h.data), g=qp.g, lbx=lbx, ubx=ubx, x0=x0, lba=ca.DM(0, 1), uba=ca.DM(0, 1))
+    stats = solver.stats()
+    x = np.asarray(sol["x"]).ravel()
+    com = x[qp.slices["com"]].reshape(-1, 3)
+    lam = np.maximum(x[qp.slices["lambda"]].reshape(-1, 4), 0.0)
+    forces = np.zeros(problem.points.shape)
+    if len(qp.pairs):
+        forces[qp.pairs[:, 0], qp.pairs[:, 1]] = np.einsum("ae,aei->ai", lam, qp.edges) * problem.weight
+    ok = bool(stats.get("success", False)) and bool(np.all(np.isfinite(x)))
+    status = str(stats.get("return_status", stats.get("unified_return_status", "")))
+    iters = int(stats.get("iter_count", stats.get("n_iter", 0)) or 0)
+    return CentroidalSolution(_ro(com), _ro(forces), ok, status, iters, time.perf_counter() - t0)
+
+
+# ---- pose re-fit ----------------------------------------------------------------------------------------------------
+
+def _subtree_matrix(skeleton) -> np.ndarray:
+    """(J, J) bool: ``S[j, i]`` when link ``i`` is moved by joint ``j`` (``i`` in the subtree of ``j``)."""
+    n = len(skeleton.joints)
+    s = np.eye(n, dtype=bool)
+    for j in skeleton.joints[::-1]:  # children after parents: accumulate bottom-up
+        if j.parent_index >= 0:
+            s[j.parent_index] |= s[j.index]
+    return s
+
+
+@dataclass(frozen=True)
+class _Dof:
+    """One block of pose degrees of freedom: ``kind`` "translation" (3), "rotation" (3, world axes), "angle" (1)."""
+
+    joint: str
+    kind: str
+    columns: slice
+
+
+def _dof_layout(skeleton) -> list[_Dof]:
+    out, c = [], 0
+    root = skeleton.root.name
+    out.append(_Dof(root, "translation", slice(c, c + 3)))
+    c += 3
+    out.append(_Dof(root, "rotation", slice(c, c + 3)))
+    c += 3
+    for j in skeleton.movable:
+        n = 3 if j.kind == "spherical" else 1
+        out.append(_Dof(j.name, "rotation" if n == 3 else "angle", slice(c, c + n)))
+        c += n
+    return out
+
+
+def _refit_jacobian(motion: Motion, layout: list[_Dof], subtree: np.ndarray):
+    """CoM (T, 3) and foot points (T, P, 3) of ``motion`` and their Jacobian (T, 3 + 3P, n_dof) w.r.t. the DoFs."""
+    sk = motion.skeleton
+    fk = motion.kinematics
+    pos = np.asarray(fk.positions)  # (T, J, 3)
+    mat = np.asarray(fk.rotations)
+    link_com = np.asarray(fk.link_coms)
+    m = sk.masses
+    total = m.sum()
+    com = np.asarray(fk.com)
+    feet = np.asarray(fk.foot_points)  # (T, P, 3)
+    foot_link = sk.indices([fp.joint for fp in sk.foot_points])
+    sub_mass = subtree.astype(float) @ m  # (J,)
+    sub_com = np.einsum("ji,tia,i->tja", subtree.astype(float), link_com, m) / np.maximum(sub_mass, 1e-12)[None, :, None]
+    T, P = feet.shape[:2]
+    n_dof = layout[-1].columns.stop
+    jac = np.zeros((T, 3 + 3 * P, n_dof))
+    for d in layout:
+        j = sk.joint(d.joint)
+        if d.kind == "translation":
+            jac[:, :3, d.columns] = np.eye(3)
+            for k in range(P):
+                jac[:, 3 + 3 * k: 6 + 3 * k, d.columns] = np.eye(3)
+            continue
+        origin = pos[:, j.index]  # (T, 3)
+        if d.kind == "rotation":
+            axes = np.broadcast_to(np.eye(3), (T, 3, 3))  # (T, axis, comp)
+        else:
+            frame = mat[:, j.parent_index] @ rot.to_matrix(j.origin_rotation)
+            axes = (frame @ j.axis)[:, None, :]  # (T, 1, 3)
+        arm = (sub_mass[j.index] / total) * (sub_com[:, j.index] - origin)  # (T, 3)
+        jac[:, :3, d.columns] = np.swapaxes(np.cross(axes, arm[:, None, :]), 1, 2)
+        for k in range(P):
+            if subtree[j.index, foot_link[k]]:
+                lever = feet[:, k] - origin
+                jac[:, 3 + 3 * k: 6 + 3 * k, d.columns] = np.swapaxes(np.cross(axes, lever[:, None, :]), 1, 2)
+    return com, feet, jac
+
+
+def _apply_step(motion: Motion, layout: list[_Dof], step: np.ndarray) -> Motion:
+    """The motion with the pose step (T, n_dof) applied (world-axis rotations of each joint's subtree)."""
+    sk = motion.skeleton
+    mat = np.asarray(motion.kinematics.rotations)
+    root_pos = np.array(motion.root_position)
+    root_rot = np.array(motion.root_rotation)
+    joints = {k: np.array(v) for k, v in motion.joint_rotations.items()}
+    for d in layout:
+        v = step[:, d.columns]
+        j = sk.joint(d.joint)
+        if d.kind == "translation":
+            root_pos = root_pos + v
+        elif j.kind == "free":
+            root_rot = rot.multiply(rot.from_rotvec(v), root_rot)
+        elif d.kind == "rotation":
+            frame = mat[:, j.parent_index] @ rot.to_matrix(j.origin_rotation)  # joint frame in the world
+            local = np.einsum("tji,tj->ti", frame, v)  # frame^T v
+            joints[j.name] = rot.multiply(rot.from_rotvec(local), joints[j.name])
+        else:
+            a = joints[j.name] + v[:, 0]
+            if j.limits is not None:
+                a = np.clip(a, j.limits[0], j.limits[1])
+            joints[j.name] = a
+    return motion.replace(root_position=root_pos, root_rotation=root_rot, joint_rotations=joints)
+
+
+@dataclass(frozen=True)
+class RefitInfo:
+    """How the pose re-fit went: largest CoM and foot-point errors left (m) and Gauss-Newton steps taken."""
+
+    com_error: float
+    point_error: float
+    iterations: int
+
+
+def refit_com(motion: Motion, com_target: np.ndarray, point_targets: np.ndarray | None = None, *,
+              iterations: int = 6, tolerance: float = 1e-7, com_sigma: float = 1e-5, point_sigma: float = 1e-4,
+              translation_sigma: float = 0.1, rotation_sigma: float = 0.3) -> tuple[Motion, RefitInfo]:
+    """Move root and joints so the CoM follows ``com_target`` while the foot points stay at ``point_targets``.
+
+    Per frame, damped Gauss-Newton on ``|c(q) - c*|/com_sigma`` and ``|p(q) - p*|/point_sigma`` plus the total change
+    ``|dq|`` (root translation over ``translation_sigma`` m, rotations over ``rotation_sigma`` rad) from the input
+    pose; Jacobians are analytic (each joint rotates its subtree). Frames are independent and the solution depends
+    smoothly on the targets, so a smooth target gives a smooth motion.
+
+    Args:
+        motion: the pose trajectory to adjust.
+        com_target: (T, 3) CoM to reach, m.
+        point_targets: (T, P, 3) foot point positions to keep, m (default: the input's own).
+    """
+    sk = motion.skeleton
+    target = np.asarray(com_target, float)
+    if target.shape != (motion.n_frames, 3):
+        raise ValueError(f"com_target must have shape ({motion.n_frames}, 3), got {target.shape}")
+    layout = _dof_layout(sk)
+    subtree = _subtree_matrix(sk)
+    pts_target = np.asarray(motion.kinematics.foot_points if point_targets is None else point_targets, float)
+    n_dof = layout[-1].columns.stop
+    reg = np.empty(n_dof)
+    for d in layout:
+        reg[d.columns] = 1.0 / (translation_sigma if d.kind == "translation" else rotation_sigma) ** 2
+    P = pts_target.shape[1]
+    w = np.concatenate([np.full(3, 1.0 / com_sigma ** 2), np.full(3 * P, 1.0 / point_sigma ** 2)])
+    total = np.zeros((motion.n_frames, n_dof))
+    current = motion
+    com_err = point_err = np.inf
+    done = 0
+    for done in range(1, iterations + 1):
+        com, feet, jac = _refit_jacobian(current, layout, subtree)
+        err = np.concatenate([target - com, (pts_target - feet).reshape(len(com), -1)], axis=1)  # (T, 3 + 3P)
+        com_err = float(np.abs(err[:, :3]).max())
+        point_err = float(np.abs(err[:, 3:]).max()) if P else 0.0
+        if com_err < tolerance and point_err < 10 * tolerance:
+            done -= 1
+            break
+        jw = jac * w[None, :, None]
+        lhs = np.einsum("tri,trj->tij", jw, jac) + np.diag(reg)[None]
+        rhs = np.einsum("tri,tr->ti", jw, err) - reg[None] * total
+        step = np.linalg.solve(lhs, rhs[..., None])[..., 0]
+        total += step
+        current = _apply_step(current, layout, step)
+    else:
+        com, feet, _ = _refit_jacobian(current, layout, subtree)
+        com_err = float(np.abs(target - com).max())
+        point_err = float(np.abs(pts_target - feet).max()) if P else 0.0
+    return current, RefitInfo(com_err, point_err, done)
+
+
+# ---- flight phases --------------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class FlightPhase:
+    """A run of frames without contact: ``start``..``stop`` (exclusive) and the largest distance (m) of the CoM from
+    the best ballistic parabola ``c0 + v0 t + g t^2 / 2`` (gravity fixed, ``c0`` and ``v0`` fitted)."""
+
+    start: int
+    stop: int
+    error: float
+
+
+def flight_phases(com: np.ndarray, flight: np.ndarray, dt: float, min_frames: int = 3) -> list[FlightPhase]:
+    """Ballistic fit of every flight run of at least ``min_frames`` frames.
+
+    Args:
+        com: (T, 3) CoM, m.
+        flight: (T,) bool, frames with no contact force.
+        dt: frame duration, s.
+    """
+    com = np.asarray(com, float)
+    flight = np.asarray(flight, bool)
+    d = np.diff(np.concatenate([[0], flight.astype(np.int8), [0]]))
+    out = []
+    for a, b in zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1)):
+        if b - a < min_frames:
+            continue
+        t = np.arange(b - a) * dt
+        free = com[a:b] - 0.5 * GRAVITY[None] * t[:, None] ** 2
+        basis = np.stack([np.ones_like(t), t], axis=1)
+        coef, *_ = np.linalg.lstsq(basis, free, rcond=None)
+        err = np.linalg.norm(free - basis @ coef, axis=1).max()
+        out.append(FlightPhase(int(a), int(b), float(err)))
+    return out
+
+
+# ---- the stage ------------------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True, eq=False)
+class DynamicsResult:
+    """What the dynamics stage produced (read-only arrays; ``T`` frames, ``P`` foot points).
+
+    Attributes:
+        motion: the physically refined motion (the input where the stage did not run or failed).
+        status: ``"converged"`` (mean residual <= tolerance and ballistic flight), ``"infeasible"`` (residual left,
+            reported; or nothing to push with: the input is returned), ``"time_limit"`` (best so far returned),
+            ``"failed"`` (solver error: the input is returned) or ``"skipped"``.
+        com: (T, 3) CoM of ``motion``, m.
+        com_input: (T, 3) CoM of the input, m.
+        contact_forces: (T, P, 3) ground reaction forces at the foot points, N (best friction-pyramid forces for
+            ``motion``, as the residual metric finds them).
+        planned_forces: (T, P, 3) the QP's forces, N.
+        residual: (T, 6) residual wrench about the CoM of ``motion``: force (N) then torque (N m).
+        residual_share: (T,) residual force as a share of body weight.
+        input_residual_share: (T,) the same for the input motion.
+        body_weight: N.
+        contacts: contact schedule after timing shifts.
+        flight: flight phases of ``motion`` with their parabola errors.
+        iterations: outer iterations done.
+        seconds: wall time, s.
+        warnings: human-readable notes.
+    """
+
+    motion: Motion
+    status: DynamicsStatus
+    com: np.ndarray
+    com_input: np.ndarray
+    contact_forces: np.ndarray
+    planned_forces: np.ndarray
+    residual: np.ndarray
+    residual_share: np.ndarray
+    input_residual_share: np.ndarray
+    body_weight: float
+    contacts: ContactSchedule
+    flight: tuple[FlightPhase, ...] = ()
+    iterations: int = 0
+    seconds: float = 0.0
+    warnings: tuple[str, ...] = field(default=())
+
+    @property
+    def converged(self) -> bool:
+        return self.status == "converged"
+
+    @property
+    def residual_n(self) -> np.ndarray:
+        """(T,) residual force norm, N."""
+        return np.linalg.norm(self.residual[:, :3], axis=1)
+
+    @property
+    def residual_torque_nm(self) -> np.ndarray:
+        """(T,) residual torque norm, N m."""
+        return np.linalg.norm(self.residual[:, 3:], axis=1)
+
+    @property
+    def mean_residual_share(self) -> float:
+        """Mean residual force over frames, share of body weight (the ``dynamics_residual_bw`` metric)."""
+        return float(self.residual_share.mean())
+
+    @property
+    def mean_input_residual_share(self) -> float:
+        return float(self.input_residual_share.mean())
+
+    @property
+    def flight_error(self) -> float:
+        """Largest CoM distance from a ballistic parabola over all flight phases, m (0 without flight)."""
+        return max((f.error for f in self.flight), default=0.0)
+
+    def summary(self) -> dict:
+        """JSON-ready scalars for logs and reports."""
+        return {"status": self.status, "residual_bw": self.mean_residual_share,
+                "input_residual_bw": self.mean_input_residual_share,
+                "residual_torque_nm": float(self.residual_torque_nm.mean()),
+                "flight_phases": len(self.flight), "flight_parabola_error_m": self.flight_error,
+                "com_shift_max_m": float(np.abs(self.com - self.com_input).max()),
+                "iterations": self.iterations, "seconds": self.seconds, "warnings": list(self.warnings)}
+
+
+def _timing_candidates(schedule: ContactSchedule, heights: np.ndarray, shift: int, max_height: float):
+    """(allowed, optional) (T, P) bool: the schedule plus up to ``shift`` frames around each interval where the point
+    is within ``max_height`` of the ground."""
+    mask = np.asarray(schedule.mask, bool)
+    grown = mask.copy()
+    for k in range(shift):
+        step = k + 1
+        grown[step:] |= mask[:-step] if len(mask) > step else False
+        grown[:-step] |= mask[step:] if len(mask) > step else False
+    optional = grown & ~mask & (heights <= max_height)
+    return mask | optional, optional
+
+
+def _heights(ground: Ground, points: np.ndarray) -> np.ndarray:
+    return np.asarray(ground.signed_distance(points), float)
+
+
+def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, ground: Ground | None = None,
+                   config: DynamicsConfig = DynamicsConfig()) -> DynamicsResult:
+    """Make ``motion`` consistent with centroidal dynamics under its contacts (see the module docstring).
+
+    Args:
+        motion: usually the kinematic stage's output (smooth, feet locked).
+        contacts: the contact schedule (detected on ``motion`` against ``ground`` when ``None``).
+        ground: a :class:`~motionfix.ground.Ground` (plane or :class:`trajopt.terrain.MeshGround`); estimated from
+            the motion when ``None``.
+        config: :class:`DynamicsConfig`.
+
+    Returns:
+        :class:`DynamicsResult`. Never raises for physically infeasible input: the status says what happened.
+
+    Raises:
+        ValueError: a contact schedule that does not match the motion.
+    """
+    from motionfix.centroidal import centroidal
+    from motionfix.contacts import detect_contacts, estimate_ground
+
+    t_start = time.perf_counter()
+    deadline = t_start + config.time_limit
+    warnings: list[str] = []
+    if ground is None:
+        ground, notes = estimate_ground(motion)
+        warnings += notes
+    if contacts is None:
+        contacts = detect_contacts(motion, ground)
+    names = tuple(p.name for p in motion.skeleton.foot_points)
+    if contacts.mask.shape != (motion.n_frames, len(names)) or tuple(contacts.points) != names:
+        raise ValueError(f"contact schedule has points {contacts.points} and {contacts.n_frames} frames; the motion "
+                         f"has {motion.n_frames} frames and foot points {names}")
+    sk = motion.skeleton
+    mass = sk.total_mass
+    weight = mass * G
+    fk = motion.kinematics
+    com_ref = np.asarray(fk.com)
+    feet0 = np.asarray(fk.foot_points)
+
+    input_residual = residual(motion, contacts, ground, mu=config.mu)
+
+    def result(out_motion, status, schedule, planned, iters, extra=(), residual=None):
+        res = residual
+        if res is None:
+            res = input_residual if out_motion is motion else residual(out_motion, schedule, ground, mu=config.mu)
+        phases = tuple(flight_phases(out_motion.kinematics.com, schedule.flight, motion.dt))
+        return DynamicsResult(
+            motion=out_motion, status=status, com=_ro(out_motion.kinematics.com), com_input=_ro(com_ref),
+            contact_forces=_ro(res.contact_forces), planned_forces=_ro(planned), residual=_ro(res.residual),
+            residual_share=_ro(res.force_share), input_residual_share=_ro(input_residual.force_share),
+            body_weight=weight, contacts=schedule, flight=phases, iterations=iters,
+            seconds=time.perf_counter() - t_start, warnings=tuple(warnings) + tuple(extra))
+
+    zero_forces = np.zeros(feet0.shape)
+    # terrain must be under every point that may touch it
+    try:
+        heights = _heights(ground, feet0)
+    except ValueError as e:
+        return result(motion, "infeasible", contacts, zero_forces, 0,
+                      (f"terrain: {e}; the dynamics stage needs ground under the feet; kinematic result kept",))
+    allowed, optional = _timing_candidates(contacts, heights, int(config.timing_shift), config.timing_height)
+    flight_share = float((~allowed.any(axis=1)).mean())
+    if not allowed.any() or flight_share > config.max_flight_share:
+        return result(motion, "infeasible", contacts, zero_forces, 0, (
+            f"{flight_share:.0%} of frames have no contact to push with (limit {config.max_flight_share:.0%}); "
+            "a ballistic CoM would change the motion beyond recognition: kinematic result kept",))
+    # feet stay where the kinematic stage put them, but not inside the terrain
+    point_targets = feet0.copy()
+    below = heights < 0
+    if np.any(below):
+        point_targets[..., UP_AXIS] = np.where(below, feet0[..., UP_AXIS] - heights, feet0[..., UP_AXIS])
+
+    current = motion
+    best = (np.inf, motion, np.zeros(feet0.shape), contacts, None)
+    status: DynamicsStatus = "converged"
+    force0 = np.where(allowed.any(axis=1)[:, None], -mass * GRAVITY[None], 0.0)
+    com0 = com_ref
+    iters = 0
+    solution = None
+    for it in range(int(config.iterations)):
+        state = centroidal(current)
+        feet = np.asarray(current.kinematics.foot_points)
+        normals = np.asarray(ground.normal(feet[..., [0, 2]]), float)
+        for _ in range(int(config.sqp_iterations)):
+            left = deadline - time.perf_counter()
+            if left <= 0:
+                status = "time_limit"
+                break
+            problem = CentroidalProblem(mass, motion.dt, com_ref, state.angular_momentum_rate, feet, normals,
+                                        allowed, optional, com0, force0, config.mu)
+            try:
+                solution = solve_centroidal(problem, config, time_limit=left)
+            except RuntimeError as e:  # CasADi plugin errors
+                return result(motion, "failed", contacts, zero_forces, it, (f"QP solver {config.solver}: {e}",))
+            if not solution.success:
+                warnings.append(f"QP solver {config.solver} at iteration {it + 1}: {solution.solver_status}")
+                if time.perf_counter() >= deadline:
+                    status = "time_limit"
+                    break
+            com0 = np.asarray(solution.com)
+            force0 = np.asarray(solution.forces).sum(axis=1)
+        if solution is None:
+            break
+        if status == "time_limit" and not np.all(np.isfinite(solution.com)):
+            break
+        current, info = refit_com(motion, solution.com, point_targets, iterations=int(config.refit_iterations))
+        iters = it + 1
+        if info.com_error > 1e-4:
+            warnings.append(f"pose re-fit left a CoM error of {info.com_error * 1000:.2f} mm")
+        used = optional & (np.linalg.norm(solution.forces, axis=-1) > 1e-3 * weight)
+        schedule = ContactSchedule(contacts.points, contacts.mask | used, np.where(used, 0.5, contacts.confidence),
+                                   contacts.source + "+timing" if used.any() else contacts.source,
+                                   contacts.notes + ((f"{int(used.sum())} point-frames added by contact timing "
+                                                      "shifts"),) if used.any() else contacts.notes)
+        res_now = residual(current, schedule, ground, mu=config.mu)
+        if res_now.mean_force_share < best[0]:
+            best = (res_now.mean_force_share, current, np.asarray(solution.forces), schedule, res_now)
+        if status == "time_limit":
+            break
+    if solution is None:
+        return result(motion, status if status == "time_limit" else "failed", contacts, zero_forces, 0,
+                      ("no QP solve finished within the time limit",))
+    _, out, planned, schedule, res_best = best
+    res = result(out, status, schedule, planned, iters, residual=res_best)
+    if status == "converged" and (res.mean_residual_share > config.tolerance_bw
+                                  or res.flight_error > config.flight_tolerance):
+        res = result(out, "infeasible", schedule, planned, iters, residual=res_best, extra=(
+            f"residual {res.mean_residual_share:.1%} of body weight left (tolerance {config.tolerance_bw:.0%}), "
+            f"flight parabola error {res.flight_error * 100:.2f} cm",))
+    return res
