@@ -122,17 +122,44 @@ def _windows(n: int, size: int, overlap: int) -> list[tuple[int, int]]:
         start = stop - overlap
 
 
-def _resolve_ground(motion: Motion, config: CleanConfig, ground, warnings: list[str]):
+def _resolve_ground(motion: Motion, config: CleanConfig, ground, warnings: list[str], notes: list[str]):
+    """``(motion, ground)``: a given ground as is; else a known level floor; else the ground fitted to the input,
+    with the input moved so that the fitted ground becomes the floor ``y = 0`` when ``config.place_on_floor``."""
     from motionfix.contacts import ContactConfig, estimate_ground
     from motionfix.ground import PlaneGround
 
     if ground is not None:
-        return ground
+        return motion, ground
     if config.ground_height is not None:
-        return PlaneGround.flat(float(config.ground_height))
-    g, notes = estimate_ground(motion, ContactConfig())
-    warnings.extend(n for n in notes if n.startswith("no stance"))
-    return g
+        return motion, PlaneGround.flat(float(config.ground_height))
+    g, ground_notes = estimate_ground(motion, ContactConfig())
+    warnings.extend(n for n in ground_notes if n.startswith("no stance"))
+    if not config.place_on_floor:
+        return motion, g
+    normal, offset = ground_plane(g)
+    if not np.allclose(normal, [0.0, 1.0, 0.0], atol=1e-9):
+        return motion, g  # a tilted fit is kept in the input's frame
+    if abs(offset) > 0.0:
+        notes.append(f"input moved by {-offset:+.4f} m vertically to put its fitted ground at y = 0")
+        motion = _shifted(motion, np.array([0.0, -offset, 0.0]))
+    return motion, PlaneGround.flat(0.0)
+
+
+def _shifted(motion: Motion, offset: np.ndarray) -> Motion:
+    """``motion`` moved rigidly by ``offset`` (3,), observations included."""
+    from motionfix.motion import Camera, Observations
+
+    obs = motion.observations
+    if not obs.empty or obs.camera is not None:
+        cam = obs.camera
+        if cam is not None:
+            # x_cam = R x + t with x = x' - offset
+            cam = Camera(cam.intrinsics, cam.rotation, np.asarray(cam.translation) - np.asarray(cam.rotation) @ offset,
+                         cam.width, cam.height)
+        obs = Observations({k: np.asarray(v) + offset for k, v in obs.points3d.items()}, obs.points3d_confidence,
+                           obs.keypoints2d, obs.keypoints2d_confidence, cam)
+        return motion.replace(root_position=motion.root_position + offset, observations=obs)
+    return motion.translated(offset)
 
 
 def _resolve_contacts(motion: Motion, config: CleanConfig, contacts, ground, warnings: list[str]):
@@ -182,7 +209,9 @@ def clean(motion: Motion, config: CleanConfig = CleanConfig(), contacts=None, gr
     if com_target is not None and np.shape(com_target) != (n, 3):
         raise ValueError(f"com_target must have shape ({n}, 3), got {np.shape(com_target)}")
     options = options or SolverOptions(max_iterations=config.max_iterations)
-    ground = _resolve_ground(motion, config, ground, warnings)
+    notes: list[str] = []
+    original = motion
+    motion, ground = _resolve_ground(motion, config, ground, warnings, notes)
     contacts = _resolve_contacts(motion, config, contacts, ground, warnings)
     normal, offset = ground_plane(ground)
     lowest = float(np.min(_signed_lowest(motion, normal, offset)))
@@ -254,6 +283,7 @@ def clean(motion: Motion, config: CleanConfig = CleanConfig(), contacts=None, gr
         x_all = np.zeros_like(x_all)
     cleaned_poses = apply_corrections(motion.skeleton, poses, x_all)
     meta = motion.metadata_dict()
+    meta.setdefault("assumptions", []).extend(notes)
     meta["clean"] = {"status": overall, "solver": SOLVER_NAME, "iterations": iterations,
                      "windows": len(spans), "constraint_violations": violations, "objective": objective,
                      "ground": ground.describe() if hasattr(ground, "describe") else repr(ground),
@@ -265,7 +295,7 @@ def clean(motion: Motion, config: CleanConfig = CleanConfig(), contacts=None, gr
                             confidence=motion.confidence, observations=motion.observations, metadata=meta)
     stats = SolveStats(SOLVER_NAME, iterations, time.perf_counter() - start, overall == "converged", len(spans),
                        config.constraint_tolerance, violations, tuple(statuses))
-    return CleanResult(out, motion, contacts, ground, objective, stats, overall, tuple(warnings), config)
+    return CleanResult(out, original, contacts, ground, objective, stats, overall, tuple(warnings), config)
 
 
 def _single_threaded_blas():

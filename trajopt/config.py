@@ -38,9 +38,12 @@ class CleanConfig:
         ground_contact: stance points lie on the ground during contact.
         penetration: no collision shape goes below the ground (by more than ``penetration_margin``, m).
         joint_limits: hinge angles within their URDF limits.
-        constraint_tolerance: largest allowed violation, m or rad.
+        constraint_tolerance: largest allowed violation of the stance and ground-contact equalities, m.
+        inequality_tolerance: largest allowed penetration (m) or joint-limit excess (rad).
     Ground and contacts:
         ground_height: a known level floor height, m (``None``: estimate it from stance points).
+        place_on_floor: with an estimated level ground, move the input vertically so that its ground is the floor
+            ``y = 0`` (sunk or floating input lands on the floor).
         contacts_file: JSON/TOML file of contact overrides (see :func:`motionfix.contacts.apply_overrides`).
     Solver:
         max_iterations: Gauss-Newton iterations per window.
@@ -64,8 +67,10 @@ class CleanConfig:
     penetration: bool = True
     joint_limits: bool = True
     constraint_tolerance: float = 1e-5
+    inequality_tolerance: float = 1e-3
     penetration_margin: float = 0.0
     ground_height: float | None = None
+    place_on_floor: bool = True
     contacts_file: str | None = None
     max_iterations: int = 40
     window: int = 600
@@ -79,7 +84,8 @@ class CleanConfig:
             if not isinstance(v, (int, float)) or not math.isfinite(v):
                 raise ValueError(f"CleanConfig.{f.name} must be a finite number, got {v!r}")
         positive = ("rotation_sigma", "root_rotation_sigma", "twist_sigma", "translation_sigma", "point_sigma",
-                    "keypoint_sigma", "huber", "accel_sigma", "hinge_accel_sigma", "constraint_tolerance")
+                    "keypoint_sigma", "huber", "accel_sigma", "hinge_accel_sigma", "constraint_tolerance",
+                    "inequality_tolerance")
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ValueError(f"CleanConfig.{name} must be positive, got {getattr(self, name)}")

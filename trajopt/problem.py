@@ -37,7 +37,9 @@ __all__ = ["Term", "Problem", "build_problem", "ground_plane"]
 TermKind = Literal["cost", "equality", "inequality"]
 
 #: constraint penalty weights (1/unit^2) the augmented Lagrangian starts from, relative to the stiffest cost weight
-_PENALTY_RELATIVE = 1e3
+_PENALTY_RELATIVE = 30.0
+#: inequality penalty weights relative to the equality penalty (no multipliers: their stiffness alone keeps them)
+_INEQUALITY_RELATIVE = 30.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -57,6 +59,7 @@ class Term:
         huber: robust-loss threshold on the weighted residual norm of each group (``None``: plain least squares).
         group: rows per robust group (3 for a point or rotation vector).
         unit: unit of the residual, for reports.
+        softness: width of an inequality's smooth one-sided penalty, in the residual's unit.
     """
 
     name: str
@@ -68,6 +71,7 @@ class Term:
     huber: float | None = None
     group: int = 1
     unit: str = ""
+    softness: float = 1e-3
 
     def __post_init__(self):
         k = len(self.rows)
@@ -87,7 +91,9 @@ class Problem:
         poses: (T, pose_size) input poses the corrections apply to.
         globals: (GLOBALS_SIZE,) ground normal and camera.
         terms: the named terms.
-        tolerance: largest constraint violation accepted as converged, m or rad.
+        tolerance: largest equality-constraint violation accepted as converged, m or rad.
+        inequality_tolerance: largest inequality violation accepted as converged (penetration depth, m; joint
+            limit excess, rad).
         ground_offset: the ground plane's offset along its normal, m (``normal . x = offset`` on the ground).
     """
 
@@ -97,6 +103,7 @@ class Problem:
     terms: tuple[Term, ...]
     tolerance: float
     ground_offset: float
+    inequality_tolerance: float = 1e-3
 
     @property
     def n_frames(self) -> int:
@@ -262,19 +269,20 @@ def build_problem(motion: Motion, config: CleanConfig, contacts, ground, *, com_
         terms.append(Term("ground_contact", "equality", rows, (1.0,), np.full(w.shape, offset), w, None, 1, "m"))
     if config.penetration:
         rows = fl.rows(fl.keys("shape_low:"))
-        w = np.full((t, len(rows)), penalty)
+        w = np.full((t, len(rows)), _INEQUALITY_RELATIVE * penalty)
         target = np.full(w.shape, offset + config.penetration_margin)
-        terms.append(Term("penetration", "inequality", rows, (1.0,), target, w, None, 1, "m"))
+        terms.append(Term("penetration", "inequality", rows, (1.0,), target, w, None, 1, "m", softness=1e-3))
     if config.joint_limits:
         lim = [(n, sk.joint(n).limits) for n in sk.revolute if sk.joint(n).limits is not None]
         if lim:
             rows = fl.rows([f"hinge:{n}" for n, _ in lim])
             lo = np.array([l[0] for _, l in lim])
             hi = np.array([l[1] for _, l in lim])
-            w = np.full((t, len(rows)), penalty)
-            terms.append(Term("joint_limits", "inequality", rows, (1.0,), np.repeat(lo[None], t, 0), w, None, 1, "rad"))
+            w = np.full((t, len(rows)), _INEQUALITY_RELATIVE * penalty)
+            terms.append(Term("joint_limits", "inequality", rows, (1.0,), np.repeat(lo[None], t, 0), w, None, 1, "rad",
+                              softness=1e-3))
             terms.append(Term("joint_limits", "inequality", rows, (-1.0,), np.repeat(-hi[None], t, 0), w.copy(), None,
-                              1, "rad"))
+                              1, "rad", softness=1e-3))
     poses = motion.to_array()
     return Problem(stage, poses, pack_globals(normal, obs.camera if camera else None), tuple(terms),
-                   config.constraint_tolerance, offset)
+                   config.constraint_tolerance, offset, config.inequality_tolerance)

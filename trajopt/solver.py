@@ -11,9 +11,13 @@ with ``F_s`` the (m, n) feature Jacobian of frame ``s`` from CasADi and ``q_d`` 
 stencils. ``H`` is block-banded (half bandwidth ``K n - 1`` in frame-major order) and is factorised with LAPACK's
 banded Cholesky, so every iteration costs time linear in the number of frames.
 
-Constraints (``equality``/``inequality`` terms) are handled by the method of multipliers (augmented Lagrangian):
-each is a quadratic penalty of weight ``mu`` shifted by its multiplier, and the multipliers are updated between
-Gauss-Newton steps until the largest violation is below the problem's tolerance. Robust (Huber) terms are
+Equality constraints are handled by the method of multipliers (augmented Lagrangian): each is a quadratic penalty of
+weight ``mu`` shifted by its multiplier, and the multipliers are updated between Gauss-Newton steps (once the
+objective's relative decrease is below ``multiplier_tolerance``) until the largest violation is below the problem's
+tolerance. Inequalities (no penetration, joint limits) are stiff smooth one-sided penalties
+``W s(v)^2, s(v) = (sqrt(v^2 + eps^2) - v) / 2``, whose Gauss-Newton model sees a constraint before it becomes active
+(an active-set model does not, and its steps then overshoot); their violations must end below the problem's
+``inequality_tolerance``. Robust (Huber) terms are
 re-weighted at every iteration (IRLS).
 """
 from __future__ import annotations
@@ -99,8 +103,25 @@ def _robust_weights(term: Term, v: np.ndarray, w: np.ndarray) -> np.ndarray:
     return w * np.repeat(scale, g, axis=1)
 
 
+def _hinge(term: Term, v: np.ndarray):
+    """Smooth one-sided penalty of an inequality ``v >= 0``: ``s(v) = (sqrt(v^2 + eps^2) - v) / 2`` (about ``-v``
+    when violated, decaying to 0 above) and its derivative."""
+    eps = term.softness
+    root = np.sqrt(v * v + eps * eps)
+    return 0.5 * (root - v), 0.5 * (v / root - 1.0)
+
+
+def _inequality_linearization(term: Term, v: np.ndarray):
+    """Gauss-Newton weights and residual offsets of the smooth penalty ``sum W s(v)^2``: ``W s'^2`` and ``s / s'``."""
+    s, ds = _hinge(term, v)
+    return term.weight * ds * ds, s / ds
+
+
 def _term_cost(term: Term, v: np.ndarray) -> float:
     w = term.weight
+    if term.kind == "inequality":
+        s, _ = _hinge(term, v)
+        return float(np.sum(w * s * s))
     if term.huber is None:
         return float(np.sum(w * v * v))
     t, k = v.shape
@@ -155,9 +176,28 @@ class _Constraint:
         return viol
 
 
-def _assemble(problem: Problem, feats, jt, costs, constraints):
+def _row_span(rows: np.ndarray) -> slice:
+    return slice(int(rows.min()), int(rows.max()) + 1) if rows.size else slice(0, 0)
+
+
+class _Structure:
+    """Which feature rows each Hessian band needs, fixed for a problem: the variables' own rows (identity Jacobian,
+    added analytically), the rows coupled across frames (a contiguous span in the feature layout), the rest."""
+
+    def __init__(self, problem: Problem):
+        fl = problem.features
+        self.x = fl.slices["x"]
+        n = problem.variables.size
+        used = np.unique(np.concatenate([t.rows for t in problem.terms])) if problem.terms else np.zeros(0, int)
+        self.other = _row_span(used[used >= n])
+        coupled = [t.rows for t in problem.terms if len(t.stencil) > 1]
+        self.coupled = _row_span(np.unique(np.concatenate(coupled))) if coupled else slice(0, 0)
+
+
+def _assemble(problem: Problem, structure: _Structure, feats, jac, costs, constraints):
     """Gradient (T, n) and banded Gauss-Newton blocks H_d (T - d, n, n), d < K."""
     t, m = feats.shape
+    n = jac.shape[2]
     kmax = problem.bandwidth
     q = np.zeros((kmax, t, m))
     h = np.zeros((t, m))  # per feature row: sum of c_a W e over the residuals that touch it
@@ -174,17 +214,19 @@ def _assemble(problem: Problem, feats, jt, costs, constraints):
                 if cb == 0.0:
                     continue
                 q[b - a][a:a + n_out, term.rows] += ca_ * cb * w
-    grad = np.einsum("tnm,tm->tn", jt, h)
+    grad = np.matmul(h[:, None, :], jac)[:, 0, :]
     blocks = []
-    for d in range(kmax):
-        qd = q[d, :t - d]
-        cols = np.flatnonzero(np.any(qd != 0.0, axis=0))
-        if cols.size == 0:
-            blocks.append(np.zeros((t - d, jt.shape[1], jt.shape[1])))
-            continue
-        a = jt[:t - d][:, :, cols] * qd[:, None, cols]
-        bmat = jt[d:, :, cols]
-        blocks.append(np.matmul(a, bmat.transpose(0, 2, 1)))
+    sx, so, sc = structure.x, structure.other, structure.coupled
+    # band 0: the variables' own rows are identity rows of the Jacobian; the rest through F^T diag(q) F
+    j0 = jac[:, so]
+    h0 = np.matmul((j0 * q[0][:, so, None]).transpose(0, 2, 1), j0)
+    diag_idx = np.arange(n)
+    h0[:, diag_idx, diag_idx] += q[0][:, sx]
+    blocks.append(h0)
+    jc = jac[:, sc]
+    for d in range(1, kmax):
+        qd = q[d, :t - d, sc]
+        blocks.append(np.matmul((jc[:t - d] * qd[:, :, None]).transpose(0, 2, 1), jc[d:]))
     return grad, blocks
 
 
@@ -214,6 +256,16 @@ class _Banded:
         return ab
 
 
+def _inequality_violation(term: Term, v: np.ndarray) -> float:
+    on = term.weight > 0
+    return float(np.max(np.where(on, np.maximum(0.0, -v), 0.0))) if v.size else 0.0
+
+
+def _inequality_ok(problem: Problem, feats: np.ndarray) -> bool:
+    return all(_inequality_violation(tm, _term_values(tm, feats)) <= problem.inequality_tolerance
+               for tm in problem.terms if tm.kind == "inequality")
+
+
 def solve(problem: Problem, options: SolverOptions = SolverOptions(), x0: np.ndarray | None = None) -> SolveReport:
     """Minimise the problem's costs subject to its constraints, starting from ``x0`` (default: no correction)."""
     from scipy.linalg import LinAlgError, cho_solve_banded, cholesky_banded
@@ -221,9 +273,10 @@ def solve(problem: Problem, options: SolverOptions = SolverOptions(), x0: np.nda
     start = time.perf_counter()
     t, n = problem.n_frames, problem.variables.size
     x = np.zeros((t, n)) if x0 is None else np.array(x0, float, copy=True)
-    cost_terms = [tm for tm in problem.terms if tm.kind == "cost"]
-    cons = [_Constraint(tm) for tm in problem.terms if tm.kind != "cost"]
+    cost_terms = [tm for tm in problem.terms if tm.kind != "equality"]
+    cons = [_Constraint(tm) for tm in problem.terms if tm.kind == "equality"]
     banded = _Banded(t, n, problem.bandwidth)
+    structure = _Structure(problem)
     scales = np.tile(problem.variables.scales, t)
     evaluator = evaluate_stages_buffered(problem.stage, t)
 
@@ -236,59 +289,71 @@ def solve(problem: Problem, options: SolverOptions = SolverOptions(), x0: np.nda
 
     feats, jt = evaluate(x)
     cur = merit(feats)
-    damping = options.damping
+    damping, nu = options.damping, 2.0
     status, message = "iteration_limit", f"no convergence within {options.max_iterations} iterations"
     it = 0
-    inner_done = False
     while it < options.max_iterations:
         it += 1
         costs = []
         for tm in cost_terms:
             v = _term_values(tm, feats)
-            costs.append((tm, (_robust_weights(tm, v, tm.weight), v)))
+            if tm.kind == "inequality":
+                costs.append((tm, _inequality_linearization(tm, v)))
+            else:
+                costs.append((tm, (_robust_weights(tm, v, tm.weight), v)))
         lin = [(c.term, c.linearization(_term_values(c.term, feats))) for c in cons]
-        grad, blocks = _assemble(problem, feats, jt, costs, lin)
+        grad, blocks = _assemble(problem, structure, feats, jt, costs, lin)
         ab = banded.matrix(blocks)
         diag = ab[banded.u].copy()
         accepted = False
         for _ in range(12):
-            ab[banded.u] = diag * (1.0 + damping) + damping * 1e-9 / scales ** 2
+            dvec = diag * damping + 1e-9 * damping / scales ** 2
+            ab[banded.u] = diag + dvec
             try:
                 c = cholesky_banded(ab, lower=False, check_finite=False)
             except LinAlgError:
-                damping = max(damping * 10.0, 1e-6)
+                damping, nu = damping * nu, nu * 2.0
                 continue
-            dx = -cho_solve_banded((c, False), grad.reshape(-1), check_finite=False).reshape(t, n)
+            g = grad.reshape(-1)
+            dxv = -cho_solve_banded((c, False), g, check_finite=False)
+            # merit = sum W e^2: its Gauss-Newton model decreases by -g.dx + dx^T D dx (see the module docstring)
+            predicted = float(-g @ dxv + dxv @ (dvec * dxv))
+            dx = dxv.reshape(t, n)
             x_new = x + dx
-            f_new = evaluate(x_new, jacobian=False)
+            f_new, jt_new = evaluate(x_new)
             new = merit(f_new)
-            if not np.isfinite(new):
-                damping = max(damping * 10.0, 1e-6)
-                continue
-            if new <= cur + 1e-12 * abs(cur):
+            gain = (cur - new) / predicted if predicted > 0 else -1.0
+            if np.isfinite(new) and (gain > 0 or new <= cur):
                 accepted = True
+                damping *= max(1.0 / 3.0, 1.0 - (2.0 * min(gain, 1.0) - 1.0) ** 3)
+                nu = 2.0
                 break
-            damping = max(damping * 10.0, 1e-6)
+            if _DEBUG:
+                parts = {tm.name: _term_cost(tm, _term_values(tm, f_new)) - _term_cost(tm, _term_values(tm, feats))
+                         for tm in cost_terms}
+                parts.update({c.term.name + str(i): 2 * (c.value(_term_values(c.term, f_new)) - c.value(
+                    _term_values(c.term, feats))) for i, c in enumerate(cons)})
+                print(f"   reject gain {gain:.3g} pred {predicted:.3g} actual {cur - new:.3g}",
+                      {k: f"{v:.3g}" for k, v in parts.items()})
+            damping, nu = max(damping, 1e-9) * nu, nu * 2.0
         if not accepted:
             status, message = "failed", "Levenberg-Marquardt could not find a descent step"
             break
-        damping = max(damping / 10.0, 1e-12)
         rel = (cur - new) / max(abs(cur), 1e-300)
         x = x_new
+        feats, jt, cur = f_new, jt_new, new
         step = float(np.max(np.abs(dx.reshape(-1)) / scales)) if dx.size else 0.0
-        feats, jt = evaluate(x)
-        cur = merit(feats)
         if _DEBUG:
             print(f"it {it} merit {cur:.6g} rel {rel:.3g} step {step:.3g} damping {damping:.3g}")
         small = rel < options.tolerance or step < options.step_tolerance
         if not cons:
-            if small:
+            if small and _inequality_ok(problem, feats):
                 status, message = "converged", f"converged in {it} iterations"
                 break
             continue
         values = [_term_values(c.term, feats) for c in cons]
         worst = max((float(c.violation(v).max()) if v.size else 0.0 for c, v in zip(cons, values)), default=0.0)
-        if small and worst <= problem.tolerance:
+        if small and worst <= problem.tolerance and _inequality_ok(problem, feats):
             status, message = "converged", f"converged in {it} iterations"
             break
         if rel < options.multiplier_tolerance or step < options.step_tolerance:
@@ -298,9 +363,12 @@ def solve(problem: Problem, options: SolverOptions = SolverOptions(), x0: np.nda
             cur = merit(feats)
     seconds = time.perf_counter() - start
     objective = {}
+    violations = {}
     for tm in cost_terms:
         objective[tm.name] = objective.get(tm.name, 0.0) + _term_cost(tm, _term_values(tm, feats))
-    violations = {}
+        if tm.kind == "inequality":
+            v = _inequality_violation(tm, _term_values(tm, feats))
+            violations[tm.name] = max(violations.get(tm.name, 0.0), v)
     for c in cons:
         v = _term_values(c.term, feats)
         violations[c.term.name] = max(violations.get(c.term.name, 0.0), float(c.violation(v).max()) if v.size else 0.0)

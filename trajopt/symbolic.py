@@ -18,7 +18,13 @@ shape along the ground normal, and (with a camera) pixel projections.
 from __future__ import annotations
 
 import functools
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Mapping
 
 import numpy as np
@@ -102,8 +108,9 @@ class FeatureLayout:
     Keys: ``"x"`` (the n variables), ``"hinge:<joint>"`` (absolute revolute angle, rad), ``"position:<joint>"``
     (world joint position, m, (3,)), ``"com:<joint>"`` (world link CoM, (3,)), ``"foot:<point>"`` (world foot point,
     (3,)), ``"body_com"`` (whole-body CoM, (3,)), ``"foot_height:<point>"`` (foot point's height along the ground
-    normal, before subtracting the plane's offset, m), ``"shape_low:<joint>:<k>"`` (lowest point of the link's k-th
-    collision shape along the ground normal, m), and with a camera ``"uv:<joint or point>"`` (pixels, (2,)).
+    normal, before subtracting the plane's offset, m), ``"shape_low:<joint>:<k>:<i>"`` (height along the ground normal
+    of the i-th support candidate of the link's k-th collision shape, minus its radius, m: the shape's lowest point is
+    the smallest of them), and with a camera ``"uv:<joint or point>"`` (pixels, (2,)).
 
     Attributes:
         slices: key -> slice.
@@ -152,7 +159,7 @@ class Stage:
     """A per-frame CasADi function with its layouts.
 
     Attributes:
-        function: ``(x, pose, globals) -> (features (m,), jacobian (m, n))``.
+        function: ``(x, pose, globals) -> (features (m,), transposed jacobian (n, m))``.
         values: ``(x, pose, globals) -> features`` (no Jacobian, for line searches).
         variables: :class:`VariableLayout` of ``x``.
         features: :class:`FeatureLayout` of the features.
@@ -168,9 +175,9 @@ class Stage:
 def stage_function(skeleton: Skeleton, camera: bool = False):
     """The per-frame CasADi functions and their row layouts, as a :class:`Stage`.
 
-    The function maps ``(x (n,), pose (pose_size,), globals (GLOBALS_SIZE,))`` to ``(features (m,), d features / dx
-    (m, n))``; it is built from the skeleton's data (offsets, joint origin rotations, axes, masses, CoMs, shapes,
-    foot points) and expanded to SX, so that mapping it over frames is fast.
+    The function maps ``(x (n,), pose (pose_size,), globals (GLOBALS_SIZE,))`` to ``(features (m,), (d features /
+    dx)^T (n, m))``; it is built from the skeleton's data (offsets, joint origin rotations, axes, masses, CoMs, shapes,
+    foot points) as SX expressions, then compiled to C (see :func:`_compiled`), so that mapping it over frames is fast.
     """
     import casadi as ca
 
@@ -216,20 +223,10 @@ def stage_function(skeleton: Skeleton, camera: bool = False):
     rows.append(("body_com", body_com))
     rows += [(f"foot_height:{n}", ca.dot(normal, p)) for n, p in feet.items()]
     for j in skeleton.joints:
-        for k, s in enumerate(j.shapes):
-            r_link = mat[j.name]
-            centre = pos[j.name] + ca.mtimes(r_link, ca.DM(s.origin))
-            r_shape = ca.mtimes(r_link, ca.DM(rot.to_matrix(s.rotation)))
-            n_local = ca.mtimes(r_shape.T, normal)  # the normal in the shape's axes
-            h = ca.dot(normal, centre)
-            if s.kind == "sphere":
-                low = h - s.radius
-            elif s.kind == "capsule":
-                low = h - 0.5 * s.length * ca.fabs(n_local[2]) - s.radius
-            else:
-                half = 0.5 * np.asarray(s.size)
-                low = h - sum(float(half[a]) * ca.fabs(n_local[a]) for a in range(3))
-            rows.append((f"shape_low:{j.name}:{k}", low))
+        for k, shape in enumerate(j.shapes):
+            for i, (point, radius) in enumerate(_support_candidates(shape)):
+                world = pos[j.name] + ca.mtimes(mat[j.name], ca.DM(point))
+                rows.append((f"shape_low:{j.name}:{k}:{i}", ca.dot(normal, world) - radius))
     if camera:
         fx, fy, cx, cy = glob[3], glob[4], glob[5], glob[6]
         r_cam = ca.reshape(glob[7:16], 3, 3).T  # row-major in the vector
@@ -247,9 +244,69 @@ def stage_function(skeleton: Skeleton, camera: bool = False):
         c += k
     f = ca.vertcat(*[e for _, e in rows])
     jac = ca.jacobian(f, x)
-    fun = ca.Function("stage", [x, pose, glob], [f, ca.densify(jac)], ["x", "pose", "globals"], ["f", "J"])
+    # J^T is (n, m) column-major, i.e. the C-ordered (m, n) Jacobian of each frame in the mapped output buffer
+    fun = ca.Function("stage", [x, pose, glob], [f, ca.densify(jac.T)], ["x", "pose", "globals"], ["f", "JT"])
     values = ca.Function("stage_values", [x, pose, glob], [f], ["x", "pose", "globals"], ["f"])
+    fun, values = _compiled(fun, values)
     return Stage(fun, values, vl, FeatureLayout(slices, c, camera))
+
+
+def _cache_dir() -> Path:
+    base = os.environ.get("MOTIONFIX_CACHE") or os.path.join(os.environ.get("XDG_CACHE_HOME")
+                                                              or os.path.expanduser("~/.cache"), "motionfix")
+    return Path(base) / "trajopt"
+
+
+def _compiled(fun, values):
+    """The stage functions as C code compiled once into a shared library cached on disk (CasADi code generation;
+    about 20x faster than CasADi's SX virtual machine here), or the SX functions unchanged when no C compiler is
+    found, compilation fails, or ``MOTIONFIX_NO_COMPILE=1``."""
+    import casadi as ca
+
+    if os.environ.get("MOTIONFIX_NO_COMPILE", "") not in ("", "0"):
+        return fun, values
+    cc = os.environ.get("CC") or shutil.which("gcc") or shutil.which("cc")
+    if cc is None:
+        return fun, values
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            cg = ca.CodeGenerator("stage.c", {"with_header": False})
+            cg.add(fun)
+            cg.add(values)
+            cg.generate(tmp + os.sep)
+            src = Path(tmp, "stage.c").read_bytes()
+            key = hashlib.sha1(src + ca.__version__.encode()).hexdigest()[:16]
+            cache = _cache_dir()
+            lib = cache / f"stage_{key}.so"
+            if not lib.is_file():
+                cache.mkdir(parents=True, exist_ok=True)
+                out = cache / f".stage_{key}.{os.getpid()}.so"
+                subprocess.run([cc, "-O1", "-fPIC", "-shared", str(Path(tmp, "stage.c")), "-o", str(out)],
+                               check=True, capture_output=True, timeout=300)
+                os.replace(out, lib)
+        return ca.external(fun.name(), str(lib)), ca.external(values.name(), str(lib))
+    except (OSError, subprocess.SubprocessError, RuntimeError):
+        return fun, values
+
+
+def _support_candidates(shape) -> list[tuple[np.ndarray, float]]:
+    """Points (link frame) and radii whose lowest ``height - radius`` is a shape's lowest point: the centre of a
+    sphere, the two cap centres of a capsule, the eight corners of a box. Smooth in the pose, unlike the support
+    function of a box or capsule, which has kinks exactly where a foot lies flat."""
+    r = rot.to_matrix(shape.rotation)
+    c = np.asarray(shape.origin, float)
+    if shape.kind == "sphere":
+        return [(c, shape.radius)]
+    if shape.kind == "capsule":
+        axis = r[:, 2] * 0.5 * shape.length
+        return [(c - axis, shape.radius), (c + axis, shape.radius)]
+    half = 0.5 * np.asarray(shape.size, float)
+    corners = []
+    for sx in (-1.0, 1.0):
+        for sy in (-1.0, 1.0):
+            for sz in (-1.0, 1.0):
+                corners.append((c + r @ (half * np.array([sx, sy, sz])), 0.0))
+    return corners
 
 
 def pack_globals(ground_normal=(0.0, 1.0, 0.0), camera=None) -> np.ndarray:
@@ -268,46 +325,63 @@ def pack_globals(ground_normal=(0.0, 1.0, 0.0), camera=None) -> np.ndarray:
     return g
 
 
+#: frames per mapped evaluation: CasADi's map takes time linear in its size to build, so one map of a fixed size
+#: is built once per stage and applied chunk by chunk
+_CHUNK = 32
+
+
+@functools.lru_cache(maxsize=16)
+def _chunk_maps(stage: "Stage"):
+    return stage.function.map(_CHUNK), stage.values.map(_CHUNK)
+
+
 class _MappedEvaluator:
-    """Evaluates a :class:`Stage` over ``T`` frames through CasADi's buffer interface (no DM conversions)."""
+    """Evaluates a :class:`Stage` over ``T`` frames through CasADi's buffer interface (no DM conversions), in chunks
+    of ``_CHUNK`` frames (the last one padded with copies of the final frame)."""
 
     def __init__(self, stage: Stage, n_frames: int):
         t, n, m = n_frames, stage.variables.size, stage.features.size
         self.shape = (t, n, m)
-        self._full = stage.function.map(t)
-        self._vals = stage.values.map(t)
-        self._buf_full, self._eval_full = self._full.buffer()
-        self._buf_vals, self._eval_vals = self._vals.buffer()
+        self.chunks = -(-t // _CHUNK)
+        tp = self.chunks * _CHUNK
+        full, vals = _chunk_maps(stage)
+        self._buf_full, self._eval_full = full.buffer()
+        self._buf_vals, self._eval_vals = vals.buffer()
         # CasADi is column-major: a C-contiguous (T, k) array is the (k, T) argument of the mapped function
-        self._x = np.zeros((t, n))
-        self._pose = np.zeros((t, stage.variables.skeleton.pose_size))
-        self._glob = np.zeros((t, GLOBALS_SIZE))
-        self._f = np.zeros((t, m))
-        self._jt = np.zeros((t * n, m))  # column-major (m, n T): frame s's transposed Jacobian is rows s n .. s n + n
-        self._f2 = np.zeros((t, m))
-        for buf in (self._buf_full, self._buf_vals):
-            buf.set_arg(0, memoryview(self._x))
-            buf.set_arg(1, memoryview(self._pose))
-            buf.set_arg(2, memoryview(self._glob))
-        self._buf_full.set_res(0, memoryview(self._f))
-        self._buf_full.set_res(1, memoryview(self._jt))
-        self._buf_vals.set_res(0, memoryview(self._f2))
+        self._x = np.zeros((tp, n))
+        self._pose = np.zeros((tp, stage.variables.skeleton.pose_size))
+        self._glob = np.zeros((tp, GLOBALS_SIZE))
+        self._f = np.zeros((tp, m))
+        self._jac = np.zeros((tp, m, n))  # column-major (n, m T) output: frame s's (m, n) Jacobian, C order
+
+    def _run(self, jacobian: bool):
+        buf, ev = (self._buf_full, self._eval_full) if jacobian else (self._buf_vals, self._eval_vals)
+        for c in range(self.chunks):
+            sl = slice(c * _CHUNK, (c + 1) * _CHUNK)
+            buf.set_arg(0, memoryview(self._x[sl]))
+            buf.set_arg(1, memoryview(self._pose[sl]))
+            buf.set_arg(2, memoryview(self._glob[sl]))
+            buf.set_res(0, memoryview(self._f[sl]))
+            if jacobian:
+                buf.set_res(1, memoryview(self._jac[sl]))
+            ev()
 
     def __call__(self, x: np.ndarray, poses: np.ndarray, globals_: np.ndarray, jacobian: bool = True):
-        t, n, m = self.shape
-        self._x[...] = x
-        self._pose[...] = poses
+        t = self.shape[0]
+        self._x[:t] = x
+        self._x[t:] = x[-1]
+        self._pose[:t] = poses
+        self._pose[t:] = poses[-1]
         self._glob[...] = globals_
+        self._run(jacobian)
         if not jacobian:
-            self._eval_vals()
-            return self._f2.copy()
-        self._eval_full()
-        return self._f.copy(), self._jt.reshape(t, n, m).copy()
+            return self._f[:t].copy()
+        return self._f[:t].copy(), self._jac[:t].copy()
 
 
 def evaluate_stages_buffered(stage: Stage, n_frames: int) -> _MappedEvaluator:
     """A reusable evaluator ``(x (T, n), poses (T, pose_size), globals (G,), jacobian=True) -> features (T, m)
-    [, transposed Jacobians (T, n, m)]`` of ``stage`` over ``n_frames`` frames."""
+    [, Jacobians d features / d x (T, m, n)]`` of ``stage`` over ``n_frames`` frames."""
     return _MappedEvaluator(stage, n_frames)
 
 
@@ -323,10 +397,7 @@ def evaluate_stages(stage: Stage, x: np.ndarray, poses: np.ndarray, globals_: np
     Returns:
         features (T, m) and, if ``jacobian``, (T, m, n) Jacobians d features / d x.
     """
-    out = _MappedEvaluator(stage, x.shape[0])(x, poses, globals_, jacobian)
-    if not jacobian:
-        return out
-    return out[0], np.ascontiguousarray(out[1].transpose(0, 2, 1))
+    return _MappedEvaluator(stage, x.shape[0])(x, poses, globals_, jacobian)
 
 
 def apply_corrections(skeleton: Skeleton, poses: np.ndarray, x: np.ndarray) -> np.ndarray:
