@@ -40,8 +40,8 @@ def test_calibration_on_a_subset_of_clips(all_clips):
 
 
 def only(**kw) -> NoiseConfig:
-    """A config with every amplitude and rate zero except ``kw``."""
-    zero = {k: (v if isinstance(v, tuple) else 0.0) for k, v in asdict(NoiseConfig()).items()}
+    """A config with every amplitude and rate zero except ``kw`` (time scales and ranges keep their defaults)."""
+    zero = {k: (v if isinstance(v, tuple) or k.endswith("_s") else 0.0) for k, v in asdict(NoiseConfig()).items()}
     zero.update(kw)
     return NoiseConfig(**zero)
 
@@ -93,3 +93,30 @@ def test_bad_input():
         NoiseConfig(root_jitter_m=-0.1)
     with pytest.raises(ValueError, match="dropped_frames"):
         replace(NoiseConfig(), dropped_frames=(5, 2))
+
+
+def test_depth_drift_moves_along_one_horizontal_camera_axis(all_clips):
+    clip = resample(all_clips["getup_faceup"], 30.0)  # 3.8 s: longer than the drift's time scale
+    noisy = corrupt(clip, seed=3, config=only(depth_drift_m=0.3))
+    d = noisy.root_position - clip.root_position
+    axis = np.asarray(noisy.metadata["noise"]["depth_axis"])
+    assert axis[1] == 0.0 and np.linalg.norm(axis) == pytest.approx(1.0)
+    along = d @ axis
+    np.testing.assert_allclose(d, along[:, None] * axis, atol=1e-12)  # nothing off the depth axis
+    assert np.ptp(along) > 0.05  # a real drift, metres
+    # slow: frame-to-frame changes are much smaller than the drift itself
+    assert np.abs(np.diff(along)).max() < 0.2 * np.ptp(along)
+
+
+def test_white_rotation_noise_is_what_makes_acceleration_error(walk):
+    slow = corrupt(walk, seed=0, config=only(rotation_correlated_rad=0.1))
+    fast = corrupt(walk, seed=0, config=only(rotation_white_rad=0.02))
+    acc = [metrics.acceleration_error(m, walk, walk.fps).mm_per_frame2 for m in (slow, fast)]
+    mp = [metrics.mpjpe(m, walk).mean_mm for m in (slow, fast)]
+    assert acc[1] > 3 * acc[0]  # white noise: large second differences
+    assert mp[0] > 2 * mp[1]  # correlated noise: large position error
+
+
+def test_tiny_clips(walk):
+    for n in (1, 2, 3):
+        assert corrupt(walk.slice(0, n), seed=0).n_frames == n
