@@ -41,11 +41,18 @@ def _allowed() -> dict[tuple[str, str], Any]:
         table[(mod, "_frombuffer")] = numeric._frombuffer
     table[("numpy", "ndarray")] = np.ndarray
     table[("numpy", "dtype")] = np.dtype
-    for name in ("set", "frozenset", "complex", "bytearray", "slice", "range"):
+    for name in ("set", "frozenset", "complex", "bytes", "bytearray", "slice", "range"):
         table[("builtins", name)] = getattr(__import__("builtins"), name)
         table[("__builtin__", name)] = table[("builtins", name)]
     table[("collections", "OrderedDict")] = dict
+    table[("_codecs", "encode")] = _latin1_bytes  # how protocol 2 pickles bytes
     return table
+
+
+def _latin1_bytes(text, encoding="latin1"):
+    if not isinstance(text, str) or encoding not in ("latin1", "latin-1"):
+        raise pickle.UnpicklingError(f"_codecs.encode with {encoding!r} is not allowed")
+    return text.encode("latin1")
 
 
 #: (module, name) -> object a pickle may reference; everything else is refused.

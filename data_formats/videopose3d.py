@@ -71,7 +71,11 @@ def _npz_field(path: Path, name: str) -> Any:
         with zipfile.ZipFile(path) as z:
             with z.open(name + ".npy") as f:
                 version = np.lib.format.read_magic(f)
-                shape, fortran, dtype = np.lib.format._read_array_header(f, version)
+                header = {(1, 0): np.lib.format.read_array_header_1_0,
+                          (2, 0): np.lib.format.read_array_header_2_0}.get(version)
+                if header is None:
+                    raise ValueError(f"unsupported .npy format version {version}")
+                shape, fortran, dtype = header(f)
                 data = f.read()
     except KeyError:
         raise FormatError(path, "missing field", field=name) from None
