@@ -265,6 +265,20 @@ def test_report_in_chromium(chromium_binary, tmp_path, walk):
         browser.evaluate("(() => { const s = document.getElementById('player-scrub'); s.value = '7';"
                          " s.dispatchEvent(new Event('input')); })()")
         assert browser.evaluate("window.motionfixPlayer.frame") == 7
+        # the time plots' cursors follow the player: at frame 7's time on the plot's x mapping
+        cur = browser.evaluate("""(() => { const s = document.querySelector('svg[data-plot="foot-height-left"]');
+            const d = s.dataset; return [parseFloat(s.querySelector('line.cursor').getAttribute('x1')),
+            parseFloat(d.x0), parseFloat(d.x1), parseFloat(d.px0), parseFloat(d.px1)]; })()""")
+        x, x0, x1, p0, p1 = cur
+        assert x == pytest.approx(p0 + (7 / gt.fps - x0) / (x1 - x0) * (p1 - p0), abs=0.1)
+        # a click on a time plot seeks the player to that time
+        x0, x1 = browser.evaluate("""(() => { const s = document.querySelector('svg[data-plot="foot-height-right"]');
+            const b = s.getBoundingClientRect(), d = s.dataset, vb = s.viewBox.baseVal;
+            const px = parseFloat(d.px0) + 0.4 * (parseFloat(d.px1) - parseFloat(d.px0));
+            s.dispatchEvent(new MouseEvent('click', {clientX: b.left + px / vb.width * b.width,
+                                                     clientY: b.top + b.height / 2, bubbles: true}));
+            return [parseFloat(d.x0), parseFloat(d.x1)]; })()""")
+        assert browser.evaluate("window.motionfixPlayer.frame") == round((x0 + 0.4 * (x1 - x0)) * gt.fps)
         shot = screenshot(browser, tmp_path / "report.png")
         assert shot.stat().st_size > 20_000
         assert browser.errors() == []

@@ -327,7 +327,7 @@ def _foot_plots(c: ReportContent) -> list[str]:
                         bands.append(Band(t[a], t[min(b, len(t)) - 1] + c.before.dt, f"band-{fp.kind}", lane,
                                           len(pts), f"{fp.name} contact frames {a}-{b - 1}"))
         out.append(plots.line_plot(f"foot-height-{side}", series, title=f"{side.capitalize()} foot height",
-                                   xlabel="time (s)", ylabel="height (m)", bands=bands))
+                                   xlabel="time (s)", ylabel="height (m)", bands=bands, time_cursor=True))
     return out
 
 
@@ -350,7 +350,7 @@ def _dynamics_plots(c: ReportContent) -> list[str]:
         cc = np.asarray(com, float)
         series.append(Series(t[: len(cc)], cc[:, 1], "after (dynamics stage)", "s-after"))
     out = [plots.line_plot("com-height", series, title="Centre of mass height", xlabel="time (s)",
-                           ylabel="height (m)")]
+                           ylabel="height (m)", time_cursor=True)]
     weight = float(_first_attr(dyn, ("body_weight",)) or c.before.skeleton.total_mass * 9.81)
     if forces is not None:
         f = np.asarray(forces, float)
@@ -359,7 +359,7 @@ def _dynamics_plots(c: ReportContent) -> list[str]:
                                                     Series(t, np.full(len(t), weight), "body weight", "s-ground",
                                                            True)],
                                    title="Vertical ground reaction force (sum over contacts)", xlabel="time (s)",
-                                   ylabel="force (N)"))
+                                   ylabel="force (N)", time_cursor=True))
     else:
         out.append(plots.empty_plot("grf-vertical", "Vertical ground reaction force",
                                     "the dynamics result has no contact forces"))
@@ -369,7 +369,8 @@ def _dynamics_plots(c: ReportContent) -> list[str]:
         if share_in is not None:
             rs.insert(0, Series(t[: len(share_in)], np.asarray(share_in, float), "kinematic stage", "s-a", True))
         out.append(plots.line_plot("dynamics-residual", rs, title="Dynamics residual (external force beyond "
-                                   "contacts)", xlabel="time (s)", ylabel="share of body weight"))
+                                   "contacts)", xlabel="time (s)", ylabel="share of body weight",
+                                   time_cursor=True))
     return out
 
 

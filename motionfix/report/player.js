@@ -134,8 +134,33 @@
     ui.scrub.value = String(f);
     ui.readout.textContent = "frame " + (f + 1) + " / " + T + "  (" + (f / data.fps).toFixed(2) + " s)";
     canvas.setAttribute("data-frame", String(f));
+    moveCursors(f / data.fps);
     state.framesDrawn++;
   }
+
+  // time plots: a cursor line at the current frame; a click seeks there
+  var timePlots = Array.prototype.slice.call(document.querySelectorAll("svg.time-plot"));
+  function plotMap(svg) {
+    var d = svg.dataset;
+    return { x0: parseFloat(d.x0), x1: parseFloat(d.x1), p0: parseFloat(d.px0), p1: parseFloat(d.px1) };
+  }
+  function moveCursors(t) {
+    timePlots.forEach(function (svg) {
+      var m = plotMap(svg), line = svg.querySelector("line.cursor");
+      if (!line || !(m.x1 > m.x0)) { return; }
+      var x = m.p0 + (Math.min(Math.max(t, m.x0), m.x1) - m.x0) / (m.x1 - m.x0) * (m.p1 - m.p0);
+      line.setAttribute("x1", x.toFixed(1)); line.setAttribute("x2", x.toFixed(1));
+    });
+  }
+  timePlots.forEach(function (svg) {
+    svg.addEventListener("click", function (e) {
+      var m = plotMap(svg), box = svg.getBoundingClientRect(), vb = svg.viewBox.baseVal;
+      var px = (e.clientX - box.left) / box.width * vb.width;
+      if (px < m.p0 || px > m.p1) { return; }
+      var t = m.x0 + (px - m.p0) / (m.p1 - m.p0) * (m.x1 - m.x0);
+      state.frame = Math.max(0, Math.min(T - 1, Math.round(t * data.fps))); draw();
+    });
+  });
 
   function tick(now) {
     if (state.playing) {

@@ -138,9 +138,10 @@ def _top_margin(title: str, legend: Sequence[tuple[str, str, bool]], width: int)
     return _MARGIN_T if fits else _MARGIN_T + 18
 
 
-def _svg(plot_id: str, width: int, height: int, title: str, body: list[str], legend: list[tuple[str, str, bool]]
-         ) -> str:
-    parts = [f'<svg class="plot" data-plot="{escape(plot_id)}" xmlns="http://www.w3.org/2000/svg" '
+def _svg(plot_id: str, width: int, height: int, title: str, body: list[str], legend: list[tuple[str, str, bool]],
+         attrs: str = "") -> str:
+    cls = "plot time-plot" if attrs else "plot"
+    parts = [f'<svg class="{cls}" data-plot="{escape(plot_id)}"{attrs} xmlns="http://www.w3.org/2000/svg" '
              f'viewBox="0 0 {width} {height}" width="{width}" height="{height}" role="img" '
              f'aria-label="{escape(title)}">',
              f'<title>{escape(title)}</title>',
@@ -190,8 +191,11 @@ def _downsample(x: np.ndarray, y: np.ndarray, max_points: int) -> tuple[np.ndarr
 
 def line_plot(plot_id: str, series: Sequence[Series], *, title: str, xlabel: str, ylabel: str,
               bands: Sequence[Band] = (), width: int = 640, height: int = 240, ylim: tuple[float, float] | None = None,
-              max_points: int = 800) -> str:
-    """An SVG line plot of ``series`` over shaded ``bands``; returns the ``<svg>`` element as a string."""
+              max_points: int = 800, time_cursor: bool = False) -> str:
+    """An SVG line plot of ``series`` over shaded ``bands``; returns the ``<svg>`` element as a string.
+
+    ``time_cursor``: x is time in seconds; the page's player moves a vertical cursor line to the current frame and a
+    click on the plot seeks there (the plot carries its x mapping in ``data-x0/x1/px0/px1`` attributes)."""
     finite_x = [np.asarray(s.x, float) for s in series if len(s.x)]
     if not finite_x:
         return empty_plot(plot_id, title, "no data", width=width, height=height)
@@ -220,7 +224,11 @@ def line_plot(plot_id: str, series: Sequence[Series], *, title: str, xlabel: str
         dash = ' stroke-dasharray="5 3"' if s.dashed else ""
         body.append(f'<path class="line {s.css}" d="{_path(fr.px(x), fr.py(y))}"{dash}>'
                     f'<title>{escape(s.label)}</title></path>')
-    return _svg(plot_id, width, height, title, body, legend)
+    attrs = ""
+    if time_cursor:
+        body.append(f'<line class="cursor" x1="{fr.pl}" x2="{fr.pl}" y1="{fr.pt}" y2="{fr.pb}"/>')
+        attrs = f' data-x0="{fr.x0:.6g}" data-x1="{fr.x1:.6g}" data-px0="{fr.pl}" data-px1="{fr.pr}"'
+    return _svg(plot_id, width, height, title, body, legend, attrs)
 
 
 def bar_chart(plot_id: str, categories: Sequence[str], groups: Sequence[tuple[str, str, Sequence[float]]], *,
