@@ -43,7 +43,13 @@ REFERENCE_ROW: str = "(clean reference)"
 
 
 class CleanerFailure(RuntimeError):
-    """A cleaner's output cannot be scored (it raised, or returned the wrong thing)."""
+    """A cleaner's output cannot be scored (it raised, or returned the wrong thing).
+
+    ``seconds`` is how long the cleaner ran before the failure showed (0 if unknown)."""
+
+    def __init__(self, message: str, seconds: float = 0.0):
+        super().__init__(message)
+        self.seconds = seconds
 
 
 def _trajopt(motion: Motion) -> Motion:
@@ -230,27 +236,33 @@ def run_cleaner(cleaner: Cleaner, motion: Motion) -> tuple[Motion, float, float]
     tracemalloc.reset_peak()
     base = tracemalloc.get_traced_memory()[0]
     t0 = time.perf_counter()
+    error = None
     try:
         out = cleaner(motion)
     except Exception as e:  # noqa: BLE001 - any exception of a cleaner is a failed run
-        raise CleanerFailure(f"raised {type(e).__name__}: {e}") from e
+        error = e
     finally:
         seconds = time.perf_counter() - t0
         peak = tracemalloc.get_traced_memory()[1]
         if started_tracing:
             tracemalloc.stop()
+    if error is not None:
+        raise CleanerFailure(f"raised {type(error).__name__}: {error}", seconds) from error
     peak_mb = max(peak - base, 0) / 2 ** 20
+    problem = None
     if not isinstance(out, Motion):
-        raise CleanerFailure(f"returned {type(out).__name__}, not a Motion")
-    if out.n_frames != motion.n_frames:
-        raise CleanerFailure(f"returned {out.n_frames} frames for a {motion.n_frames}-frame input")
-    if abs(out.fps - motion.fps) > 1e-6 * motion.fps:
-        raise CleanerFailure(f"returned {out.fps:g} fps for a {motion.fps:g} fps input")
-    if out.skeleton != motion.skeleton:
-        raise CleanerFailure("returned a motion of another skeleton")
-    arrays = [out.root_position, out.root_rotation, *out.joint_rotations.values()]
-    if not all(np.all(np.isfinite(a)) for a in arrays):
-        raise CleanerFailure("returned non-finite poses")
+        problem = f"returned {type(out).__name__}, not a Motion"
+    elif out.n_frames != motion.n_frames:
+        problem = f"returned {out.n_frames} frames for a {motion.n_frames}-frame input"
+    elif abs(out.fps - motion.fps) > 1e-6 * motion.fps:
+        problem = f"returned {out.fps:g} fps for a {motion.fps:g} fps input"
+    elif out.skeleton != motion.skeleton:
+        problem = "returned a motion of another skeleton"
+    elif not all(np.all(np.isfinite(a)) for a in [out.root_position, out.root_rotation,
+                                                   *out.joint_rotations.values()]):
+        problem = "returned non-finite poses"
+    if problem is not None:
+        raise CleanerFailure(problem, seconds)
     return out, seconds, peak_mb
 
 
@@ -355,6 +367,7 @@ def bench(cleaners: Sequence[str] | Mapping[str, Cleaner] | None = None, clips=N
                         rec.ok = True
                     except CleanerFailure as e:
                         rec.error = str(e)
+                        rec.seconds = rec.seconds or e.seconds
                     runs[name].append(rec)
                     bar.advance(1, info=f"{clip_name} {name}")
     rows = ([_aggregate(REFERENCE_ROW, ref_runs)] if reference else []) + [_aggregate(n, r) for n, r in runs.items()]
@@ -396,6 +409,7 @@ def bench_estimates(files: Sequence[str | Path], cleaners: Sequence[str] | Mappi
                     rec.ok = True
                 except CleanerFailure as e:
                     rec.error = str(e)
+                    rec.seconds = rec.seconds or e.seconds
                 runs[cname].append(rec)
                 bar.advance(1, info=f"{name} {cname}")
     rows = [_aggregate(n, r) for n, r in runs.items()]

@@ -134,3 +134,15 @@ def test_trajopt_row_follows_the_solver_status():
         assert np.isfinite(row.metrics["mpjpe_mm"])
     else:
         assert f"status '{status}'" in row.status and row.metrics == {}
+
+
+def test_failed_runs_keep_their_time():
+    import time as _time
+
+    def slow_fail(motion):
+        _time.sleep(0.05)
+        raise ValueError("gave up")
+
+    res = bench.bench({"slow": slow_fail}, clips=["walk"], reference=False)
+    (run,) = res.runs
+    assert not run.ok and "ValueError: gave up" in run.error and run.seconds >= 0.05
