@@ -214,6 +214,15 @@ def load(path: str | Path, *, track: Any = None, fps: float = 30.0, focal_length
         out[rows] = a
         return out
 
+    def regrid(v):
+        if isinstance(v, dict):
+            return {k: regrid(x) for k, x in v.items()}
+        if isinstance(v, (list, np.ndarray)) and len(v) == n and len(full) != n:
+            return on_grid(np.asarray(v, float))
+        return v
+
+    fidelity = regrid(fidelity)  # per-frame figures on the full frame range, NaN at gaps
+
     # ---- ground and camera
     if camera_height is None:
         low = motion.kinematics.foot_points[..., 1].min(axis=1)
