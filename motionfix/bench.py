@@ -98,6 +98,8 @@ class RunRecord:
         ok: True if it was scored; ``error`` says why not.
         metrics: metric name -> value (empty when failed).
         frames: frames in the clip. seconds: cleaning wall time, s. peak_mb: peak traced heap while cleaning, MB.
+        notes: what the cleaner said it assumed or adapted (new ``metadata["assumptions"]`` entries, e.g. a filter
+            window shrunk for a short clip).
     """
 
     cleaner: str
@@ -109,6 +111,7 @@ class RunRecord:
     frames: int = 0
     seconds: float = 0.0
     peak_mb: float = 0.0
+    notes: tuple[str, ...] = ()
 
 
 @dataclass
@@ -190,6 +193,13 @@ class BenchResult:
         cal = self.calibration_line()
         if cal:
             out += ["", cal]
+        notes: dict[tuple[str, str], int] = {}
+        for u in self.runs:
+            for n in u.notes:
+                notes[(u.cleaner, n)] = notes.get((u.cleaner, n), 0) + 1
+        if notes:
+            out += ["", "Cleaner notes (adaptations to short clips and the like):", ""]
+            out += [f"- {c}: {n} ({k} run{'s' if k > 1 else ''})" for (c, n), k in notes.items()]
         return "\n".join(out) + "\n"
 
     def to_dict(self) -> dict:
@@ -205,7 +215,7 @@ class BenchResult:
                       "frames_per_s": _json_float(r.frames_per_s), "peak_mb": _json_float(r.peak_mb)}
                      for r in self.rows],
             "runs": [{"cleaner": u.cleaner, "clip": u.clip, "seed": u.seed, "ok": u.ok, "error": u.error,
-                      "frames": u.frames, "seconds": u.seconds, "peak_mb": u.peak_mb,
+                      "frames": u.frames, "seconds": u.seconds, "peak_mb": u.peak_mb, "notes": list(u.notes),
                       "metrics": {k: _json_float(v) for k, v in u.metrics.items()}} for u in self.runs],
         }
 
@@ -264,6 +274,12 @@ def run_cleaner(cleaner: Cleaner, motion: Motion) -> tuple[Motion, float, float]
     if problem is not None:
         raise CleanerFailure(problem, seconds)
     return out, seconds, peak_mb
+
+
+def _new_notes(before: Motion, after: Motion) -> tuple[str, ...]:
+    """The ``metadata["assumptions"]`` entries a cleaner added."""
+    old = set(before.metadata.get("assumptions", ()))
+    return tuple(a for a in after.metadata.get("assumptions", ()) if a not in old)
 
 
 def _score(out: Motion, **kwargs) -> dict[str, float]:
@@ -363,6 +379,7 @@ def bench(cleaners: Sequence[str] | Mapping[str, Cleaner] | None = None, clips=N
                     rec = RunRecord(name, clip_name, seed, False, frames=gt.n_frames)
                     try:
                         out, rec.seconds, rec.peak_mb = run_cleaner(cleaner, noisy)
+                        rec.notes = _new_notes(noisy, out)
                         rec.metrics = _score(out, ground_truth=gt, contacts=contacts, ground=ground)
                         rec.ok = True
                     except CleanerFailure as e:
@@ -405,6 +422,7 @@ def bench_estimates(files: Sequence[str | Path], cleaners: Sequence[str] | Mappi
                 rec = RunRecord(cname, name, None, False, frames=motion.n_frames)
                 try:
                     out, rec.seconds, rec.peak_mb = run_cleaner(cleaner, motion)
+                    rec.notes = _new_notes(motion, out)
                     rec.metrics = _score(out, ground=ground)
                     rec.ok = True
                 except CleanerFailure as e:

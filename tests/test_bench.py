@@ -146,3 +146,13 @@ def test_failed_runs_keep_their_time():
     res = bench.bench({"slow": slow_fail}, clips=["walk"], reference=False)
     (run,) = res.runs
     assert not run.ok and "ValueError: gave up" in run.error and run.seconds >= 0.05
+
+
+def test_short_clip_adaptations_are_shown(tmp_path):
+    short = mf.load("example:walk").slice(0, 12)
+    path = mf.save(short, tmp_path / "short.txt")
+    res = bench.bench(["savgol", "butterworth"], clips=[str(path)], reference=False)
+    assert all(r.ok for r in res.rows)
+    md = res.to_markdown()
+    assert "- savgol: savgol: window 31 -> 11" in md
+    assert "- butterworth: butterworth: edge padding" in md
