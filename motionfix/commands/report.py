@@ -1,7 +1,7 @@
 """``motionfix report BEFORE AFTER -o report.html``: the HTML quality report comparing two motion files."""
 from __future__ import annotations
 
-ORDER = 60
+ORDER = 50
 
 
 def add_parser(sub) -> None:

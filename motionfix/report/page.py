@@ -387,14 +387,15 @@ def _histogram_plot(c: ReportContent) -> str:
 
     hb = angular_velocity_histograms(c.before)
     edges = next(iter(hb.values()))[1] if hb else None
-    ha = angular_velocity_histograms(c.after, bins=edges) if c.after is not None and edges is not None else {}
+    others = [(label, css, angular_velocity_histograms(m, bins=edges))
+              for label, css, m in (("after", "s-after", c.after), ("ground truth", "s-gt", c.ground_truth))
+              if m is not None and edges is not None]
     panels = []
     for joint, (counts, edges) in hb.items():
         hists = [("before", "s-before", np.asarray(counts))]
-        if joint in ha:
-            ca, ea = ha[joint]
-            if len(ea) == len(edges) and np.allclose(ea, edges):
-                hists.append(("after", "s-after", np.asarray(ca)))
+        for label, css, h in others:
+            if joint in h and len(h[joint][1]) == len(edges) and np.allclose(h[joint][1], edges):
+                hists.append((label, css, np.asarray(h[joint][0])))
         panels.append((joint, np.asarray(edges), hists))
     return plots.histogram_grid("angular-velocity-histograms", panels,
                                 title="Per-joint angular velocity histograms (share of frames)",
