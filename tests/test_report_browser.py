@@ -10,6 +10,7 @@ import base64
 import json
 import os
 import shutil
+import signal
 import socket
 import struct
 import subprocess
@@ -112,8 +113,9 @@ class Chromium:
     """A headless chromium with a fresh profile, and a CDP session on its first page."""
 
     def __init__(self, binary: str, profile: Path):
+        # its own process group, so that closing it also ends the renderer and helper processes it started
         self.proc = subprocess.Popen([binary, *CHROMIUM_FLAGS, f"--user-data-dir={profile}"],
-                                     stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                                     stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
         port_file = profile / "DevToolsActivePort"
         deadline = time.monotonic() + 60
         while not (port_file.exists() and port_file.read_text().count("\n") >= 1):
@@ -124,9 +126,17 @@ class Chromium:
         port = int(port_file.read_text().split()[0])
         targets = []
         while not targets:
-            with urllib.request.urlopen(f"http://127.0.0.1:{port}/json/list", timeout=10) as r:
-                targets = [t for t in json.load(r) if t.get("type") == "page"]
+            try:
+                with urllib.request.urlopen(f"http://127.0.0.1:{port}/json/list", timeout=10) as r:
+                    targets = [t for t in json.load(r) if t.get("type") == "page"]
+            except OSError:
+                if time.monotonic() > deadline:
+                    self.close()
+                    raise
             if not targets:
+                if time.monotonic() > deadline:
+                    self.close()
+                    raise RuntimeError("chromium opened no page target")
                 time.sleep(0.1)
         self.ws = WebSocket(targets[0]["webSocketDebuggerUrl"])
         self.next_id = 0
@@ -186,6 +196,10 @@ class Chromium:
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait()
+            try:
+                os.killpg(self.proc.pid, signal.SIGKILL)  # stragglers of this browser's own group
+            except (ProcessLookupError, PermissionError):
+                pass
 
 
 @pytest.fixture(scope="module")
