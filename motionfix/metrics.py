@@ -56,7 +56,7 @@ __all__ = [
     "MetricInfo", "METRICS", "evaluate",
     "PositionError", "AccelerationError", "Jitter", "FootSkating", "Penetration", "BoneLengths", "JointLimits",
     "mpjpe", "pa_mpjpe", "acceleration_error", "velocity_error", "jitter", "foot_skating", "penetration",
-    "bone_length_variation", "joint_limit_violations", "angular_speeds", "angular_velocity_histograms",
+    "bone_length_variation", "point_bone_lengths", "joint_limit_violations", "angular_speeds", "angular_velocity_histograms",
     "procrustes_align", "keypoints", "lowest_signed_distances", "SKATING_THRESHOLD_M", "PENETRATION_THRESHOLD_M",
 ]
 
@@ -415,20 +415,24 @@ def bone_length_variation(motion: Motion) -> BoneLengths:
     sk = motion.skeleton
     bones = [(sk.joints[j.parent_index].name, j.name) for j in sk.joints[1:]]
     if obs:
-        source = "observations"
-        bones = [(a, b) for a, b in bones if a in obs and b in obs]
+        return point_bone_lengths(obs, [(a, b) for a, b in bones if a in obs and b in obs], "observations")
+    fk = motion.kinematics
+    return point_bone_lengths({n: fk.position(n) for n in sk.names}, bones, "kinematics")
 
-        def pos(name):
-            return np.asarray(obs[name])
-    else:
-        source = "kinematics"
-        fk = motion.kinematics
 
-        def pos(name):
-            return np.asarray(fk.position(name))
+def point_bone_lengths(points: Mapping[str, np.ndarray], bones, source: str = "points") -> BoneLengths:
+    """Bone-length variation of named point tracks (any position input, e.g. an estimator's 17 joints).
+
+    Args:
+        points: name -> (T, 3) positions, metres (NaN frames are skipped).
+        bones: ``(parent_name, child_name)`` pairs.
+        source: label stored in the result.
+    """
     std, mean = {}, {}
     for a, b in bones:
-        length = np.linalg.norm(pos(b) - pos(a), axis=-1)
+        if a not in points or b not in points:
+            raise KeyError(f"bone {a}-{b}: no point track named {a if a not in points else b!r}")
+        length = np.linalg.norm(np.asarray(points[b], float) - np.asarray(points[a], float), axis=-1)
         length = length[np.isfinite(length)]
         if length.size == 0:
             continue

@@ -157,6 +157,12 @@ def test_bone_length_variation_of_observed_points(skeleton, walk):
     assert bl.source == "observations"
     assert bl.std_mm["chest-neck"] == pytest.approx(length.std() * 1000.0)
     assert bl.std_mm["root-chest"] == pytest.approx(0.0, abs=1e-9)
+    # any named point tracks (an estimator's own joints)
+    raw = metrics.point_bone_lengths({"a": np.zeros((4, 3)), "b": [[0, 1.0, 0], [0, 1.2, 0], [0, 1.0, 0], [0, 1.2, 0]]},
+                                     [("a", "b")])
+    assert raw.std_mm["a-b"] == pytest.approx(100.0) and raw.mean_length_m["a-b"] == pytest.approx(1.1)
+    with pytest.raises(KeyError, match="no point track"):
+        metrics.point_bone_lengths({"a": np.zeros((4, 3))}, [("a", "c")])
 
 
 def test_evaluate_flat_dict_with_units(walk):
