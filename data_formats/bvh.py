@@ -330,13 +330,13 @@ def _leg_in_file_units(bvh: BVH, joint_map: Mapping[str, str] | None) -> float:
 
 
 def load(path: str | Path, *, units: str | None = None, joint_map: Mapping[str, str] | None = None,
-         fps: float | None = None, skeleton: Skeleton | None = None) -> Motion:
+         resample_fps: float | None = None, skeleton: Skeleton | None = None) -> Motion:
     """Read a BVH file as a humanoid motion (exact for files :func:`save` wrote; retargeted otherwise).
 
     Args:
         units: file length unit (:data:`UNITS`), default detected from the leg length.
         joint_map: humanoid joint -> BVH joint for skeletons without a built-in map.
-        fps: resample to this rate (slerp).
+        resample_fps: resample to this rate (slerp for rotations).
 
     Raises:
         FormatError: malformed or truncated file, bad frame time, unknown skeleton joint names.
@@ -368,10 +368,10 @@ def load(path: str | Path, *, units: str | None = None, joint_map: Mapping[str, 
                            f"{scale:.3f} (humanoid / source leg length)")
         motion = retarget_rotations(source, jm, g, scale * hips, rate, world=axis_conversion("y-up"),
                                     skeleton=skeleton, metadata=meta)
-    if fps is not None:
+    if resample_fps is not None:
         from motionfix.resample import resample
 
-        motion = resample(motion, fps)
+        motion = resample(motion, resample_fps)
     return motion
 
 
