@@ -31,7 +31,8 @@ from motionfix.skeleton import Skeleton
 from . import smpl
 from .openpose import BODY_25, TO_HUMANOID as OPENPOSE_TO_HUMANOID
 
-__all__ = ["load", "sniff", "read_tracks", "SPIN_JOINTS", "camera_translation", "image_size_from_cameras"]
+__all__ = ["load", "sniff", "read_tracks", "synthesize", "SPIN_JOINTS", "camera_translation",
+           "image_size_from_cameras"]
 
 EXTENSIONS = (".pkl",)
 
@@ -257,3 +258,40 @@ def load(path: str | Path, *, track: Any = None, fps: float = 30.0, focal_length
     if len(tracks) > 1:
         meta["warnings"].append(f"{len(tracks)} tracks in the file; read track {track} (pass track= to choose)")
     return motion.replace(observations=obs, metadata=meta)
+
+
+def synthesize(motion: Motion, camera_centre, *, focal_length: float = 1100.0, image_size=(1280.0, 720.0),
+               box_size: float = 380.0) -> dict[str, np.ndarray]:
+    """The track a perfect VIBE would output for a humanoid ``motion`` filmed by a level pinhole camera at
+    ``camera_centre`` (3,) (world, metres) looking along -z: for tests and benchmarks of this reader.
+
+    SMPL pose from the humanoid's rotations (the inverse retarget map, in camera axes), the weak-perspective
+    ``orig_cam``/``pred_cam``/``bboxes`` that give the root depth back with ``focal_length``, ``joints3d`` from the
+    humanoid's FK in the OpenPose slots :data:`TO_HUMANOID` names (others zero), ``joints2d_img_coord`` by pinhole
+    projection. Returns one track's dict (wrap it as ``{track_id: track}`` and ``joblib.dump`` it).
+    """
+    n = motion.n_frames
+    width, height = (float(v) for v in image_size)
+    c = np.asarray(camera_centre, float)
+    w = axis_conversion("camera")
+    poses, trans = smpl.from_humanoid(motion.translated(-c), world="camera")
+    scale = (humanoid_leg_length(motion.skeleton)
+             / source_leg_length(smpl.source_skeleton(), smpl.joint_map()))
+    sx = 2 * focal_length / (trans[:, 2] * width)
+    sy = 2 * focal_length / (trans[:, 2] * height)
+    box = np.full(n, float(box_size))
+    fk = motion.kinematics
+    foot = {p.name: i for i, p in enumerate(motion.skeleton.foot_points)}
+    world = np.zeros((n, len(SPIN_JOINTS), 3))
+    for src, name in TO_HUMANOID.items():
+        world[:, SPIN_JOINTS.index(src)] = (fk.position(name) if name in motion.skeleton
+                                            else fk.foot_points[:, foot[name]])
+    cam_pts = (world - c) @ w.T
+    return dict(
+        pred_cam=np.stack([sx * width / box, np.zeros(n), np.zeros(n)], axis=1),
+        orig_cam=np.stack([sx, sy, trans[:, 0], trans[:, 1]], axis=1),
+        verts=np.zeros((n, 1, 3), np.float32), pose=poses, betas=np.zeros((n, 10)),
+        joints3d=cam_pts / scale - trans[:, None, :], joints2d=None,
+        joints2d_img_coord=cam_pts[..., :2] / cam_pts[..., 2:3] * focal_length + [width / 2, height / 2],
+        bboxes=np.stack([np.full(n, width / 2), np.full(n, height / 2), box, box], axis=1),
+        frame_ids=np.arange(n))

@@ -28,7 +28,7 @@ from motionfix.skeleton import Skeleton
 
 from .openpose import BODY_25B, Keypoints2D
 
-__all__ = ["load", "load_2d", "sniff", "H36M_JOINTS", "TO_HUMANOID", "COCO_JOINTS"]
+__all__ = ["load", "load_2d", "sniff", "export_from_motion", "H36M_JOINTS", "TO_HUMANOID", "COCO_JOINTS"]
 
 EXTENSIONS = (".npy", ".npz")
 
@@ -234,3 +234,18 @@ def load_2d(path: str | Path, *, video: str | None = None, fps: float = 30.0) ->
                             "warnings": [f"{missing} frames without detections"] if missing else []})
     raise FormatError(path, f"neither a data_2d_custom file (positions_2d) nor a Detectron2 file (keypoints, "
                             f"boxes); members are {sorted(keys)}")
+
+
+def export_from_motion(motion: Motion) -> np.ndarray:
+    """(T, 17, 3) root-relative camera-axes Human3.6M joints of a humanoid motion, as VideoPose3D exports them (for
+    tests and benchmarks). The head top is 20 cm above the neck joint in the neck link's frame; the neck/nose slot
+    repeats it."""
+    fk = motion.kinematics
+    head = fk.transform_points("neck", np.array([[0.0, 0.2, 0.0]]))[:, 0]
+    src = {"pelvis": fk.position("root"), "spine": fk.position("chest"), "thorax": fk.position("neck"),
+           "neck_nose": head, "head": head}
+    for s in ("left", "right"):
+        for j in ("hip", "knee", "ankle", "shoulder", "elbow", "wrist"):
+            src[f"{s}_{j}"] = fk.position(f"{s}_{j}")
+    x = np.stack([src[n] for n in H36M_JOINTS], axis=1)
+    return (x - x[:, :1]) @ axis_conversion("camera").T

@@ -20,41 +20,13 @@ SAMPLE = DATA / "smpl_sample" / "sample.pkl"
 #: The synthetic VIBE camera: centre (world, metres), image size and focal length (pixels). Level, looking along -z.
 CAMERA_CENTRE = np.array([1.0, 1.2, 5.0])
 WIDTH, HEIGHT, FOCAL = 1280.0, 720.0, 1100.0
-CAM_R = np.diag([1.0, -1.0, -1.0])  # world -> camera (x right, y down, z forward)
 
 
 def make_vibe_pickle(motion: mf.Motion, path: Path, keep=None, extra_tracks: int = 1) -> dict:
-    """Write a VIBE-format joblib pickle that a perfect VIBE would output for ``motion`` seen by the camera above.
-
-    SMPL pose from the humanoid's rotations (the inverse retarget map, camera axes), the weak-perspective camera
-    from the root depth, joints3d from the humanoid's FK (OpenPose slots), joints2d_img_coord by pinhole projection.
-    """
-    n = motion.n_frames
-    keep = np.arange(n) if keep is None else np.asarray(keep)
-    shifted = motion.translated(-CAMERA_CENTRE)  # world with the camera centre at the origin
-    poses, trans = smpl.from_humanoid(shifted, world="camera")
-    scale = (mf.retarget.humanoid_leg_length(motion.skeleton)
-             / mf.retarget.source_leg_length(smpl.source_skeleton(), smpl.joint_map()))
-    sx = 2 * FOCAL / (trans[:, 2] * WIDTH)
-    sy = 2 * FOCAL / (trans[:, 2] * HEIGHT)
-    box = np.full(n, 380.0)
-    pred_cam = np.stack([sx * WIDTH / box, np.zeros(n), np.zeros(n)], axis=1)
-    orig_cam = np.stack([sx, sy, trans[:, 0], trans[:, 1]], axis=1)
-    bboxes = np.stack([np.full(n, 600.0), np.full(n, 380.0), box, box], axis=1)
-    fk = motion.kinematics
-    world = np.zeros((n, 49, 3))
-    for src, name in vibe.TO_HUMANOID.items():
-        k = vibe.SPIN_JOINTS.index(src)
-        if name in motion.skeleton:
-            world[:, k] = fk.position(name)
-        else:
-            world[:, k] = fk.foot_points[:, [p.name for p in motion.skeleton.foot_points].index(name)]
-    cam_pts = (world - CAMERA_CENTRE) @ CAM_R.T
-    joints3d = cam_pts / scale - trans[:, None, :]
-    uv = cam_pts[..., :2] / cam_pts[..., 2:3] * FOCAL + [WIDTH / 2, HEIGHT / 2]
-    track = dict(pred_cam=pred_cam, orig_cam=orig_cam, verts=np.zeros((n, 3, 3), np.float32), pose=poses,
-                 betas=np.zeros((n, 10)), joints3d=joints3d, joints2d=None, joints2d_img_coord=uv, bboxes=bboxes,
-                 frame_ids=np.arange(n))
+    """Write a VIBE-format joblib pickle that a perfect VIBE would output for ``motion`` seen by the camera above
+    (:func:`data_formats.vibe.synthesize`), with frames ``keep`` only, plus shorter extra tracks."""
+    track = vibe.synthesize(motion, CAMERA_CENTRE, focal_length=FOCAL, image_size=(WIDTH, HEIGHT))
+    keep = np.arange(motion.n_frames) if keep is None else np.asarray(keep)
     track = {k: (v[keep] if isinstance(v, np.ndarray) else v) for k, v in track.items()}
     data = {1: track}
     for t in range(extra_tracks):  # a shorter second person

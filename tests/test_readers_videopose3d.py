@@ -10,20 +10,8 @@ from data_formats import videopose3d as vp
 from motionfix import rotations as rot
 from motionfix.errors import FormatError, UnsafePickleError
 
-CAM = np.diag([1.0, -1.0, -1.0])  # y-up world -> camera axes
-
-
 def h36m_from_motion(motion: mf.Motion) -> np.ndarray:
-    """(T, 17, 3) root-relative camera-space Human3.6M joints of a humanoid motion, as VideoPose3D exports them."""
-    fk = motion.kinematics
-    head = fk.transform_points("neck", np.array([[0.0, 0.2, 0.0]]))[:, 0]
-    src = {"pelvis": fk.position("root"), "spine": fk.position("chest"), "thorax": fk.position("neck"),
-           "neck_nose": head, "head": head}
-    for s in ("left", "right"):
-        for j in ("hip", "knee", "ankle", "shoulder", "elbow", "wrist"):
-            src[f"{s}_{j}"] = fk.position(f"{s}_{j}")
-    x = np.stack([src[n] for n in vp.H36M_JOINTS], axis=1)
-    return (x - x[:, :1]) @ CAM.T
+    return vp.export_from_motion(motion)
 
 
 @pytest.mark.parametrize("clip", ["walk", "jump"])
