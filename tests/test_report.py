@@ -242,8 +242,16 @@ def test_report_of_a_clean_result_shows_the_solver(tmp_path, cleaned, walk):
     assert out["status"] == r.status and out["solver"]["iterations"] == r.stats.iterations
     assert out["objective"] == pytest.approx(r.objective)
     # the cleaner's own contacts and ground score both motions, and its warnings are listed
-    expect = metrics.evaluate(r.motion, walk.slice(0, 24), contacts=r.contacts, ground=r.ground)
-    assert out["after"]["foot_skating_mm_per_frame"] == pytest.approx(expect["foot_skating_mm_per_frame"])
+    gt = walk.slice(0, 24)
+    expect = metrics.evaluate(r.motion, gt, contacts=r.contacts, ground=r.ground)
+    assert out["after"] == pytest.approx(expect)
+    # the input is scored against the cleaner's ground in the input's own frame: where trajopt moved the input onto
+    # the floor, that is the ground fitted to the input (the same deterministic fit trajopt makes)
+    from motionfix.contacts import estimate_ground
+
+    moved = any(a.startswith("input moved by") for a in r.motion.metadata.get("assumptions", ()))
+    own = estimate_ground(noisy)[0] if moved else r.ground
+    assert out["before"] == pytest.approx(metrics.evaluate(noisy, gt, contacts=r.contacts, ground=own))
     notes = html[html.index('<section id="notes">'):]
     for w in r.warnings:
         assert w in notes

@@ -41,7 +41,6 @@ class ReportContent:
         status: the cleaner's status, or ``None`` when no result was given.
         failure: why the clean failed (``None`` when it did not).
         contacts, ground: the contact schedule and ground the metrics and plots use.
-        notes: list of ``(origin, kind, text)`` assumptions and warnings.
     """
 
     before: Motion
@@ -55,6 +54,7 @@ class ReportContent:
     contacts: Any
     ground: Any
     notes: list = field(default_factory=list)
+    before_ground: Any = None
 
     def to_json(self) -> dict:
         """The metrics JSON written beside the report for pipelines."""
@@ -119,6 +119,14 @@ def _check_compatible(name: str, a: Motion, ref: Motion) -> None:
                          f"{ref.n_frames} at {ref.fps:g} fps: resample it to compare")
 
 
+#: The note trajopt records in the cleaned motion's assumptions when it moved the input onto the floor y = 0.
+_MOVED_NOTE = "input moved by "
+
+
+def _moved_onto_floor(after: Motion) -> bool:
+    return any(str(a).startswith(_MOVED_NOTE) for a in after.metadata.get("assumptions", ()) or ())
+
+
 def gather(before: Motion, after: Motion | None, result=None, ground_truth: Motion | None = None) -> ReportContent:
     """Compute what the report shows (metrics, verdict, contacts, notes) from the motions and the cleaner's result."""
     from ..contacts import detect_contacts, estimate_ground
@@ -163,11 +171,19 @@ def gather(before: Motion, after: Motion | None, result=None, ground_truth: Moti
         notes.append(("report", "assumption", f"contacts detected by the report on the {ref_label} motion; the same "
                                               "schedule scores every motion"))
     notes += [("contacts", "assumption", n) for n in getattr(contacts, "notes", ())]
+    before_ground = ground
+    if after is not None and _moved_onto_floor(after):
+        # the cleaner moved the input so that the ground it fitted to it became y = 0: score the input against that
+        # same fitted ground in the input's own frame (the fit is deterministic), not against the moved floor
+        before_ground, _ = estimate_ground(before)
+        notes.append(("report", "assumption", f"the input (and any ground truth, in the input's frame) is scored "
+                                              f"against the ground fitted to the input ({before_ground!r}); the "
+                                              f"cleaned motion against {ground!r}"))
 
-    metrics = {"before": evaluate(before, ground_truth, contacts=contacts, ground=ground),
+    metrics = {"before": evaluate(before, ground_truth, contacts=contacts, ground=before_ground),
                "after": None if after is None else evaluate(after, ground_truth, contacts=contacts, ground=ground),
                "ground_truth": None if ground_truth is None else evaluate(ground_truth, contacts=contacts,
-                                                                            ground=ground)}
+                                                                            ground=before_ground)}
     verdict = judge(metrics["before"], metrics["after"], METRICS, status=status, failure=failure,
                     ground_truth=metrics["ground_truth"])
 
@@ -187,14 +203,14 @@ def gather(before: Motion, after: Motion | None, result=None, ground_truth: Moti
             notes.append(("dynamics stage", "warning", str(text)))
         for text in getattr(result, "assumptions", ()) or ():
             notes.append(("cleaner", "assumption", str(text)))
-    # one entry per distinct (origin, kind, text), in order of appearance
+    # one entry per distinct (kind, text), in order of appearance (the cleaned motion inherits the input's notes)
     seen, unique = set(), []
     for n in notes:
-        if n not in seen:
-            seen.add(n)
+        if n[1:] not in seen:
+            seen.add(n[1:])
             unique.append(n)
     return ReportContent(before, after, ground_truth, result, metrics, verdict, status, failure, contacts, ground,
-                         unique)
+                         unique, before_ground)
 
 
 # ---- player data ----------------------------------------------------------------------------------------------------
@@ -320,6 +336,10 @@ def _foot_plots(c: ReportContent) -> list[str]:
         k0 = [p.name for p in sk.foot_points].index(pts[0].name)
         xz = np.asarray(ref.kinematics.foot_points[:, k0][:, [0, 2]])
         series.append(Series(t, np.asarray(c.ground.height(xz), float), "ground", "s-ground"))
+        if c.before_ground is not None and c.before_ground is not c.ground:
+            xzb = np.asarray(c.before.kinematics.foot_points[:, k0][:, [0, 2]])
+            series.append(Series(t, np.asarray(c.before_ground.height(xzb), float), "input's ground", "s-ground",
+                                 True))
         if c.contacts is not None:
             for lane, fp in enumerate(pts):
                 if fp.name in c.contacts.points:
