@@ -1,8 +1,10 @@
 """``trajopt.clean``: ground, contacts, the kinematic problem per window, the solve, and the result.
 
 Long clips are solved in windows of ``config.window`` frames that overlap by ``config.overlap`` frames: the first
-half of each overlap is *anchored* to the previous window's solution (a stiff prior on the corrections), and over the
-second half the two solutions are *blended* linearly, so seams carry neither jumps nor kinks. Every window is a
+half of each overlap is *anchored* to the previous window's solution (a stiff prior on the corrections), the two
+solutions are *blended* linearly over those anchored frames (where they nearly coincide), and the new window's
+solution is taken after them; its smoothness terms span the junction, so seams carry neither jumps nor kinks (the
+previous window's free end, which did not see the frames after it, is discarded). Every window is a
 :class:`~trajopt.problem.Problem` solved by :func:`trajopt.solver.solve`; the cost of a window is linear in its
 frames, so the whole clean is linear in the clip's length.
 """
@@ -212,11 +214,14 @@ def clean(motion: Motion, config: CleanConfig = CleanConfig(), contacts=None, gr
     notes: list[str] = []
     original = motion
     motion, ground = _resolve_ground(motion, config, ground, warnings, notes)
-    contacts = _resolve_contacts(motion, config, contacts, ground, warnings)
     normal, offset = ground_plane(ground)
     lowest = float(np.min(_signed_lowest(motion, normal, offset)))
     if lowest < -_DEEP_BELOW_M:
-        warnings.append(f"the input lies up to {-lowest:.3f} m below the ground; it is lifted onto it")
+        # far below a known ground (a wrong floor height, camera-space input): lift it rigidly first
+        lift = -lowest / max(float(normal[1]), 1e-9)
+        warnings.append(f"the input lies up to {-lowest:.3f} m below the ground; it was lifted by {lift:.3f} m onto it")
+        motion = _shifted(motion, np.array([0.0, lift, 0.0]))
+    contacts = _resolve_contacts(motion, config, contacts, ground, warnings)
 
     poses = motion.to_array()
     size = max(config.window, 2 * config.overlap + 4)
@@ -264,10 +269,11 @@ def clean(motion: Motion, config: CleanConfig = CleanConfig(), contacts=None, gr
             x_all = np.zeros((n, x.shape[1]))
             x_all[a:b] = x
         else:
-            shared = prev_span[1] - a
-            blend = np.clip((np.arange(shared) - n_anchor + 1) / max(shared - n_anchor + 1, 1), 0.0, 1.0)
-            x_all[a:a + shared] = (1 - blend[:, None]) * x_all[a:a + shared] + blend[:, None] * x[:shared]
-            x_all[a + shared:b] = x[shared:]
+            # over the anchored frames both solutions (nearly) coincide: blend there, then take the new window,
+            # whose smoothness terms already span the junction with the anchored frames
+            blend = (np.arange(n_anchor) + 1.0) / (n_anchor + 1.0)
+            x_all[a:a + n_anchor] = (1 - blend[:, None]) * x_all[a:a + n_anchor] + blend[:, None] * x[:n_anchor]
+            x_all[a + n_anchor:b] = x[n_anchor:]
         prev_x, prev_span = x, (a, b)
 
     if "failed" in statuses:

@@ -66,13 +66,13 @@ class CleanConfig:
     ground_contact: bool = True
     penetration: bool = True
     joint_limits: bool = True
-    constraint_tolerance: float = 1e-5
+    constraint_tolerance: float = 2e-5
     inequality_tolerance: float = 1e-3
     penetration_margin: float = 0.0
     ground_height: float | None = None
     place_on_floor: bool = True
     contacts_file: str | None = None
-    max_iterations: int = 40
+    max_iterations: int = 50
     window: int = 600
     overlap: int = 30
 

@@ -16,11 +16,12 @@ jump that hangs in the air). This stage moves the body so that its centroidal dy
    * force residual ``m D2 c - m g - sum f`` (``D2``: the exact stencil of :mod:`motionfix.derivatives`, the one the
      residual metric uses, so a zero residual here is a zero residual there), weight ``1 / residual_sigma^2``;
    * torque residual ``dL/dt - sum (p - c) x f``, bilinear ``c x f`` linearised about the previous iterate (SQP);
-   * ``|c - c_ref| / com_sigma`` (stay close to the kinematic CoM) with a hard box ``|c - c_ref| <= max_com_shift``;
+   * ``|c - c_ref| / com_sigma`` (stay close to the kinematic CoM) with a hard box ``|c - c_ref| <= max_com_shift``,
+     and ``|D2 (c - c_ref)| / shift_accel_sigma`` (the correction stays smooth);
    * small force regularisation and smoothness; a linear price on force at timing-shift candidate frames.
 
-   Solved by a CasADi QP plugin (PIQP, a sparse proximal interior-point method, by default; OSQP's first-order
-   iterations stall on this problem's conditioning) with an iteration limit; the time limit is checked between solves.
+   Solved by :func:`box_qp`, a primal-dual interior-point method on the sparse normal equations (the only
+   constraints are bounds), with an iteration and time limit; CasADi's OSQP and PIQP plugins are options.
 3. **Re-fit** (:func:`refit_com`): a damped Gauss-Newton IK on every frame moves root and joints so the pose's CoM
    hits the optimised CoM (to micrometres) while all foot points stay where the kinematic stage put them (lifted out
    of the terrain where they penetrate). The pose changes, so ``dL/dt`` changes: steps 1-3 repeat ``iterations`` times.
@@ -47,13 +48,15 @@ from motionfix.ground import Ground
 from motionfix.motion import Motion
 
 __all__ = ["DynamicsConfig", "DynamicsResult", "FlightPhase", "CentroidalProblem", "CentroidalSolution",
-           "solve_dynamics", "transcribe", "residual", "solve_centroidal", "refit_com", "flight_phases", "difference_operator",
+           "solve_dynamics", "transcribe", "residual", "box_qp", "solve_centroidal", "refit_com", "flight_phases", "difference_operator",
            "DynamicsStatus", "QP_SOLVERS"]
 
 DynamicsStatus = Literal["converged", "infeasible", "time_limit", "failed", "skipped"]
 
-#: CasADi QP plugins this stage can use (``DynamicsConfig.solver``).
-QP_SOLVERS = ("piqp", "osqp")
+#: QP solvers of this stage (``DynamicsConfig.solver``): ``"ipm"`` (:func:`box_qp`, default), or the CasADi
+#: plugins ``"osqp"`` and ``"piqp"`` (OSQP's first-order iterations stall on this problem's conditioning and PIQP
+#: misreports some instances as infeasible, measured; kept for comparison).
+QP_SOLVERS = ("ipm", "osqp", "piqp")
 
 
 @dataclass(frozen=True)
@@ -68,14 +71,18 @@ class DynamicsConfig:
         torque_sigma: residual torque scale, bw m.
         force_regularization: weight of ``|f|^2`` (bw^-2), keeps the force split well posed.
         force_smoothness: weight of frame-to-frame changes of the pyramid weights (bw^-2).
-        timing_shift: contact intervals may grow by up to this many frames at each end (0 disables).
+        shift_accel_sigma: acceleration scale of the CoM's deviation from the kinematic CoM, m/s^2 (keeps the
+            change smooth).
+        timing_shift: contact intervals may grow by up to this long at each end, s (0 disables).
         timing_height: a candidate frame's foot point must be within this height of the ground, m.
         timing_price: price of force at candidate frames, per bw (forces appear there only to remove residual).
+        swing_ramp: foot points farther than this from their contacts (s) move with the CoM correction instead of
+            staying put (a ramp in between), so flight corrections translate the whole body.
         iterations: outer iterations (QP, then pose re-fit).
         sqp_iterations: QP solves per outer iteration (re-linearising ``c x f``).
         refit_iterations: Gauss-Newton steps of the pose re-fit.
         time_limit: wall-clock limit of the whole stage, s; the best motion so far is returned when it is hit.
-        solver: CasADi QP plugin (:data:`QP_SOLVERS`).
+        solver: QP solver (:data:`QP_SOLVERS`).
         max_qp_iterations: iteration limit handed to the QP solver.
         tolerance_bw: mean residual force (bw) at or below which the stage reports ``"converged"``.
         flight_tolerance: largest CoM deviation from a ballistic parabola in flight for ``"converged"``, m.
@@ -89,14 +96,16 @@ class DynamicsConfig:
     torque_sigma: float = 0.01
     force_regularization: float = 1e-4
     force_smoothness: float = 1e-3
-    timing_shift: int = 3
+    shift_accel_sigma: float = 3.0
+    timing_shift: float = 0.1
     timing_height: float = 0.06
     timing_price: float = 0.02
+    swing_ramp: float = 0.15
     iterations: int = 2
     sqp_iterations: int = 2
     refit_iterations: int = 6
     time_limit: float = 30.0
-    solver: str = "piqp"
+    solver: str = "ipm"
     max_qp_iterations: int = 20000
     tolerance_bw: float = 0.05
     flight_tolerance: float = 0.01
@@ -104,7 +113,7 @@ class DynamicsConfig:
 
     def __post_init__(self):
         positive = ("com_sigma", "max_com_shift", "residual_sigma", "torque_sigma", "time_limit", "tolerance_bw",
-                    "flight_tolerance", "timing_height")
+                    "flight_tolerance", "timing_height", "shift_accel_sigma")
         for name in positive:
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
@@ -118,8 +127,10 @@ class DynamicsConfig:
         for name in ("iterations", "sqp_iterations", "refit_iterations", "max_qp_iterations"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"DynamicsConfig.{name} must be at least 1, got {getattr(self, name)!r}")
-        if int(self.timing_shift) < 0:
-            raise ValueError(f"DynamicsConfig.timing_shift must be >= 0 frames, got {self.timing_shift!r}")
+        for name in ("timing_shift", "swing_ramp"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0):
+                raise ValueError(f"DynamicsConfig.{name} must be finite and >= 0 seconds, got {v!r}")
         if not 0 < self.max_flight_share <= 1:
             raise ValueError(f"DynamicsConfig.max_flight_share must lie in (0, 1], got {self.max_flight_share!r}")
         if self.solver not in QP_SOLVERS:
@@ -332,10 +343,14 @@ def transcribe(problem: CentroidalProblem, config: DynamicsConfig = DynamicsConf
     blocks_a.append(sp.hstack([a_torque_c, a_torque_l]) * s)
     blocks_b.append(b_torque * s)
 
-    # CoM tracking rows (3T)
+    # CoM tracking rows (3T), and the acceleration of the correction (3T)
     s = 1.0 / config.com_sigma
     blocks_a.append(sp.hstack([sp.eye(n_c) * s, sp.csr_matrix((n_c, n_l))]))
     blocks_b.append(problem.com_reference.ravel() * s)
+    d2x = sp.kron(d2, sp.eye(3), format="csr")
+    s = 1.0 / config.shift_accel_sigma
+    blocks_a.append(sp.hstack([d2x * s, sp.csr_matrix((n_c, n_l))]))
+    blocks_b.append(d2x @ problem.com_reference.ravel() * s)
 
     # force regularisation and smoothness
     if n_l:
@@ -389,13 +404,91 @@ class CentroidalSolution:
     seconds: float
 
 
+def box_qp(h, g: np.ndarray, lb: np.ndarray, ub: np.ndarray, *, max_iter: int = 60, tol: float = 1e-9,
+           deadline: float | None = None) -> tuple[np.ndarray, str, int]:
+    """Solve ``min 1/2 x'Hx + g'x`` s.t. ``lb <= x <= ub`` (H sparse positive definite; infinite bounds allowed) by a
+    primal-dual interior-point method with Mehrotra's predictor-corrector; each step factorises the sparse
+    ``H + diag`` once (SuperLU, minimum-degree ordering of H^T H), so the cost is linear in frames for this banded problem.
+
+    Returns ``(x, status, iterations)`` with status ``"solved"``, ``"iteration_limit"`` or ``"time_limit"``.
+    """
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import splu
+
+    h = sp.csc_matrix(h)
+    n = h.shape[0]
+    has_l, has_u = np.isfinite(lb), np.isfinite(ub)
+    lo = np.where(has_l, lb, 0.0)
+    hi = np.where(has_u, ub, 0.0)
+    # a strictly interior start
+    x = np.where(has_l & has_u, 0.5 * (lo + hi), np.where(has_l, lo + 1.0, np.where(has_u, hi - 1.0, 0.0)))
+    span = np.where(has_l & has_u, hi - lo, np.inf)
+    x = np.where(has_l & has_u & (span <= 0), lo, x)
+    zl = np.where(has_l, 1.0, 0.0)
+    zu = np.where(has_u, 1.0, 0.0)
+    n_bounds = max(int(has_l.sum() + has_u.sum()), 1)
+    scale = max(1.0, float(np.abs(g).max(initial=0.0)))
+    status = "iteration_limit"
+    it = 0
+    for it in range(1, max_iter + 1):
+        sl = np.where(has_l, x - lo, 1.0)
+        su = np.where(has_u, hi - x, 1.0)
+        rd = h @ x + g - zl + zu
+        mu = float((sl * zl)[has_l].sum() + (su * zu)[has_u].sum()) / n_bounds
+        if np.abs(rd).max() <= tol * scale and mu <= tol:
+            status = "solved"
+            it -= 1
+            break
+        if deadline is not None and time.perf_counter() > deadline:
+            status = "time_limit"
+            break
+        dl = np.where(has_l, zl / sl, 0.0)
+        du = np.where(has_u, zu / su, 0.0)
+        lu = splu((h + sp.diags(dl + du)).tocsc(), permc_spec="MMD_ATA")
+
+        def direction(rcl, rcu):
+            rhs = -rd - np.where(has_l, rcl / sl, 0.0) + np.where(has_u, rcu / su, 0.0)
+            dx = lu.solve(rhs)
+            dzl = np.where(has_l, -(rcl + zl * dx) / sl, 0.0)
+            dzu = np.where(has_u, -(rcu - zu * dx) / su, 0.0)
+            return dx, dzl, dzu
+
+        def max_step(dx, dzl, dzu):
+            alpha = 1.0
+            for v, dv, m in ((sl, dx, has_l), (su, -dx, has_u), (zl, dzl, has_l), (zu, dzu, has_u)):
+                neg = m & (dv < 0)
+                if neg.any():
+                    alpha = min(alpha, float((-v[neg] / dv[neg]).min()))
+            return alpha
+
+        # predictor (affine scaling), then the corrector aimed at sigma * mu
+        dx, dzl, dzu = direction(np.where(has_l, sl * zl, 0.0), np.where(has_u, su * zu, 0.0))
+        a = max_step(dx, dzl, dzu)
+        mu_aff = float(((sl + a * dx) * (zl + a * dzl))[has_l].sum()
+                       + ((su - a * dx) * (zu + a * dzu))[has_u].sum()) / n_bounds
+        sigma = (mu_aff / max(mu, 1e-300)) ** 3
+        rcl = np.where(has_l, sl * zl + dx * dzl - sigma * mu, 0.0)
+        rcu = np.where(has_u, su * zu - dx * dzu - sigma * mu, 0.0)
+        dx, dzl, dzu = direction(rcl, rcu)
+        a = min(1.0, 0.995 * max_step(dx, dzl, dzu))
+        x = x + a * dx
+        zl = zl + a * dzl
+        zu = zu + a * dzu
+    return x, status, it
+
+
 def solve_centroidal(problem: CentroidalProblem, config: DynamicsConfig = DynamicsConfig(),
                      time_limit: float | None = None) -> CentroidalSolution:
-    """Transcribe and solve ``problem`` with the configured CasADi QP plugin."""
-    import casadi as ca
-
+    """Transcribe and solve ``problem`` with the configured QP solver (:data:`QP_SOLVERS`)."""
     t0 = time.perf_counter()
     qp = transcribe(problem, config)
+    if config.solver == "ipm":
+        deadline = None if time_limit is None else t0 + float(time_limit)
+        x, status, iters = box_qp(qp.h, qp.g, qp.lbx, qp.ubx, max_iter=min(int(config.max_qp_iterations), 200),
+                                  deadline=deadline)
+        return _solution(problem, qp, x, status == "solved", status, iters, t0)
+    import casadi as ca
+
     n = qp.h.shape[0]
     h = qp.h
     h_sp = ca.Sparsity(n, n, h.indptr.tolist(), h.indices.tolist())
@@ -412,14 +505,20 @@ def solve_centroidal(problem: CentroidalProblem, config: DynamicsConfig = Dynami
     sol = solver(h=ca.DM(h_sp, h.data), g=qp.g, lbx=lbx, ubx=ubx, x0=x0, lba=ca.DM(0, 1), uba=ca.DM(0, 1))
     stats = solver.stats()
     x = np.asarray(sol["x"]).ravel()
+    ok = bool(stats.get("success", False))
+    status = str(stats.get("return_status", stats.get("unified_return_status", "")))
+    iters = int(stats.get("iter_count", stats.get("n_iter", 0)) or 0)
+    return _solution(problem, qp, x, ok, status, iters, t0)
+
+
+def _solution(problem: CentroidalProblem, qp: _QP, x: np.ndarray, ok: bool, status: str, iters: int,
+              t0: float) -> CentroidalSolution:
     com = x[qp.slices["com"]].reshape(-1, 3)
     lam = np.maximum(x[qp.slices["lambda"]].reshape(-1, 4), 0.0)
     forces = np.zeros(problem.points.shape)
     if len(qp.pairs):
         forces[qp.pairs[:, 0], qp.pairs[:, 1]] = np.einsum("ae,aei->ai", lam, qp.edges) * problem.weight
-    ok = bool(stats.get("success", False)) and bool(np.all(np.isfinite(x)))
-    status = str(stats.get("return_status", stats.get("unified_return_status", "")))
-    iters = int(stats.get("iter_count", stats.get("n_iter", 0)) or 0)
+    ok = ok and bool(np.all(np.isfinite(x)))
     return CentroidalSolution(_ro(com), _ro(forces), ok, status, iters, time.perf_counter() - t0)
 
 
@@ -715,6 +814,31 @@ def _timing_candidates(schedule: ContactSchedule, heights: np.ndarray, shift: in
     return mask | optional, optional
 
 
+def _swing_follow(allowed: np.ndarray, ramp: int) -> np.ndarray:
+    """(T, P) in [0, 1]: 0 where a point may touch the ground, rising to 1 over ``ramp`` frames away from it (1 for a
+    point that never touches)."""
+    t_n, p_n = allowed.shape
+    dist = np.full((t_n, p_n), np.inf)
+    frames = np.arange(t_n)
+    for k in range(p_n):
+        on = np.flatnonzero(allowed[:, k])
+        if len(on):
+            pos = np.searchsorted(on, frames)
+            left = np.abs(frames - on[np.clip(pos - 1, 0, len(on) - 1)])
+            right = np.abs(on[np.clip(pos, 0, len(on) - 1)] - frames)
+            dist[:, k] = np.minimum(left, right)
+    return np.clip(dist / ramp, 0.0, 1.0)
+
+
+def _point_targets(feet: np.ndarray, follow: np.ndarray, shift: np.ndarray, ground: Ground) -> np.ndarray:
+    """Foot point targets (T, P, 3): where the kinematic stage put them in contact, moved with the CoM ``shift``
+    (T, 3) away from contact (``follow``), and never inside the terrain."""
+    target = feet + follow[..., None] * shift[:, None, :]
+    h = _heights(ground, target)
+    target[..., UP_AXIS] -= np.minimum(h, 0.0)
+    return target
+
+
 def _heights(ground: Ground, points: np.ndarray) -> np.ndarray:
     return np.asarray(ground.signed_distance(points), float)
 
@@ -779,17 +903,14 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
     except ValueError as e:
         return result(motion, "infeasible", contacts, zero_forces, 0,
                       (f"terrain: {e}; the dynamics stage needs ground under the feet; kinematic result kept",))
-    allowed, optional = _timing_candidates(contacts, heights, int(config.timing_shift), config.timing_height)
+    allowed, optional = _timing_candidates(contacts, heights, int(round(config.timing_shift * motion.fps)),
+                                           config.timing_height)
     flight_share = float((~allowed.any(axis=1)).mean())
     if not allowed.any() or flight_share > config.max_flight_share:
         return result(motion, "infeasible", contacts, zero_forces, 0, (
             f"{flight_share:.0%} of frames have no contact to push with (limit {config.max_flight_share:.0%}); "
             "a ballistic CoM would change the motion beyond recognition: kinematic result kept",))
-    # feet stay where the kinematic stage put them, but not inside the terrain
-    point_targets = feet0.copy()
-    below = heights < 0
-    if np.any(below):
-        point_targets[..., UP_AXIS] = np.where(below, feet0[..., UP_AXIS] - heights, feet0[..., UP_AXIS])
+    follow = _swing_follow(allowed, max(1, int(round(config.swing_ramp * motion.fps))))
 
     current = motion
     best = (np.inf, motion, np.zeros(feet0.shape), contacts, None)
@@ -824,6 +945,7 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
             break
         if status == "time_limit" and not np.all(np.isfinite(solution.com)):
             break
+        point_targets = _point_targets(feet0, follow, np.asarray(solution.com) - com_ref, ground)
         current, info = refit_com(motion, solution.com, point_targets, iterations=int(config.refit_iterations))
         iters = it + 1
         if info.com_error > 1e-4:

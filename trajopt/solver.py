@@ -14,10 +14,9 @@ banded Cholesky, so every iteration costs time linear in the number of frames.
 Equality constraints are handled by the method of multipliers (augmented Lagrangian): each is a quadratic penalty of
 weight ``mu`` shifted by its multiplier, and the multipliers are updated between Gauss-Newton steps (once the
 objective's relative decrease is below ``multiplier_tolerance``) until the largest violation is below the problem's
-tolerance. Inequalities (no penetration, joint limits) are stiff smooth one-sided penalties
-``W s(v)^2, s(v) = (sqrt(v^2 + eps^2) - v) / 2``, whose Gauss-Newton model sees a constraint before it becomes active
-(an active-set model does not, and its steps then overshoot); their violations must end below the problem's
-``inequality_tolerance``. Robust (Huber) terms are
+tolerance. Inequalities (no penetration, joint limits) are stiff one-sided penalties ``W s(v)^2`` with ``s`` a
+Huber-smoothed hinge (zero where satisfied, so satisfied constraints exert no force); their violations must end below
+the problem's ``inequality_tolerance``. Robust (Huber) terms are
 re-weighted at every iteration (IRLS).
 """
 from __future__ import annotations
@@ -104,17 +103,19 @@ def _robust_weights(term: Term, v: np.ndarray, w: np.ndarray) -> np.ndarray:
 
 
 def _hinge(term: Term, v: np.ndarray):
-    """Smooth one-sided penalty of an inequality ``v >= 0``: ``s(v) = (sqrt(v^2 + eps^2) - v) / 2`` (about ``-v``
-    when violated, decaying to 0 above) and its derivative."""
+    """C1 one-sided penalty of an inequality ``v >= 0`` and its derivative: ``s(v) = 0`` for ``v >= 0``,
+    ``v^2 / (2 eps)`` for ``-eps <= v < 0`` and ``-v - eps / 2`` below (a Huber-smoothed hinge of width ``eps``)."""
     eps = term.softness
-    root = np.sqrt(v * v + eps * eps)
-    return 0.5 * (root - v), 0.5 * (v / root - 1.0)
+    s = np.where(v >= 0.0, 0.0, np.where(v > -eps, v * v / (2.0 * eps), -v - 0.5 * eps))
+    ds = np.where(v >= 0.0, 0.0, np.where(v > -eps, v / eps, -1.0))
+    return s, ds
 
 
 def _inequality_linearization(term: Term, v: np.ndarray):
-    """Gauss-Newton weights and residual offsets of the smooth penalty ``sum W s(v)^2``: ``W s'^2`` and ``s / s'``."""
+    """Gauss-Newton weights and residual offsets of the penalty ``sum W s(v)^2``: ``W s'^2`` and ``s / s'``."""
     s, ds = _hinge(term, v)
-    return term.weight * ds * ds, s / ds
+    safe = np.where(ds != 0.0, ds, 1.0)
+    return term.weight * ds * ds, np.where(ds != 0.0, s / safe, 0.0)
 
 
 def _term_cost(term: Term, v: np.ndarray) -> float:

@@ -251,6 +251,11 @@ def stage_function(skeleton: Skeleton, camera: bool = False):
     return Stage(fun, values, vl, FeatureLayout(slices, c, camera))
 
 
+#: C compiler flags of the stage library: -O0 compiles the ~100k-line generated file in seconds (-O1 takes 3-4x
+#: longer) and evaluates only about 2x slower, a small share of an iteration (measured)
+_CFLAGS = ("-O0", "-fPIC", "-shared")
+
+
 def _cache_dir() -> Path:
     base = os.environ.get("MOTIONFIX_CACHE") or os.path.join(os.environ.get("XDG_CACHE_HOME")
                                                               or os.path.expanduser("~/.cache"), "motionfix")
@@ -275,13 +280,13 @@ def _compiled(fun, values):
             cg.add(values)
             cg.generate(tmp + os.sep)
             src = Path(tmp, "stage.c").read_bytes()
-            key = hashlib.sha1(src + ca.__version__.encode()).hexdigest()[:16]
+            key = hashlib.sha1(src + ca.__version__.encode() + " ".join(_CFLAGS).encode()).hexdigest()[:16]
             cache = _cache_dir()
             lib = cache / f"stage_{key}.so"
             if not lib.is_file():
                 cache.mkdir(parents=True, exist_ok=True)
                 out = cache / f".stage_{key}.{os.getpid()}.so"
-                subprocess.run([cc, "-O1", "-fPIC", "-shared", str(Path(tmp, "stage.c")), "-o", str(out)],
+                subprocess.run([cc, *_CFLAGS, str(Path(tmp, "stage.c")), "-o", str(out)],
                                check=True, capture_output=True, timeout=300)
                 os.replace(out, lib)
         return ca.external(fun.name(), str(lib)), ca.external(values.name(), str(lib))

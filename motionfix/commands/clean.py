@@ -1,0 +1,140 @@
+"""``motionfix clean IN -o OUT``: the trajectory optimizer on any motion a reader accepts.
+
+Writes ``OUT`` (format by extension), the resolved configuration beside it (``OUT.config.toml``) and a summary
+(``OUT.clean.json``: status, solver statistics, objective terms, constraint violations, contacts, ground, warnings).
+A solve that did not converge writes nothing (exit 1) unless ``--allow-unconverged`` is given; then the summary and
+the motion's metadata say so.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from dataclasses import fields
+from pathlib import Path
+
+ORDER = 30
+
+#: help text of each CleanConfig field's option (``--field-name``)
+_HELP = {
+    "rotation_sigma": "fidelity scale of joint rotations, rad",
+    "root_rotation_sigma": "fidelity scale of the root orientation, rad",
+    "twist_sigma": "fidelity scale of twist about each bone, rad",
+    "translation_sigma": "fidelity scale of the root position, m",
+    "point_sigma": "fidelity scale of observed 3D points, m",
+    "keypoint_sigma": "fidelity scale of observed 2D keypoints, px",
+    "huber": "robust-loss threshold, in sigmas",
+    "regularization": "confidence-independent pull towards the input (relative)",
+    "accel_sigma": "acceleration scale of body points, m/s^2 (smaller is smoother)",
+    "jerk_sigma": "jerk scale of body points, m/s^3 (0: off)",
+    "hinge_accel_sigma": "angular acceleration scale of knees and elbows, rad/s^2",
+    "stance": "keep stance points fixed during contacts",
+    "ground_contact": "keep stance points on the ground",
+    "penetration": "keep every collision shape above the ground",
+    "joint_limits": "keep hinge angles within the URDF limits",
+    "constraint_tolerance": "largest stance/contact violation accepted, m",
+    "inequality_tolerance": "largest penetration (m) / joint-limit excess (rad) accepted",
+    "penetration_margin": "clearance kept above the ground, m",
+    "ground_height": "known level floor height, m (default: estimated from stance points)",
+    "place_on_floor": "move the input so that its estimated ground is the floor y = 0",
+    "contacts_file": "contact overrides file (JSON/TOML frame ranges)",
+    "max_iterations": "Gauss-Newton iterations per window",
+    "window": "frames per solver window",
+    "overlap": "frames shared by consecutive windows",
+}
+
+
+def add_parser(sub) -> None:
+    from trajopt.config import CleanConfig
+
+    p = sub.add_parser(
+        "clean", help="clean a motion: smooth, foot-locked, on the ground, within joint limits",
+        description="Run the trajectory optimizer on IN and write OUT (format by extension), the resolved config "
+                    "(OUT.config.toml) and a summary (OUT.clean.json). Options override --config, which overrides "
+                    "the defaults.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("input", help="input motion file (or example:NAME)")
+    p.add_argument("-o", "--output", required=True, help="output motion file")
+    p.add_argument("--config", default=None, help="clean configuration file (TOML or JSON)")
+    p.add_argument("--contacts", dest="contacts_file_cli", default=None, metavar="FILE",
+                   help="contact overrides file (same as --contacts-file)")
+    p.add_argument("--allow-unconverged", action="store_true",
+                   help="write the result even if the solve did not converge (marked in its metadata)")
+    p.add_argument("--quiet", action="store_true", help="print nothing on success")
+    group = p.add_argument_group("optimizer options (trajopt.CleanConfig)")
+    defaults = CleanConfig()
+    for f in fields(CleanConfig):
+        flag = "--" + f.name.replace("_", "-")
+        d = getattr(defaults, f.name)
+        help_ = _HELP.get(f.name, f.name) + f" (default {d})"
+        if isinstance(d, bool):
+            group.add_argument(flag, dest=f.name, action=argparse.BooleanOptionalAction, default=None, help=help_)
+        elif f.name in ("ground_height",):
+            group.add_argument(flag, dest=f.name, type=float, default=None, help=help_)
+        elif f.name == "contacts_file":
+            group.add_argument(flag, dest=f.name, default=None, help=help_)
+        else:
+            group.add_argument(flag, dest=f.name, type=type(d), default=None, help=help_)
+    p.set_defaults(func=run)
+
+
+def resolve_config(args):
+    """The :class:`~trajopt.config.CleanConfig` of the parsed arguments: defaults, then ``--config``, then options."""
+    from trajopt.config import CleanConfig
+
+    config = CleanConfig.load(args.config) if args.config else CleanConfig()
+    changes = {f.name: getattr(args, f.name) for f in fields(CleanConfig) if getattr(args, f.name, None) is not None}
+    if getattr(args, "contacts_file_cli", None):
+        changes["contacts_file"] = args.contacts_file_cli
+    return config.replace(**changes) if changes else config
+
+
+def sidecar_paths(output: str | Path) -> tuple[Path, Path]:
+    """(config path, summary path) written beside ``output``."""
+    out = Path(output)
+    return out.with_name(out.name + ".config.toml"), out.with_name(out.name + ".clean.json")
+
+
+def run(args) -> int:
+    import motionfix as mf
+    import trajopt
+    from motionfix.errors import SolveError
+    from motionfix.fileio import atomic_write, check_output_path
+
+    out = check_output_path(args.output, inputs=[mf.io.resolve(args.input)])
+    config_path, summary_path = sidecar_paths(out)
+    config = resolve_config(args)
+    motion = mf.load(args.input)
+    result = trajopt.clean(motion, config)
+    s = result.stats
+    line = (f"{result.status}: {s.iterations} iterations, {s.windows} window(s), {s.seconds:.2f} s; "
+            + ", ".join(f"{k} {v:.2g}" for k, v in s.violations.items()))
+    if result.status != "converged" and not args.allow_unconverged:
+        raise SolveError(f"the solve did not converge ({line}); nothing written (use --allow-unconverged to write "
+                         "it anyway)", status=result.status, result=result)
+    summary = result.summary()
+    summary.update({"input": str(args.input), "output": str(out), "frames": motion.n_frames, "fps": motion.fps,
+                    "written_unconverged": result.status != "converged"})
+    cleaned = result.motion
+    mf.save(cleaned, out)
+    config.save(config_path)
+    atomic_write(summary_path, json.dumps(summary, indent=2, default=_json_default) + "\n")
+    # further outputs of a clean (the quality report's --report) go here, after the motion is written
+    if not args.quiet:
+        print(f"{args.input} -> {out}: {line}")
+        for w in result.warnings:
+            print(f"warning: {w}")
+        if result.status != "converged":
+            print(f"warning: written although the solve did not converge (status {result.status}); "
+                  f"see {summary_path}")
+        print(f"config: {config_path}; summary: {summary_path}")
+    return 0
+
+
+def _json_default(o):
+    import numpy as np
+
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    return str(o)

@@ -1,0 +1,387 @@
+"""trajopt: symbolic FK against numpy FK, the banded solver against a dense solve, and the cleaner's guarantees
+(noise-free input kept, lowered input put back on the ground, stance points locked, limits, determinism, bad input)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import motionfix as mf
+import trajopt
+from motionfix import rotations as rot
+from motionfix.contacts import ContactSchedule
+from motionfix.ground import PlaneGround
+from trajopt.config import CleanConfig
+from trajopt.problem import build_problem
+from trajopt.symbolic import apply_corrections, evaluate_stages, pack_globals, stage_function
+
+
+@pytest.fixture(scope="module")
+def walk30(walk):
+    from motionfix.resample import resample
+
+    return resample(walk, 30.0)
+
+
+@pytest.fixture(scope="module")
+def noisy_walk(walk30):
+    from motionfix.noise import corrupt
+
+    return corrupt(walk30, seed=3)
+
+
+@pytest.fixture(scope="module")
+def noisy_result(noisy_walk):
+    return trajopt.clean(noisy_walk)
+
+
+def _static(skeleton, motion: mf.Motion, n: int, lift: float = 0.0, frame: int = 6) -> mf.Motion:
+    """Frame ``frame`` of ``motion`` (the walk's right foot flat, the left one swinging) held for ``n`` frames, lifted
+    so that its lowest point is ``lift`` above y = 0."""
+    pose = motion.to_array()[frame:frame + 1]
+    m = mf.Motion.from_array(skeleton, 30.0, np.repeat(pose, n, axis=0))
+    return m.translated([0.0, lift - float(np.min(m.kinematics.lowest_points)), 0.0])
+
+
+# ---- symbolic kinematics -------------------------------------------------------------------------------------------
+def test_symbolic_fk_matches_numpy_fk(skeleton, walk):
+    stage = stage_function(skeleton)
+    vl, fl = stage.variables, stage.features
+    rng = np.random.default_rng(0)
+    poses = walk.to_array()
+    x = rng.normal(0.0, 0.2, (walk.n_frames, vl.size))
+    feats, jac = evaluate_stages(stage, x, poses, pack_globals())
+    moved = mf.Motion.from_array(skeleton, walk.fps, apply_corrections(skeleton, poses, x))
+    fk = moved.kinematics
+    pos = np.stack([feats[:, fl.slices[f"position:{n}"]] for n in skeleton.names], axis=1)
+    coms = np.stack([feats[:, fl.slices[f"com:{n}"]] for n in skeleton.names], axis=1)
+    feet = np.stack([feats[:, fl.slices[f"foot:{p.name}"]] for p in skeleton.foot_points], axis=1)
+    np.testing.assert_allclose(pos, fk.positions, atol=1e-9)
+    np.testing.assert_allclose(coms, fk.link_coms, atol=1e-9)
+    np.testing.assert_allclose(feet, fk.foot_points, atol=1e-9)
+    np.testing.assert_allclose(feats[:, fl.slices["body_com"]], fk.com, atol=1e-9)
+    low = np.full((walk.n_frames, len(skeleton.joints)), np.inf)
+    for key in fl.keys("shape_low:"):
+        j = skeleton.index(key.split(":")[1])
+        low[:, j] = np.minimum(low[:, j], feats[:, fl.slices[key]][:, 0])
+    np.testing.assert_allclose(low, fk.lowest_points, atol=1e-9)
+    for name in skeleton.revolute:
+        np.testing.assert_allclose(feats[:, fl.slices[f"hinge:{name}"]][:, 0], moved.joint_rotations[name], atol=1e-12)
+    # rotation-vector corrections are exactly geodesic distances from the input
+    for name in skeleton.spherical:
+        d = rot.geodesic_angle(walk.joint_rotations[name], moved.joint_rotations[name])
+        np.testing.assert_allclose(d, np.linalg.norm(x[:, vl.slices[name]], axis=1), atol=1e-9)
+    # CasADi's Jacobian against central differences
+    eps = 1e-6
+    for i in (0, 4, vl.slices["left_knee"].start, vl.slices["right_ankle"].start + 2):
+        xp, xm = x.copy(), x.copy()
+        xp[:, i] += eps
+        xm[:, i] -= eps
+        fd = (evaluate_stages(stage, xp, poses, pack_globals(), jacobian=False)
+              - evaluate_stages(stage, xm, poses, pack_globals(), jacobian=False)) / (2 * eps)
+        np.testing.assert_allclose(jac[:, :, i], fd, atol=2e-6)
+
+
+def test_symbolic_jacobian_finite_at_zero_correction(skeleton, walk):
+    stage = stage_function(skeleton)
+    feats, jac = evaluate_stages(stage, np.zeros((3, stage.variables.size)), walk.to_array()[:3], pack_globals())
+    assert np.all(np.isfinite(jac))
+    np.testing.assert_allclose(np.stack([feats[:, stage.features.slices[f"position:{n}"]] for n in skeleton.names], 1),
+                               walk.kinematics.positions[:3], atol=1e-12)
+
+
+def test_camera_projection_rows(skeleton, walk):
+    cam = mf.Camera(np.array([[1000.0, 0, 640], [0, 1000.0, 360], [0, 0, 1]]), np.eye(3), np.array([0.0, -1.0, 4.0]))
+    stage = stage_function(skeleton, camera=True)
+    feats = evaluate_stages(stage, np.zeros((walk.n_frames, stage.variables.size)), walk.to_array(),
+                            pack_globals(camera=cam), jacobian=False)
+    uv = feats[:, stage.features.slices["uv:left_wrist"]]
+    np.testing.assert_allclose(uv, cam.project(walk.kinematics.position("left_wrist")), atol=1e-8)
+
+
+# ---- the banded Gauss-Newton system --------------------------------------------------------------------------------
+def test_banded_normal_equations_match_dense_jacobian(walk30):
+    from trajopt import solver as S
+    from trajopt.symbolic import evaluate_stages_buffered
+
+    m = walk30.slice(0, 8)
+    contacts = mf.contacts.detect_contacts(m, PlaneGround.flat(0.0))
+    pb = build_problem(m, CleanConfig(), contacts, PlaneGround.flat(0.0))
+    t, n = pb.n_frames, pb.variables.size
+    ev = evaluate_stages_buffered(pb.stage, t)
+    x = np.random.default_rng(1).normal(0, 0.01, (t, n))
+    feats, jac = ev(x, pb.poses, pb.globals)
+    lin = []
+    for tm in pb.terms:
+        v = S._term_values(tm, feats)
+        lin.append((tm, S._inequality_linearization(tm, v) if tm.kind == "inequality" else (tm.weight, v)))
+    grad, blocks = S._assemble(pb, S._Structure(pb), feats, jac, lin, [])
+    ab = S._Banded(t, n, pb.bandwidth).matrix(blocks)
+    u = ab.shape[0] - 1
+    dense = np.zeros((t * n, t * n))
+    for j in range(t * n):
+        for i in range(max(0, j - u), j + 1):
+            dense[i, j] = dense[j, i] = ab[u + i - j, j]
+    # the same from an explicit stacked Jacobian of all weighted residuals
+    rows, res = [], []
+    for tm, (w, e) in lin:
+        k = len(tm.stencil)
+        for s in range(w.shape[0]):
+            for r_i, row in enumerate(tm.rows):
+                jr = np.zeros(t * n)
+                for a, c in enumerate(tm.stencil):
+                    jr[(s + a) * n:(s + a + 1) * n] += c * jac[s + a, row]
+                sw = np.sqrt(w[s, r_i])
+                rows.append(sw * jr)
+                res.append(sw * e[s, r_i])
+    jd = np.array(rows)
+    np.testing.assert_allclose(dense, jd.T @ jd, rtol=1e-9, atol=1e-9 * np.abs(dense).max())
+    np.testing.assert_allclose(grad.reshape(-1), jd.T @ np.array(res), rtol=1e-9, atol=1e-9 * np.abs(grad).max())
+
+
+# ---- cleaning guarantees -------------------------------------------------------------------------------------------
+def test_noise_free_static_pose_changes_less_than_1mm(skeleton, walk30):
+    """A motion consistent with its contact labels (a held pose whose labelled stance point is on the floor)."""
+    m = _static(skeleton, walk30, 40)
+    heights = np.asarray(m.kinematics.foot_points)[..., 1]
+    contacts = ContactSchedule(tuple(p.name for p in skeleton.foot_points), heights < 1e-3)
+    assert contacts.mask.any()
+    r = trajopt.clean(m, CleanConfig(ground_height=0.0), contacts=contacts)
+    assert r.status == "converged", r.stats
+    change = np.abs(r.motion.kinematics.positions - m.kinematics.positions).max()
+    assert change < 1e-3
+
+
+def test_noise_free_uniform_flight_changes_less_than_1mm(skeleton, walk30):
+    m = _static(skeleton, walk30, 40, lift=0.5)
+    m = m.replace(root_position=m.root_position + np.outer(np.arange(40) / 30.0, [1.2, 0.0, -0.3]))
+    none = ContactSchedule(tuple(p.name for p in skeleton.foot_points), np.zeros((40, 4), bool))
+    r = trajopt.clean(m, CleanConfig(ground_height=0.0), contacts=none)
+    assert r.status == "converged"
+    assert np.abs(r.motion.kinematics.positions - m.kinematics.positions).max() < 1e-3
+    assert any("no foot contact" in w for w in r.warnings)
+
+
+def test_lowered_motion_comes_back_onto_the_ground(walk30):
+    lowered = walk30.translated([0.0, -0.05, 0.0])
+    assert lowered.kinematics.lowest_points.min() < -0.04
+    for config in (CleanConfig(), CleanConfig(ground_height=0.0)):
+        r = trajopt.clean(lowered, config)
+        assert r.status == "converged"
+        fk = r.motion.kinematics
+        assert fk.lowest_points.min() > -1e-3
+        stance = np.asarray(fk.foot_points)[..., 1][r.contacts.mask]
+        assert stance.size and np.abs(stance).max() < 1e-3
+        # it came back up, not merely re-fitted
+        assert np.median(r.motion.root_position[:, 1] - lowered.root_position[:, 1]) > 0.03
+
+
+def test_stance_points_locked_within_contact_intervals(noisy_result):
+    r = noisy_result
+    assert r.status == "converged"
+    fk = r.motion.kinematics
+    pts = np.asarray(fk.foot_points)
+    checked = 0
+    for j, name in enumerate(r.contacts.points):
+        for a, b in r.contacts.intervals(name):
+            drift = np.linalg.norm(pts[a:b, j] - pts[a, j], axis=1).max()
+            assert drift < 1e-4, (name, a, b, drift)
+            assert np.abs(pts[a:b, j, 1] - r.ground.level_height).max() < 1e-4
+            checked += 1
+    assert checked >= 4
+
+
+def test_clean_improves_noisy_input_and_respects_constraints(walk30, noisy_walk, noisy_result):
+    from motionfix import metrics
+
+    r = noisy_result
+    before = metrics.evaluate(noisy_walk, walk30)
+    after = metrics.evaluate(r.motion, walk30)
+    assert after["accel_error_mm_per_frame2"] < 0.5 * before["accel_error_mm_per_frame2"]
+    assert after["mpjpe_mm"] < before["mpjpe_mm"]
+    assert r.motion.kinematics.lowest_points.min() > -1e-3
+    for name in r.motion.skeleton.revolute:
+        lo, hi = r.motion.skeleton.joint(name).limits
+        a = r.motion.joint_rotations[name]
+        assert a.min() >= lo - 1e-3 and a.max() <= hi + 1e-3
+    assert set(r.objective) >= {"rotation_fidelity", "acceleration", "penetration"}
+    assert r.stats.violations["stance"] <= r.stats.tolerance
+    assert r.motion.metadata["clean"]["status"] == "converged"
+    assert r.dynamics is None
+    # the input is left as it was
+    assert noisy_walk.root_position.flags.writeable is False
+
+
+def test_deterministic(noisy_walk, noisy_result):
+    again = trajopt.clean(noisy_walk)
+    np.testing.assert_array_equal(again.motion.to_array(), noisy_result.motion.to_array())
+
+
+def test_joint_limits_enforced(walk30):
+    bent = dict(walk30.joint_rotations)
+    bent["left_knee"] = np.full(walk30.n_frames, 0.25)  # hyperextended: the knee's upper limit is 0
+    m = walk30.replace(joint_rotations=bent)
+    r = trajopt.clean(m)
+    assert r.status == "converged"
+    assert r.motion.joint_rotations["left_knee"].max() <= 1e-3
+
+
+def test_windows_blend_without_seams(skeleton, walk30):
+    """Windowed solves agree with the whole-clip solve up to the long-range drift that windows cannot see (stance
+    chains and the root's robust fidelity couple the whole clip), and show no jump or kink at the seams."""
+    from motionfix.noise import corrupt
+
+    gt = _tile(walk30, 130)
+    m = corrupt(gt, seed=5, level=0.5)
+    whole = trajopt.clean(m, CleanConfig(window=200))
+    windowed = trajopt.clean(m, CleanConfig(window=50, overlap=16))
+    assert windowed.stats.windows == 3 and whole.stats.windows == 1
+    assert windowed.status == "converged" and whole.status == "converged"
+    p_w = np.asarray(windowed.motion.kinematics.positions)
+    p_1 = np.asarray(whole.motion.kinematics.positions)
+    assert np.median(np.linalg.norm(p_w - p_1, axis=-1)) < 0.05
+    acc = np.linalg.norm(np.diff(p_w, 2, axis=0), axis=-1).max(axis=1)  # (T - 2,) m/frame^2
+    seams = np.zeros(len(acc), bool)
+    for start in (34, 68):  # window starts: anchored then blended over the overlap
+        seams[start - 2:start + 16] = True
+    assert acc[seams].max() < 1.5 * acc[~seams].max()
+    pts = np.asarray(windowed.motion.kinematics.foot_points)
+    for j, name in enumerate(windowed.contacts.points):
+        for a, b in windowed.contacts.intervals(name):
+            assert np.linalg.norm(pts[a:b, j] - pts[a, j], axis=1).max() < 1e-3
+
+
+def _tile(m: mf.Motion, n: int) -> mf.Motion:
+    """A looping clip repeated to ``n`` frames, the root advancing by one cycle's displacement per repetition."""
+    c = m.n_frames - 1
+    d = np.asarray(m.root_position[-1] - m.root_position[0])
+    d[1] = 0.0
+    idx = np.arange(n)
+    poses = m.to_array()[idx % c]
+    poses[:, 0:3] += (idx // c)[:, None] * d
+    return mf.Motion.from_array(m.skeleton, m.fps, poses)
+
+
+def test_com_target_hook_moves_the_com(walk30):
+    com = np.asarray(walk30.kinematics.com)
+    target = com + np.array([0.03, 0.0, 0.0])
+    plain = trajopt.clean(walk30, CleanConfig(stance=False, ground_contact=False))
+    pulled = trajopt.clean(walk30, CleanConfig(stance=False, ground_contact=False), com_target=target,
+                           com_sigma=0.002)
+    err_plain = np.linalg.norm(plain.motion.kinematics.com - target, axis=1).mean()
+    err_pulled = np.linalg.norm(pulled.motion.kinematics.com - target, axis=1).mean()
+    assert err_pulled < 0.5 * err_plain
+    assert "com_target" in pulled.objective
+    with pytest.raises(ValueError, match="com_target"):
+        trajopt.clean(walk30, com_target=np.zeros((3, 3)))
+
+
+def test_observed_3d_points_pull_towards_them(walk30):
+    from motionfix.noise import corrupt
+
+    noisy = corrupt(walk30, seed=1, level=0.7)
+    names = ["left_wrist", "right_wrist", "left_ankle", "right_ankle", "neck"]
+    obs = mf.Observations(points3d={n: walk30.kinematics.position(n) for n in names},
+                          points3d_confidence={n: np.ones(walk30.n_frames) for n in names})
+    with_obs = noisy.replace(observations=obs)
+    config = CleanConfig(ground_height=0.0, stance=False, ground_contact=False)
+    r0 = trajopt.clean(noisy, config)
+    r1 = trajopt.clean(with_obs, config)
+    idx = walk30.skeleton.indices(names)
+    e0 = np.linalg.norm(r0.motion.kinematics.positions[:, idx] - walk30.kinematics.positions[:, idx], axis=-1).mean()
+    e1 = np.linalg.norm(r1.motion.kinematics.positions[:, idx] - walk30.kinematics.positions[:, idx], axis=-1).mean()
+    assert e1 < 0.5 * e0
+    assert "points3d" in r1.objective
+
+
+def test_status_iteration_limit_is_reported(noisy_walk):
+    r = trajopt.clean(noisy_walk, CleanConfig(max_iterations=1))
+    assert r.status in ("iteration_limit", "infeasible")
+    assert not r.converged and not r.stats.converged
+    assert "did not converge" in " ".join(r.motion.metadata["warnings"])
+
+
+# ---- bad input -------------------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("n", [1, 2, 3])
+def test_very_short_clips_give_a_result_with_a_warning(walk30, n):
+    m = walk30.slice(0, n)
+    r = trajopt.clean(m, CleanConfig(ground_height=0.0))
+    assert r.motion.n_frames == n
+    assert r.status == "converged"
+    assert any("too short" in w for w in r.warnings)
+    assert r.motion.kinematics.lowest_points.min() > -1e-3
+
+
+def test_all_zero_confidence_is_an_error(walk30):
+    with pytest.raises(ValueError, match="zero confidence"):
+        trajopt.clean(walk30.replace(confidence=np.zeros(walk30.n_frames)))
+
+
+def test_gaps_carry_no_weight(walk30):
+    conf = np.ones(walk30.n_frames)
+    conf[10:14] = 0.0
+    poses = walk30.to_array()
+    poses[10:14, 0] += 0.3  # garbage root position in the gap
+    m = mf.Motion.from_array(walk30.skeleton, walk30.fps, poses, confidence=conf)
+    r = trajopt.clean(m)
+    jump = np.abs(r.motion.root_position[10:14, 0] - walk30.root_position[10:14, 0]).max()
+    assert jump < 0.05  # the gap follows its neighbours, not the garbage
+
+
+def test_nan_frames_are_refused_clearly(walk30):
+    poses = walk30.to_array()
+    poses[5, 1] = np.nan
+    with pytest.raises(ValueError, match="frame 5"):
+        mf.Motion.from_array(walk30.skeleton, walk30.fps, poses)
+
+
+def test_motion_entirely_below_ground_is_lifted_with_a_warning(walk30):
+    sunk = walk30.translated([0.0, -1.5, 0.0])
+    r = trajopt.clean(sunk, CleanConfig(ground_height=0.0))
+    assert r.status == "converged"
+    assert any("below the ground" in w for w in r.warnings)
+    assert r.motion.kinematics.lowest_points.min() > -1e-3
+
+
+def test_contradictory_user_contacts_raise(walk30, tmp_path):
+    f = tmp_path / "contacts.json"
+    f.write_text('{"contact": {"left_heel": [[0, 10]]}, "no_contact": {"left": [[5, 8]]}}')
+    with pytest.raises(ValueError, match="contradictory"):
+        trajopt.clean(walk30, CleanConfig(contacts_file=str(f)))
+
+
+def test_user_contacts_are_applied(walk30, tmp_path):
+    f = tmp_path / "contacts.toml"
+    f.write_text('[no_contact]\nleft_heel = [[0, 39]]\nleft_toe = [[0, 39]]\n')
+    r = trajopt.clean(walk30, CleanConfig(contacts_file=str(f)))
+    assert not r.contacts.mask[:, r.contacts.index("left_heel")].any()
+    assert r.contacts.source == "detected+overrides"
+
+
+def test_wrong_inputs(walk30):
+    with pytest.raises(TypeError):
+        trajopt.clean(walk30.to_array())
+    bad = ContactSchedule(tuple(p.name for p in walk30.skeleton.foot_points), np.zeros((5, 4), bool))
+    with pytest.raises(ValueError, match="frames"):
+        trajopt.clean(walk30, contacts=bad)
+
+
+# ---- config ------------------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("suffix", [".toml", ".json"])
+def test_config_round_trip(tmp_path, suffix):
+    c = CleanConfig(accel_sigma=2.5, stance=False, ground_height=0.01, max_iterations=12)
+    p = c.save(tmp_path / f"c{suffix}")
+    assert CleanConfig.load(p) == c
+    assert CleanConfig.load(CleanConfig().save(tmp_path / f"d{suffix}")) == CleanConfig()
+
+
+def test_config_rejects_bad_values(tmp_path):
+    with pytest.raises(ValueError, match="accel_sigma"):
+        CleanConfig(accel_sigma=0.0)
+    with pytest.raises(ValueError, match="unknown clean options"):
+        CleanConfig.from_dict({"acel_sigma": 1.0})
+    with pytest.raises(ValueError, match="stance"):
+        CleanConfig.from_dict({"stance": "yes"})
+    f = tmp_path / "bad.toml"
+    f.write_text("accel_sigma = [")
+    with pytest.raises(mf.FormatError, match="bad.toml"):
+        CleanConfig.load(f)
