@@ -438,7 +438,12 @@ def dumps(motion: Motion, units: str = "m") -> str:
         lines.append(pad + "}")
 
     emit(sk.root, 0)
-    lines += ["MOTION", f"Frames: {motion.n_frames}", f"Frame Time: {_fmt(motion.dt)}"]
+    # the exact float, zero-padded so that a reader does not take it for a rounded frame time
+    ft = _fmt(motion.dt)
+    if "e" not in ft and "." in ft:
+        whole, frac = ft.split(".")
+        ft = f"{whole}.{frac.ljust(17, '0')}"
+    lines += ["MOTION", f"Frames: {motion.n_frames}", f"Frame Time: {ft}"]
     cols = []
     for name in order:
         j = sk.joint(name)

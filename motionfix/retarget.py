@@ -36,7 +36,7 @@ from .motion import Motion, Observations
 from .skeleton import Skeleton
 
 __all__ = [
-    "SourceSkeleton", "JointMap", "LIMB_DIRECTIONS", "HINGE_CHAINS", "IK_JOINTS", "body_alignment",
+    "SourceSkeleton", "JointMap", "LIMB_DIRECTIONS", "HINGE_CHAINS", "IK_JOINTS", "IK_KEEP_SIDE", "body_alignment",
     "rest_alignments", "retarget_rotations", "source_global_rotations", "positions_to_humanoid",
     "rescale_to_humanoid", "leg_length", "minimal_rotation", "axis_conversion",
 ]
@@ -63,6 +63,11 @@ IK_JOINTS: tuple[str, ...] = ("root", "neck") + tuple(
     f"{s}_{j}" for s in ("left", "right") for j in ("hip", "knee", "ankle", "shoulder", "elbow", "wrist"))
 
 _SIDES = ("left", "right")
+
+#: Hinges whose upper joint turns less than 90 degrees about its bone (hip rotation): inverse kinematics keeps their
+#: bend on the natural side of the parent's forward axis instead of turning the thigh half round for a knee bent
+#: backwards. Shoulders turn further (an elbow bent behind the head is natural), so elbows are not listed.
+IK_KEEP_SIDE: frozenset[str] = frozenset(f"{s}_knee" for s in _SIDES)
 
 
 def axis_conversion(name: str) -> np.ndarray:
@@ -318,7 +323,7 @@ def retarget_rotations(source: SourceSkeleton, mapping: JointMap, global_rotatio
             rest_upper = hum[h] - hum[j.name]
             d_u = tgt @ rest_upper
             d_l = target(h) @ (hum[e] - hum[h])
-            compensated, _ = _limb(tgt, d_u, d_l, sign, rest_upper, fallback_weight=0.5)
+            compensated, _ = _limb(tgt, d_u, d_l, sign, rest_upper, fallback_weight=0.5, keep_side=True)
             twist_change[j.name] = np.degrees(rot.geodesic_angle(rot.from_matrix(tgt), rot.from_matrix(compensated)))
             tgt = compensated
         local = np.swapaxes(parent, -1, -2) @ tgt
@@ -413,22 +418,31 @@ def rescale_to_humanoid(positions: Mapping[str, np.ndarray], skeleton: Skeleton 
 
 
 def _limb(parent: np.ndarray, upper: np.ndarray, lower: np.ndarray, sign: float, rest_dir: np.ndarray,
-          fallback_weight: float = 0.05):
+          fallback_weight: float = 0.05, keep_side: bool = False):
     """Swing-twist of a two-bone limb: world rotation (T, 3, 3) of the upper link and the hinge angle (T,).
 
     The humanoid's limb hangs along ``rest_dir`` (its -y) with the hinge about its z; ``sign`` is +1 if positive
     hinge angles bend it (elbow), -1 if negative ones do (knee). A nearly straight limb takes its twist from the
-    parent's forward axis (``parent[..., :, 0]``), blended in with up to ``fallback_weight``.
+    parent's forward axis (``parent[..., :, 0]``) carried along by the limb's swing, blended in with up to
+    ``fallback_weight``. With ``keep_side``,
+    a limb bent against its hinge (the bend lies on the far side of that axis) is not turned half round to bend the
+    allowed way: the hinge then meets its limit instead.
     """
     u = _normalized(upper)
     l = _normalized(lower)
     cos_t = np.sum(u * l, axis=-1)
     perp = l - cos_t[..., None] * u
     sin_t = np.linalg.norm(perp, axis=-1)
-    fwd = parent[..., :, 0]
+    # the parent's forward axis carried along by the limb's swing alone (no twist about the bone): the limb's
+    # forward if the joint did not turn the bone about itself
+    rest_world = np.einsum("...ij,j->...i", parent, rest_dir / np.linalg.norm(rest_dir))
+    fwd = np.einsum("...ij,...j->...i", minimal_rotation(rest_world, u), parent[..., :, 0])
     fb = _normalized(fwd - np.sum(fwd * u, axis=-1, keepdims=True) * u)
     weight = fallback_weight * np.clip(1.0 - sin_t / 0.25, 0.0, 1.0)
-    x = _normalized(sign * perp + weight[..., None] * fb)
+    bend = sign * perp
+    if keep_side:
+        bend = np.where((np.sum(bend * fb, axis=-1) < 0)[..., None], -bend, bend)
+    x = _normalized(bend + weight[..., None] * fb)
     y = -u if rest_dir[1] < 0 else u
     z = np.cross(x, y)
     angle = sign * np.arctan2(sin_t, cos_t)
@@ -476,7 +490,7 @@ def positions_to_humanoid(positions: Mapping[str, np.ndarray], fps: float, *, sk
         sign = 1.0 if (j.limits is None or j.limits[1] > 0) else -1.0
         parent = world[skeleton.joint(a).parent]
         rest_dir = hum[h] - hum[a]
-        world[a], ang = _limb(parent, p[h] - p[a], p[e] - p[h], sign, rest_dir)
+        world[a], ang = _limb(parent, p[h] - p[a], p[e] - p[h], sign, rest_dir, keep_side=hinge in IK_KEEP_SIDE)
         if j.limits is not None:
             c = np.clip(ang, *j.limits)
             clamped[hinge] = int(np.sum(np.abs(c - ang) > 1e-9))

@@ -189,3 +189,22 @@ def test_bad_maps_and_positions_raise():
         retarget.positions_to_humanoid(pos, 30)
     with pytest.raises(ValueError, match="axis convention"):
         retarget.axis_conversion("x-up")
+
+
+def test_hyperextended_knees_are_clamped_not_turned_round():
+    """spinkick's right knee goes 0.22 rad past its limit in places: the retargeted knee stops at the limit (the thigh
+    is not turned half round to bend it the allowed way), and the foot keeps its world orientation."""
+    m = mf.load("example:spinkick")
+    poses, trans = smpl.from_humanoid(m)
+    back = smpl.to_humanoid(poses, trans, m.fps)
+    knee = m.joint_rotations["right_knee"]
+    lo, hi = m.skeleton.joint("right_knee").limits
+    beyond = knee > hi
+    assert beyond.any()
+    assert back.metadata["fidelity"]["clamped_frames"]["right_knee"] == int(beyond.sum())
+    np.testing.assert_allclose(back.joint_rotations["right_knee"], np.clip(knee, lo, hi), atol=1e-8)
+    hip_err = np.degrees(rot.geodesic_angle(back.joint_rotations["right_hip"], m.joint_rotations["right_hip"]))
+    assert hip_err.max() < 1e-6
+    foot0 = m.kinematics.rotation("right_ankle")
+    foot1 = back.kinematics.rotation("right_ankle")
+    np.testing.assert_allclose(foot1, foot0, atol=1e-8)
