@@ -1,0 +1,135 @@
+"""End to end: ``motionfix imitate`` / ``play`` / ``track`` on the real simulator, and their bad-input errors."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import motionfix as mf
+from motionfix.cli import main
+from rl import TrackConfig, track
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    run = tmp_path_factory.mktemp("rl") / "walk_run"
+    code = main(["imitate", "example:walk", "--steps", "256", "--envs", "1", "--rollout", "128", "--out", str(run)])
+    assert code == 0
+    return run
+
+
+def test_imitate_writes_a_complete_run_folder(run_dir):
+    for name in ("reference.txt", "config.json", "checkpoint.pt", "log.csv", "log.json", "learning_curve.png"):
+        assert (run_dir / name).stat().st_size > 0, name
+    rows = json.loads((run_dir / "log.json").read_text())["rows"]
+    assert [r["update"] for r in rows] == [1, 2] and rows[-1]["global_step"] == 256
+    assert 0 < rows[-1]["reward_pose"] <= 1 and 0 < rows[-1]["reward_com"] <= 1
+    assert mf.load(run_dir / "reference.txt").allclose(mf.load("example:walk"), atol=1e-9)
+
+
+def test_resume_continues_the_run(run_dir, tmp_path):
+    import shutil
+
+    run = tmp_path / "resumed"
+    shutil.copytree(run_dir, run)
+    assert main(["imitate", "example:walk", "--steps", "512", "--envs", "1", "--rollout", "128", "--out", str(run),
+                 "--resume"]) == 0
+    rows = json.loads((run / "log.json").read_text())["rows"]
+    assert [r["update"] for r in rows] == [1, 2, 3, 4]
+
+
+def test_play_reports_episodes_and_writes_a_video(run_dir, tmp_path, capsys):
+    video = tmp_path / "walk.avi"
+    assert main(["play", str(run_dir), "--episodes", "2", "--video", str(video), "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["episodes"] == 2 and 0 < d["mean_episode_seconds"] <= 10 and 0 <= d["falls"] <= 2
+    assert all(0 <= d[f"reward_{t}"] <= 1 for t in ("pose", "velocity", "end_effector", "com"))
+    import cv2
+
+    cap = cv2.VideoCapture(str(video))
+    ok, frame = cap.read()
+    assert ok and frame.shape == (240, 320, 3) and frame.std() > 1  # a real picture, not a blank frame
+    assert not list(tmp_path.glob(".*partial*"))
+
+
+def test_play_refuses_a_corrupt_checkpoint(run_dir, tmp_path, capsys):
+    import shutil
+
+    run = tmp_path / "broken"
+    shutil.copytree(run_dir, run)
+    ck = run / "checkpoint.pt"
+    ck.write_bytes(ck.read_bytes()[:1000])
+    assert main(["play", str(run)]) == 1
+    err = capsys.readouterr().err
+    assert "checkpoint.pt" in err and "not a readable checkpoint" in err
+
+
+def test_play_refuses_a_checkpoint_from_another_skeleton(run_dir, tmp_path, capsys):
+    import shutil
+
+    import torch
+
+    run = tmp_path / "foreign"
+    shutil.copytree(run_dir, run)
+    doc = torch.load(run / "checkpoint.pt", weights_only=True)
+    doc["identity"]["joints"] = ["root", "spine", "head"]
+    doc["identity"]["skeleton"] = "smpl"
+    torch.save(doc, run / "checkpoint.pt")
+    assert main(["play", str(run)]) == 1
+    err = capsys.readouterr().err
+    assert "checkpoint was made for" in err and "smpl" in err
+
+
+def test_imitate_refuses_a_motion_below_the_ground(walk, tmp_path, capsys):
+    sunk = tmp_path / "sunk.txt"
+    mf.save(walk.translated([0.0, -0.4, 0.0]), sunk)
+    assert main(["imitate", str(sunk), "--steps", "128", "--out", str(tmp_path / "r")]) == 1
+    assert "below the ground" in capsys.readouterr().err
+    assert not (tmp_path / "r" / "checkpoint.pt").exists()
+
+
+def test_imitate_refuses_a_motion_shorter_than_one_policy_step(walk, tmp_path, capsys):
+    short = tmp_path / "short.txt"
+    mf.save(walk.replace(fps=120.0).slice(0, 2), short)  # 1/120 s
+    for cmd in (["imitate", str(short), "--steps", "128", "--out", str(tmp_path / "r")], ["track", str(short)]):
+        assert main(cmd) == 1
+        err = capsys.readouterr().err
+        assert "short.txt" in err and "shorter than one policy step" in err
+
+
+def test_track_cli_json(capsys):
+    assert main(["track", "example:walk", "--seconds", "0.5", "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["seconds"] == pytest.approx(0.5) and d["mean_force_bw"] > 0 and d["body_weight_n"] == pytest.approx(
+        mf.Skeleton.humanoid().total_mass * 9.81)
+
+
+def test_track_floating_motion_needs_its_weight_carried(walk):
+    """A reference hovering 25 cm above the ground can only be followed if the helper carries the whole weight."""
+    ground = track(walk, TrackConfig(seconds=1.0))
+    hover = track(walk.translated([0.0, 0.25, 0.0]), TrackConfig(seconds=1.0))
+    assert hover.force[:, 1].mean() / hover.body_weight == pytest.approx(1.0, abs=0.1)
+    assert hover.mean_force_bw > 2 * ground.mean_force_bw
+    assert ground.reward["total"] > 0.8 and ground.non_foot_contacts == 0
+    assert ground.force.shape == (240, 3) and not ground.force.flags.writeable
+
+
+def test_track_noisy_motion_needs_more_help_than_clean(walk):
+    from motionfix.noise import corrupt
+
+    noisy = corrupt(walk, seed=0)
+    low = noisy.kinematics.lowest_points[0].min()
+    noisy = noisy.translated([0.0, max(0.0, -low), 0.0])
+    clean = track(walk, TrackConfig(seconds=1.0))
+    bad = track(noisy, TrackConfig(seconds=1.0))
+    assert bad.mean_force_bw > 2 * clean.mean_force_bw
+    assert bad.reward["total"] < clean.reward["total"]
+
+
+def test_commands_have_help(capsys):
+    for cmd in ("imitate", "play", "track"):
+        with pytest.raises(SystemExit) as e:
+            main([cmd, "--help"])
+        assert e.value.code == 0
+        assert cmd in capsys.readouterr().out

@@ -1,0 +1,254 @@
+"""PPO: GAE and the loss against plain-loop references, observation statistics, learning on an easy task,
+checkpoints (atomic, safe loading, resume, corrupt and foreign files), determinism."""
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+from motionfix.errors import FormatError
+from rl.config import PPOConfig, RunConfig
+from rl.ppo import Agent, RunningMeanStd, compute_gae, load_checkpoint, ppo_loss, save_checkpoint, train
+
+
+# ---- an easy task: match the action to a linear function of the observation --------------------------------------
+class MatchEnv(gym.Env):
+    """Observation uniform in [-1, 1]^3; reward 1 - ||a - W o||^2 / 2; episodes of 8 steps (truncated)."""
+
+    W = np.array([[0.8, -0.5, 0.0], [0.0, 0.4, 0.7]])
+
+    def __init__(self):
+        self.observation_space = gym.spaces.Box(-1.0, 1.0, (3,), np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
+        self._obs = None
+        self._t = 0
+
+    def _draw(self):
+        self._obs = self.np_random.uniform(-1, 1, 3).astype(np.float32)
+        return self._obs
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self._t = 0
+        return self._draw(), {}
+
+    def step(self, action):
+        err = np.asarray(action) - self.W @ self._obs
+        self._t += 1
+        return self._draw(), float(1.0 - 0.5 * err @ err), False, self._t >= 8, {}
+
+
+def _mean_return(agent: Agent, episodes: int = 40, seed: int = 123) -> float:
+    env = MatchEnv()
+    total = 0.0
+    for ep in range(episodes):
+        obs, _ = env.reset(seed=seed + ep)
+        done = False
+        while not done:
+            with torch.no_grad():
+                a, *_ = agent.act(agent.prepare(obs[None]), deterministic=True)
+            obs, r, te, tr, _ = env.step(np.clip(a[0].numpy(), -1, 1))
+            total += r
+            done = te or tr
+    return total / episodes
+
+
+SMALL = dict(num_envs=2, workers=1, rollout_steps=128, epochs=4, minibatches=4, hidden=(32, 32), learning_rate=3e-3,
+             init_log_std=-0.5, checkpoint_every=1)
+
+
+# ---- GAE and loss against plain loops ------------------------------------------------------------------------------
+def _gae_plain(rewards, values, dones, last_values, gamma, lam):
+    """Advantage as the explicit sum A_t = sum_l (gamma lam)^l delta_{t+l}, stopping at the episode's end."""
+    T, N = len(rewards), len(rewards[0])
+    adv = [[0.0] * N for _ in range(T)]
+    for n in range(N):
+        for t in range(T):
+            total, factor = 0.0, 1.0
+            for u in range(t, T):
+                next_v = last_values[n] if u == T - 1 else values[u + 1][n]
+                delta = rewards[u][n] + gamma * next_v * (1 - dones[u][n]) - values[u][n]
+                total += factor * delta
+                if dones[u][n]:
+                    break
+                factor *= gamma * lam
+            adv[n and t or t][n] = total
+    return adv
+
+
+def test_gae_matches_a_plain_loop():
+    g = torch.Generator().manual_seed(0)
+    T, N = 9, 3
+    rewards, values = torch.rand(T, N, generator=g), torch.rand(T, N, generator=g)
+    dones = (torch.rand(T, N, generator=g) < 0.25).float()
+    last = torch.rand(N, generator=g)
+    adv, ret = compute_gae(rewards, values, dones, last, 0.95, 0.9)
+    ref = _gae_plain(rewards.tolist(), values.tolist(), dones.tolist(), last.tolist(), 0.95, 0.9)
+    assert torch.allclose(adv, torch.tensor(ref), atol=1e-6)
+    assert torch.allclose(ret, adv + values)
+
+
+def test_gae_with_lambda_one_is_the_discounted_return_minus_value():
+    rewards = torch.tensor([[1.0], [2.0], [3.0]])
+    values = torch.tensor([[0.5], [0.25], [0.125]])
+    dones = torch.zeros(3, 1)
+    adv, ret = compute_gae(rewards, values, dones, torch.tensor([4.0]), 0.9, 1.0)
+    expected0 = 1 + 0.9 * 2 + 0.81 * 3 + 0.729 * 4
+    assert ret[0, 0].item() == pytest.approx(expected0)
+    assert adv[2, 0].item() == pytest.approx(3 + 0.9 * 4 - 0.125)
+
+
+def test_ppo_loss_matches_a_plain_loop():
+    g = torch.Generator().manual_seed(1)
+    B = 16
+    new_lp, old_lp = torch.randn(B, generator=g) * 0.3, torch.randn(B, generator=g) * 0.3
+    adv, ret = torch.randn(B, generator=g), torch.randn(B, generator=g)
+    new_v, old_v = torch.randn(B, generator=g), torch.randn(B, generator=g)
+    ent = torch.rand(B, generator=g)
+    c, vf, ec = 0.2, 0.5, 0.01
+    for clip_v in (False, True):
+        loss, stats = ppo_loss(new_lp, old_lp, adv, new_v, old_v, ret, ent, c, vf, ec, clip_v)
+        a = adv.tolist()
+        mean = sum(a) / B
+        std = math.sqrt(sum((x - mean) ** 2 for x in a) / (B - 1))
+        pg, vl = 0.0, 0.0
+        for i in range(B):
+            an = (a[i] - mean) / (std + 1e-8)
+            ratio = math.exp(new_lp[i].item() - old_lp[i].item())
+            pg += -min(ratio * an, min(max(ratio, 1 - c), 1 + c) * an) / B
+            e_plain = (new_v[i].item() - ret[i].item()) ** 2
+            if clip_v:
+                vc = old_v[i].item() + min(max(new_v[i].item() - old_v[i].item(), -c), c)
+                e_plain = max(e_plain, (vc - ret[i].item()) ** 2)
+            vl += 0.5 * e_plain / B
+        expected = pg - ec * ent.mean().item() + vf * vl
+        assert loss.item() == pytest.approx(expected, rel=1e-5)
+        assert stats["pg_loss"] == pytest.approx(pg, rel=1e-5) and stats["v_loss"] == pytest.approx(vl, rel=1e-5)
+
+
+def test_running_mean_std_matches_numpy():
+    rng = np.random.default_rng(0)
+    rms = RunningMeanStd((4,), epsilon=0.0)
+    batches = [rng.normal(3.0, 2.0, (n, 4)) for n in (5, 17, 1, 40)]
+    for b in batches:
+        rms.update(torch.as_tensor(b))
+    all_ = np.concatenate(batches)
+    assert np.allclose(rms.mean.numpy(), all_.mean(0)) and np.allclose(rms.var.numpy(), all_.var(0))
+
+
+def test_ppo_config_is_checked():
+    with pytest.raises(ValueError, match="not divisible"):
+        PPOConfig(num_envs=3, rollout_steps=10, minibatches=4)
+    with pytest.raises(ValueError, match="rollout_steps"):
+        PPOConfig(rollout_steps=0)
+
+
+# ---- training ------------------------------------------------------------------------------------------------------
+def test_short_run_improves_return_on_an_easy_task(tmp_path):
+    cfg = PPOConfig(total_steps=6144, **SMALL)
+    torch.manual_seed(cfg.seed)
+    before = _mean_return(Agent(3, 2, cfg.hidden, cfg.init_log_std))
+    res = train([MatchEnv] * 2, cfg, tmp_path / "run")
+    doc = load_checkpoint(tmp_path / "run" / "checkpoint.pt")
+    agent = Agent(3, 2, cfg.hidden, cfg.init_log_std)
+    agent.load_state_dict(doc["model"])
+    after = _mean_return(agent)
+    assert res.global_step == 6144 and len(res.rows) == 24
+    # the best possible return is 8; an untrained policy gets about 8 * (1 - E||W o||^2 / 2) = 6.4
+    assert after > before + 0.8 and after > 7.5
+    assert res.rows[-1]["mean_return"] > res.rows[0]["mean_return"]
+    for name in ("log.csv", "log.json", "learning_curve.png", "checkpoint.pt"):
+        assert (tmp_path / "run" / name).stat().st_size > 0
+
+
+def test_training_is_deterministic_under_a_seed(tmp_path):
+    cfg = PPOConfig(total_steps=512, **SMALL)
+    a = train([MatchEnv] * 2, cfg, tmp_path / "a").rows
+    b = train([MatchEnv] * 2, cfg, tmp_path / "b").rows
+    drop = {"seconds", "steps_per_s"}
+
+    def comparable(rows):
+        return [{k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in r.items() if k not in drop}
+                for r in rows]
+    assert comparable(a) == comparable(b)
+    wa = load_checkpoint(tmp_path / "a" / "checkpoint.pt")["model"]
+    wb = load_checkpoint(tmp_path / "b" / "checkpoint.pt")["model"]
+    assert all(torch.equal(wa[k], wb[k]) for k in wa)
+
+
+def test_resume_continues_from_the_checkpoint(tmp_path):
+    run = tmp_path / "run"
+    first = train([MatchEnv] * 2, PPOConfig(total_steps=512, **SMALL), run)
+    assert first.global_step == 512
+    second = train([MatchEnv] * 2, PPOConfig(total_steps=1024, **SMALL), run, resume=True)
+    assert second.global_step == 1024 and [r["update"] for r in second.rows] == [1, 2, 3, 4]
+    assert load_checkpoint(run / "checkpoint.pt")["global_step"] == 1024
+
+
+def test_subprocess_workers_run(tmp_path):
+    cfg = PPOConfig(total_steps=256, **{**SMALL, "workers": 0})
+    assert train([MatchEnv] * 2, cfg, tmp_path / "run").global_step == 256
+
+
+# ---- checkpoints: bad input ----------------------------------------------------------------------------------------
+def _checkpoint(tmp_path, identity):
+    cfg = PPOConfig(**SMALL)
+    return save_checkpoint(tmp_path / "c.pt", Agent(3, 2, cfg.hidden), None, update=1, global_step=10, config=cfg,
+                           identity=identity)
+
+
+def test_checkpoint_round_trip(tmp_path):
+    p = _checkpoint(tmp_path, {"joints": ["a", "b"], "obs_dim": 3})
+    doc = load_checkpoint(p, {"joints": ("a", "b"), "obs_dim": 3})
+    assert doc["global_step"] == 10 and not list(tmp_path.glob(".c.pt.*"))  # no temporary file left
+
+
+def test_corrupt_checkpoint_is_a_clear_error(tmp_path):
+    p = _checkpoint(tmp_path, {})
+    data = p.read_bytes()
+    p.write_bytes(data[: len(data) // 2])
+    with pytest.raises(FormatError, match="c.pt.*not a readable checkpoint"):
+        load_checkpoint(p)
+    garbage = tmp_path / "g.pt"
+    garbage.write_bytes(b"\x00\x01 not a checkpoint" * 10)
+    with pytest.raises(FormatError, match="not a readable checkpoint"):
+        load_checkpoint(garbage)
+    with pytest.raises(FileNotFoundError):
+        load_checkpoint(tmp_path / "missing.pt")
+
+
+class _Evil:
+    def __reduce__(self):
+        return (print, ("this must never run",))
+
+
+def test_checkpoint_with_code_is_refused(tmp_path, capsys):
+    p = tmp_path / "evil.pt"
+    torch.save({"format": "motionfix-rl-checkpoint-1", "model": _Evil()}, p)
+    with pytest.raises(FormatError, match="not a readable checkpoint"):
+        load_checkpoint(p)
+    assert "must never run" not in capsys.readouterr().out
+
+
+def test_checkpoint_from_another_skeleton_is_refused(tmp_path):
+    p = _checkpoint(tmp_path, {"joints": ["root", "chest", "tail"], "obs_dim": 3})
+    with pytest.raises(FormatError, match="identity.joints"):
+        load_checkpoint(p, {"joints": ["root", "chest", "neck"], "obs_dim": 3})
+    with pytest.raises(FormatError, match="identity.obs_dim"):
+        load_checkpoint(p, {"joints": ["root", "chest", "tail"], "obs_dim": 197})
+    other = tmp_path / "other.pt"
+    torch.save({"format": "something-else"}, other)
+    with pytest.raises(FormatError, match="not a motionfix checkpoint"):
+        load_checkpoint(other)
+
+
+def test_run_config_round_trip(tmp_path):
+    cfg = RunConfig(ppo=PPOConfig(**SMALL))
+    p = cfg.save(tmp_path / "config.json")
+    assert RunConfig.load(p) == cfg
+    p.write_text('{"env": {"sim_hz": 240, "bogus": 1}, "ppo": {}}')
+    with pytest.raises(FormatError, match="bogus"):
+        RunConfig.load(p)
