@@ -236,13 +236,14 @@ class CentroidalProblem:
 
 @dataclass(frozen=True, eq=False)
 class _QP:
-    """A transcribed QP: ``min 1/2 x'Hx + g'x`` s.t. ``lbx <= x <= ubx``, with named variable slices."""
+    """A transcribed QP: ``min 1/2 x'Hx + g'x`` s.t. ``lbx <= x <= ubx``; ``index[name]`` are the positions of the
+    named variables in ``x`` (``com`` (T, 3), ``lambda`` (A, 4))."""
 
     h: object  # scipy.sparse csc (n, n)
     g: np.ndarray
     lbx: np.ndarray
     ubx: np.ndarray
-    slices: dict
+    index: dict
     pairs: np.ndarray  # (A, 2) (frame, point) of every force variable block
     edges: np.ndarray  # (A, 4, 3) pyramid edge directions
 
@@ -300,7 +301,7 @@ def residual(motion: Motion, contacts, ground: Ground | None = None, mu: float =
 def transcribe(problem: CentroidalProblem, config: DynamicsConfig = DynamicsConfig()) -> _QP:
     """The sparse QP of ``problem`` (see the module docstring), in body-weight units.
 
-    Variables (named in ``slices``): ``com`` (3T, frame-major, m), ``lambda`` (4A, bw): the pyramid-edge weights of the
+    Variables (positions in ``index``): ``com`` (T, 3), m; ``lambda`` (A, 4), bw: the pyramid-edge weights of the
     A allowed (frame, point) pairs in ``pairs``.
     """
     import scipy.sparse as sp
@@ -380,7 +381,14 @@ def transcribe(problem: CentroidalProblem, config: DynamicsConfig = DynamicsConf
         g[lam_cols[optional].ravel()] += config.timing_price
     lbx = np.concatenate([(problem.com_reference - config.max_com_shift).ravel(), np.zeros(n_l)])
     ubx = np.concatenate([(problem.com_reference + config.max_com_shift).ravel(), np.full(n_l, np.inf)])
-    return _QP(h, g, lbx, ubx, {"com": slice(0, n_c), "lambda": slice(n_c, n_c + n_l)}, pairs, edges)
+    # frame-major variable order (each frame's CoM, then its forces): H is banded, factorisations stay sparse
+    frame = np.concatenate([np.repeat(np.arange(T), 3), np.repeat(pairs[:, 0], 4)])
+    perm = np.argsort(frame, kind="stable")
+    where = np.empty_like(perm)
+    where[perm] = np.arange(len(perm))
+    h = h[perm][:, perm].tocsc()
+    index = {"com": where[:n_c].reshape(T, 3), "lambda": where[n_c:].reshape(n_pairs, 4)}
+    return _QP(h, g[perm], lbx[perm], ubx[perm], index, pairs, edges)
 
 
 @dataclass(frozen=True, eq=False)
@@ -408,7 +416,7 @@ def box_qp(h, g: np.ndarray, lb: np.ndarray, ub: np.ndarray, *, max_iter: int = 
            deadline: float | None = None) -> tuple[np.ndarray, str, int]:
     """Solve ``min 1/2 x'Hx + g'x`` s.t. ``lb <= x <= ub`` (H sparse positive definite; infinite bounds allowed) by a
     primal-dual interior-point method with Mehrotra's predictor-corrector; each step factorises the sparse
-    ``H + diag`` once (SuperLU, minimum-degree ordering of H^T H), so the cost is linear in frames for this banded problem.
+    ``H + diag`` once (SuperLU in the given variable order: pass a banded H), so the cost is linear in frames.
 
     Returns ``(x, status, iterations)`` with status ``"solved"``, ``"iteration_limit"`` or ``"time_limit"``.
     """
@@ -444,7 +452,7 @@ def box_qp(h, g: np.ndarray, lb: np.ndarray, ub: np.ndarray, *, max_iter: int = 
             break
         dl = np.where(has_l, zl / sl, 0.0)
         du = np.where(has_u, zu / su, 0.0)
-        lu = splu((h + sp.diags(dl + du)).tocsc(), permc_spec="MMD_ATA")
+        lu = splu((h + sp.diags(dl + du)).tocsc(), permc_spec="NATURAL", options={"SymmetricMode": True})
 
         def direction(rcl, rcu):
             rhs = -rd - np.where(has_l, rcl / sl, 0.0) + np.where(has_u, rcu / su, 0.0)
@@ -501,7 +509,8 @@ def solve_centroidal(problem: CentroidalProblem, config: DynamicsConfig = Dynami
         opts["piqp"] = {"max_iter": int(config.max_qp_iterations)}
     solver = ca.conic("centroidal", config.solver, {"h": h_sp, "a": a_sp}, opts)
     lbx, ubx = qp.lbx, qp.ubx
-    x0 = np.concatenate([problem.com_reference.ravel(), np.zeros(qp.slices["lambda"].stop - qp.slices["com"].stop)])
+    x0 = np.zeros(n)
+    x0[qp.index["com"]] = problem.com_reference
     sol = solver(h=ca.DM(h_sp, h.data), g=qp.g, lbx=lbx, ubx=ubx, x0=x0, lba=ca.DM(0, 1), uba=ca.DM(0, 1))
     stats = solver.stats()
     x = np.asarray(sol["x"]).ravel()
@@ -513,8 +522,8 @@ def solve_centroidal(problem: CentroidalProblem, config: DynamicsConfig = Dynami
 
 def _solution(problem: CentroidalProblem, qp: _QP, x: np.ndarray, ok: bool, status: str, iters: int,
               t0: float) -> CentroidalSolution:
-    com = x[qp.slices["com"]].reshape(-1, 3)
-    lam = np.maximum(x[qp.slices["lambda"]].reshape(-1, 4), 0.0)
+    com = x[qp.index["com"]]
+    lam = np.maximum(x[qp.index["lambda"]], 0.0)
     forces = np.zeros(problem.points.shape)
     if len(qp.pairs):
         forces[qp.pairs[:, 0], qp.pairs[:, 1]] = np.einsum("ae,aei->ai", lam, qp.edges) * problem.weight
@@ -913,7 +922,7 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
     follow = _swing_follow(allowed, max(1, int(round(config.swing_ramp * motion.fps))))
 
     current = motion
-    best = (np.inf, motion, np.zeros(feet0.shape), contacts, None)
+    best = (input_residual.mean_force_share, motion, np.zeros(feet0.shape), contacts, input_residual)
     status: DynamicsStatus = "converged"
     force0 = np.where(allowed.any(axis=1)[:, None], -mass * GRAVITY[None], 0.0)
     com0 = com_ref
