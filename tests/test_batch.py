@@ -72,6 +72,13 @@ def test_local_trajopt_batch_outputs_manifest_and_rerun(tmp_path):
     assert page.index("broken.txt") < page.index("walk.metrics.json")
     assert "format_error: 2" in res.summary()
 
+    # the serial engine (in this process) writes the same bytes as the process pool
+    serial = clean_many(inp, tmp_path / "serial", engine="serial", show_progress=False)
+    assert [r["outputs_sha256"] for r in serial.records] == [r["outputs_sha256"] for r in res.records]
+    for r in res.ok:
+        for name in r["files"].values():
+            assert (out / name).read_bytes() == (tmp_path / "serial" / name).read_bytes(), name
+
     # rerun: nothing to do; the failures stay recorded and are not retried
     again = clean_many(inp, out, engine="local", workers=2, show_progress=False)
     assert again.ran == [] and len(again.skipped) == 2 and len(again.skipped_failed) == 2
@@ -122,18 +129,6 @@ def test_rerun_skips_done_reruns_changed_and_retries_only_failures(tmp_path):
         "bad.txt", "kick.txt", "run.txt", "walk.txt"]
 
 
-def test_local_engine_matches_serial_byte_for_byte(tmp_path):
-    inp = tmp_path / "in"
-    make_clips(inp, ("walk", "run", "jump"))
-    a = clean_many(inp, tmp_path / "a", engine="serial", cleaner=FAST, show_progress=False)
-    b = clean_many(inp, tmp_path / "b", engine="local", workers=2, cleaner=FAST, show_progress=False)
-    assert len(a.ok) == len(b.ok) == 3
-    for r in a.records:
-        for kind, name in r["files"].items():
-            assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
-    assert [r["outputs_sha256"] for r in a.records] == [r["outputs_sha256"] for r in b.records]
-
-
 def test_hung_clip_is_killed_and_recorded_others_go_on(tmp_path):
     inp = tmp_path / "in"
     make_clips(inp, ("walk",))
@@ -176,13 +171,13 @@ def _worker_pids() -> list[int]:
 def test_killed_worker_clip_is_redone_nothing_lost_or_duplicated(tmp_path):
     inp = tmp_path / "in"
     make_clips(inp, ("walk", "run"))
-    for k in (1, 2, 4, 5):  # more short clips of the real cleaner
+    for k in range(8):
         mf.save(corrupt(mf.load(mf.example_path("walk")), seed=k), inp / f"walk{k}.txt")
     out = tmp_path / "out"
     box = {}
 
     def go():
-        box["result"] = clean_many(inp, out, engine="local", workers=2, show_progress=False)
+        box["result"] = clean_many(inp, out, engine="local", workers=2, cleaner=FAST, show_progress=False)
 
     th = threading.Thread(target=go)
     th.start()
@@ -202,7 +197,7 @@ def test_killed_worker_clip_is_redone_nothing_lost_or_duplicated(tmp_path):
     res = box["result"]
     names = [Path(r["input"]).name for r in read_records(manifest)]
     assert sorted(names) == sorted(p.name for p in inp.iterdir())  # each clip exactly once
-    assert not [r for r in res.records if r["reason"] in ("worker_lost", "timeout", "error")]
+    assert all(r["status"] == "ok" for r in res.records), [r["error"] for r in res.failed]
     assert max(r["attempts"] for r in res.records) >= 2  # the lost clip was run again
     for r in res.ok:
         mf.load(out / r["output"])

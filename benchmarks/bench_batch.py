@@ -1,0 +1,157 @@
+"""Throughput of ``motionfix batch``: local engine with 1 and 2 workers, and Ray (local cluster of 2 workers), side by
+side in one run on the same clips, and whether the three give the same output bytes (issue 9).
+
+Run from the repository root::
+
+    OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 python benchmarks/bench_batch.py --clips 200 --frames 300 \\
+        --cleaner motionfix.baselines:savgol --name savgol
+    OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 python benchmarks/bench_batch.py --clips 24 --frames 300 --name trajopt
+
+Clips: the shipped walk, run and jump clips tiled (looped, root advanced each cycle) to ``--frames`` frames at their
+own frame rate and corrupted by :func:`motionfix.noise.corrupt` with one seed per clip. Wall time per engine includes
+starting its workers (and, for Ray, its local cluster). Appends ``benchmarks/bench_batch.md`` and writes
+``benchmarks/bench_batch_<name>.json``.
+
+The machine is shared: ``os.getloadavg()`` before and after each engine is printed; other processes' load lowers the
+2-worker speed-up (2 cores), so compare the ratios of one run only.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import shutil
+import sys
+import tempfile
+import time
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+SOURCES = ("walk", "run", "jump")
+
+
+def tile(motion, frames: int):
+    """``motion`` (a looping clip) repeated to ``frames`` frames; the root advances by one cycle's horizontal
+    displacement per repetition (the last frame of a DeepMimic loop repeats the first pose one cycle on)."""
+    from motionfix.conventions import HORIZONTAL_AXES
+
+    n = motion.n_frames - 1
+    reps = -(-frames // n)
+    idx = np.concatenate([np.arange(n)] * reps)[:frames]
+    cycle = np.repeat(np.arange(reps), n)[:frames]
+    step = np.zeros(3)
+    h = list(HORIZONTAL_AXES)
+    step[h] = motion.root_position[n, h] - motion.root_position[0, h]
+    return motion.replace(root_position=motion.root_position[idx] + cycle[:, None] * step,
+                          root_rotation=motion.root_rotation[idx],
+                          joint_rotations={k: v[idx] for k, v in motion.joint_rotations.items()},
+                          confidence=motion.confidence[idx], loop="none", observations=None)
+
+
+def make_inputs(d: Path, clips: int, frames: int) -> list[Path]:
+    import motionfix as mf
+    from motionfix.noise import corrupt
+
+    base = {name: tile(mf.load(mf.example_path(name)), frames) for name in SOURCES}
+    paths = []
+    for i in range(clips):
+        name = SOURCES[i % len(SOURCES)]
+        p = d / f"{name}_{i:04d}.txt"
+        mf.save(corrupt(base[name], seed=i), p)
+        paths.append(p)
+    return paths
+
+
+def same_outputs(a, b) -> tuple[int, int]:
+    """(files compared, files that differ) between two batch results."""
+    n = diff = 0
+    for ra, rb in zip(a.records, b.records):
+        for kind, name in ra["files"].items():
+            n += 1
+            if (a.out_dir / name).read_bytes() != (b.out_dir / name).read_bytes():
+                diff += 1
+        if ra["status"] != rb["status"]:
+            diff += 1
+    return n, diff
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--clips", type=int, default=200)
+    ap.add_argument("--frames", type=int, default=300)
+    ap.add_argument("--cleaner", default="trajopt:clean")
+    ap.add_argument("--name", default="trajopt", help="label of this run in the outputs")
+    ap.add_argument("--engines", default="local1,local2,ray2", help="comma-separated: local1, local2, ray2")
+    ap.add_argument("--time-limit", type=float, default=900.0)
+    args = ap.parse_args(argv)
+
+    from motionfix.batch import clean_many
+
+    work = Path(tempfile.mkdtemp(prefix="bench-batch-"))
+    try:
+        (work / "in").mkdir()
+        inputs = make_inputs(work / "in", args.clips, args.frames)
+        runs = {}
+        for label in args.engines.split(","):
+            engine, workers = ("ray", 2) if label == "ray2" else ("local", int(label.removeprefix("local")))
+            load0 = os.getloadavg()[0]
+            t0 = time.perf_counter()
+            res = clean_many(inputs, work / label, engine=engine, workers=workers, cleaner=args.cleaner,
+                             time_limit=args.time_limit, show_progress=False, index=False)
+            wall = time.perf_counter() - t0
+            load1 = os.getloadavg()[0]
+            runs[label] = (res, wall, load0, load1)
+            print(f"{label}: {len(res.ran)} clips in {wall:.1f} s = {len(res.ran) / wall:.3f} clips/s "
+                  f"(ok {len(res.ok)}, failed {len(res.failed)}; load {load0:.1f} -> {load1:.1f})", flush=True)
+        rows = []
+        ref = runs.get("local1")
+        for label, (res, wall, load0, load1) in runs.items():
+            tput = len(res.ran) / wall
+            n, diff = same_outputs(runs["local2"][0], res) if "local2" in runs else (0, 0)
+            rows.append({"engine": label, "clips": len(res.ran), "ok": len(res.ok), "failed": len(res.failed),
+                         "wall_s": round(wall, 2), "clips_per_s": round(tput, 4),
+                         "median_clip_s": round(float(np.median([r["seconds"] for r in res.records])), 3),
+                         "load_before": round(load0, 2), "load_after": round(load1, 2),
+                         "files_compared_with_local2": n, "files_differing": diff,
+                         "reasons": sorted({str(r["reason"]) for r in res.failed})})
+        by = {r["engine"]: r for r in rows}
+        ratios = {}
+        if "local1" in by and "local2" in by:
+            ratios["local2_over_local1"] = round(by["local2"]["clips_per_s"] / by["local1"]["clips_per_s"], 3)
+        if "local2" in by and "ray2" in by:
+            ratios["ray2_over_local2"] = round(by["ray2"]["clips_per_s"] / by["local2"]["clips_per_s"], 3)
+        doc = {"name": args.name, "clips": args.clips, "frames": args.frames, "cleaner": args.cleaner,
+               "cpus": os.cpu_count(), "python": platform.python_version(),
+               "date": datetime.now(timezone.utc).isoformat(timespec="seconds"), "runs": rows, "ratios": ratios}
+        (HERE / f"bench_batch_{args.name}.json").write_text(json.dumps(doc, indent=2) + "\n")
+        lines = [f"\n## {args.name}: {args.clips} clips x {args.frames} frames, cleaner `{args.cleaner}` "
+                 f"({doc['date']}, {doc['cpus']} CPUs)\n",
+                 "| engine | clips | ok | failed | wall s | clips/s | median s/clip | load before -> after | "
+                 "files differing from local2 |", "|---|---|---|---|---|---|---|---|---|"]
+        for r in rows:
+            lines.append(f"| {r['engine']} | {r['clips']} | {r['ok']} | {r['failed']} | {r['wall_s']} | "
+                         f"{r['clips_per_s']} | {r['median_clip_s']} | {r['load_before']} -> {r['load_after']} | "
+                         f"{r['files_differing']} of {r['files_compared_with_local2']} |")
+        lines.append("")
+        for k, v in ratios.items():
+            lines.append(f"- {k.replace('_over_', ' / ')} throughput: **{v}**")
+        text = "\n".join(lines) + "\n"
+        print(text)
+        md = HERE / "bench_batch.md"
+        if not md.exists():
+            md.write_text("# motionfix batch throughput (benchmarks/bench_batch.py)\n\nEach section is one run; "
+                          "engines measured side by side on the same clips. Load = 1-minute load average of the "
+                          "shared 2-core machine.\n")
+        with open(md, "a") as f:
+            f.write(text)
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
