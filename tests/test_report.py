@@ -296,3 +296,32 @@ def test_report_command_embeds_the_video(tmp_path, walk):
     assert main(["report", str(before), str(after), "-o", str(out), "--video", str(tmp_path / "media" / "v.webm")]) == 0
     assert (tmp_path / "media" / "v.webm").stat().st_size > 1000
     assert '<video controls loop muted src="media/v.webm">' in out.read_text()
+
+
+def test_clean_command_writes_the_report(tmp_path, walk):
+    from motionfix.cli import main
+
+    src = tmp_path / "noisy.txt"
+    mf.save(corrupt(walk.slice(0, 24), seed=7), src)
+    out, html = tmp_path / "clean.txt", tmp_path / "clean.html"
+    assert main(["clean", str(src), "-o", str(out), "--report", str(html), "--quiet"]) == 0
+    summary = json.loads((tmp_path / "clean.txt.clean.json").read_text())
+    m = json.loads((tmp_path / "clean.metrics.json").read_text())
+    assert m["status"] == summary["status"] == "converged"
+    assert m["solver"]["iterations"] == summary["iterations"]
+    assert m["after"]["jitter_m_per_s3"] < m["before"]["jitter_m_per_s3"]
+    assert "Solver" in html.read_text()
+
+
+def test_clean_command_reports_an_unconverged_solve(tmp_path, walk, capsys):
+    from motionfix.cli import main
+
+    src = tmp_path / "noisy.txt"
+    mf.save(corrupt(walk.slice(0, 24), seed=7), src)
+    out, html = tmp_path / "clean.txt", tmp_path / "clean.html"
+    assert main(["clean", str(src), "-o", str(out), "--report", str(html), "--max-iterations", "1"]) == 1
+    assert "did not converge" in capsys.readouterr().err
+    assert not out.exists()  # the motion is not written...
+    m = json.loads((tmp_path / "clean.metrics.json").read_text())
+    assert m["status"] != "converged" and m["verdict"]["level"] in ("warn", "bad")  # ...but the report says why
+    assert m["status"] in html.read_text()

@@ -60,6 +60,9 @@ def add_parser(sub) -> None:
     p.add_argument("--allow-unconverged", action="store_true",
                    help="write the result even if the solve did not converge (marked in its metadata)")
     p.add_argument("--quiet", action="store_true", help="print nothing on success")
+    p.add_argument("--report", default=None, metavar="REPORT_HTML",
+                   help="also write the HTML quality report, and its metrics JSON beside it (REPORT.metrics.json); "
+                        "written for an unconverged or failed solve too, saying why")
     group = p.add_argument_group("optimizer options (trajopt.CleanConfig)")
     defaults = CleanConfig()
     for f in fields(CleanConfig):
@@ -101,6 +104,7 @@ def run(args) -> int:
     from motionfix.fileio import atomic_write, check_output_path
 
     out = check_output_path(args.output, inputs=[mf.io.resolve(args.input)])
+    report = None if args.report is None else check_output_path(args.report, inputs=[mf.io.resolve(args.input), out])
     config_path, summary_path = sidecar_paths(out)
     config = resolve_config(args)
     motion = mf.load(args.input)
@@ -108,6 +112,10 @@ def run(args) -> int:
     s = result.stats
     line = (f"{result.status}: {s.iterations} iterations, {s.windows} window(s), {s.seconds:.2f} s; "
             + ", ".join(f"{k} {v:.2g}" for k, v in s.violations.items()))
+    if report is not None:  # before the convergence check: the report of a failed or unconverged solve says why
+        from motionfix.report import write as write_report
+
+        write_report(motion, result.motion, report, result=result, json_path=report.with_suffix(".metrics.json"))
     if result.status != "converged" and not args.allow_unconverged:
         raise SolveError(f"the solve did not converge ({line}); nothing written (use --allow-unconverged to write "
                          "it anyway)", status=result.status, result=result)
@@ -126,7 +134,7 @@ def run(args) -> int:
         if result.status != "converged":
             print(f"warning: written although the solve did not converge (status {result.status}); "
                   f"see {summary_path}")
-        print(f"config: {config_path}; summary: {summary_path}")
+        print(f"config: {config_path}; summary: {summary_path}" + (f"; report: {report}" if report else ""))
     return 0
 
 
