@@ -150,16 +150,18 @@ def _read_people(path: Path) -> list[np.ndarray]:
 
 
 def detect_model(people: Sequence[np.ndarray]) -> str:
-    """``"BODY_25"`` or ``"BODY_25B"``: in BODY_25, keypoint 8 (mid hip) lies midway between 9 and 12 (the hips)
-    and keypoint 1 (neck) midway between 2 and 5 (the shoulders); in BODY_25B those are elbows, wrists, eyes."""
+    """``"BODY_25"`` or ``"BODY_25B"``: read as BODY_25, the mid hip lies midway between the hips and the neck
+    midway between the shoulders; BODY_25B has elbows, wrists and eyes in those slots, which do not."""
     score = {"BODY_25": 0.0, "BODY_25B": 0.0}
+    k = {n: BODY_25.index(n) for n in ("neck", "right_shoulder", "left_shoulder", "mid_hip", "right_hip",
+                                       "left_hip")}
     for a in people:
         ok = a[:, 2] > 0.1
-        if not (ok[[1, 2, 5, 8, 9, 12]].all()):
+        if not ok[list(k.values())].all():
             continue
         size = np.linalg.norm(np.ptp(a[ok, :2], axis=0)) + 1e-9
-        d1 = np.linalg.norm(a[8, :2] - 0.5 * (a[9, :2] + a[12, :2])) / size
-        d2 = np.linalg.norm(a[1, :2] - 0.5 * (a[2, :2] + a[5, :2])) / size
+        d1 = np.linalg.norm(a[k["mid_hip"], :2] - 0.5 * (a[k["right_hip"], :2] + a[k["left_hip"], :2])) / size
+        d2 = np.linalg.norm(a[k["neck"], :2] - 0.5 * (a[k["right_shoulder"], :2] + a[k["left_shoulder"], :2])) / size
         score["BODY_25" if max(d1, d2) < 0.06 else "BODY_25B"] += 1
     return max(score, key=score.get)
 
@@ -259,8 +261,9 @@ def load(path: str | Path, *, fps: float = 30.0, model: str = "auto", person: in
         raise ValueError(f"{folder}: person {person} out of range (found {len(order)} tracks)")
     chosen = tracks[order[0 if person is None else person]]
     n = len(files)
-    pts = np.full((n, 25, 2), np.nan)
-    conf = np.zeros((n, 25))
+    names = MODELS[model]
+    pts = np.full((n, len(names), 2), np.nan)
+    conf = np.zeros((n, len(names)))
     for t, i in chosen.items():
         a = frames[t][i]
         seen = a[:, 2] > 0
@@ -271,7 +274,7 @@ def load(path: str | Path, *, fps: float = 30.0, model: str = "auto", person: in
             "assumptions": [model_note, f"{fps:g} fps (OpenPose stores no frame rate)"],
             "warnings": [] if len(chosen) == n else [f"main person missing in {n - len(chosen)} of {n} frames"],
             "tracks": len(tracks), "frames_with_several_people": multi}
-    return Keypoints2D(MODELS[model], pts, conf, fps, model, tuple(f.name for f in files), tuple(image_size), meta)
+    return Keypoints2D(names, pts, conf, fps, model, tuple(f.name for f in files), tuple(image_size), meta)
 
 
 def attach_keypoints(motion: Motion, keypoints: Keypoints2D, camera: Camera, *, offset: int = 0) -> Motion:

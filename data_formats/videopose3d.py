@@ -248,4 +248,5 @@ def export_from_motion(motion: Motion) -> np.ndarray:
         for j in ("hip", "knee", "ankle", "shoulder", "elbow", "wrist"):
             src[f"{s}_{j}"] = fk.position(f"{s}_{j}")
     x = np.stack([src[n] for n in H36M_JOINTS], axis=1)
-    return (x - x[:, :1]) @ axis_conversion("camera").T
+    pelvis = x[:, H36M_JOINTS.index("pelvis")]
+    return (x - pelvis[:, None]) @ axis_conversion("camera").T

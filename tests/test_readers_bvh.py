@@ -148,3 +148,14 @@ def test_save_refuses_to_overwrite_its_source(tmp_path, walk):
     m = mf.load(p)
     with pytest.raises(ValueError, match="overwrite"):
         mf.save(m, p)
+
+
+def test_mixamo_names_pick_the_mixamo_map(tmp_path):
+    cmu_to_mixamo = {v: bvh.JOINT_MAPS["mixamo"][k] for k, v in bvh.JOINT_MAPS["cmu"].items()}
+    text = re.sub(r"(ROOT|JOINT) (\w+)", lambda mt: f"{mt.group(1)} {cmu_to_mixamo.get(mt.group(2), mt.group(2))}",
+                  CMU.read_text())
+    p = tmp_path / "mixamo.bvh"
+    p.write_text(text)
+    m = mf.load(p)
+    assert any("'mixamo' joint map" in a for a in m.metadata["assumptions"])
+    assert m.allclose(mf.load(CMU), atol=1e-9)

@@ -34,7 +34,8 @@ def test_treadmill_body25_main_person_is_tracked_through_extra_detections():
         people = openpose._read_people(f)
         sizes = [np.ptp(a[a[:, 2] > 0.05, 1]) for a in people]
         best = people[int(np.argmax(sizes))]
-        np.testing.assert_allclose(k.points[t, 8], best[8, :2])
+        hip = openpose.BODY_25.index("mid_hip")
+        np.testing.assert_allclose(k.points[t, hip], best[hip, :2])
     assert k.confidence.max() <= 1.0 and (k.confidence > 0).mean() > 0.8
 
 
@@ -63,11 +64,13 @@ def _write_frames(folder: Path, frames):
 
 
 def _person(centre, rng, size=300.0):
+    """A random BODY_25 detection (neck between the shoulders, mid hip between the hips)."""
+    k = {n: i for i, n in enumerate(openpose.BODY_25)}
     a = np.zeros((25, 3))
     a[:, :2] = centre + rng.uniform(-0.5, 0.5, size=(25, 2)) * size
     a[:, 2] = 0.9
-    a[1, :2] = 0.5 * (a[2, :2] + a[5, :2])  # BODY_25 neck between the shoulders
-    a[8, :2] = 0.5 * (a[9, :2] + a[12, :2])  # mid hip between the hips
+    a[k["neck"], :2] = 0.5 * (a[k["right_shoulder"], :2] + a[k["left_shoulder"], :2])
+    a[k["mid_hip"], :2] = 0.5 * (a[k["right_hip"], :2] + a[k["left_hip"], :2])
     return a
 
 
@@ -84,7 +87,7 @@ def test_tracking_follows_a_person_whose_list_position_changes(tmp_path):
     _write_frames(tmp_path / "kp", frames)
     k = openpose.load(tmp_path / "kp")
     assert k.model == "BODY_25"
-    expected = a0[8, 0] + 5 * np.arange(12)
+    expected = a0[openpose.BODY_25.index("mid_hip"), 0] + 5 * np.arange(12)
     np.testing.assert_allclose(k.point("mid_hip")[:, 0], expected)
 
 
