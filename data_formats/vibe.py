@@ -21,7 +21,6 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from motionfix import rotations as rot
 from motionfix.errors import FormatError
 from motionfix.fileio import check_input_file
 from motionfix.motion import Camera, Motion, Observations

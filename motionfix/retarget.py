@@ -38,7 +38,8 @@ from .skeleton import Skeleton
 __all__ = [
     "SourceSkeleton", "JointMap", "LIMB_DIRECTIONS", "HINGE_CHAINS", "IK_JOINTS", "IK_KEEP_SIDE", "body_alignment",
     "rest_alignments", "retarget_rotations", "source_global_rotations", "positions_to_humanoid",
-    "rescale_to_humanoid", "leg_length", "minimal_rotation", "axis_conversion",
+    "rescale_to_humanoid", "leg_length", "humanoid_leg_length", "source_leg_length", "minimal_rotation",
+    "axis_conversion",
 ]
 
 #: Humanoid joint -> (from, to) humanoid joints whose rest direction defines the limb alignment of that joint.
@@ -245,10 +246,12 @@ def leg_length(positions: Mapping[str, np.ndarray]) -> float:
 
 
 def humanoid_leg_length(skeleton: Skeleton) -> float:
+    """Hip-to-ankle length of the skeleton's zero pose, metres."""
     return leg_length(_humanoid_rest(skeleton))
 
 
 def source_leg_length(source: SourceSkeleton, mapping: JointMap) -> float:
+    """Hip-to-ankle length of the source's rest pose (joints through ``mapping``), metres."""
     src = source.rest_positions
     return leg_length({f"{s}_{j}": src[source.index(mapping.source(f"{s}_{j}"))]
                        for s in _SIDES for j in ("hip", "knee", "ankle")})
