@@ -24,7 +24,7 @@ __all__ = ["EnvFactory", "imitate", "evaluate", "EvalResult", "load_policy", "po
 @dataclass(frozen=True)
 class EnvFactory:
     """A picklable recipe for an :class:`~rl.env.ImitationEnv` (for subprocess workers): the reference file and
-    the config. ``seed_offset`` distinguishes workers."""
+    the config (a :class:`~motionfix.Motion` holds read-only mappings that do not pickle, a path does)."""
 
     reference: str
     config: EnvConfig

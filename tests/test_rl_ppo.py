@@ -148,7 +148,7 @@ def test_ppo_config_is_checked():
 
 # ---- training ------------------------------------------------------------------------------------------------------
 def test_short_run_improves_return_on_an_easy_task(tmp_path):
-    cfg = PPOConfig(total_steps=6144, **SMALL)
+    cfg = PPOConfig(total_steps=3072, **SMALL)
     torch.manual_seed(cfg.seed)
     before = _mean_return(Agent(3, 2, cfg.hidden, cfg.init_log_std))
     res = train([MatchEnv] * 2, cfg, tmp_path / "run")
@@ -156,9 +156,9 @@ def test_short_run_improves_return_on_an_easy_task(tmp_path):
     agent = Agent(3, 2, cfg.hidden, cfg.init_log_std)
     agent.load_state_dict(doc["model"])
     after = _mean_return(agent)
-    assert res.global_step == 6144 and len(res.rows) == 24
-    # the best possible return is 8; an untrained policy gets about 8 * (1 - E||W o||^2 / 2) = 6.4
-    assert after > before + 0.8 and after > 7.5
+    assert res.global_step == 3072 and len(res.rows) == 12
+    # the best possible return is 8; the untrained policy gets about 5.8 here
+    assert after > before + 1.0 and after > 7.5
     assert res.rows[-1]["mean_return"] > res.rows[0]["mean_return"]
     for name in ("log.csv", "log.json", "learning_curve.png", "checkpoint.pt"):
         assert (tmp_path / "run" / name).stat().st_size > 0
