@@ -325,3 +325,30 @@ def test_clean_command_reports_an_unconverged_solve(tmp_path, walk, capsys):
     m = json.loads((tmp_path / "clean.metrics.json").read_text())
     assert m["status"] != "converged" and m["verdict"]["level"] in ("warn", "bad")  # ...but the report says why
     assert m["status"] in html.read_text()
+
+
+def test_dynamics_stage_plots(tmp_path, cleaned):
+    import dataclasses
+
+    from trajopt.dynamics import solve_dynamics
+
+    noisy, r = cleaned
+    d = solve_dynamics(r.motion, r.contacts, r.ground)
+    res = dataclasses.replace(r, motion=d.motion, dynamics=d)
+    path = report.write(noisy, res.motion, tmp_path / "dyn.html", result=res, json_path=tmp_path / "dyn.json")
+    html = path.read_text()
+    for plot in ("com-height", "grf-vertical", "dynamics-residual"):
+        svg = html[html.index(f'data-plot="{plot}"'):]
+        svg = svg[: svg.index("</svg>")]
+        assert 'class="line s-after"' in svg and 'class="empty"' not in svg, plot
+    # the GRF plot's largest value is the largest summed vertical contact force (its axis covers it)
+    grf = html[html.index('data-plot="grf-vertical"'):]
+    ticks = [float(v) for v in re.findall(r'<text class="tick"[^>]*text-anchor="end">([-\d.e+]+)</text>',
+                                           grf[: grf.index("</svg>")])]
+    fy = np.asarray(d.contact_forces)[..., 1].sum(axis=1)
+    assert max(ticks) >= fy.max() - 1e-6 and min(ticks) <= min(fy.min(), d.body_weight) + 1e-6
+    out = json.loads((tmp_path / "dyn.json").read_text())
+    assert out["dynamics"]["status"] == d.status
+    assert out["dynamics"]["mean_residual_share"] == pytest.approx(float(np.mean(d.residual_share)))
+    assert out["after"]["dynamics_residual_bw"] == pytest.approx(
+        metrics.evaluate(d.motion, contacts=r.contacts, ground=r.ground)["dynamics_residual_bw"])

@@ -239,22 +239,27 @@ def noisy(motion: mf.Motion, seed: int = 0, sigma: float = 0.03) -> mf.Motion:
 
 
 def test_report_in_chromium(chromium_binary, tmp_path, walk):
+    import dataclasses
+
     import trajopt
     from motionfix import report
+    from trajopt.dynamics import solve_dynamics
 
     gt = walk.slice(0, 30)
     before = noisy(gt)
     result = trajopt.clean(before)
+    dyn = solve_dynamics(result.motion, result.contacts, result.ground)
+    result = dataclasses.replace(result, motion=dyn.motion, dynamics=dyn)  # a clean whose dynamics stage ran
     html = report.write(before, result.motion, tmp_path / "report.html", result=result, ground_truth=gt)
     browser = open_page(chromium_binary, tmp_path, html)
     try:
         present = browser.evaluate("Array.from(document.querySelectorAll('svg.plot')).map(s => s.dataset.plot)")
-        for plot in PLOTS + ["objective-terms"]:
+        for plot in PLOTS + ["objective-terms", "dynamics-residual"]:
             assert plot in present, f"plot {plot!r} missing from the page ({present})"
         # every plot has drawn content (lines, bars or a message), not just an empty frame
         drawn = browser.evaluate("Array.from(document.querySelectorAll('svg.plot')).map(s => "
-                                 "s.querySelectorAll('path.line, rect.bar, text.empty').length)")
-        assert all(n > 0 for n in drawn), drawn
+                                 "s.querySelectorAll('path.line, rect.bar').length)")
+        assert all(n > 0 for n in drawn), drawn  # the dynamics stage ran, so no plot is a placeholder
         rows = browser.evaluate("document.querySelectorAll('#metrics tbody tr').length")
         assert rows >= 3
         solver = browser.evaluate("document.getElementById('solver').innerText")

@@ -81,6 +81,10 @@ class ReportContent:
         objective = getattr(self.result, "objective", None)
         if objective:
             out["objective"] = _jsonable(dict(objective))
+        dyn = getattr(self.result, "dynamics", None)
+        if dyn is not None:
+            out["dynamics"] = _jsonable({k: getattr(dyn, k, None) for k in (
+                "status", "iterations", "seconds", "body_weight", "mean_residual_share", "mean_input_residual_share")})
         return out
 
 
