@@ -22,7 +22,7 @@ import numpy as np
 from motionfix.errors import FormatError, UnsafePickleError
 from motionfix.fileio import check_input_file
 
-__all__ = ["load", "loads", "ALLOWED_GLOBALS"]
+__all__ = ["load", "loads", "head", "ALLOWED_GLOBALS"]
 
 
 def _numpy_core():
@@ -197,3 +197,18 @@ def load(path: str | Path) -> Any:
     p = check_input_file(path)
     with open(p, "rb") as fh:
         return _load_stream(fh, str(p))
+
+
+def head(path: str | Path, size: int = 1 << 16) -> bytes:
+    """The first ``size`` bytes of a pickle file's (decompressed) stream, for sniffing its fields; b"" if unreadable.
+    Nothing is unpickled."""
+    try:
+        with open(path, "rb") as fh:
+            magic = fh.read(6)
+            fh.seek(0)
+            if magic[:1] == b"x":
+                return zlib.decompressobj().decompress(fh.read(size), size)
+            stream = _decompressed(magic, fh)
+            return stream.read(size)
+    except (OSError, EOFError, zlib.error, lzma.LZMAError, FormatError):
+        return b""

@@ -156,14 +156,12 @@ def sniff(path: Path) -> bool:
     p = Path(path)
     if p.suffix.lower() == ".npz":
         return "poses" in _npz_keys(p)
-    try:
-        with open(p, "rb") as f:
-            head = f.read(1 << 16)
-    except OSError:
+    from .safe_pickle import head
+
+    start = head(p)
+    if b"orig_cam" in start or b"pred_cam" in start:
         return False
-    if b"orig_cam" in head or b"pred_cam" in head:
-        return False
-    return any(k in head for k in (b"smpl_poses", b"poses", b"body_pose", b"global_orient"))
+    return any(k in start for k in (b"smpl_poses", b"poses", b"body_pose", b"global_orient"))
 
 
 def _array(path, d: Mapping[str, Any], key: str, shape_desc: str, *, ndim: int, width: tuple[int, ...] | None = None

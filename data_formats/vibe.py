@@ -47,20 +47,11 @@ _REQUIRED = {"pose": "(n, 72) SMPL axis-angle", "orig_cam": "(n, 4) sx, sy, tx, 
 
 
 def sniff(path: Path) -> bool:
-    """True if the pickle's first bytes name VIBE's camera fields (``orig_cam`` / ``pred_cam``)."""
-    import zlib
+    """True if the pickle's first bytes (decompressed if joblib compressed it) name VIBE's camera fields."""
+    from .safe_pickle import head
 
-    try:
-        with open(path, "rb") as f:
-            head = f.read(1 << 16)
-    except OSError:
-        return False
-    if head[:1] == b"x":
-        try:
-            head = zlib.decompressobj().decompress(head)
-        except zlib.error:
-            pass
-    return b"orig_cam" in head or b"pred_cam" in head
+    start = head(path)
+    return b"orig_cam" in start or b"pred_cam" in start
 
 
 def read_tracks(path: str | Path) -> dict[Any, dict[str, Any]]:

@@ -145,6 +145,19 @@ def test_vibe_synthetic_reads_back_the_clip_with_gaps(tmp_path, walk):
     assert len(m.metadata["fidelity"]["per_frame_deg"]) == m.n_frames
 
 
+@pytest.mark.parametrize("compress", [3, ("gzip", 3), ("xz", 3)])
+def test_vibe_compressed_by_joblib_is_recognised(tmp_path, walk, compress):
+    p = tmp_path / "vibe_output.pkl"
+    joblib.dump({1: vibe.synthesize(walk, CAMERA_CENTRE, focal_length=FOCAL, image_size=(WIDTH, HEIGHT))}, p,
+                compress=compress)
+    m = mf.load(p, focal_length=FOCAL)
+    assert m.metadata["format"] == "vibe"
+    assert max(_max_joint_error_deg(walk, m, slice(None)).values()) < 1e-6
+    q = tmp_path / "smpl.pkl"
+    joblib.dump({"smpl_poses": np.zeros((3, 72)), "smpl_trans": np.zeros((3, 3))}, q, compress=compress)
+    assert mf.load(q).metadata["format"] == "smpl"
+
+
 def test_vibe_default_focal_is_stated_and_changes_only_the_depth(tmp_path, walk):
     p = tmp_path / "vibe_output.pkl"
     make_vibe_pickle(walk, p)
