@@ -117,6 +117,12 @@ class _SafeUnpickler(pickle._Unpickler):  # the pure-Python unpickler: its dispa
                                 field=f"{module}.{name}")
 
     def load_build(self):
+        # only numpy arrays, dtypes and joblib wrappers take a state; setting attributes on anything else (e.g. on
+        # an allow-listed function) is refused
+        inst = self.stack[-2] if len(self.stack) >= 2 else None
+        if not isinstance(inst, (np.ndarray, np.dtype, _ArrayWrapper)):
+            raise UnsafePickleError(self.source, f"refused to load: the pickle sets the state of {inst!r}",
+                                    field=type(inst).__name__)
         super().load_build()
         top = self.stack[-1]
         if isinstance(top, _ArrayWrapper):

@@ -129,3 +129,14 @@ def test_missing_and_empty_files(tmp_path):
     (tmp_path / "empty.pkl").write_bytes(b"")
     with pytest.raises(FormatError, match="empty"):
         safe_pickle.load(tmp_path / "empty.pkl")
+
+
+def test_state_of_allowed_callables_cannot_be_set(tmp_path):
+    # GLOBAL _codecs.encode, then BUILD with slot state {"__defaults__": ("abc",)}: would rewrite the function
+    key = b"__defaults__"
+    data = (b"\x80\x02c_codecs\nencode\nN}X" + len(key).to_bytes(4, "little") + key
+            + b"X\x03\x00\x00\x00abc\x85s\x86b.")
+    p = tmp_path / "build.pkl"
+    p.write_bytes(data)
+    with pytest.raises(UnsafePickleError, match="sets the state"):
+        safe_pickle.load(p)
