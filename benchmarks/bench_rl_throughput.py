@@ -33,7 +33,7 @@ import motionfix as mf  # noqa: E402
 from motionfix.fileio import atomic_write  # noqa: E402
 from rl.config import EnvConfig  # noqa: E402
 from rl.env import ImitationEnv  # noqa: E402
-from rl.sim import HumanoidSim, _quiet_stdout  # noqa: E402
+from rl.sim import _quiet_stdout  # noqa: E402
 
 CHUNK = 250  # control steps per chunk
 ROUNDS = 12  # chunks per subject, interleaved

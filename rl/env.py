@@ -20,6 +20,7 @@ import gymnasium as gym
 import numpy as np
 
 from motionfix import Motion, Skeleton
+from motionfix.conventions import UP_AXIS
 
 from .config import EnvConfig
 from .reference import Reference, build_reference
@@ -157,7 +158,7 @@ class ImitationEnv(gym.Env):
         orn *= np.where(orn[:, 3:4] < 0, -1.0, 1.0)
         lin = state.link_linear_velocities @ h.T
         ang = state.link_angular_velocities @ h.T
-        return np.concatenate([[self.reference.phase(k), state.root_position[1]], rel.ravel(), orn.ravel(),
+        return np.concatenate([[self.reference.phase(k), state.root_position[UP_AXIS]], rel.ravel(), orn.ravel(),
                                lin.ravel(), ang.ravel()]).astype(np.float32)
 
     # ---- Gymnasium API -----------------------------------------------------------------------------------------

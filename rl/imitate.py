@@ -5,7 +5,6 @@ A run folder holds ``reference.txt`` (the motion, DeepMimic format), ``config.js
 """
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable

@@ -6,7 +6,6 @@ import dataclasses
 import numpy as np
 import pytest
 
-import motionfix as mf
 from motionfix import rotations as rot
 from rl import EnvConfig, ImitationEnv, build_reference, imitation_reward, observation_size
 from rl.reward import SCALES, TERMS, WEIGHTS
