@@ -353,12 +353,24 @@ def test_cli_help_and_errors(tmp_path, capsys):
 def test_cli_batch_with_reports(tmp_path, capsys):
     from motionfix.cli import main
 
+    from trajopt import CleanConfig
+
+    from motionfix.batch.tasks import config_digest
+
     make_clips(tmp_path / "in", ("run",))
     (tmp_path / "in" / "junk.txt").write_text("[]")
+    cfg = tmp_path / "clean.toml"
+    cfg.write_text("accel_sigma = 4.5\n")
     assert main(["batch", str(tmp_path / "in" / "*.txt"), "-o", str(tmp_path / "o"), "--engine", "serial",
-                 "--report", "--strict"]) == 1
+                 "--report", "--strict", "--config", str(cfg)]) == 1
     text = capsys.readouterr().out
     assert "ok 1, failed 1" in text and "junk.txt" in text
+    (rec,) = [r for r in read_records(tmp_path / "o" / "manifest.jsonl") if r["status"] == "ok"]
+    assert rec["config_sha256"] == config_digest(CleanConfig(accel_sigma=4.5), "trajopt:clean", report=True)
+    assert rec["config_sha256"] != config_digest(CleanConfig(), "trajopt:clean", report=True)
+    cfg.write_text("accel_sigm = 4.5\n")  # a typo is an error naming the option, before anything runs
+    assert main(["batch", str(tmp_path / "in"), "-o", str(tmp_path / "o2"), "--config", str(cfg)]) == 1
+    assert "accel_sigm" in capsys.readouterr().err and not (tmp_path / "o2").exists()
     page = (tmp_path / "o" / "index.html").read_text()
     assert "href='run.report.html'" in page
     assert (tmp_path / "o" / "run.report.html").read_text().lstrip().lower().startswith("<!doctype html")

@@ -166,7 +166,8 @@ def clean_many(paths: str | Path | Sequence[str | Path], out_dir: str | Path, co
         out_dir: output directory (created). Per clip: ``<stem>.txt`` (cleaned DeepMimic motion),
             ``<stem>.metrics.json`` (metrics before/after, cleaner status, contacts) and, with ``report``,
             ``<stem>.report.html``; for the batch: ``manifest.jsonl`` and ``index.html``.
-        config: the cleaner's config (a ``trajopt.CleanConfig``), ``None`` for its defaults.
+        config: the cleaner's config (a ``trajopt.CleanConfig``, or the path of a TOML/JSON file of one), ``None``
+            for its defaults.
         engine: ``"local"`` (process pool), ``"ray"``, ``"serial"``, or an :class:`Engine`.
         workers: clips at once (default: all CPUs; for Ray, the cluster's CPUs).
         report: write a per-clip HTML report (``motionfix.report``).
@@ -185,6 +186,12 @@ def clean_many(paths: str | Path | Sequence[str | Path], out_dir: str | Path, co
     ``error`` naming the file. Raises ``OSError`` only when nothing can be recorded (the manifest cannot be written).
     """
     t_start = time.perf_counter()
+    if isinstance(config, (str, Path)):
+        from trajopt import CleanConfig
+
+        from motionfix.fileio import check_input_file
+
+        config = CleanConfig.load(check_input_file(config))
     out_dir = Path(out_dir).absolute()
     manifest_path = Path(manifest).absolute() if manifest is not None else out_dir / MANIFEST_NAME
     if engine != "ray" and ray_address is not None and not isinstance(engine, Engine):

@@ -129,7 +129,8 @@ def _histogram_svg(before: np.ndarray, after: np.ndarray, width: int = 320, heig
         return ""
     if hi <= lo:
         hi = lo + (abs(lo) or 1.0) * 1e-6
-    edges = np.linspace(lo, hi, BINS + 1)
+    log = lo > 0 and hi / lo > 100  # heavy tails (errors before cleaning) read better on log bins
+    edges = np.geomspace(lo, hi, BINS + 1) if log else np.linspace(lo, hi, BINS + 1)
     cb, _ = np.histogram(before, edges)
     ca, _ = np.histogram(after, edges)
     top = max(int(cb.max()), int(ca.max()), 1)
@@ -147,6 +148,8 @@ def _histogram_svg(before: np.ndarray, after: np.ndarray, width: int = 320, heig
     parts.append(f'<line x1="0" y1="{height - pad_b}" x2="{width}" y2="{height - pad_b}" class="axis"/>')
     parts.append(f'<text x="0" y="{height - 4}">{_fmt(lo)}</text>')
     parts.append(f'<text x="{width}" y="{height - 4}" text-anchor="end">{_fmt(hi)}</text>')
+    if log:
+        parts.append(f'<text x="{width / 2}" y="{height - 4}" text-anchor="middle">log bins</text>')
     parts.append("</svg>")
     return "".join(parts)
 

@@ -40,14 +40,8 @@ def run(args) -> int:
 
     if args.engine != "ray" and args.ray_address:
         raise ValueError("--ray-address needs --engine ray")
-    config = None
-    if args.config:
-        from motionfix.fileio import check_input_file
-        from trajopt import CleanConfig
-
-        config = CleanConfig.load(check_input_file(args.config))
     inputs = args.inputs[0] if len(args.inputs) == 1 else args.inputs
-    result = clean_many(inputs, args.output, config, engine=args.engine, workers=args.workers, report=args.report,
+    result = clean_many(inputs, args.output, args.config, engine=args.engine, workers=args.workers, report=args.report,
                         retry_failed=args.retry_failed, time_limit=args.time_limit or None,
                         ray_address=args.ray_address, cleaner=args.cleaner, manifest=args.manifest,
                         index=not args.no_index)
