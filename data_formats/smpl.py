@@ -1,7 +1,7 @@
 """SMPL body-model parameters: AMASS ``.npz`` and plain SMPL pickles, retargeted onto the humanoid by rotation.
 
-* **AMASS** ``.npz``: ``poses`` (T, 72) SMPL or (T, 156) SMPL-H axis-angle (the first 22 joints are the body; SMPL-H
-  hand joints are ignored), ``trans`` (T, 3) metres, ``mocap_framerate`` (Hz), world **z up**, floor at z = 0.
+* **AMASS** ``.npz``: ``poses`` (T, 72) SMPL, (T, 156) SMPL-H or (T, 165) SMPL-X axis-angle (the first 22 joints
+  are the body; hand and face joints are ignored), ``trans`` (T, 3) metres, ``mocap_framerate`` (Hz), world **z up**, floor at z = 0.
 * **Plain pickles** (e.g. AIST++-style ``{"smpl_poses" (T, 72), "smpl_trans" (T, 3)}``, or ``poses``/``trans``,
   or ``global_orient`` + ``body_pose``): world **y up** unless ``up="z"`` is given; the floor height is not stated,
   so by default the motion is shifted to put its lowest foot point at y = 0 (recorded in the metadata). Loaded with
@@ -238,11 +238,13 @@ def load(path: str | Path, *, fps: float | None = None, up: str | None = None, g
         raise FormatError(path, "missing field: expected 'poses' (AMASS), 'smpl_poses' or 'global_orient' + "
                                 "'body_pose'", field="poses")
     else:
-        poses = _array(path, d, pose_key, "(T, 72) or (T, 156) axis-angle", ndim=2, width=(72, 156, 66, 69))
+        poses = _array(path, d, pose_key, "(T, 72) SMPL, (T, 156) SMPL-H or (T, 165) SMPL-X axis-angle", ndim=2,
+                       width=(72, 156, 165, 66, 69))
     n = poses.shape[0]
-    if poses.shape[1] == 156:
+    if poses.shape[1] in (156, 165):  # SMPL-H / SMPL-X: the first 22 joints are SMPL's body joints
+        model = "SMPL-H" if poses.shape[1] == 156 else "SMPL-X"
         poses = poses[:, :66]
-        assumptions.append("SMPL-H pose: body joints used, hand joints ignored")
+        assumptions.append(f"{model} pose: body joints used, hand (and face) joints ignored")
     if poses.shape[1] < 72:
         poses = np.concatenate([poses, np.zeros((n, 72 - poses.shape[1]))], axis=1)
     trans_key = next((k for k in ("trans", "smpl_trans", "transl") if k in d), None)
