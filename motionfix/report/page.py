@@ -406,11 +406,22 @@ def _first_attr(obj, names: Sequence[str]):
     return None
 
 
+def _histogram_edges(motions: Sequence[Motion], bins: int = 40) -> np.ndarray:
+    """Shared bin edges (rad/s) for every motion's histograms: 0 to a round number above the 99th percentile of all
+    their joint speeds (faster frames land in the last bin), so the histograms use the plot's width."""
+    from ..metrics import angular_speeds
+
+    speeds = [s for m in motions if m.n_frames >= 2 for s in angular_speeds(m).values()]
+    top = float(np.percentile(np.concatenate(speeds), 99)) if speeds else 1.0
+    top = plots.nice_ticks(0.0, max(top, 1e-3), 4)[-1]
+    return np.linspace(0.0, top, bins + 1)
+
+
 def _histogram_plot(c: ReportContent) -> str:
     from ..metrics import angular_velocity_histograms
 
-    hb = angular_velocity_histograms(c.before)
-    edges = next(iter(hb.values()))[1] if hb else None
+    edges = _histogram_edges([m for m in (c.before, c.after, c.ground_truth) if m is not None])
+    hb = angular_velocity_histograms(c.before, bins=edges)
     others = [(label, css, angular_velocity_histograms(m, bins=edges))
               for label, css, m in (("after", "s-after", c.after), ("ground truth", "s-gt", c.ground_truth))
               if m is not None and edges is not None]
@@ -423,7 +434,8 @@ def _histogram_plot(c: ReportContent) -> str:
         panels.append((joint, np.asarray(edges), hists))
     return plots.histogram_grid("angular-velocity-histograms", panels,
                                 title="Per-joint angular velocity histograms (share of frames)",
-                                xlabel="angular speed (rad/s)", columns=4, cell=(320, 120))
+                                xlabel="angular speed (rad/s); the last bin holds everything faster",
+                                columns=4, cell=(320, 120))
 
 
 def _jitter_plot(c: ReportContent) -> str:
