@@ -59,9 +59,9 @@ class CleanConfig:
     keypoint_sigma: float = 8.0
     huber: float = 2.0
     regularization: float = 1e-3
-    accel_sigma: float = 4.0
+    accel_sigma: float = 40.0
     jerk_sigma: float = 0.0
-    hinge_accel_sigma: float = 40.0
+    hinge_accel_sigma: float = 400.0
     stance: bool = True
     ground_contact: bool = True
     penetration: bool = True
@@ -72,7 +72,7 @@ class CleanConfig:
     ground_height: float | None = None
     place_on_floor: bool = True
     contacts_file: str | None = None
-    max_iterations: int = 50
+    max_iterations: int = 100
     window: int = 600
     overlap: int = 30
 

@@ -37,7 +37,7 @@ __all__ = ["Term", "Problem", "build_problem", "ground_plane"]
 TermKind = Literal["cost", "equality", "inequality"]
 
 #: constraint penalty weights (1/unit^2) the augmented Lagrangian starts from, relative to the stiffest cost weight
-_PENALTY_RELATIVE = 30.0
+_PENALTY_RELATIVE = 300.0
 #: inequality penalty weights relative to the equality penalty (no multipliers: their stiffness alone keeps them)
 _INEQUALITY_RELATIVE = 30.0
 

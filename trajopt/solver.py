@@ -22,7 +22,7 @@ re-weighted at every iteration (IRLS).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -263,6 +263,7 @@ def _inequality_violation(term: Term, v: np.ndarray) -> float:
 
 
 def _inequality_ok(problem: Problem, feats: np.ndarray) -> bool:
+    """All inequality terms (as specified: stiffened copies share their rows and targets) within tolerance."""
     return all(_inequality_violation(tm, _term_values(tm, feats)) <= problem.inequality_tolerance
                for tm in problem.terms if tm.kind == "inequality")
 
@@ -291,6 +292,7 @@ def solve(problem: Problem, options: SolverOptions = SolverOptions(), x0: np.nda
     feats, jt = evaluate(x)
     cur = merit(feats)
     damping, nu = options.damping, 2.0
+    ineq_growths = 0
     status, message = "iteration_limit", f"no convergence within {options.max_iterations} iterations"
     it = 0
     while it < options.max_iterations:
@@ -347,6 +349,16 @@ def solve(problem: Problem, options: SolverOptions = SolverOptions(), x0: np.nda
         if _DEBUG:
             print(f"it {it} merit {cur:.6g} rel {rel:.3g} step {step:.3g} damping {damping:.3g}")
         small = rel < options.tolerance or step < options.step_tolerance
+        if small and not _inequality_ok(problem, feats) and ineq_growths < options.max_penalty_growths:
+            # an inner solution that still violates an inequality beyond tolerance: stiffen those penalties
+            cost_terms = [replace(tm, weight=tm.weight * options.penalty_growth)
+                          if tm.kind == "inequality" and _inequality_violation(tm, _term_values(tm, feats))
+                          > problem.inequality_tolerance else tm for tm in cost_terms]
+            ineq_growths += 1
+            cur = merit(feats)
+            if _DEBUG:
+                print("  inequality penalties stiffened")
+            continue
         if not cons:
             if small and _inequality_ok(problem, feats):
                 status, message = "converged", f"converged in {it} iterations"

@@ -1,0 +1,274 @@
+"""Speed of ``trajopt.clean``: throughput at 300 frames (load to save, in-process), scaling with clip length, peak
+memory, the solver comparison (IPOPT + MUMPS on the same problem) and window sizes.
+
+Run: ``OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 python benchmarks/bench_clean_speed.py`` (writes
+``benchmarks/bench_clean_speed.md`` and ``.json`` beside this file). Inputs: the shipped walk resampled to 30 fps,
+repeated to length (the root advancing one cycle per repetition), then corrupted with ``motionfix.noise.corrupt``
+(seed 0), so the noise is not periodic. Every number comes from this one run on this machine; ratios compare numbers
+measured side by side.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+
+
+def tiled_walk(n_frames: int, seed: int = 0):
+    """The noisy input: the shipped walk at 30 fps repeated to ``n_frames`` frames, then corrupted."""
+    import motionfix as mf
+    from motionfix.noise import corrupt
+    from motionfix.resample import resample
+
+    m = resample(mf.load("example:walk"), 30.0)
+    c = m.n_frames - 1
+    d = np.asarray(m.root_position[-1] - m.root_position[0])
+    d[1] = 0.0
+    idx = np.arange(n_frames)
+    poses = m.to_array()[idx % c]
+    poses[:, 0:3] += (idx // c)[:, None] * d
+    gt = mf.Motion.from_array(m.skeleton, m.fps, poses)
+    return gt, corrupt(gt, seed=seed)
+
+
+def load_clean_save(path: Path, out: Path, config=None):
+    """The timed unit: ``motionfix.load`` -> ``trajopt.clean`` -> ``motionfix.save``. Returns (seconds, result)."""
+    import motionfix as mf
+    import trajopt
+
+    t0 = time.perf_counter()
+    motion = mf.load(path)
+    result = trajopt.clean(motion, config or trajopt.CleanConfig())
+    mf.save(result.motion, out)
+    return time.perf_counter() - t0, result
+
+
+def _input_file(tmp: Path, n_frames: int) -> Path:
+    import motionfix as mf
+
+    p = tmp / f"walk_{n_frames}.txt"
+    if not p.exists():
+        mf.save(tiled_walk(n_frames)[1], p)
+    return p
+
+
+def throughput(tmp: Path, n_frames: int = 300, repeats: int = 3) -> dict:
+    path = _input_file(tmp, n_frames)
+    load_clean_save(path, tmp / "warmup.txt")  # imports, CasADi stage build / compiled-library load
+    times, statuses, iters = [], [], []
+    for k in range(repeats):
+        s, r = load_clean_save(path, tmp / f"out_{k}.txt")
+        times.append(s)
+        statuses.append(r.status)
+        iters.append(r.stats.iterations)
+    best = float(np.median(times))
+    return {"frames": n_frames, "seconds_median": best, "seconds": times, "frames_per_s": n_frames / best,
+            "status": statuses, "iterations": iters}
+
+
+def scaling(tmp: Path, sizes=(300, 1000, 3000, 9000)) -> dict:
+    rows = []
+    for n in sizes:
+        s, r = load_clean_save(_input_file(tmp, n), tmp / f"scale_{n}.txt")
+        rows.append({"frames": n, "seconds": s, "frames_per_s": n / s, "status": r.status,
+                     "iterations": r.stats.iterations, "windows": r.stats.windows})
+    x = np.log([r["frames"] for r in rows])
+    y = np.log([r["seconds"] for r in rows])
+    slope = float(np.polyfit(x, y, 1)[0])
+    return {"rows": rows, "fitted_exponent": slope}
+
+
+def peak_memory(tmp: Path, n_frames: int = 18000) -> dict:
+    """Peak resident memory (``ru_maxrss``, native allocations included) of a fresh process that cleans
+    ``n_frames`` frames, and of one that only imports and loads (the baseline)."""
+    path = _input_file(tmp, n_frames)
+    out = {}
+    for mode in ("load", "clean"):
+        proc = subprocess.run([sys.executable, str(Path(__file__)), "--memory-child", mode, str(path),
+                               str(tmp / "mem_out.txt")], capture_output=True, text=True, check=True,
+                              env={**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"})
+        out[mode] = json.loads(proc.stdout.strip().splitlines()[-1])
+    return {"frames": n_frames, "peak_rss_mb_clean": out["clean"]["peak_mb"],
+            "peak_rss_mb_load_only": out["load"]["peak_mb"], "seconds": out["clean"]["seconds"],
+            "status": out["clean"]["status"]}
+
+
+def _memory_child(mode: str, path: str, out: str) -> None:
+    import motionfix as mf
+
+    t0 = time.perf_counter()
+    status = "-"
+    if mode == "clean":
+        import trajopt
+
+        r = trajopt.clean(mf.load(path))
+        mf.save(r.motion, out)
+        status = r.status
+    else:
+        mf.load(path)
+    peak_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    print(json.dumps({"peak_mb": peak_kb / 1024.0, "seconds": time.perf_counter() - t0, "status": status}))
+
+
+def ipopt_versus_lm(n_frames: int = 60) -> dict:
+    """The same problem (plain least squares: Huber off) solved by this package's Levenberg-Marquardt and by IPOPT
+    (MUMPS, exact Hessian) through CasADi: objective, constraint violations and time."""
+    import casadi as ca
+
+    import trajopt
+    from motionfix.contacts import detect_contacts, estimate_ground
+    from trajopt.problem import build_problem
+    from trajopt.solver import SolverOptions, solve
+    from trajopt import symbolic
+
+    _, noisy = tiled_walk(n_frames)
+    config = trajopt.CleanConfig(huber=1e6)
+    ground, _ = estimate_ground(noisy)
+    contacts = detect_contacts(noisy, ground)
+    problem = build_problem(noisy, config, contacts, ground)
+    t0 = time.perf_counter()
+    rep = solve(problem, SolverOptions(max_iterations=200))
+    lm_s = time.perf_counter() - t0
+
+    os.environ["MOTIONFIX_NO_COMPILE"] = "1"
+    try:
+        sx = symbolic.stage_function.__wrapped__(noisy.skeleton, False)
+    finally:
+        del os.environ["MOTIONFIX_NO_COMPILE"]
+    t, n = problem.n_frames, problem.variables.size
+    x = ca.MX.sym("x", n, t)
+    feats = sx.values.map(t)(x, ca.DM(problem.poses.T), ca.DM(np.repeat(problem.globals[:, None], t, 1)))
+    obj = 0
+    g, lbg, ubg = [], [], []
+    for term in problem.terms:
+        k = len(term.stencil)
+        n_out = t - k + 1
+        v = sum(c * feats[term.rows.tolist(), a:a + n_out] for a, c in enumerate(term.stencil)) - ca.DM(term.target.T)
+        if term.kind == "cost":
+            obj += ca.sum1(ca.sum2(ca.DM(term.weight.T) * v ** 2))
+            continue
+        idx = np.flatnonzero(term.weight.T.reshape(-1, order="F") > 0)
+        if idx.size == 0:
+            continue
+        g.append(ca.vec(v)[idx.tolist()])
+        lbg += [0.0] * idx.size
+        ubg += [0.0 if term.kind == "equality" else np.inf] * idx.size
+    nlp = {"x": ca.vec(x), "f": obj, "g": ca.vertcat(*g)}
+    t_build = time.perf_counter()
+    solver = ca.nlpsol("ipopt", "ipopt", nlp, {"ipopt.print_level": 0, "print_time": False, "ipopt.max_iter": 300,
+                                               "ipopt.linear_solver": "mumps", "ipopt.tol": 1e-8})
+    build_s = time.perf_counter() - t_build
+    t0 = time.perf_counter()
+    sol = solver(x0=np.zeros(n * t), lbg=lbg, ubg=ubg)
+    ipopt_s = time.perf_counter() - t0
+    stats = solver.stats()
+    x_ip = np.asarray(sol["x"]).reshape(t, n)
+    gv = np.asarray(sol["g"]).ravel()
+    lb, ub = np.array(lbg), np.array(ubg)
+    viol = float(np.max(np.maximum(lb - gv, 0) + np.maximum(gv - ub, 0))) if gv.size else 0.0
+
+    def cost_of(xv):
+        f = symbolic.evaluate_stages(problem.stage, xv, problem.poses, problem.globals, jacobian=False)
+        from trajopt.solver import _term_cost, _term_values
+
+        return sum(_term_cost(tm, _term_values(tm, f)) for tm in problem.terms if tm.kind == "cost")
+
+    return {"frames": t, "variables": t * n,
+            "lm": {"seconds": lm_s, "iterations": rep.iterations, "status": rep.status, "cost": cost_of(rep.x),
+                   "max_violation": max(rep.violations.values(), default=0.0)},
+            "ipopt": {"seconds": ipopt_s, "build_seconds": build_s, "iterations": int(stats["iter_count"]),
+                      "status": stats["return_status"], "cost": cost_of(x_ip), "max_violation": viol},
+            "speedup_ipopt_over_lm": ipopt_s / lm_s}
+
+
+def window_sizes(tmp: Path, n_frames: int = 3000, sizes=(150, 300, 600, 1200)) -> list[dict]:
+    import trajopt
+
+    rows = []
+    for w in sizes:
+        s, r = load_clean_save(_input_file(tmp, n_frames), tmp / f"win_{w}.txt",
+                               trajopt.CleanConfig(window=w, overlap=min(30, w // 4)))
+        rows.append({"window": w, "seconds": s, "frames_per_s": n_frames / s, "status": r.status,
+                     "iterations": r.stats.iterations, "windows": r.stats.windows})
+    return rows
+
+
+def render(res: dict) -> str:
+    lines = ["# trajopt.clean speed (this 2-core machine, one run; see bench_clean_speed.py)", ""]
+    tp = res["throughput"]
+    lines += [f"Throughput, {tp['frames']}-frame clip, load -> clean -> save in-process (median of "
+              f"{len(tp['seconds'])}, after a warm-up): **{tp['frames_per_s']:.0f} frames/s** "
+              f"({tp['seconds_median']:.3f} s; status {', '.join(tp['status'])}; iterations {tp['iterations']}). "
+              "Target: >= 500 frames/s.", ""]
+    sc = res["scaling"]
+    lines += ["| frames | seconds | frames/s | windows | iterations | status |", "|---|---|---|---|---|---|"]
+    lines += [f"| {r['frames']} | {r['seconds']:.2f} | {r['frames_per_s']:.0f} | {r['windows']} | {r['iterations']} | "
+              f"{r['status']} |" for r in sc["rows"]]
+    lines += ["", f"Fitted exponent of time vs frames: **{sc['fitted_exponent']:.3f}** (target <= 1.1).", ""]
+    if "memory" in res:
+        mem = res["memory"]
+        lines += [f"Peak resident memory cleaning {mem['frames']} frames in a fresh process: "
+                  f"**{mem['peak_rss_mb_clean']:.0f} MB** (load only: {mem['peak_rss_mb_load_only']:.0f} MB; "
+                  f"{mem['seconds']:.1f} s, status {mem['status']}). Target: <= 2048 MB.", ""]
+    if "solvers" in res:
+        s = res["solvers"]
+        lines += [f"Solver comparison on one {s['frames']}-frame problem ({s['variables']} variables, plain least "
+                  "squares, same terms and constraints):", "",
+                  "| solver | seconds | iterations | status | cost | max constraint violation |",
+                  "|---|---|---|---|---|---|"]
+        for k in ("lm", "ipopt"):
+            r = s[k]
+            extra = f" (+{r['build_seconds']:.1f} s to build)" if "build_seconds" in r else ""
+            lines.append(f"| {k} | {r['seconds']:.2f}{extra} | {r['iterations']} | {r['status']} | {r['cost']:.6g} | "
+                         f"{r['max_violation']:.2g} |")
+        lines += ["", f"IPOPT / LM time ratio: **{s['speedup_ipopt_over_lm']:.1f}x**.", ""]
+    if "windows" in res:
+        lines += ["Window size at 3000 frames:", "", "| window | seconds | frames/s | windows | iterations | status |",
+                  "|---|---|---|---|---|---|"]
+        lines += [f"| {r['window']} | {r['seconds']:.2f} | {r['frames_per_s']:.0f} | {r['windows']} | "
+                  f"{r['iterations']} | {r['status']} |" for r in res["windows"]]
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--memory-child", nargs=3, metavar=("MODE", "IN", "OUT"), help=argparse.SUPPRESS)
+    ap.add_argument("--quick", action="store_true", help="throughput and scaling to 3000 frames only")
+    ap.add_argument("--out", default=str(HERE / "bench_clean_speed"), help="output path without extension")
+    args = ap.parse_args(argv)
+    if args.memory_child:
+        _memory_child(*args.memory_child)
+        return 0
+    res = {}
+    with tempfile.TemporaryDirectory() as d:
+        tmp = Path(d)
+        res["throughput"] = throughput(tmp)
+        print(json.dumps(res["throughput"]), flush=True)
+        res["scaling"] = scaling(tmp, (300, 1000, 3000) if args.quick else (300, 1000, 3000, 9000))
+        print(json.dumps(res["scaling"]), flush=True)
+        if not args.quick:
+            res["memory"] = peak_memory(tmp)
+            print(json.dumps(res["memory"]), flush=True)
+            res["solvers"] = ipopt_versus_lm()
+            print(json.dumps(res["solvers"]), flush=True)
+            res["windows"] = window_sizes(tmp)
+            print(json.dumps(res["windows"]), flush=True)
+    text = render(res)
+    Path(args.out + ".md").write_text(text)
+    Path(args.out + ".json").write_text(json.dumps(res, indent=2) + "\n")
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
