@@ -641,14 +641,15 @@ class RefitInfo:
 
 
 def refit_com(motion: Motion, com_target: np.ndarray, point_targets: np.ndarray | None = None, *,
-              iterations: int = 6, tolerance: float = 1e-7, com_sigma: float = 1e-5, point_sigma: float = 1e-4,
+              iterations: int = 6, tolerance: float = 1e-7, com_sigma: float = 1e-4, point_sigma: float = 1e-5,
               translation_sigma: float = 0.1, rotation_sigma: float = 0.3) -> tuple[Motion, RefitInfo]:
     """Move root and joints so the CoM follows ``com_target`` while the foot points stay at ``point_targets``.
 
     Per frame, damped Gauss-Newton on ``|c(q) - c*|/com_sigma`` and ``|p(q) - p*|/point_sigma`` plus the total change
     ``|dq|`` (root translation over ``translation_sigma`` m, rotations over ``rotation_sigma`` rad) from the input
     pose; Jacobians are analytic (each joint rotates its subtree). Frames are independent and the solution depends
-    smoothly on the targets, so a smooth target gives a smooth motion.
+    smoothly on the targets, so a smooth target gives a smooth motion. The feet weigh more than the CoM
+    (``point_sigma < com_sigma``): where a CoM target is out of the legs' reach the feet stay and the CoM falls short.
 
     Args:
         motion: the pose trajectory to adjust.
@@ -891,10 +892,16 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
     com_ref = np.asarray(fk.com)
     feet0 = np.asarray(fk.foot_points)
 
-    input_residual = residual(motion, contacts, ground, mu=config.mu)
+    # terrain must be under every point that may touch it
+    terrain_error = None
+    try:
+        heights = _heights(ground, feet0)
+    except ValueError as e:
+        terrain_error = str(e)
+    input_residual = residual(motion, contacts, None if terrain_error else ground, mu=config.mu)
 
-    def result(out_motion, status, schedule, planned, iters, extra=(), residual=None):
-        res = residual
+    def result(out_motion, status, schedule, planned, iters, extra=(), res_given=None):
+        res = res_given
         if res is None:
             res = input_residual if out_motion is motion else residual(out_motion, schedule, ground, mu=config.mu)
         phases = tuple(flight_phases(out_motion.kinematics.com, schedule.flight, motion.dt))
@@ -906,12 +913,9 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
             seconds=time.perf_counter() - t_start, warnings=tuple(warnings) + tuple(extra))
 
     zero_forces = np.zeros(feet0.shape)
-    # terrain must be under every point that may touch it
-    try:
-        heights = _heights(ground, feet0)
-    except ValueError as e:
-        return result(motion, "infeasible", contacts, zero_forces, 0,
-                      (f"terrain: {e}; the dynamics stage needs ground under the feet; kinematic result kept",))
+    if terrain_error is not None:
+        return result(motion, "infeasible", contacts, zero_forces, 0, (
+            f"terrain: {terrain_error}; the dynamics stage needs ground under the feet; kinematic result kept",))
     allowed, optional = _timing_candidates(contacts, heights, int(round(config.timing_shift * motion.fps)),
                                            config.timing_height)
     flight_share = float((~allowed.any(axis=1)).mean())
@@ -973,10 +977,10 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
         return result(motion, status if status == "time_limit" else "failed", contacts, zero_forces, 0,
                       ("no QP solve finished within the time limit",))
     _, out, planned, schedule, res_best = best
-    res = result(out, status, schedule, planned, iters, residual=res_best)
+    res = result(out, status, schedule, planned, iters, res_given=res_best)
     if status == "converged" and (res.mean_residual_share > config.tolerance_bw
                                   or res.flight_error > config.flight_tolerance):
-        res = result(out, "infeasible", schedule, planned, iters, residual=res_best, extra=(
+        res = result(out, "infeasible", schedule, planned, iters, res_given=res_best, extra=(
             f"residual {res.mean_residual_share:.1%} of body weight left (tolerance {config.tolerance_bw:.0%}), "
             f"flight parabola error {res.flight_error * 100:.2f} cm",))
     return res

@@ -1,0 +1,263 @@
+"""trajopt.dynamics: the physically consistent stage (centroidal QP, contact forces, ballistic flight, pose re-fit).
+
+Oracles: motionfix.derivatives (stencil matrix), motionfix.centroidal (residual metric, friction pyramids), SciPy's
+bounded least squares (the interior-point QP), free-fit parabolas (flight must fall with g), and analytic cases.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+import motionfix as mf
+from motionfix import derivatives
+from motionfix.centroidal import centroidal, dynamics_residual, friction_pyramid
+from motionfix.contacts import ContactSchedule, detect_contacts
+from motionfix.conventions import G
+from motionfix.ground import PlaneGround
+from trajopt import dynamics as dyn
+from trajopt.dynamics import DynamicsConfig, box_qp, difference_operator, refit_com, solve_dynamics
+
+
+@pytest.fixture(scope="module")
+def jump():
+    return mf.load("example:jump")
+
+
+@pytest.fixture(scope="module")
+def jump_result(jump):
+    return solve_dynamics(jump)
+
+
+# ---- building blocks -----------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("n", [5, 20, 33, 34, 120])
+@pytest.mark.parametrize("order", [1, 2])
+def test_difference_operator_is_the_derivative_module(n, order):
+    x = np.random.default_rng(n).normal(size=(n, 3))
+    d = difference_operator(n, 0.02, order)
+    np.testing.assert_allclose(d @ x, derivatives.derivative(x, 0.02, order), atol=1e-9, rtol=1e-12)
+
+
+def test_difference_operator_rejects_nonlocal_method():
+    with pytest.raises(ValueError, match="finite_difference"):
+        difference_operator(10, 0.1, 2, method="spectral")
+
+
+def test_pyramids_are_the_metric_pyramids():
+    rng = np.random.default_rng(1)
+    normals = rng.normal(size=(20, 3))
+    normals[:, 1] = np.abs(normals[:, 1]) + 0.2
+    normals[0] = [0.95, 0.3, 0.0]  # the helper-axis switch
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    ours = dyn._pyramids(normals, 0.7)
+    for n, e in zip(normals, ours):
+        np.testing.assert_allclose(e, friction_pyramid(n, 0.7), atol=1e-12)
+
+
+def test_fast_residual_equals_the_metric(walk):
+    ground = PlaneGround((0.0, 0.01, 0.0), (0.05, 1.0, -0.03))
+    contacts = detect_contacts(walk)
+    ours = dyn.residual(walk, contacts, ground, mu=0.6)
+    metric = dynamics_residual(walk, contacts, ground, mu=0.6)
+    np.testing.assert_allclose(ours.residual, metric.residual, atol=1e-8)
+    np.testing.assert_allclose(ours.contact_forces, metric.contact_forces, atol=1e-8)
+    assert ours.mean_force_share == pytest.approx(metric.mean_force_share, abs=1e-12)
+
+
+def test_box_qp_matches_scipy_bounded_least_squares():
+    import scipy.sparse as sp
+    from scipy.optimize import lsq_linear
+
+    rng = np.random.default_rng(3)
+    a = rng.normal(size=(60, 25))
+    b = rng.normal(size=60) * 3
+    lb = np.where(rng.random(25) < 0.5, 0.0, -np.inf)
+    ub = np.where(rng.random(25) < 0.3, 0.2, np.inf)
+    x, status, iters = box_qp(sp.csc_matrix(a.T @ a), -(a.T @ b), lb, ub)
+    ref = lsq_linear(a, b, bounds=(lb, ub), tol=1e-12, lsmr_tol="auto", method="bvls")
+    assert status == "solved" and 0 < iters < 60
+    np.testing.assert_allclose(x, ref.x, atol=1e-6)
+    assert np.sum(ref.x <= lb + 1e-9) > 0 and np.sum(ref.x >= ub - 1e-9) > 0  # bounds active on both sides
+
+
+def test_box_qp_respects_deadline():
+    import scipy.sparse as sp
+
+    x, status, _ = box_qp(sp.eye(3, format="csc"), np.ones(3), np.zeros(3), np.full(3, np.inf),
+                          deadline=time.perf_counter() - 1.0)
+    assert status == "time_limit" and np.all(np.isfinite(x))
+
+
+def test_refit_reaches_com_target_and_keeps_feet(walk):
+    t = walk.times
+    com = np.asarray(walk.kinematics.com)
+    target = com + np.stack([0.02 * np.sin(2 * np.pi * t), -0.01 * np.ones_like(t), 0.01 * np.cos(3 * t)], axis=1)
+    out, info = refit_com(walk, target)
+    assert info.com_error < 1e-6 and info.point_error < 1e-5
+    np.testing.assert_allclose(out.kinematics.com, target, atol=1e-6)
+    np.testing.assert_allclose(out.kinematics.foot_points, walk.kinematics.foot_points, atol=1e-5)
+    # a smooth change: joint angles move by a few degrees at most, and frame-to-frame changes stay small
+    change = out.to_array() - walk.to_array()
+    assert 0 < np.abs(change).max() < 0.2
+    with pytest.raises(ValueError, match="com_target"):
+        refit_com(walk, target[:-1])
+
+
+def test_refit_analytic_root_translation(skeleton):
+    # feet moved with the CoM and root translation (nearly) free: the cheapest exact answer is a pure translation
+    walk = mf.load("example:walk").slice(0, 8)
+    shift = np.array([0.03, -0.02, 0.01])
+    target = np.asarray(walk.kinematics.com) + shift
+    feet = np.asarray(walk.kinematics.foot_points) + shift
+    out, info = refit_com(walk, target, feet, translation_sigma=1e3)
+    np.testing.assert_allclose(out.root_position, walk.root_position + shift, atol=1e-6)
+    for k, v in walk.joint_rotations.items():
+        np.testing.assert_allclose(np.abs(np.sum(out.joint_rotations[k] * v, axis=-1)) if v.ndim == 2
+                                   else out.joint_rotations[k] - v + 1, 1.0, atol=1e-6)
+
+
+def test_flight_phase_fit_is_exact_for_a_parabola():
+    dt = 1 / 60
+    t = np.arange(40) * dt
+    com = np.stack([0.5 + 1.2 * t, 1.0 + 2.0 * t - 0.5 * G * t ** 2, -0.3 * t], axis=1)
+    flight = np.zeros(40, bool)
+    flight[10:30] = True
+    (phase,) = dyn.flight_phases(com, flight, dt)
+    assert (phase.start, phase.stop) == (10, 30) and phase.error < 1e-12
+    com[20, 1] += 0.02
+    assert dyn.flight_phases(com, flight, dt)[0].error > 0.015
+
+
+# ---- the stage on real clips --------------------------------------------------------------------------------------
+
+def test_jump_becomes_consistent_and_ballistic(jump, jump_result):
+    r = jump_result
+    assert r.status == "converged", r.warnings
+    assert r.mean_input_residual_share > 0.1  # the mocap clip itself is not consistent
+    assert r.mean_residual_share < 0.02
+    # the metric agrees, on the motion the stage returned
+    metric = dynamics_residual(r.motion, r.contacts, mu=0.8)
+    assert metric.mean_force_share == pytest.approx(r.mean_residual_share, abs=1e-9)
+    # flight: a free quadratic fit to the CoM height falls with gravity, and the ballistic fit is within 1 cm
+    assert len(r.flight) == 1 and r.flight_error < 0.01
+    f = r.flight[0]
+    t = np.arange(f.stop - f.start) * jump.dt
+    curvature = np.polyfit(t, r.com[f.start:f.stop, 1], 2)[0]
+    assert curvature == pytest.approx(-G / 2, rel=0.01)
+    # no force in flight, unilateral forces in stance, the motion stays close (CoM within the configured bound)
+    assert np.all(r.contact_forces[r.contacts.flight] == 0)
+    assert np.all(r.contact_forces[..., 1] >= -1e-9)
+    assert np.abs(r.com - r.com_input).max() <= DynamicsConfig().max_com_shift + 1e-6
+    assert r.motion.n_frames == jump.n_frames and r.motion.fps == jump.fps
+    # body weight is carried on average: total vertical force ~ m g over the clip (momentum is roughly periodic)
+    assert r.body_weight == pytest.approx(jump.skeleton.total_mass * G)
+
+
+def test_jump_feet_stay_where_they_stood(jump, jump_result):
+    # stance points keep their place, except that points inside the ground are lifted onto it
+    from motionfix.contacts import estimate_ground
+
+    r = jump_result
+    ground, _ = estimate_ground(jump)
+    stance = r.contacts.mask & np.asarray(detect_contacts(jump).mask)
+    before = np.asarray(jump.kinematics.foot_points)
+    after = np.asarray(r.motion.kinematics.foot_points)
+    expected = before.copy()
+    expected[..., 1] = np.maximum(before[..., 1], ground.level_height)
+    err = np.linalg.norm(after - expected, axis=-1)[stance]
+    # (exact where the CoM target is within the legs' reach; at full extension the feet give way by a millimetre)
+    assert np.median(err) < 1e-4 and err.max() < 2e-3
+    assert np.any(before[stance][:, 1] < ground.level_height - 1e-3)  # the lift was exercised
+
+
+def test_a_floating_clip_with_no_contacts_is_infeasible_and_returned_unchanged(walk):
+    none = ContactSchedule(tuple(p.name for p in walk.skeleton.foot_points), np.zeros((walk.n_frames, 4), bool))
+    t0 = time.perf_counter()
+    r = solve_dynamics(walk, none, PlaneGround.flat(0.0))
+    assert time.perf_counter() - t0 < 10
+    assert r.status == "infeasible" and r.motion is walk
+    assert "no contact" in " ".join(r.warnings)
+    # everything is residual: the body weight, on average, is unsupported
+    assert r.mean_residual_share == pytest.approx(r.mean_input_residual_share)
+    assert 0.8 < r.mean_residual_share < 1.3
+
+
+def test_time_limit_is_honoured(jump):
+    t0 = time.perf_counter()
+    r = solve_dynamics(jump, config=DynamicsConfig(time_limit=1e-3))
+    assert time.perf_counter() - t0 < 5
+    assert r.status in ("time_limit", "failed")
+    assert r.motion.n_frames == jump.n_frames
+
+
+def test_contact_timing_shifts_when_landing_is_labelled_late(jump):
+    ground = PlaneGround.flat(0.0107)
+    contacts = detect_contacts(jump, ground)
+    mask = np.array(contacts.mask)
+    landing = np.flatnonzero(~mask.any(axis=1)).max() + 1
+    mask[landing:landing + 2] = False  # the landing labelled two frames late
+    late = ContactSchedule(contacts.points, mask)
+    fixed = solve_dynamics(jump, late, ground, DynamicsConfig(timing_shift=0.0))
+    shifted = solve_dynamics(jump, late, ground)
+    assert shifted.contacts.mask.sum() > late.mask.sum()
+    assert "timing" in shifted.contacts.source
+    assert shifted.mean_residual_share < fixed.mean_residual_share
+
+
+def test_bad_configs_and_schedules(walk):
+    for bad in (dict(mu=-0.1), dict(com_sigma=0.0), dict(iterations=0), dict(solver="cplex"),
+                dict(timing_shift=-1.0), dict(max_flight_share=0.0), dict(time_limit=float("nan"))):
+        with pytest.raises(ValueError):
+            DynamicsConfig(**bad)
+    short = ContactSchedule(tuple(p.name for p in walk.skeleton.foot_points), np.zeros((3, 4), bool))
+    with pytest.raises(ValueError, match="frames"):
+        solve_dynamics(walk, short, PlaneGround.flat(0.0))
+
+
+def test_terrain_without_faces_under_the_feet_is_reported(walk):
+    from trajopt.terrain import MeshGround, slope
+
+    far = MeshGround(slope(0.0, size=1.0).apply_translation([50.0, 0.0, 0.0]))
+    none = ContactSchedule(tuple(p.name for p in walk.skeleton.foot_points), np.zeros((walk.n_frames, 4), bool))
+    r = solve_dynamics(walk, none, far)
+    assert r.status == "infeasible" and r.motion is walk
+    assert "no terrain face" in " ".join(r.warnings)
+
+
+def test_mesh_slope_gives_the_same_result_as_the_equivalent_plane(walk):
+    from motionfix import rotations as rot
+    from trajopt.terrain import MeshGround, slope
+
+    angle = np.deg2rad(8.0)
+    tilt = rot.from_axis_angle(np.array([0.0, 0.0, 1.0]), angle)  # rises along +x
+    motion = walk.slice(0, 24).replace(root_position=rot.rotate(tilt, walk.root_position[:24]),
+                                       root_rotation=rot.multiply(tilt, walk.root_rotation[:24]))
+    mesh = MeshGround(slope(angle, size=8.0))
+    plane = PlaneGround((0.0, 0.0, 0.0), (-np.sin(angle), np.cos(angle), 0.0))
+    contacts = detect_contacts(motion, mesh)
+    a = solve_dynamics(motion, contacts, mesh)
+    b = solve_dynamics(motion, contacts, plane)
+    assert a.status == b.status == "converged"
+    # (the plane measures heights along its normal, the mesh vertically: the same contacts, nearly the same targets)
+    np.testing.assert_allclose(a.com, b.com, atol=1e-5)
+    # per-point forces are not unique where several points can push; the wrench they supply is
+    # (to 0.5 N of 441 N: the first frame's one-sided stencil amplifies the 1e-5 m CoM difference)
+    np.testing.assert_allclose(a.contact_forces.sum(axis=1), b.contact_forces.sum(axis=1), atol=0.5)
+    np.testing.assert_allclose(a.residual, b.residual, atol=0.5)
+    # the friction cones follow the slope: forces have a tangential component along the incline
+    f = a.contact_forces[a.contacts.mask]
+    assert np.abs(f[:, 0]).max() > 1.0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["backflip", "cartwheel", "run", "spinkick"])
+def test_flight_clips(name):
+    motion = mf.load(f"example:{name}")
+    r = solve_dynamics(motion)
+    assert r.mean_residual_share < r.mean_input_residual_share
+    if r.status == "converged":
+        assert r.flight_error < 0.01 and r.mean_residual_share <= 0.05
+    else:
+        assert r.status == "infeasible" and r.warnings
