@@ -352,3 +352,38 @@ def test_dynamics_stage_plots(tmp_path, cleaned):
     assert out["dynamics"]["mean_residual_share"] == pytest.approx(float(np.mean(d.residual_share)))
     assert out["after"]["dynamics_residual_bw"] == pytest.approx(
         metrics.evaluate(d.motion, contacts=r.contacts, ground=r.ground)["dynamics_residual_bw"])
+
+
+def test_report_command_reads_the_clean_summary(tmp_path, walk):
+    from motionfix.cli import main
+    from motionfix.contacts import ContactSchedule, estimate_ground
+    from motionfix.errors import FormatError
+
+    src, out = tmp_path / "noisy.txt", tmp_path / "clean.txt"
+    noisy = corrupt(walk.slice(0, 24), seed=7)
+    mf.save(noisy, src)
+    assert main(["clean", str(src), "-o", str(out), "--quiet", "--allow-unconverged"]) == 0
+    summary = json.loads((tmp_path / "clean.txt.clean.json").read_text())
+    js = tmp_path / "m.json"
+    assert main(["report", str(src), str(out), "-o", str(tmp_path / "r.html"), "--json", str(js)]) == 0
+    m = json.loads(js.read_text())
+    assert m["status"] == summary["status"] and m["solver"]["iterations"] == summary["iterations"]
+    assert m["objective"] == pytest.approx(summary["objective"])
+    # scored with the cleaner's contact schedule; the input against its own fitted ground (the CLI moved it)
+    c = summary["contacts"]
+    contacts = ContactSchedule.from_intervals(c["points"], 24, c["intervals"])
+    after = mf.load(out)
+    assert m["after"] == pytest.approx(metrics.evaluate(after, contacts=contacts, ground=report.load_clean_summary(
+        tmp_path / "clean.txt.clean.json", 24).ground))
+    assert m["before"] == pytest.approx(metrics.evaluate(mf.load(src), contacts=contacts,
+                                                         ground=estimate_ground(mf.load(src))[0]))
+    assert main(["report", str(src), str(out), "-o", str(tmp_path / "r2.html"), "--json", str(js),
+                 "--no-clean-summary"]) == 0
+    assert json.loads(js.read_text())["status"] is None
+    # a summary of another clip is refused, naming the file and field
+    with pytest.raises(FormatError, match="contacts.n_frames"):
+        report.load_clean_summary(tmp_path / "clean.txt.clean.json", 30)
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({**summary, "status": "fine"}))
+    with pytest.raises(FormatError, match="status"):
+        report.load_clean_summary(bad, 24)

@@ -19,6 +19,10 @@ def add_parser(sub) -> None:
                    help="also render a side-by-side before/after video (.webm plays in browsers; .mp4 is mp4v)")
     p.add_argument("--source-video", metavar="VIDEO",
                    help="with --video: the source video, to draw the 2D keypoints and reprojected joints on")
+    p.add_argument("--clean-summary", metavar="JSON",
+                   help="the summary `motionfix clean` wrote (default: AFTER.clean.json when it exists): solver "
+                        "status, iterations, objective, warnings, and the contacts and ground to score with")
+    p.add_argument("--no-clean-summary", action="store_true", help="ignore AFTER.clean.json even if it exists")
     p.add_argument("--title", help="page title")
     p.set_defaults(func=run)
 
@@ -28,7 +32,7 @@ def run(args) -> int:
 
     from motionfix import load
     from motionfix.progress import Progress
-    from motionfix.report import write
+    from motionfix.report import load_clean_summary, summary_path_for, write
 
     out = Path(args.output)
     if out.suffix.lower() not in (".html", ".htm"):
@@ -51,8 +55,14 @@ def run(args) -> int:
             video = write_video(motions["before"], motions["after"], args.video, source_video=args.source_video,
                                 show_progress=False)
             bar.advance(1)
+        summary = None
+        if args.clean_summary and args.no_clean_summary:
+            raise ValueError("--clean-summary and --no-clean-summary contradict each other")
+        summary_file = args.clean_summary or (None if args.no_clean_summary else summary_path_for(args.after))
+        if summary_file is not None and (args.clean_summary or Path(summary_file).is_file()):
+            summary = load_clean_summary(summary_file, motions["after"].n_frames)
         bar.update(info="metrics and page")
-        write(motions["before"], motions["after"], out, ground_truth=motions.get("ground truth"),
+        write(motions["before"], motions["after"], out, result=summary, ground_truth=motions.get("ground truth"),
               json_path=args.json, video=video, title=args.title)
         bar.advance(1)
     print(f"wrote {out}" + (f", {args.json}" if args.json else "") + (f", {video}" if video else ""))

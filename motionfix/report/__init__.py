@@ -20,9 +20,11 @@ from pathlib import Path
 
 from ..motion import Motion
 from .page import ReportContent, gather, player_data, render_html
+from .summary import SavedClean, load_clean_summary, summary_path_for
 from .verdict import THRESHOLDS, Verdict, judge
 
-__all__ = ["write", "render", "gather", "ReportContent", "Verdict", "judge", "THRESHOLDS", "player_data"]
+__all__ = ["write", "render", "gather", "ReportContent", "Verdict", "judge", "THRESHOLDS", "player_data",
+           "SavedClean", "load_clean_summary", "summary_path_for"]
 
 
 def render(before: Motion, after: Motion | None, result=None, ground_truth: Motion | None = None, *,

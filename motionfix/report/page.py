@@ -127,7 +127,12 @@ def _check_compatible(name: str, a: Motion, ref: Motion) -> None:
 _MOVED_NOTE = "input moved by "
 
 
-def _moved_onto_floor(after: Motion) -> bool:
+def _moved_onto_floor(after: Motion, result) -> bool:
+    """Whether the cleaner moved the input vertically onto the floor: a result read back from a summary file says so
+    (:attr:`SavedClean.input_moved`); an in-memory trajopt result leaves its note in the motion's assumptions."""
+    moved = getattr(result, "input_moved", None)
+    if moved is not None:
+        return bool(moved)
     return any(str(a).startswith(_MOVED_NOTE) for a in after.metadata.get("assumptions", ()) or ())
 
 
@@ -176,13 +181,15 @@ def gather(before: Motion, after: Motion | None, result=None, ground_truth: Moti
                                               "schedule scores every motion"))
     notes += [("contacts", "assumption", n) for n in getattr(contacts, "notes", ())]
     before_ground = ground
-    if after is not None and _moved_onto_floor(after):
+    if after is not None and _moved_onto_floor(after, result):
         # the cleaner moved the input so that the ground it fitted to it became y = 0: score the input against that
         # same fitted ground in the input's own frame (the fit is deterministic), not against the moved floor
         before_ground, _ = estimate_ground(before)
-        notes.append(("report", "assumption", f"the input (and any ground truth, in the input's frame) is scored "
-                                              f"against the ground fitted to the input ({before_ground!r}); the "
-                                              f"cleaned motion against {ground!r}"))
+        scored = "the input and the ground truth (in the input's frame) are" if ground_truth is not None else \
+            "the input is"
+        notes.append(("report", "assumption", f"{scored} scored against the ground fitted to the input "
+                                              f"({before_ground!r}); the cleaned motion against {ground!r}, where "
+                                              "the cleaner moved it"))
 
     metrics = {"before": evaluate(before, ground_truth, contacts=contacts, ground=before_ground),
                "after": None if after is None else evaluate(after, ground_truth, contacts=contacts, ground=ground),
