@@ -19,7 +19,17 @@ def load(path: str | Path, format: str | None = None, **options) -> Motion:
     from .fileio import check_input_file
 
     p = check_input_file(resolve(path), allow_dir=True)
-    return reader_for(p, format=format).load(p, **options)
+    module = reader_for(p, format=format)
+    if options:
+        import inspect
+
+        params = inspect.signature(module.load).parameters
+        if not any(v.kind is v.VAR_KEYWORD for v in params.values()):
+            bad = sorted(set(options) - set(params))
+            if bad:
+                fmt = module.__name__.rsplit(".", 1)[-1]
+                raise ValueError(f"{p}: option(s) {', '.join(bad)} do not apply to {fmt} files")
+    return module.load(p, **options)
 
 
 def resolve(path: str | Path) -> Path:

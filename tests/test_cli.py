@@ -58,3 +58,9 @@ def test_convert_refuses_to_overwrite_its_input(tmp_path):
     r = run_cli("convert", str(src), str(src))
     assert r.returncode == 1 and "refusing to overwrite" in r.stderr
     assert src.read_bytes() == mf.example_path("walk").read_bytes()
+
+
+def test_reader_options_are_checked_against_the_reader(capsys):
+    assert main(["info", "example:walk", "--track", "1"]) == 1
+    assert "option(s) track do not apply to deepmimic files" in capsys.readouterr().err
+    assert main(["info", "example:walk", "--format", "deepmimic", "--json"]) == 0

@@ -1,6 +1,7 @@
 """``motionfix convert IN OUT``: read any supported format, write another."""
 from __future__ import annotations
 
+from ._reader_options import add_reader_arguments, reader_options
 
 ORDER = 20
 
@@ -12,6 +13,7 @@ def add_parser(sub) -> None:
     p.add_argument("input", help="input motion file")
     p.add_argument("output", help="output motion file")
     p.add_argument("--fps", type=float, default=None, help="resample to this frame rate first")
+    add_reader_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -20,7 +22,7 @@ def run(args) -> int:
     from motionfix.fileio import check_output_path
 
     check_output_path(args.output, inputs=[args.input])
-    motion = load(args.input)
+    motion = load(args.input, format=args.format, **reader_options(args))
     if args.fps is not None:
         from motionfix.resample import resample
 

@@ -5,6 +5,7 @@ import json
 
 import numpy as np
 
+from ._reader_options import add_reader_arguments, reader_options
 
 ORDER = 10
 
@@ -14,6 +15,7 @@ def add_parser(sub) -> None:
                        description="Print a summary of a motion file in any supported format.")
     p.add_argument("file", help="motion file (DeepMimic .txt, BVH, VIBE .pkl, SMPL/AMASS .npz, ...)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    add_reader_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -46,7 +48,7 @@ def summarize(motion) -> dict:
 def run(args) -> int:
     from motionfix import load
 
-    s = summarize(load(args.file))
+    s = summarize(load(args.file, format=args.format, **reader_options(args)))
     if args.json:
         print(json.dumps(s, indent=2))
         return 0
