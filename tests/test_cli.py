@@ -47,9 +47,11 @@ def test_usage_errors_exit_2_and_every_command_has_help():
     from motionfix.cli import build_parser
 
     sub = next(a for a in build_parser()._actions if a.dest == "command")
+    assert {"info", "convert"} <= set(sub.choices)
     for name in sub.choices:
-        r = run_cli(name, "--help")
-        assert r.returncode == 0 and "usage" in r.stdout, name
+        with pytest.raises(SystemExit) as e:
+            main([name, "--help"])
+        assert e.value.code == 0, name
 
 
 def test_convert_refuses_to_overwrite_its_input(tmp_path):
