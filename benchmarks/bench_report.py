@@ -64,7 +64,7 @@ def main() -> int:
         f"({t_metrics / t_report:.0%} of the report's time)",
         f"  page building (plots, player data, template) by difference: {t_report - t_metrics:.3f} s",
         f"report size: {size / 1e6:.3f} MB = {size / TARGET_BYTES:.2f} x the 5 MiB target",
-        f"all runs (report s, metrics s, bytes): " + "; ".join(f"{r:.3f}, {m:.3f}, {s}" for r, m, s in runs),
+        "all runs (report s, metrics s, bytes): " + "; ".join(f"{r:.3f}, {m:.3f}, {s}" for r, m, s in runs),
         "targets met" if (t_report <= TARGET_SECONDS and size <= TARGET_BYTES) else "TARGET MISSED",
     ]
     text = "\n".join(lines) + "\n"

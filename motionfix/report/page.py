@@ -566,7 +566,8 @@ def render_html(c: ReportContent, *, title: str | None = None, video: str | Path
     if video is not None:
         v = escape(Path(video).as_posix())
         video_html = (f'<h3>Video</h3><video controls loop muted src="{v}"></video>'
-                      f'<p class="legend-note">Side-by-side rendering, file <code>{v}</code> (relative to this report).</p>')
+                      f'<p class="legend-note">Side-by-side rendering, file <code>{v}</code> (relative to this '
+                      'report).</p>')
     note = ("Orange: before, blue: after" + (", grey: ground truth" if c.ground_truth is not None else "")
             + ("; green rings: foot points in contact." if c.contacts is not None else "."))
     if c.after is None:

@@ -188,7 +188,8 @@
   ui.speed.addEventListener("change", function () { state.speed = parseFloat(ui.speed.value) || 1; });
   ui.follow.addEventListener("change", function () { state.follow = ui.follow.checked; draw(); });
   data.tracks.forEach(function (tr, ti) {
-    var lab = document.createElement("label"), box = document.createElement("input"), sw = document.createElement("span");
+    var lab = document.createElement("label"), box = document.createElement("input");
+    var sw = document.createElement("span");
     box.type = "checkbox"; box.checked = true; box.setAttribute("data-track", tr.name);
     box.addEventListener("change", function () { state.visible[ti] = box.checked; draw(); });
     sw.className = "swatch"; sw.style.background = tr.color;
@@ -196,7 +197,9 @@
     ui.toggles.appendChild(lab);
   });
   var drag = null;
-  canvas.addEventListener("pointerdown", function (e) { drag = [e.clientX, e.clientY]; canvas.setPointerCapture(e.pointerId); });
+  canvas.addEventListener("pointerdown", function (e) {
+    drag = [e.clientX, e.clientY]; canvas.setPointerCapture(e.pointerId);
+  });
   canvas.addEventListener("pointerup", function () { drag = null; });
   canvas.addEventListener("pointermove", function (e) {
     if (!drag) { return; }

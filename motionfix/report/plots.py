@@ -7,7 +7,7 @@ page's CSS (series colours come from ``class="s-before"`` / ``"s-after"`` / ``"s
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from html import escape
 from typing import Sequence
 
