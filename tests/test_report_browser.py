@@ -284,6 +284,13 @@ def test_report_in_chromium(chromium_binary, tmp_path, walk):
         browser.evaluate("(() => { const s = document.getElementById('player-scrub'); s.value = '7';"
                          " s.dispatchEvent(new Event('input')); })()")
         assert browser.evaluate("window.motionfixPlayer.frame") == 7
+        browser.evaluate("document.getElementById('player-next').click()")
+        assert browser.evaluate("window.motionfixPlayer.frame") == 8
+        browser.evaluate("document.getElementById('player-prev').click(); document.getElementById('player-prev')"
+                         ".click()")
+        assert browser.evaluate("window.motionfixPlayer.frame") == 6
+        browser.evaluate("(() => { const s = document.getElementById('player-scrub'); s.value = '7';"
+                         " s.dispatchEvent(new Event('input')); })()")
         # the time plots' cursors follow the player: at frame 7's time on the plot's x mapping
         cur = browser.evaluate("""(() => { const s = document.querySelector('svg[data-plot="foot-height-left"]');
             const d = s.dataset; return [parseFloat(s.querySelector('line.cursor').getAttribute('x1')),

@@ -2,7 +2,8 @@
 // Plain JavaScript, no libraries. Data: the JSON in <script id="motion-data" type="application/json">:
 //   {fps, frames, points: [names], parents: [index or -1], tracks: [{name, label, color, positions: flat ints (mm),
 //    T*P*3}], contacts: {points: [point index], mask: flat 0/1 T*C} | null, ground: {point: [3], normal: [3]}}
-// Controls: play/pause (space), scrub slider, speed, track toggles, drag to orbit, wheel to zoom, "follow" root.
+// Controls: play/pause (space), step (arrows, buttons), scrub slider, speed, track toggles, drag to orbit, wheel to zoom,
+// "follow" root; clicking a time plot seeks there.
 // ?autoplay in the page URL starts playback on load. window.motionfixPlayer exposes the state (used by tests).
 (function () {
   "use strict";
@@ -130,7 +131,7 @@
       ctx.globalAlpha = 1.0;
     });
     ctx.fillStyle = "#445"; ctx.font = (12 * dpr) + "px sans-serif";
-    ctx.fillText("drag to orbit, wheel to zoom, space to play", 10 * dpr, canvas.height - 10 * dpr);
+    ctx.fillText("drag to orbit, wheel to zoom, space to play, arrows to step", 10 * dpr, canvas.height - 10 * dpr);
     ui.scrub.value = String(f);
     ui.readout.textContent = "frame " + (f + 1) + " / " + T + "  (" + (f / data.fps).toFixed(2) + " s)";
     canvas.setAttribute("data-frame", String(f));
@@ -210,9 +211,16 @@
   canvas.addEventListener("wheel", function (e) {
     e.preventDefault(); state.dist = Math.max(1.0, Math.min(30, state.dist * Math.exp(e.deltaY * 0.001))); draw();
   }, { passive: false });
+  function step(n) { setPlaying(false); state.frame = ((state.frame + n) % T + T) % T; draw(); }
   document.addEventListener("keydown", function (e) {
-    if (e.code === "Space" && e.target === document.body) { e.preventDefault(); setPlaying(!state.playing); }
+    if (e.target !== document.body) { return; }
+    if (e.code === "Space") { e.preventDefault(); setPlaying(!state.playing); }
+    else if (e.code === "ArrowRight") { e.preventDefault(); step(1); }
+    else if (e.code === "ArrowLeft") { e.preventDefault(); step(-1); }
   });
+  var prev = document.getElementById("player-prev"), next = document.getElementById("player-next");
+  if (prev) { prev.addEventListener("click", function () { step(-1); }); }
+  if (next) { next.addEventListener("click", function () { step(1); }); }
   window.addEventListener("resize", draw);
   draw();
   if (/[?&]autoplay\b/.test(window.location.search)) { setPlaying(true); }
