@@ -35,12 +35,17 @@ class ReportContent:
 
     Attributes:
         before, after, ground_truth: the motions (``after`` is ``None`` when the clean produced nothing usable).
+        result: the cleaner's result (``trajopt.CleanResult`` or a :class:`SavedClean` read back), or ``None``.
         metrics: ``{"before": {...}, "after": {...} | None, "ground_truth": {...} | None}`` from
             :func:`motionfix.metrics.evaluate` (the ground truth's own values are a reference column).
         verdict: the summary in words.
         status: the cleaner's status, or ``None`` when no result was given.
         failure: why the clean failed (``None`` when it did not).
         contacts, ground: the contact schedule and ground the metrics and plots use.
+        notes: ``(origin, kind, text)`` tuples: every assumption and warning of the readers, the cleaner and the
+            report itself, each once.
+        before_ground: the ground the input (and the ground truth) is scored against: ``ground``, or, where the
+            cleaner moved the input onto the floor, the ground fitted to the input in its own frame.
     """
 
     before: Motion
@@ -91,6 +96,8 @@ class ReportContent:
 def _jsonable(v):
     if v is None or isinstance(v, (bool, str)):
         return v
+    if isinstance(v, np.bool_):
+        return bool(v)
     if isinstance(v, (int, np.integer)):
         return int(v)
     if isinstance(v, (float, np.floating)):
