@@ -113,8 +113,9 @@ class TrackConfig:
     Attributes:
         env: the simulation settings (rates, joint gains, collisions).
         seconds: how long to track, s (default: one pass through the clip, at least 2 s for loops).
-        kp_pos: 1/s^2; kd_pos: 1/s; kp_rot: N m / kg / rad; kd_rot: N m s / kg / rad. The torque gains act on the
-            pelvis, whose own inertia is small, so their damping must stay low for the explicit wrench to be stable.
+        kp_pos: 1/s^2; kd_pos: 1/s; kp_rot: N m / kg / rad; kd_rot: N m s / kg / rad. The wrench acts on the
+            pelvis, whose own mass and inertia are small, so its damping must stay low for the explicit (once per
+            simulation step) wrench to be stable: ``kd_pos = 40`` already chatters on some clips.
         track_velocity: give the joint PD the reference joint velocities as velocity targets (else 0, as DeepMimic's
             policy PD does); tracking without a policy follows the clip much more closely with them.
     """
@@ -122,7 +123,7 @@ class TrackConfig:
     env: EnvConfig = field(default_factory=lambda: EnvConfig(random_start=False, early_termination=False))
     seconds: float | None = None
     kp_pos: float = 400.0
-    kd_pos: float = 40.0
+    kd_pos: float = 20.0
     kp_rot: float = 10.0
     kd_rot: float = 0.1
     track_velocity: bool = True

@@ -108,8 +108,9 @@ def test_track_floating_motion_needs_its_weight_carried(walk):
     """A reference hovering 25 cm above the ground can only be followed if the helper carries the whole weight."""
     ground = track(walk, TrackConfig(seconds=1.0))
     hover = track(walk.translated([0.0, 0.25, 0.0]), TrackConfig(seconds=1.0))
-    assert hover.force[:, 1].mean() / hover.body_weight == pytest.approx(1.0, abs=0.1)
-    assert hover.mean_force_bw > 2 * ground.mean_force_bw
+    assert hover.force[:, 1].mean() / hover.body_weight == pytest.approx(1.0, abs=0.05)
+    assert ground.force[:, 1].mean() / ground.body_weight < 0.85  # the feet carry part of the weight
+    assert hover.mean_force_bw > ground.mean_force_bw + 0.2
     assert ground.reward["total"] > 0.8 and ground.non_foot_contacts == 0
     assert ground.force.shape == (240, 3) and not ground.force.flags.writeable
 
@@ -122,8 +123,8 @@ def test_track_noisy_motion_needs_more_help_than_clean(walk):
     noisy = noisy.translated([0.0, max(0.0, -low), 0.0])
     clean = track(walk, TrackConfig(seconds=1.0))
     bad = track(noisy, TrackConfig(seconds=1.0))
-    assert bad.mean_force_bw > 2 * clean.mean_force_bw
-    assert bad.reward["total"] < clean.reward["total"]
+    assert bad.mean_force_bw > clean.mean_force_bw + 0.2
+    assert bad.reward["total"] < clean.reward["total"] - 0.2
 
 
 def test_commands_have_help(capsys):

@@ -16,7 +16,7 @@ def add_parser(sub) -> None:
     p.add_argument("--seconds", type=float, default=None,
                    help="simulated time, s (default: the clip, at least 2 s for looping clips)")
     p.add_argument("--kp-pos", type=float, default=None, help="helper position gain per kg, 1/s^2 (default 400)")
-    p.add_argument("--kd-pos", type=float, default=None, help="helper velocity gain per kg, 1/s (default 40)")
+    p.add_argument("--kd-pos", type=float, default=None, help="helper velocity gain per kg, 1/s (default 20)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=run)
 
