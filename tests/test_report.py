@@ -387,3 +387,22 @@ def test_report_command_reads_the_clean_summary(tmp_path, walk):
     bad.write_text(json.dumps({**summary, "status": "fine"}))
     with pytest.raises(FormatError, match="status"):
         report.load_clean_summary(bad, 24)
+
+
+def test_report_on_a_real_skating_vs_cleaned_pair(tmp_path):
+    """DeepMotionEditing's foot-contact cleanup of a network's output (third-party files): the report must see less
+    foot skating after it, say so in words, and list what the BVH reader assumed."""
+    from pathlib import Path
+
+    data = Path(__file__).parent / "data" / "openpose_treadmill" / "demo_video_1"
+    raw, fixed = mf.load(data / "raw.bvh"), mf.load(data / "fixed.bvh")
+    path = report.write(raw, fixed, tmp_path / "treadmill.html", json_path=tmp_path / "treadmill.json")
+    out = json.loads((tmp_path / "treadmill.json").read_text())
+    assert out["after"]["foot_skating_mm_per_frame"] < 0.8 * out["before"]["foot_skating_mm_per_frame"]
+    assert out["after"]["penetration_mean_mm"] < out["before"]["penetration_mean_mm"]
+    improved = next(f["text"] for f in out["verdict"]["findings"] if f["text"].startswith("Improved"))
+    assert "Skating" in improved and "mm/frame" in improved
+    html = path.read_text()
+    assert "raw.bvh" in html and "fixed.bvh" in html
+    for note in raw.metadata["assumptions"]:
+        assert note in {n["text"] for n in out["notes"]}
