@@ -12,7 +12,7 @@ import pytest
 
 import motionfix as mf
 from motionfix import derivatives
-from motionfix.centroidal import centroidal, dynamics_residual, friction_pyramid
+from motionfix.centroidal import dynamics_residual, friction_pyramid
 from motionfix.contacts import ContactSchedule, detect_contacts
 from motionfix.conventions import G
 from motionfix.ground import PlaneGround

@@ -5,8 +5,8 @@ jump that hangs in the air). This stage moves the body so that its centroidal dy
 
 1. **Problem** (:class:`CentroidalProblem`): the kinematic CoM ``c_ref`` (T, 3), the angular-momentum rate ``dL/dt``
    (T, 3) of the current pose (link masses *and* inertias, time-varying with pose, from
-   :func:`motionfix.centroidal.centroidal`), the foot points ``p`` (T, P, 3), the terrain normals under them, and where a
-   contact force may act (the contact schedule, plus candidate frames a few frames outside each contact interval, so
+   :func:`motionfix.centroidal.centroidal`), the foot points ``p`` (T, P, 3), the terrain normals under them, and where
+   a contact force may act (the contact schedule, plus candidate frames a few frames outside each contact interval, so
    contact timing can shift where that removes residual).
 2. **Transcription** (:func:`transcribe`) into a sparse convex QP over named variables, in body-weight units:
    ``com`` (T, 3) m and ``lambda`` (A, 4) >= 0, the non-negative weights of the friction-pyramid edges
@@ -47,9 +47,9 @@ from motionfix.contacts import ContactSchedule
 from motionfix.ground import Ground
 from motionfix.motion import Motion
 
-__all__ = ["DynamicsConfig", "DynamicsResult", "FlightPhase", "CentroidalProblem", "CentroidalSolution",
-           "solve_dynamics", "transcribe", "residual", "box_qp", "solve_centroidal", "refit_com", "flight_phases", "difference_operator",
-           "DynamicsStatus", "QP_SOLVERS"]
+__all__ = ["DynamicsConfig", "DynamicsResult", "FlightPhase", "CentroidalProblem", "CentroidalSolution", "RefitInfo",
+           "solve_dynamics", "apply_to_clean", "config_from_clean", "transcribe", "solve_centroidal", "box_qp",
+           "residual", "refit_com", "flight_phases", "difference_operator", "DynamicsStatus", "QP_SOLVERS"]
 
 DynamicsStatus = Literal["converged", "infeasible", "time_limit", "failed", "skipped"]
 
@@ -530,7 +530,6 @@ def box_qp(h, g: np.ndarray, lb: np.ndarray, ub: np.ndarray, *, max_iter: int = 
     from scipy.sparse.linalg import splu
 
     h = sp.csc_matrix(h)
-    n = h.shape[0]
     has_l, has_u = np.isfinite(lb), np.isfinite(ub)
     lo = np.where(has_l, lb, 0.0)
     hi = np.where(has_u, ub, 0.0)
@@ -712,7 +711,8 @@ def _refit_jacobian(motion: Motion, layout: list[_Dof], subtree: np.ndarray):
     feet = np.asarray(fk.foot_points)  # (T, P, 3)
     foot_link = sk.indices([fp.joint for fp in sk.foot_points])
     sub_mass = subtree.astype(float) @ m  # (J,)
-    sub_com = np.einsum("ji,tia,i->tja", subtree.astype(float), link_com, m) / np.maximum(sub_mass, 1e-12)[None, :, None]
+    sub_com = (np.einsum("ji,tia,i->tja", subtree.astype(float), link_com, m)
+               / np.maximum(sub_mass, 1e-12)[None, :, None])
     T, P = feet.shape[:2]
     n_dof = layout[-1].columns.stop
     jac = np.zeros((T, 3 + 3 * P, n_dof))
@@ -1117,3 +1117,39 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
             f"residual {res.mean_residual_share:.1%} of body weight left (tolerance {config.tolerance_bw:.0%}), "
             f"flight parabola error {res.flight_error * 100:.2f} cm",))
     return res
+
+
+# ---- the stage inside trajopt.clean ---------------------------------------------------------------------------------
+
+def config_from_clean(clean_config) -> DynamicsConfig:
+    """The :class:`DynamicsConfig` of a :class:`~trajopt.config.CleanConfig` (its ``friction`` and
+    ``dynamics_time_limit`` options; defaults where a config lacks them)."""
+    base = DynamicsConfig()
+    return DynamicsConfig(mu=float(getattr(clean_config, "friction", base.mu)),
+                          time_limit=float(getattr(clean_config, "dynamics_time_limit", base.time_limit)))
+
+
+def apply_to_clean(result, config: DynamicsConfig | None = None):
+    """The :class:`~trajopt.clean.CleanResult` with the dynamics stage run on its (kinematically cleaned) motion.
+
+    ``motion`` becomes the stage's motion (``metadata["dynamics"]`` holds :meth:`DynamicsResult.summary`), ``dynamics``
+    the :class:`DynamicsResult`, the stage's time is added to ``stats.seconds``, and a stage that did not converge adds
+    a warning. ``status`` stays the kinematic solve's: the dynamics stage always returns a usable motion (the
+    kinematic one where it could not improve on it) and says what it achieved in ``dynamics.status``.
+    """
+    import dataclasses
+
+    cfg = config if config is not None else config_from_clean(result.config)
+    dyn = solve_dynamics(result.motion, result.contacts, result.ground, cfg)
+    meta = dyn.motion.metadata_dict()
+    meta["dynamics"] = dyn.summary()
+    notes = []
+    if dyn.status != "converged":
+        notes.append(f"dynamics stage {dyn.status}: residual {dyn.mean_residual_share:.1%} of body weight "
+                     f"(input {dyn.mean_input_residual_share:.1%}); " + "; ".join(dyn.warnings[-2:]))
+        meta.setdefault("warnings", []).extend(notes)
+    motion = dyn.motion.replace(metadata=meta)
+    dyn = dataclasses.replace(dyn, motion=motion)
+    stats = dataclasses.replace(result.stats, seconds=result.stats.seconds + dyn.seconds)
+    return dataclasses.replace(result, motion=motion, dynamics=dyn, stats=stats,
+                               warnings=tuple(result.warnings) + tuple(notes))
