@@ -255,7 +255,9 @@ def test_report_of_a_clean_result_shows_the_solver(tmp_path, cleaned, walk):
     notes = html[html.index('<section id="notes">'):]
     for w in r.warnings:
         assert w in notes
-    assert out["verdict"]["level"] in ("ok", "warn") if r.status == "converged" else "did not converge" in html
+    expected = {"converged": "Cleaned", "iteration_limit": "did not converge", "infeasible": "Clean infeasible",
+                "failed": "Cleaning failed"}[r.status]  # whatever the solver reached, the headline says it
+    assert out["verdict"]["headline"].startswith(expected) or expected in out["verdict"]["headline"]
 
 
 def test_infeasible_clean_is_shown_but_flagged(tmp_path, cleaned):
