@@ -119,3 +119,12 @@ def test_saved_file_reads_in_pybullet_deepmimic_loader(tmp_path, walk):
     w, x, y, z = frame[4:8]
     np.testing.assert_allclose([x, y, z, w], walk.root_rotation[7], atol=1e-15)
     np.testing.assert_allclose(frame[1:4], walk.root_position[7])
+
+
+def test_saved_files_get_the_usual_permissions(tmp_path, walk):
+    import os
+
+    out = mf.save(walk, tmp_path / "perm.txt")
+    mask = os.umask(0)
+    os.umask(mask)
+    assert out.stat().st_mode & 0o777 == 0o666 & ~mask
