@@ -524,7 +524,8 @@ def box_qp(h, g: np.ndarray, lb: np.ndarray, ub: np.ndarray, *, max_iter: int = 
     ``H + diag`` once (SuperLU in the given variable order: pass a banded H), so the cost is linear in frames.
 
     ``factor``, if given, replaces the sparse factorisation: ``factor(d)`` returns a solver of ``(H + diag(d)) x = r``.
-    Returns ``(x, status, iterations)`` with status ``"solved"``, ``"iteration_limit"`` or ``"time_limit"``.
+    Returns ``(x, status, iterations)`` with status ``"solved"``, ``"iteration_limit"``, ``"time_limit"`` or
+    ``"failed"`` (a singular or non-finite system; ``x`` is the last iterate).
     """
     import scipy.sparse as sp
     from scipy.sparse.linalg import splu
@@ -555,16 +556,24 @@ def box_qp(h, g: np.ndarray, lb: np.ndarray, ub: np.ndarray, *, max_iter: int = 
         if deadline is not None and time.perf_counter() > deadline:
             status = "time_limit"
             break
-        dl = np.where(has_l, zl / sl, 0.0)
-        du = np.where(has_u, zu / su, 0.0)
+        dl = np.divide(zl, sl, out=np.zeros(len(x)), where=has_l)
+        du = np.divide(zu, su, out=np.zeros(len(x)), where=has_u)
         lin = None
         if factor is not None:
             try:
                 lin = factor(dl + du)
-            except np.linalg.LinAlgError:  # the eliminated system lost definiteness to rounding: factor H itself
+            except (np.linalg.LinAlgError, ValueError):  # the elimination lost definiteness to rounding
                 lin = None
         if lin is None:
-            lin = splu((h + sp.diags(dl + du)).tocsc(), permc_spec="NATURAL", options={"SymmetricMode": True}).solve
+            diag = dl + du
+            if not np.all(np.isfinite(diag)):
+                status = "failed"
+                break
+            try:
+                lin = splu((h + sp.diags(diag)).tocsc(), permc_spec="NATURAL", options={"SymmetricMode": True}).solve
+            except RuntimeError:  # singular
+                status = "failed"
+                break
 
         def direction(rcl, rcu):
             rhs = -rd - np.where(has_l, rcl / sl, 0.0) + np.where(has_u, rcu / su, 0.0)
@@ -946,7 +955,7 @@ class DynamicsResult:
 
 def _timing_candidates(schedule: ContactSchedule, heights: np.ndarray, shift: int, max_height: float):
     """(allowed, optional) (T, P) bool: the schedule plus up to ``shift`` frames around each interval where the point
-    is within ``max_height`` of the ground."""
+    is within ``max_height`` of the ground; optional (priced) are those and the end frames of each interval."""
     mask = np.asarray(schedule.mask, bool)
     grown = mask.copy()
     for k in range(shift):
@@ -954,7 +963,25 @@ def _timing_candidates(schedule: ContactSchedule, heights: np.ndarray, shift: in
         grown[step:] |= mask[:-step] if len(mask) > step else False
         grown[:-step] |= mask[step:] if len(mask) > step else False
     optional = grown & ~mask & (heights <= max_height)
+    if shift > 0:
+        # the first and last frame of every interval of 3+ frames may lose its contact, too
+        inner = mask.copy()
+        inner[1:] &= mask[:-1]
+        inner[:-1] &= mask[1:]
+        edge = mask & ~inner
+        runs = mask.copy()
+        runs[2:] &= mask[:-2]
+        runs[:-2] &= mask[2:]
+        long_enough = np.zeros_like(mask)
+        long_enough[1:-1] = runs[:-2] | runs[2:] | runs[1:-1] if len(mask) > 2 else False
+        optional |= edge & long_enough
     return mask | optional, optional
+
+
+def _shift_note(mask: np.ndarray, used: np.ndarray, optional: np.ndarray) -> str:
+    added = int((used & ~mask).sum())
+    removed = int((mask & optional & ~used).sum())
+    return f"contact timing shifts: {added} point-frames added, {removed} removed"
 
 
 def _swing_follow(allowed: np.ndarray, ramp: int) -> np.ndarray:
@@ -1097,10 +1124,12 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
         if info.com_error > 1e-4:
             warnings.append(f"pose re-fit left a CoM error of {info.com_error * 1000:.2f} mm")
         used = optional & (np.linalg.norm(solution.forces, axis=-1) > 1e-3 * weight)
-        schedule = ContactSchedule(contacts.points, contacts.mask | used, np.where(used, 0.5, contacts.confidence),
-                                   contacts.source + "+timing" if used.any() else contacts.source,
-                                   contacts.notes + ((f"{int(used.sum())} point-frames added by contact timing "
-                                                      "shifts"),) if used.any() else contacts.notes)
+        shifted = used ^ (contacts.mask & optional)
+        schedule = ContactSchedule(contacts.points, (contacts.mask & ~optional) | used,
+                                   np.where(optional, 0.5, contacts.confidence),
+                                   contacts.source + "+timing" if shifted.any() else contacts.source,
+                                   contacts.notes + (_shift_note(contacts.mask, used, optional),)
+                                   if shifted.any() else contacts.notes)
         res_now = residual(current, schedule, ground, mu=config.mu)
         if res_now.mean_force_share < best[0]:
             best = (res_now.mean_force_share, current, np.asarray(solution.forces), schedule, res_now)
