@@ -164,11 +164,59 @@ def _shifted(motion: Motion, offset: np.ndarray) -> Motion:
     return motion.translated(offset)
 
 
-def _resolve_contacts(motion: Motion, config: CleanConfig, contacts, ground, warnings: list[str]):
+def _reference(motion: Motion, config: CleanConfig) -> Motion:
+    """A zero-phase low-pass copy of the input (:func:`motionfix.baselines.butterworth`): contacts are detected on it
+    (jitter hides slow stance feet from a speed threshold), outlier joint rotations are found against it, and the
+    solve starts from it."""
+    from motionfix.baselines import butterworth
+
+    if config.reference_cutoff_hz <= 0 or motion.n_frames < 8:
+        return motion
+    return butterworth(motion, cutoff_hz=config.reference_cutoff_hz, order=4)
+
+
+def _outlier_confidence(motion: Motion, reference: Motion, config: CleanConfig) -> dict:
+    """Block name -> (T,) 0/1 weights: 0 where an input rotation deviates from the reference by more than
+    ``config.outlier_rad`` (a flipped or wild limb), so that smoothness bridges it instead of fidelity pulling."""
+    from motionfix import rotations as rot
+
+    out = {}
+    if config.outlier_rad <= 0:
+        return out
+    blocks = {"root_rotation": (motion.root_rotation, reference.root_rotation), **{
+        n: (motion.joint_rotations[n], reference.joint_rotations[n]) for n in motion.joint_rotations}}
+    for name, (a, b) in blocks.items():
+        d = rot.geodesic_angle(a, b) if a.ndim == 2 else np.abs(a - b)
+        out[name] = np.where(d > config.outlier_rad, 0.0, 1.0)
+    return out
+
+
+def _initial_corrections(motion: Motion, reference: Motion, vl) -> np.ndarray:
+    """(T, n) corrections that turn ``motion`` into ``reference`` (the solve's starting point)."""
+    from motionfix import rotations as rot
+
+    x = np.zeros((motion.n_frames, vl.size))
+    x[:, vl.slices["root_translation"]] = reference.root_position - motion.root_position
+    x[:, vl.slices["root_rotation"]] = rot.to_rotvec(rot.multiply(rot.conjugate(motion.root_rotation),
+                                                                  reference.root_rotation))
+    for j in motion.skeleton.movable:
+        a, b = motion.joint_rotations[j.name], reference.joint_rotations[j.name]
+        if j.kind == "spherical":
+            x[:, vl.slices[j.name]] = rot.to_rotvec(rot.multiply(rot.conjugate(a), b))
+        else:
+            x[:, vl.slices[j.name]] = (b - a)[:, None]
+    return x
+
+
+def _resolve_contacts(motion: Motion, config: CleanConfig, contacts, ground, warnings: list[str], reference=None):
     from motionfix.contacts import ContactConfig, apply_overrides, detect_contacts
 
     if contacts is None:
-        contacts = detect_contacts(motion, ground, ContactConfig())
+        cc = ContactConfig(height_on=config.contact_height, height_off=max(config.contact_height * 1.7,
+                                                                             ContactConfig().height_off),
+                           speed_on=config.contact_speed, speed_off=config.contact_speed * 1.7)
+        detected = detect_contacts(reference if reference is not None else motion, ground, cc)
+        contacts = detected
     elif contacts.n_frames != motion.n_frames:
         raise ValueError(f"contact schedule has {contacts.n_frames} frames, the motion {motion.n_frames}")
     if config.contacts_file is not None:
@@ -213,6 +261,10 @@ def clean(motion: Motion, config: CleanConfig = CleanConfig(), contacts=None, gr
     options = options or SolverOptions(max_iterations=config.max_iterations)
     notes: list[str] = []
     original = motion
+    if ground is None and config.terrain is not None:
+        from .terrain import MeshGround
+
+        ground = MeshGround.load(config.terrain)
     motion, ground = _resolve_ground(motion, config, ground, warnings, notes)
     normal, offset = ground_plane(ground)
     lowest = float(np.min(_signed_lowest(motion, normal, offset)))
@@ -221,7 +273,12 @@ def clean(motion: Motion, config: CleanConfig = CleanConfig(), contacts=None, gr
         lift = -lowest / max(float(normal[1]), 1e-9)
         warnings.append(f"the input lies up to {-lowest:.3f} m below the ground; it was lifted by {lift:.3f} m onto it")
         motion = _shifted(motion, np.array([0.0, lift, 0.0]))
-    contacts = _resolve_contacts(motion, config, contacts, ground, warnings)
+    reference = _reference(motion, config)
+    contacts = _resolve_contacts(motion, config, contacts, ground, warnings, reference)
+    outliers = _outlier_confidence(motion, reference, config)
+    from .symbolic import VariableLayout
+
+    x_start = _initial_corrections(motion, reference, VariableLayout.of(motion.skeleton))
 
     poses = motion.to_array()
     size = max(config.window, 2 * config.overlap + 4)
@@ -248,8 +305,10 @@ def clean(motion: Motion, config: CleanConfig = CleanConfig(), contacts=None, gr
             anchor = (mask, xa)
         sub_com = None if com_target is None else np.asarray(com_target, float)[a:b]
         problem = build_problem(sub, config, sub_contacts, ground, com_target=sub_com, com_sigma=com_sigma,
-                                anchor=anchor)
-        x0 = anchor[1] if anchor is not None else None
+                                anchor=anchor, joint_confidence={k: v[a:b] for k, v in outliers.items()})
+        x0 = x_start[a:b].copy()
+        if anchor is not None:
+            x0[:n_anchor] = anchor[1][:n_anchor]
         with _single_threaded_blas():
             report = solve(problem, options, x0=x0)
         iterations += report.iterations
@@ -301,7 +360,12 @@ def clean(motion: Motion, config: CleanConfig = CleanConfig(), contacts=None, gr
                             confidence=motion.confidence, observations=motion.observations, metadata=meta)
     stats = SolveStats(SOLVER_NAME, iterations, time.perf_counter() - start, overall == "converged", len(spans),
                        config.constraint_tolerance, violations, tuple(statuses))
-    return CleanResult(out, original, contacts, ground, objective, stats, overall, tuple(warnings), config)
+    result = CleanResult(out, original, contacts, ground, objective, stats, overall, tuple(warnings), config)
+    if config.dynamics and overall == "converged":  # the physically consistent stage (trajopt.dynamics)
+        from .dynamics import apply_to_clean
+
+        result = apply_to_clean(result)
+    return result
 
 
 def _single_threaded_blas():

@@ -44,7 +44,20 @@ class CleanConfig:
         ground_height: a known level floor height, m (``None``: estimate it from stance points).
         place_on_floor: with an estimated level ground, move the input vertically so that its ground is the floor
             ``y = 0`` (sunk or floating input lands on the floor).
+        contact_height: a foot point may enter contact below this height above the ground, m (leaves it above 1.7x).
+        contact_speed: ... and below this speed, m/s (leaves it above 1.7x); estimates jitter, so this is higher than
+            for mocap.
         contacts_file: JSON/TOML file of contact overrides (see :func:`motionfix.contacts.apply_overrides`).
+    Dynamics (the physically consistent stage after the kinematic solve, :mod:`trajopt.dynamics`):
+        dynamics: run it (``--no-dynamics`` skips it).
+        friction: friction coefficient of the contact pyramids.
+        dynamics_time_limit: wall-clock limit of the stage, s (the best motion so far is kept when it is hit).
+        terrain: terrain mesh file (OBJ, STL, PLY, GLB) to use as the ground (:class:`trajopt.terrain.MeshGround`).
+    Reference (a zero-phase Butterworth low-pass of the input, :func:`motionfix.baselines.butterworth`):
+        reference_cutoff_hz: its cutoff, Hz (0: no reference). Contacts are detected on it, the solve starts from
+            it, and input rotations farther than ``outlier_rad`` from it are outliers.
+        outlier_rad: a joint's input rotation deviating from the reference by more than this (rad) gets no fidelity
+            weight in that frame (0 disables).
     Solver:
         max_iterations: Gauss-Newton iterations per window.
         window: frames per window (long clips are solved in windows with anchored, blended overlaps).
@@ -71,7 +84,15 @@ class CleanConfig:
     penetration_margin: float = 0.0
     ground_height: float | None = None
     place_on_floor: bool = True
+    contact_height: float = 0.035
+    contact_speed: float = 0.45
     contacts_file: str | None = None
+    dynamics: bool = True
+    friction: float = 0.8
+    dynamics_time_limit: float = 30.0
+    terrain: str | None = None
+    reference_cutoff_hz: float = 3.0
+    outlier_rad: float = 0.6
     max_iterations: int = 100
     window: int = 600
     overlap: int = 30
@@ -79,17 +100,20 @@ class CleanConfig:
     def __post_init__(self):
         for f in fields(self):
             v = getattr(self, f.name)
-            if f.name in ("ground_height", "contacts_file") or isinstance(v, bool):
+            if f.name in ("ground_height", "contacts_file", "terrain") or isinstance(v, bool):
                 continue
             if not isinstance(v, (int, float)) or not math.isfinite(v):
                 raise ValueError(f"CleanConfig.{f.name} must be a finite number, got {v!r}")
         positive = ("rotation_sigma", "root_rotation_sigma", "twist_sigma", "translation_sigma", "point_sigma",
-                    "keypoint_sigma", "huber", "accel_sigma", "hinge_accel_sigma", "constraint_tolerance",
-                    "inequality_tolerance")
+                    "keypoint_sigma", "huber", "accel_sigma", "hinge_accel_sigma", "constraint_tolerance", "contact_height",
+                    "contact_speed",
+                    "inequality_tolerance", "dynamics_time_limit")
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ValueError(f"CleanConfig.{name} must be positive, got {getattr(self, name)}")
-        for name in ("jerk_sigma", "regularization", "penetration_margin"):
+        if self.friction < 0:
+            raise ValueError(f"CleanConfig.friction must be >= 0, got {self.friction}")
+        for name in ("jerk_sigma", "regularization", "penetration_margin", "reference_cutoff_hz", "outlier_rad"):
             if getattr(self, name) < 0:
                 raise ValueError(f"CleanConfig.{name} must be >= 0, got {getattr(self, name)}")
         if self.max_iterations < 1:
@@ -131,7 +155,7 @@ class CleanConfig:
                 if isinstance(v, bool) or not isinstance(v, (int, float)):
                     raise ValueError(f"{source}: option {k!r} must be a number, got {v!r}")
                 v = float(v)
-            elif k == "contacts_file" and v is not None and not isinstance(v, str):
+            elif k in ("contacts_file", "terrain") and v is not None and not isinstance(v, str):
                 raise ValueError(f"{source}: option {k!r} must be a path string, got {v!r}")
             values[k] = v
         return cls(**values)

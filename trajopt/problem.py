@@ -145,7 +145,8 @@ def _per_frame(values: np.ndarray, k: int) -> np.ndarray:
 
 
 def build_problem(motion: Motion, config: CleanConfig, contacts, ground, *, com_target: np.ndarray | None = None,
-                  com_sigma: float = 0.01, anchor: tuple[np.ndarray, np.ndarray] | None = None) -> Problem:
+                  com_sigma: float = 0.01, anchor: tuple[np.ndarray, np.ndarray] | None = None,
+                  joint_confidence: dict | None = None) -> Problem:
     """Specify the cleaning problem of ``motion``.
 
     Args:
@@ -156,6 +157,8 @@ def build_problem(motion: Motion, config: CleanConfig, contacts, ground, *, com_
         com_target: optional (T, 3) whole-body CoM targets, m (NaN rows are ignored) — the dynamics stage's hook.
         com_sigma: scale of the CoM target term, m.
         anchor: optional ``(mask (T,) bool, x (T, n))``: frames whose corrections are pinned to ``x`` (windows).
+        joint_confidence: optional block name (``"root_rotation"`` or a movable joint) -> (T,) weights in [0, 1]
+            multiplying that joint's rotation fidelity (0 where its input rotation is an outlier).
     """
     obs = motion.observations
     camera = bool(obs.keypoints2d) and obs.camera is not None
@@ -176,11 +179,17 @@ def build_problem(motion: Motion, config: CleanConfig, contacts, ground, *, com_
                           for b in rot_blocks])
     for name, idx in vl.twist.items():
         sig[list(rows).index(x_rows[idx])] = min(config.twist_sigma, config.rotation_sigma)
-    w = conf[:, None] / sig[None] ** 2
+    jc = joint_confidence or {}
+
+    def joint_weights(blocks, per_block: int) -> np.ndarray:
+        return np.concatenate([np.repeat(np.asarray(jc.get(b, np.ones(t)), float)[:, None], per_block, axis=1)
+                               for b in blocks], axis=1)
+
+    w = conf[:, None] / sig[None] ** 2 * joint_weights(rot_blocks, 3)
     terms.append(Term("rotation_fidelity", "cost", rows, (1.0,), np.zeros((t, len(rows))), w, config.huber, 3, "rad"))
     if sk.revolute:
         rows = np.concatenate([x_rows[vl.slices[n]] for n in sk.revolute])
-        w = _per_frame(conf, len(rows)) / config.rotation_sigma ** 2
+        w = _per_frame(conf, len(rows)) / config.rotation_sigma ** 2 * joint_weights(sk.revolute, 1)
         terms.append(Term("hinge_fidelity", "cost", rows, (1.0,), np.zeros_like(w), w, config.huber, 1, "rad"))
     rows = x_rows[vl.slices["root_translation"]]
     w = _per_frame(conf, 3) / config.translation_sigma ** 2

@@ -1,0 +1,70 @@
+"""Quality of ``trajopt.clean`` against the filter baselines on ``motionfix bench`` (ground-truth mode).
+
+Run: ``OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 python benchmarks/bench_clean_quality.py [--seeds N]``; writes
+``bench_clean_quality.md`` / ``.json`` beside this file: the bench table (every clip shipped with PyBullet, resampled
+to 30 fps, corrupted by ``motionfix.noise.corrupt``, scored against the clean clip with its contacts and the floor
+``y = 0``) and a check of the issue's quality targets, measured side by side in the same run.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+CLEANERS = ("identity", "savgol", "gaussian", "one_euro_vibe", "one_euro_smoothnet", "butterworth", "trajopt")
+
+
+def targets(table: dict) -> list[tuple[str, bool, str]]:
+    """The issue's quality targets checked on the aggregate rows (cleaner -> metrics)."""
+    t = table["trajopt"]
+    ref = table["(clean reference)"]
+    baselines = [k for k in table if k not in ("trajopt", "(clean reference)", "identity")]
+    best_mpjpe = min(table[b]["mpjpe_mm"] for b in baselines)
+    best_acc = min(table[b]["accel_error_mm_per_frame2"] for b in baselines)
+    return [
+        ("MPJPE below every baseline", t["mpjpe_mm"] < best_mpjpe,
+         f"{t['mpjpe_mm']:.1f} mm vs best baseline {best_mpjpe:.1f} mm"),
+        ("acceleration error below every baseline", t["accel_error_mm_per_frame2"] < best_acc,
+         f"{t['accel_error_mm_per_frame2']:.2f} vs best baseline {best_acc:.2f} mm/frame^2"),
+        ("foot skating within 1 mm/frame of the ground truth's",
+         abs(t["foot_skating_mm_per_frame"] - ref["foot_skating_mm_per_frame"]) <= 1.0,
+         f"{t['foot_skating_mm_per_frame']:.2f} vs ground truth {ref['foot_skating_mm_per_frame']:.2f} mm/frame"),
+        ("mean penetration <= 1 mm", t["penetration_mean_mm"] <= 1.0, f"{t['penetration_mean_mm']:.2f} mm"),
+        ("no frame deeper than 1 cm", t["penetration_max_mm"] <= 10.0, f"max {t['penetration_max_mm']:.2f} mm"),
+        ("no joint-limit violation", t["joint_limit_violation_share"] == 0.0,
+         f"share {t['joint_limit_violation_share']:.3f}, max excess {t['joint_limit_violation_rad']:.4f} rad"),
+    ]
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, default=1)
+    ap.add_argument("--clips", nargs="*", default=None)
+    ap.add_argument("--out", default=str(HERE / "bench_clean_quality"))
+    args = ap.parse_args(argv)
+    from motionfix.bench import bench
+
+    result = bench(cleaners=list(CLEANERS), clips=args.clips, seeds=args.seeds)
+    md = result.to_markdown() if hasattr(result, "to_markdown") else str(result)
+    rows = {r.cleaner: r.metrics for r in result.rows}
+    lines = [md, "", "## Quality targets (issue 5)", ""]
+    if "trajopt" in rows and rows["trajopt"]:
+        for name, ok, detail in targets(rows):
+            lines.append(f"- {'PASS' if ok else 'FAIL'}: {name} ({detail})")
+    else:
+        failed = next((r for r in result.rows if r.cleaner == "trajopt"), None)
+        lines.append(f"- trajopt row failed: {failed.first_error if failed else 'missing'}")
+    text = "\n".join(lines) + "\n"
+    Path(args.out + ".md").write_text(text)
+    Path(args.out + ".json").write_text(json.dumps({r.cleaner: {"metrics": r.metrics, "runs": r.runs,
+                                                                "failures": r.failures, "first_error": r.first_error,
+                                                                "frames_per_s": r.frames_per_s, "peak_mb": r.peak_mb}
+                                                    for r in result.rows}, indent=2) + "\n")
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
