@@ -40,6 +40,10 @@ _HELP = {
     "max_iterations": "Gauss-Newton iterations per window",
     "window": "frames per solver window",
     "overlap": "frames shared by consecutive windows",
+    "dynamics": "run the physically consistent stage after the kinematic solve (--no-dynamics skips it)",
+    "friction": "friction coefficient of the contact cones (dynamics stage)",
+    "dynamics_time_limit": "time limit of the dynamics stage, s",
+    "terrain": "terrain mesh file (OBJ, STL, PLY, GLB) to use as the ground",
 }
 
 
@@ -73,7 +77,7 @@ def add_parser(sub) -> None:
             group.add_argument(flag, dest=f.name, action=argparse.BooleanOptionalAction, default=None, help=help_)
         elif f.name in ("ground_height",):
             group.add_argument(flag, dest=f.name, type=float, default=None, help=help_)
-        elif f.name == "contacts_file":
+        elif f.name in ("contacts_file", "terrain"):
             group.add_argument(flag, dest=f.name, default=None, help=help_)
         else:
             group.add_argument(flag, dest=f.name, type=type(d), default=None, help=help_)
