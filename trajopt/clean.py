@@ -106,6 +106,7 @@ class CleanResult:
             "contacts": self.contacts.to_dict() if hasattr(self.contacts, "to_dict") else None,
             "ground": self.ground.describe() if hasattr(self.ground, "describe") else repr(self.ground),
             "config": self.config.to_dict(),
+            "dynamics": self.dynamics.summary() if self.dynamics is not None else None,
         }
 
 
