@@ -240,20 +240,22 @@ class _Banded:
         self.size = t * n
         a = np.arange(n)[:, None]
         b = np.arange(n)[None, :]
-        self.index = []
+        self.index = []  # per band: flat indices into the (u + 1, size) storage, and the block entries they take
         for d in range(kmax):
             rows = self.u + a - b - d * n  # (n, n)
             s = np.arange(t - d)[:, None, None]
-            cols = (s + d) * n + b  # (t - d, 1, n) -> broadcast
-            mask = np.broadcast_to((a <= b) if d == 0 else np.ones((n, n), bool), (n, n))
-            self.index.append((np.broadcast_to(rows, (t - d, n, n))[:, mask],
-                               np.broadcast_to(cols, (t - d, n, n))[:, mask], mask))
+            cols = (s + d) * n + b  # (t - d, 1, n)
+            flat = (rows[None] * self.size + cols).reshape(t - d, n * n)
+            take = np.flatnonzero((a <= b).ravel()) if d == 0 else None
+            self.index.append((flat[:, take].ravel() if take is not None else flat.ravel(), take))
 
     def matrix(self, blocks) -> np.ndarray:
         ab = np.zeros((self.u + 1, self.size))
+        flat_ab = ab.reshape(-1)
         for d, hd in enumerate(blocks):
-            rows, cols, mask = self.index[d]
-            ab[rows, cols] = hd[:, mask]
+            flat, take = self.index[d]
+            vals = hd.reshape(hd.shape[0], -1)
+            flat_ab[flat] = (vals[:, take] if take is not None else vals).ravel()
         return ab
 
 
