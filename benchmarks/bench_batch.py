@@ -7,6 +7,10 @@ Run from the repository root::
         --cleaner motionfix.baselines:savgol --name savgol
     OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 python benchmarks/bench_batch.py --clips 24 --frames 300 --name trajopt
 
+Engines: ``local1``/``local2`` (process pool of 1/2 workers), ``ray2`` (Ray, a local cluster of 2 CPUs started by
+the run and counted in its time), ``ray2up`` (the same cluster started before the clock starts, as when joining a
+running cluster with ``--ray-address``).
+
 Clips: the shipped walk, run and jump clips tiled (looped, root advanced each cycle) to ``--frames`` frames at their
 own frame rate and corrupted by :func:`motionfix.noise.corrupt` with one seed per clip. Wall time per engine includes
 starting its workers (and, for Ray, its local cluster). Appends ``benchmarks/bench_batch.md`` and writes
@@ -79,66 +83,94 @@ def same_outputs(a, b) -> tuple[int, int]:
     return n, diff
 
 
+def run_engine(label: str, inputs, out: Path, args):
+    """Clean ``inputs`` into ``out`` with the engine ``label``; returns (result, wall s, load before, load after)."""
+    from motionfix.batch import clean_many
+
+    engine, workers = ("ray", 2) if label.startswith("ray2") else ("local", int(label.removeprefix("local")))
+    ray = None
+    if label == "ray2up":  # a cluster that is already running (as with --ray-address): its start is not timed
+        import ray
+
+        from motionfix.batch.engines import THREAD_ENV
+
+        os.environ.update(THREAD_ENV)
+        ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, logging_level="warning")
+    load0 = os.getloadavg()[0]
+    t0 = time.perf_counter()
+    res = clean_many(inputs, out, engine=engine, workers=workers, cleaner=args.cleaner, time_limit=args.time_limit,
+                     show_progress=False, index=False)
+    wall = time.perf_counter() - t0
+    load1 = os.getloadavg()[0]
+    if ray is not None:
+        ray.shutdown()
+    return res, wall, load0, load1
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--clips", type=int, default=200)
     ap.add_argument("--frames", type=int, default=300)
     ap.add_argument("--cleaner", default="trajopt:clean")
     ap.add_argument("--name", default="trajopt", help="label of this run in the outputs")
-    ap.add_argument("--engines", default="local1,local2,ray2", help="comma-separated: local1, local2, ray2")
+    ap.add_argument("--engines", default="local1,local2,ray2,ray2up",
+                    help="comma-separated: local1, local2, ray2 (local cluster started by the run, timed), ray2up "
+                         "(local cluster started before timing, as a running cluster)")
     ap.add_argument("--time-limit", type=float, default=900.0)
+    ap.add_argument("--repeat", type=int, default=1, help="passes over the engines (alternating order)")
     args = ap.parse_args(argv)
-
-    from motionfix.batch import clean_many
 
     work = Path(tempfile.mkdtemp(prefix="bench-batch-"))
     try:
         (work / "in").mkdir()
         inputs = make_inputs(work / "in", args.clips, args.frames)
-        runs = {}
-        for label in args.engines.split(","):
-            engine, workers = ("ray", 2) if label == "ray2" else ("local", int(label.removeprefix("local")))
-            load0 = os.getloadavg()[0]
-            t0 = time.perf_counter()
-            res = clean_many(inputs, work / label, engine=engine, workers=workers, cleaner=args.cleaner,
-                             time_limit=args.time_limit, show_progress=False, index=False)
-            wall = time.perf_counter() - t0
-            load1 = os.getloadavg()[0]
-            runs[label] = (res, wall, load0, load1)
-            print(f"{label}: {len(res.ran)} clips in {wall:.1f} s = {len(res.ran) / wall:.3f} clips/s "
-                  f"(ok {len(res.ok)}, failed {len(res.failed)}; load {load0:.1f} -> {load1:.1f})", flush=True)
+        labels = args.engines.split(",")
         rows = []
-        ref = runs.get("local1")
-        for label, (res, wall, load0, load1) in runs.items():
-            tput = len(res.ran) / wall
-            n, diff = same_outputs(runs["local2"][0], res) if "local2" in runs else (0, 0)
-            rows.append({"engine": label, "clips": len(res.ran), "ok": len(res.ok), "failed": len(res.failed),
-                         "wall_s": round(wall, 2), "clips_per_s": round(tput, 4),
-                         "median_clip_s": round(float(np.median([r["seconds"] for r in res.records])), 3),
-                         "load_before": round(load0, 2), "load_after": round(load1, 2),
-                         "files_compared_with_local2": n, "files_differing": diff,
-                         "reasons": sorted({str(r["reason"]) for r in res.failed})})
-        by = {r["engine"]: r for r in rows}
+        first = {}  # engine -> its first result, for the byte comparison
+        for rep in range(args.repeat):
+            order = labels if rep % 2 == 0 else labels[::-1]  # alternate, so that drifting load favours none
+            for label in order:
+                res, wall, load0, load1 = run_engine(label, inputs, work / f"{label}-{rep}", args)
+                if rep == 0:
+                    first[label] = res  # outputs kept for the byte comparison
+                rows.append({"engine": label, "pass": rep, "clips": len(res.ran), "ok": len(res.ok),
+                             "failed": len(res.failed), "wall_s": round(wall, 2),
+                             "clips_per_s": round(len(res.ran) / wall, 4),
+                             "median_clip_s": round(float(np.median([r["seconds"] for r in res.records])), 3),
+                             "median_clip_cpu_s": round(float(np.median([r["cpu_seconds"]
+                                                                         for r in res.records])), 3),
+                             "load_before": round(load0, 2), "load_after": round(load1, 2),
+                             "reasons": sorted({str(r["reason"]) for r in res.failed})})
+                print(f"pass {rep} {label}: {len(res.ran)} clips in {wall:.1f} s = {len(res.ran) / wall:.3f} clips/s "
+                      f"(ok {len(res.ok)}, failed {len(res.failed)}; load {load0:.1f} -> {load1:.1f})", flush=True)
+                if rep:
+                    shutil.rmtree(work / f"{label}-{rep}", ignore_errors=True)
+        for r in rows:  # every engine's first pass against the local engine's (2 workers) first pass
+            n, diff = same_outputs(first["local2"], first[r["engine"]]) if "local2" in first else (0, 0)
+            r.update(files_compared_with_local2=n, files_differing=diff)
+        best = {lab: max(r["clips_per_s"] for r in rows if r["engine"] == lab) for lab in labels}
         ratios = {}
-        if "local1" in by and "local2" in by:
-            ratios["local2_over_local1"] = round(by["local2"]["clips_per_s"] / by["local1"]["clips_per_s"], 3)
-        if "local2" in by and "ray2" in by:
-            ratios["ray2_over_local2"] = round(by["ray2"]["clips_per_s"] / by["local2"]["clips_per_s"], 3)
+        if "local1" in best and "local2" in best:
+            ratios["local2_over_local1"] = round(best["local2"] / best["local1"], 3)
+        for label in ("ray2", "ray2up"):
+            if "local2" in best and label in best:
+                ratios[f"{label}_over_local2"] = round(best[label] / best["local2"], 3)
         doc = {"name": args.name, "clips": args.clips, "frames": args.frames, "cleaner": args.cleaner,
                "cpus": os.cpu_count(), "python": platform.python_version(),
                "date": datetime.now(timezone.utc).isoformat(timespec="seconds"), "runs": rows, "ratios": ratios}
         (HERE / f"bench_batch_{args.name}.json").write_text(json.dumps(doc, indent=2) + "\n")
         lines = [f"\n## {args.name}: {args.clips} clips x {args.frames} frames, cleaner `{args.cleaner}` "
-                 f"({doc['date']}, {doc['cpus']} CPUs)\n",
-                 "| engine | clips | ok | failed | wall s | clips/s | median s/clip | load before -> after | "
-                 "files differing from local2 |", "|---|---|---|---|---|---|---|---|---|"]
+                 f"({doc['date']}, {doc['cpus']} CPUs, {args.repeat} passes)\n",
+                 "| pass | engine | clips | ok | failed | wall s | clips/s | median s/clip (CPU s) | load before -> after "
+                 "| files differing from local2 |", "|---|---|---|---|---|---|---|---|---|---|"]
         for r in rows:
-            lines.append(f"| {r['engine']} | {r['clips']} | {r['ok']} | {r['failed']} | {r['wall_s']} | "
-                         f"{r['clips_per_s']} | {r['median_clip_s']} | {r['load_before']} -> {r['load_after']} | "
-                         f"{r['files_differing']} of {r['files_compared_with_local2']} |")
+            lines.append(f"| {r['pass']} | {r['engine']} | {r['clips']} | {r['ok']} | {r['failed']} | {r['wall_s']} "
+                         f"| {r['clips_per_s']} | {r['median_clip_s']} ({r['median_clip_cpu_s']}) "
+                         f"| {r['load_before']} -> {r['load_after']} "
+                         f"| {r['files_differing']} of {r['files_compared_with_local2']} |")
         lines.append("")
         for k, v in ratios.items():
-            lines.append(f"- {k.replace('_over_', ' / ')} throughput: **{v}**")
+            lines.append(f"- {k.replace('_over_', ' / ')} throughput (best pass of each): **{v}**")
         text = "\n".join(lines) + "\n"
         print(text)
         md = HERE / "bench_batch.md"

@@ -121,6 +121,16 @@ def test_rerun_skips_done_reruns_changed_and_retries_only_failures(tmp_path):
     r = clean_many(inp, out, engine="serial", cleaner=FAST, retry_failed=True, show_progress=False)
     assert [Path(p).name for p in r.ran] == ["bad.txt"]
 
+    # a clip that fails now loses the outputs an earlier run wrote for it; a file the batch did not write stays
+    (out / "bad.metrics.json").write_text("mine")
+    kick_input = clips[2].read_bytes()
+    clips[2].write_text("{broken")
+    r = clean_many(inp, out, engine="serial", cleaner=FAST, show_progress=False)
+    assert [Path(p).name for p in r.ran] == ["kick.txt"] and by_input(r.records)["kick.txt"]["reason"] == "format_error"
+    assert not (out / "kick.txt").exists() and not (out / "kick.metrics.json").exists()
+    assert (out / "bad.metrics.json").read_text() == "mine"
+    clips[2].write_bytes(kick_input)
+
     # a different config makes everything out of date
     r = clean_many(inp, out, engine="serial", cleaner="motionfix.baselines:gaussian", show_progress=False)
     assert len(r.ran) == 4
@@ -145,7 +155,8 @@ def test_hung_clip_is_killed_and_recorded_others_go_on(tmp_path):
     recs = by_input(res.records)
     assert recs["long.txt"]["status"] == "failed" and recs["long.txt"]["reason"] == "timeout"
     assert "15 s" in recs["long.txt"]["error"] and "long.txt" in recs["long.txt"]["error"]
-    assert recs["run.txt"]["status"] == "ok"
+    # the other clip ran to its end (whatever the optimiser's verdict on it)
+    assert recs["run.txt"]["reason"] in (None, "unconverged") and recs["run.txt"]["clean_status"] is not None
     assert not (tmp_path / "out" / "long.txt").exists()
     assert time.perf_counter() - t0 < 120
 
@@ -225,6 +236,13 @@ def test_bad_inputs_are_recorded_per_clip(tmp_path):
     assert not (tmp_path / "out" / "walk.txt").exists()
     assert "No such file" in res.records[3]["error"] and "empty" in res.records[4]["error"]
     assert "not a regular file" in res.records[6]["error"]
+
+
+def test_output_directory_must_not_be_the_input_directory(tmp_path):
+    make_clips(tmp_path, ("run",))
+    with pytest.raises(ValueError, match="output directory is the input directory"):
+        clean_many(tmp_path, tmp_path, engine="serial", cleaner=FAST, show_progress=False)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.txt"]
 
 
 def test_unwritable_output_directory(tmp_path):

@@ -200,6 +200,10 @@ def clean_many(paths: str | Path | Sequence[str | Path], out_dir: str | Path, co
     if ray_address is not None:
         options["address"] = ray_address
     eng = make_engine(engine, **options)
+    for item in [paths] if isinstance(paths, (str, Path)) else paths:
+        if Path(item).is_dir() and Path(item).absolute() == out_dir:
+            raise ValueError(f"{out_dir}: the output directory is the input directory; choose another (outputs "
+                             "would replace inputs of the same name)")
     inputs = discover_inputs(paths, exclude=[out_dir])
     if not inputs:
         raise FileNotFoundError(f"{paths}: no input files")
@@ -217,6 +221,7 @@ def clean_many(paths: str | Path | Sequence[str | Path], out_dir: str | Path, co
         cfg = config_digest(config, cleaner, report)
         input_strs = [str(p.absolute()) for p in inputs]
         writer = _Writer(out_dir, book, eng.name, cfg, input_strs)
+        writer.previous = latest
         result = BatchResult(out_dir, manifest_path, None, [], engine=eng.name, workers=eng.workers)
 
         by_name: dict[str, list[int]] = {}
@@ -304,6 +309,7 @@ class _Writer:
         self.cfg = cfg
         self.inputs = inputs
         self.fingerprints: dict[int, dict] = {}
+        self.previous: dict[str, dict] = {}  # input -> its record before this run
         self.bar = None
         self.n_ok = 0
         self.n_failed = 0
@@ -317,13 +323,17 @@ class _Writer:
                     tmp.unlink()
 
     def _remove_outputs(self, task: ClipTask) -> None:
-        """Delete this clip's outputs (after a failure they would be stale); never an input."""
-        for suffix in OUTPUT_SUFFIXES.values():
-            p = self.out_dir / (task.stem + suffix)
-            if str(p) in self.inputs or not p.is_file():
+        """After a failure, delete the outputs an earlier run wrote for this input (they would be stale): only files
+        whose content is still what the manifest recorded, so a file this batch did not write is never touched."""
+        prev = self.previous.get(task.input) or {}
+        for kind, digest in (prev.get("outputs_sha256") or {}).items():
+            name = (prev.get("files") or {}).get(kind)
+            p = self.out_dir / name if name else None
+            if p is None or str(p) in self.inputs or not p.is_file():
                 continue
             with contextlib.suppress(OSError):
-                p.unlink()
+                if file_digest(p) == digest:
+                    p.unlink()
 
     def commit(self, task: ClipTask, outcome: ClipOutcome) -> None:
         with _deferred_interrupt():
@@ -345,11 +355,13 @@ class _Writer:
                 where = e.filename or self.out_dir / names.get(kind, "")
                 outcome = ClipOutcome.failure("disk_full" if full else "write_error",
                                               f"{where}: {e.strerror or e}", clean_status=outcome.clean_status,
-                                              seconds=outcome.seconds, frames=outcome.frames,
+                                              seconds=outcome.seconds, cpu_seconds=outcome.cpu_seconds,
+                                              frames=outcome.frames,
                                               attempts=outcome.attempts)
             except ValueError as e:  # refused to overwrite an input
                 outcome = ClipOutcome.failure("write_error", str(e), clean_status=outcome.clean_status,
-                                              seconds=outcome.seconds, frames=outcome.frames,
+                                              seconds=outcome.seconds, cpu_seconds=outcome.cpu_seconds,
+                                              frames=outcome.frames,
                                               attempts=outcome.attempts)
         if not outcome.ok:
             digests = {}
@@ -361,7 +373,8 @@ class _Writer:
             "files": names if outcome.ok else {}, "outputs_sha256": digests,
             "status": outcome.status, "reason": outcome.reason, "error": outcome.error,
             "clean_status": outcome.clean_status, "metrics": outcome.metrics if outcome.ok else {},
-            "seconds": round(outcome.seconds, 4), "frames": outcome.frames, "attempts": outcome.attempts,
+            "seconds": round(outcome.seconds, 4), "cpu_seconds": round(outcome.cpu_seconds, 4),
+            "frames": outcome.frames, "attempts": outcome.attempts,
             "warnings": list(outcome.warnings),
             "input_size": fp.get("input_size"), "input_mtime_ns": fp.get("input_mtime_ns"),
             "input_sha256": fp.get("input_sha256"), "config_sha256": self.cfg if fp else None,

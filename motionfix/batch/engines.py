@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import logging
 import multiprocessing as mp
 import os
 import signal
@@ -320,11 +321,12 @@ class RayEngine(Engine):
         started_here = not ray.is_initialized()
         if started_here:
             if self.address:
-                ray.init(address=self.address, runtime_env={"env_vars": THREAD_ENV}, log_to_driver=False)
+                ray.init(address=self.address, runtime_env={"env_vars": THREAD_ENV}, log_to_driver=False,
+                         logging_level=logging.WARNING)
             else:
                 with _environment(THREAD_ENV):  # the local raylet and its workers inherit it
                     ray.init(num_cpus=self.workers or _default_workers(), include_dashboard=False,
-                             log_to_driver=False)
+                             log_to_driver=False, logging_level=logging.WARNING)
         try:
             capacity = self.workers or max(1, int(ray.cluster_resources().get("CPU", 1)))
             self.workers = capacity

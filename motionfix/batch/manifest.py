@@ -10,7 +10,8 @@ Record fields:
     files: output kind -> file name. outputs_sha256: output kind -> SHA-256 of the written file.
     status: ``"ok"`` | ``"failed"``. reason: failure reason (:data:`motionfix.batch.tasks.REASONS`) or ``null``.
     error: one-line message or ``null``. clean_status: the cleaner's status. metrics: ``{"before": {}, "after": {}}``.
-    seconds: wall time of the clip, s. frames: input frames. attempts: times the clip was started.
+    seconds: wall time of the clip, s. cpu_seconds: its worker's CPU time, s. frames: input frames.
+    attempts: times the clip was started.
     input_size (bytes), input_mtime_ns, input_sha256, config_sha256: what makes the outputs up to date.
     engine: the engine that ran it. finished: UTC time, ISO 8601.
 """

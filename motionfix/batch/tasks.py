@@ -84,6 +84,7 @@ class ClipOutcome:
         metrics: ``{"before": {name: value}, "after": {name: value}}`` (``motionfix.metrics`` names and units).
         files: output kind -> file content (bytes), written by the parent; empty for failures.
         seconds: wall time of the clip in its worker, s.
+        cpu_seconds: CPU time of the worker process on the clip, s (less than ``seconds`` when the CPU was shared).
         frames: number of frames of the input (0 if it could not be read).
         warnings: the cleaner's warnings.
         attempts: how many times the clip was started (more than 1 after a worker was lost).
@@ -96,6 +97,7 @@ class ClipOutcome:
     metrics: Mapping[str, Mapping[str, float | None]] = field(default_factory=dict)
     files: Mapping[str, bytes] = field(default_factory=dict)
     seconds: float = 0.0
+    cpu_seconds: float = 0.0
     frames: int = 0
     warnings: tuple[str, ...] = ()
     attempts: int = 1
@@ -163,12 +165,13 @@ def clean_clip(task: ClipTask) -> ClipOutcome:
     Never raises for a bad clip: failures come back as a ``"failed"`` :class:`ClipOutcome` naming the file and reason.
     Runs in a worker process (or a Ray task); writes only to a private temporary directory.
     """
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     try:
-        return _clean_clip(task, t0)
+        outcome = _clean_clip(task, t0)
     except Exception as e:  # a bug or an unforeseen error in one clip must not stop the batch
-        return ClipOutcome.failure("error", f"{task.input}: {type(e).__name__}: {e}",
-                                   seconds=time.perf_counter() - t0)
+        outcome = ClipOutcome.failure("error", f"{task.input}: {type(e).__name__}: {e}",
+                                      seconds=time.perf_counter() - t0)
+    return dataclasses.replace(outcome, cpu_seconds=time.process_time() - c0)
 
 
 def _clean_clip(task: ClipTask, t0: float) -> ClipOutcome:
