@@ -161,8 +161,8 @@ def main(argv=None) -> int:
         (HERE / f"bench_batch_{args.name}.json").write_text(json.dumps(doc, indent=2) + "\n")
         lines = [f"\n## {args.name}: {args.clips} clips x {args.frames} frames, cleaner `{args.cleaner}` "
                  f"({doc['date']}, {doc['cpus']} CPUs, {args.repeat} passes)\n",
-                 "| pass | engine | clips | ok | failed | wall s | clips/s | median s/clip (CPU s) | load before -> after "
-                 "| files differing from local2 |", "|---|---|---|---|---|---|---|---|---|---|"]
+                 "| pass | engine | clips | ok | failed | wall s | clips/s | median s/clip (CPU s) "
+                 "| load before -> after | files differing from local2 |", "|---|---|---|---|---|---|---|---|---|---|"]
         for r in rows:
             lines.append(f"| {r['pass']} | {r['engine']} | {r['clips']} | {r['ok']} | {r['failed']} | {r['wall_s']} "
                          f"| {r['clips_per_s']} | {r['median_clip_s']} ({r['median_clip_cpu_s']}) "
