@@ -31,7 +31,12 @@ def noisy_walk(walk30):
 
 @pytest.fixture(scope="module")
 def noisy_result(noisy_walk):
-    return trajopt.clean(noisy_walk)
+    return trajopt.clean(noisy_walk, K())
+
+
+def K(**changes) -> CleanConfig:
+    """The kinematic stage alone (these tests check its guarantees; the dynamics stage has its own tests)."""
+    return CleanConfig(dynamics=False, **changes)
 
 
 def _static(skeleton, motion: mf.Motion, n: int, lift: float = 0.0, frame: int = 6) -> mf.Motion:
@@ -105,7 +110,7 @@ def test_banded_normal_equations_match_dense_jacobian(walk30):
 
     m = walk30.slice(0, 8)
     contacts = mf.contacts.detect_contacts(m, PlaneGround.flat(0.0))
-    pb = build_problem(m, CleanConfig(), contacts, PlaneGround.flat(0.0))
+    pb = build_problem(m, K(), contacts, PlaneGround.flat(0.0))
     t, n = pb.n_frames, pb.variables.size
     ev = evaluate_stages_buffered(pb.stage, t)
     x = np.random.default_rng(1).normal(0, 0.01, (t, n))
@@ -145,7 +150,7 @@ def test_noise_free_static_pose_changes_less_than_1mm(skeleton, walk30):
     heights = np.asarray(m.kinematics.foot_points)[..., 1]
     contacts = ContactSchedule(tuple(p.name for p in skeleton.foot_points), heights < 1e-3)
     assert contacts.mask.any()
-    r = trajopt.clean(m, CleanConfig(ground_height=0.0), contacts=contacts)
+    r = trajopt.clean(m, K(ground_height=0.0), contacts=contacts)
     assert r.status == "converged", r.stats
     change = np.abs(r.motion.kinematics.positions - m.kinematics.positions).max()
     assert change < 1e-3
@@ -155,7 +160,7 @@ def test_noise_free_uniform_flight_changes_less_than_1mm(skeleton, walk30):
     m = _static(skeleton, walk30, 40, lift=0.5)
     m = m.replace(root_position=m.root_position + np.outer(np.arange(40) / 30.0, [1.2, 0.0, -0.3]))
     none = ContactSchedule(tuple(p.name for p in skeleton.foot_points), np.zeros((40, 4), bool))
-    r = trajopt.clean(m, CleanConfig(ground_height=0.0), contacts=none)
+    r = trajopt.clean(m, K(ground_height=0.0), contacts=none)
     assert r.status == "converged"
     assert np.abs(r.motion.kinematics.positions - m.kinematics.positions).max() < 1e-3
     assert any("no foot contact" in w for w in r.warnings)
@@ -164,7 +169,7 @@ def test_noise_free_uniform_flight_changes_less_than_1mm(skeleton, walk30):
 def test_lowered_motion_comes_back_onto_the_ground(walk30):
     lowered = walk30.translated([0.0, -0.05, 0.0])
     assert lowered.kinematics.lowest_points.min() < -0.04
-    for config in (CleanConfig(), CleanConfig(ground_height=0.0)):
+    for config in (K(), K(ground_height=0.0)):
         r = trajopt.clean(lowered, config)
         assert r.status == "converged"
         fk = r.motion.kinematics
@@ -212,7 +217,7 @@ def test_clean_improves_noisy_input_and_respects_constraints(walk30, noisy_walk,
 
 
 def test_deterministic(noisy_walk, noisy_result):
-    again = trajopt.clean(noisy_walk)
+    again = trajopt.clean(noisy_walk, K())
     np.testing.assert_array_equal(again.motion.to_array(), noisy_result.motion.to_array())
 
 
@@ -220,7 +225,7 @@ def test_joint_limits_enforced(walk30):
     bent = dict(walk30.joint_rotations)
     bent["left_knee"] = np.full(walk30.n_frames, 0.25)  # hyperextended: the knee's upper limit is 0
     m = walk30.replace(joint_rotations=bent)
-    r = trajopt.clean(m)
+    r = trajopt.clean(m, K())
     assert r.status == "converged"
     assert r.motion.joint_rotations["left_knee"].max() <= 1e-3
 
@@ -232,8 +237,8 @@ def test_windows_blend_without_seams(skeleton, walk30):
 
     gt = _tile(walk30, 130)
     m = corrupt(gt, seed=5, level=0.5)
-    whole = trajopt.clean(m, CleanConfig(window=200))
-    windowed = trajopt.clean(m, CleanConfig(window=50, overlap=16))
+    whole = trajopt.clean(m, K(window=200))
+    windowed = trajopt.clean(m, K(window=50, overlap=16))
     assert windowed.stats.windows == 3 and whole.stats.windows == 1
     assert windowed.status == "converged" and whole.status == "converged"
     p_w = np.asarray(windowed.motion.kinematics.positions)
@@ -264,15 +269,15 @@ def _tile(m: mf.Motion, n: int) -> mf.Motion:
 def test_com_target_hook_moves_the_com(walk30):
     com = np.asarray(walk30.kinematics.com)
     target = com + np.array([0.03, 0.0, 0.0])
-    plain = trajopt.clean(walk30, CleanConfig(stance=False, ground_contact=False))
-    pulled = trajopt.clean(walk30, CleanConfig(stance=False, ground_contact=False), com_target=target,
+    plain = trajopt.clean(walk30, K(stance=False, ground_contact=False))
+    pulled = trajopt.clean(walk30, K(stance=False, ground_contact=False), com_target=target,
                            com_sigma=0.002)
     err_plain = np.linalg.norm(plain.motion.kinematics.com - target, axis=1).mean()
     err_pulled = np.linalg.norm(pulled.motion.kinematics.com - target, axis=1).mean()
     assert err_pulled < 0.5 * err_plain
     assert "com_target" in pulled.objective
     with pytest.raises(ValueError, match="com_target"):
-        trajopt.clean(walk30, com_target=np.zeros((3, 3)))
+        trajopt.clean(walk30, K(), com_target=np.zeros((3, 3)))
 
 
 def test_observed_3d_points_pull_towards_them(walk30):
@@ -283,7 +288,7 @@ def test_observed_3d_points_pull_towards_them(walk30):
     obs = mf.Observations(points3d={n: walk30.kinematics.position(n) for n in names},
                           points3d_confidence={n: np.ones(walk30.n_frames) for n in names})
     with_obs = noisy.replace(observations=obs)
-    config = CleanConfig(ground_height=0.0, stance=False, ground_contact=False)
+    config = K(ground_height=0.0, stance=False, ground_contact=False)
     r0 = trajopt.clean(noisy, config)
     r1 = trajopt.clean(with_obs, config)
     idx = walk30.skeleton.indices(names)
@@ -294,7 +299,7 @@ def test_observed_3d_points_pull_towards_them(walk30):
 
 
 def test_status_iteration_limit_is_reported(noisy_walk):
-    r = trajopt.clean(noisy_walk, CleanConfig(max_iterations=1))
+    r = trajopt.clean(noisy_walk, K(max_iterations=1))
     assert r.status in ("iteration_limit", "infeasible")
     assert not r.converged and not r.stats.converged
     assert "did not converge" in " ".join(r.motion.metadata["warnings"])
@@ -304,7 +309,7 @@ def test_status_iteration_limit_is_reported(noisy_walk):
 @pytest.mark.parametrize("n", [1, 2, 3])
 def test_very_short_clips_give_a_result_with_a_warning(walk30, n):
     m = walk30.slice(0, n)
-    r = trajopt.clean(m, CleanConfig(ground_height=0.0))
+    r = trajopt.clean(m, K(ground_height=0.0))
     assert r.motion.n_frames == n
     assert r.status == "converged"
     assert any("too short" in w for w in r.warnings)
@@ -313,7 +318,7 @@ def test_very_short_clips_give_a_result_with_a_warning(walk30, n):
 
 def test_all_zero_confidence_is_an_error(walk30):
     with pytest.raises(ValueError, match="zero confidence"):
-        trajopt.clean(walk30.replace(confidence=np.zeros(walk30.n_frames)))
+        trajopt.clean(walk30.replace(confidence=np.zeros(walk30.n_frames)), K())
 
 
 def test_gaps_carry_no_weight(walk30):
@@ -322,7 +327,7 @@ def test_gaps_carry_no_weight(walk30):
     poses = walk30.to_array()
     poses[10:14, 0] += 0.3  # garbage root position in the gap
     m = mf.Motion.from_array(walk30.skeleton, walk30.fps, poses, confidence=conf)
-    r = trajopt.clean(m)
+    r = trajopt.clean(m, K())
     jump = np.abs(r.motion.root_position[10:14, 0] - walk30.root_position[10:14, 0]).max()
     assert jump < 0.05  # the gap follows its neighbours, not the garbage
 
@@ -336,7 +341,7 @@ def test_nan_frames_are_refused_clearly(walk30):
 
 def test_motion_entirely_below_ground_is_lifted_with_a_warning(walk30):
     sunk = walk30.translated([0.0, -1.5, 0.0])
-    r = trajopt.clean(sunk, CleanConfig(ground_height=0.0))
+    r = trajopt.clean(sunk, K(ground_height=0.0))
     assert r.status == "converged"
     assert any("below the ground" in w for w in r.warnings)
     assert r.motion.kinematics.lowest_points.min() > -1e-3
@@ -346,23 +351,23 @@ def test_contradictory_user_contacts_raise(walk30, tmp_path):
     f = tmp_path / "contacts.json"
     f.write_text('{"contact": {"left_heel": [[0, 10]]}, "no_contact": {"left": [[5, 8]]}}')
     with pytest.raises(ValueError, match="contradictory"):
-        trajopt.clean(walk30, CleanConfig(contacts_file=str(f)))
+        trajopt.clean(walk30, K(contacts_file=str(f)))
 
 
 def test_user_contacts_are_applied(walk30, tmp_path):
     f = tmp_path / "contacts.toml"
     f.write_text('[no_contact]\nleft_heel = [[0, 39]]\nleft_toe = [[0, 39]]\n')
-    r = trajopt.clean(walk30, CleanConfig(contacts_file=str(f)))
+    r = trajopt.clean(walk30, K(contacts_file=str(f)))
     assert not r.contacts.mask[:, r.contacts.index("left_heel")].any()
     assert r.contacts.source == "detected+overrides"
 
 
 def test_wrong_inputs(walk30):
     with pytest.raises(TypeError):
-        trajopt.clean(walk30.to_array())
+        trajopt.clean(walk30.to_array(), K())
     bad = ContactSchedule(tuple(p.name for p in walk30.skeleton.foot_points), np.zeros((5, 4), bool))
     with pytest.raises(ValueError, match="frames"):
-        trajopt.clean(walk30, contacts=bad)
+        trajopt.clean(walk30, K(), contacts=bad)
 
 
 # ---- config ------------------------------------------------------------------------------------------------------

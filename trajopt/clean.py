@@ -169,10 +169,23 @@ def _reference(motion: Motion, config: CleanConfig) -> Motion:
     """A zero-phase low-pass copy of the input (:func:`motionfix.baselines.butterworth`): contacts are detected on it
     (jitter hides slow stance feet from a speed threshold), outlier joint rotations are found against it, and the
     solve starts from it."""
+    from motionfix import rotations as rot
     from motionfix.baselines import butterworth
 
     if config.reference_cutoff_hz <= 0 or motion.n_frames < 8:
         return motion
+    good = motion.confidence > 0
+    if not good.all():
+        # gaps (zero confidence) carry no information: bridge them from their neighbours before filtering
+        poses = motion.to_array()
+        layout = motion.skeleton.pose_layout()
+        for name, sl in layout.items():
+            if sl.stop - sl.start == 4:
+                poses[:, sl] = rot.continuous(poses[:, sl])
+        t = np.arange(motion.n_frames)
+        for c in range(poses.shape[1]):
+            poses[~good, c] = np.interp(t[~good], t[good], poses[good, c])
+        motion = Motion.from_array(motion.skeleton, motion.fps, poses, loop=motion.loop)
     return butterworth(motion, cutoff_hz=config.reference_cutoff_hz, order=4)
 
 
@@ -306,7 +319,9 @@ def clean(motion: Motion, config: CleanConfig = CleanConfig(), contacts=None, gr
             anchor = (mask, xa)
         sub_com = None if com_target is None else np.asarray(com_target, float)[a:b]
         problem = build_problem(sub, config, sub_contacts, ground, com_target=sub_com, com_sigma=com_sigma,
-                                anchor=anchor, joint_confidence={k: v[a:b] for k, v in outliers.items()})
+                                anchor=anchor, joint_confidence={k: v[a:b] for k, v in outliers.items()},
+                                reference=reference.slice(a, b) if config.reference_acceleration and
+                                reference is not motion else None)
         x0 = x_start[a:b].copy()
         if anchor is not None:
             x0[:n_anchor] = anchor[1][:n_anchor]

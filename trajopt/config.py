@@ -56,6 +56,8 @@ class CleanConfig:
     Reference (a zero-phase Butterworth low-pass of the input, :func:`motionfix.baselines.butterworth`):
         reference_cutoff_hz: its cutoff, Hz (0: no reference). Contacts are detected on it, the solve starts from
             it, and input rotations farther than ``outlier_rad`` from it are outliers.
+        reference_acceleration: the smoothness terms penalise accelerations *beyond* the reference's (its
+            high-frequency part), not all acceleration, so fast real motion (flips, kicks) is not flattened.
         outlier_rad: a joint's input rotation deviating from the reference by more than this (rad) gets no fidelity
             weight in that frame (0 disables).
     Solver:
@@ -92,6 +94,7 @@ class CleanConfig:
     dynamics_time_limit: float = 30.0
     terrain: str | None = None
     reference_cutoff_hz: float = 3.0
+    reference_acceleration: bool = True
     outlier_rad: float = 0.6
     max_iterations: int = 100
     window: int = 600

@@ -146,7 +146,7 @@ def _per_frame(values: np.ndarray, k: int) -> np.ndarray:
 
 def build_problem(motion: Motion, config: CleanConfig, contacts, ground, *, com_target: np.ndarray | None = None,
                   com_sigma: float = 0.01, anchor: tuple[np.ndarray, np.ndarray] | None = None,
-                  joint_confidence: dict | None = None) -> Problem:
+                  joint_confidence: dict | None = None, reference: Motion | None = None) -> Problem:
     """Specify the cleaning problem of ``motion``.
 
     Args:
@@ -159,6 +159,9 @@ def build_problem(motion: Motion, config: CleanConfig, contacts, ground, *, com_
         anchor: optional ``(mask (T,) bool, x (T, n))``: frames whose corrections are pinned to ``x`` (windows).
         joint_confidence: optional block name (``"root_rotation"`` or a movable joint) -> (T,) weights in [0, 1]
             multiplying that joint's rotation fidelity (0 where its input rotation is an outlier).
+        reference: optional low-pass copy of ``motion`` (same frames): the acceleration terms then penalise the
+            deviation from *its* accelerations (high-frequency content) instead of all acceleration, so that real,
+            fast motion is not flattened.
     """
     obs = motion.observations
     camera = bool(obs.keypoints2d) and obs.camera is not None
@@ -232,13 +235,28 @@ def build_problem(motion: Motion, config: CleanConfig, contacts, ground, *, com_
     # ---- smoothness ------------------------------------------------------------------------------------------------
     markers = fl.keys("position:") + fl.keys("com:") + fl.keys("foot:")
     mrows = fl.rows(markers)
+    ref_markers = ref_hinges = None
+    if reference is not None and t >= 3:
+        rk = reference.kinematics
+        ref_markers = np.concatenate([np.asarray(rk.positions), np.asarray(rk.link_coms),
+                                      np.asarray(rk.foot_points)], axis=1).reshape(t, -1)
+        ref_hinges = np.stack([np.asarray(reference.joint_rotations[n]) for n in sk.revolute], axis=1) \
+            if sk.revolute else np.zeros((t, 0))
+        if ref_markers.shape[1] != len(mrows):
+            raise ValueError("reference marker layout does not match the stage's")  # pragma: no cover
+
+    def second_difference(a):
+        return a[:-2] - 2.0 * a[1:-1] + a[2:]
+
     if t >= 3:
         w = np.full((t - 2, len(mrows)), fps ** 4 / config.accel_sigma ** 2)
-        terms.append(Term("acceleration", "cost", mrows, (1.0, -2.0, 1.0), np.zeros_like(w), w, None, 1, "m/s^2"))
+        target = np.zeros_like(w) if ref_markers is None else second_difference(ref_markers)
+        terms.append(Term("acceleration", "cost", mrows, (1.0, -2.0, 1.0), target, w, None, 1, "m/s^2"))
         hrows = fl.rows(fl.keys("hinge:"))
         if len(hrows):
             w = np.full((t - 2, len(hrows)), fps ** 4 / config.hinge_accel_sigma ** 2)
-            terms.append(Term("hinge_acceleration", "cost", hrows, (1.0, -2.0, 1.0), np.zeros_like(w), w, None, 1,
+            target = np.zeros_like(w) if ref_hinges is None else second_difference(ref_hinges)
+            terms.append(Term("hinge_acceleration", "cost", hrows, (1.0, -2.0, 1.0), target, w, None, 1,
                               "rad/s^2"))
     if t >= 4 and config.jerk_sigma > 0:
         w = np.full((t - 3, len(mrows)), fps ** 6 / config.jerk_sigma ** 2)
