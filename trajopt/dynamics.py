@@ -48,11 +48,14 @@ from motionfix.ground import Ground
 from motionfix.motion import Motion
 
 __all__ = ["DynamicsConfig", "DynamicsResult", "FlightPhase", "CentroidalProblem", "CentroidalSolution", "RefitInfo",
-           "solve_dynamics", "apply_to_clean", "config_from_clean", "transcribe", "solve_centroidal", "box_qp",
-           "residual", "refit_com", "flight_phases", "difference_operator", "DynamicsStatus", "QP_SOLVERS"]
+           "solve_dynamics", "apply_to_clean", "config_from_clean", "rescore", "transcribe", "solve_centroidal",
+           "box_qp", "residual", "refit_com", "flight_phases", "difference_operator", "DynamicsStatus", "QP_SOLVERS",
+           "MIN_FRAMES"]
 
 DynamicsStatus = Literal["converged", "infeasible", "time_limit", "failed", "skipped"]
 
+#: Clips shorter than this (frames) are passed through (``"skipped"``): too short for accelerations.
+MIN_FRAMES = 8
 #: QP solvers of this stage (``DynamicsConfig.solver``): ``"ipm"`` (:func:`box_qp`, default), or the CasADi
 #: plugins ``"osqp"`` and ``"piqp"`` (OSQP's first-order iterations stall on this problem's conditioning and PIQP
 #: misreports some instances as infeasible, measured; kept for comparison).
@@ -1036,6 +1039,16 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
     t_start = time.perf_counter()
     deadline = t_start + config.time_limit
     warnings: list[str] = []
+    if motion.n_frames < MIN_FRAMES:
+        zeros = np.zeros((motion.n_frames, len(motion.skeleton.foot_points), 3))
+        com = _ro(motion.kinematics.com)
+        schedule = contacts if contacts is not None else ContactSchedule(
+            tuple(p.name for p in motion.skeleton.foot_points), np.zeros(zeros.shape[:2], bool))
+        nan = np.full(motion.n_frames, np.nan)
+        return DynamicsResult(motion, "skipped", com, com, _ro(zeros), _ro(zeros), _ro(np.full((motion.n_frames, 6),
+                              np.nan)), _ro(nan), _ro(nan), motion.skeleton.total_mass * G, schedule,
+                              warnings=(f"clip of {motion.n_frames} frames is too short for the dynamics stage "
+                                        f"(needs {MIN_FRAMES}): skipped",))
     if ground is None:
         ground, notes = estimate_ground(motion)
         warnings += notes
@@ -1158,8 +1171,43 @@ def config_from_clean(clean_config) -> DynamicsConfig:
                           time_limit=float(getattr(clean_config, "dynamics_time_limit", base.time_limit)))
 
 
-def apply_to_clean(result, config: DynamicsConfig | None = None):
+def _penetration(motion: Motion, ground: Ground) -> float:
+    """Largest depth (m, >= 0) of any link's collision geometry below the ground under the link."""
+    fk = motion.kinematics
+    low = np.asarray(fk.lowest_points)
+    has = np.isfinite(low)
+    try:
+        floor = np.asarray(ground.height(np.asarray(fk.positions)[..., [0, 2]]), float)
+    except ValueError:  # a link over no terrain face: measure against the feet's terrain only
+        return 0.0
+    return float(np.max(np.where(has, floor - low, 0.0), initial=0.0))
+
+
+def rescore(dyn: DynamicsResult, motion: Motion, ground: Ground | None, config: DynamicsConfig = DynamicsConfig(),
+            seconds: float = 0.0, note: str | None = None) -> DynamicsResult:
+    """``dyn`` for another ``motion`` of the same clip (e.g. the kinematic re-fit through the CoM hook): residual,
+    forces, CoM, flight phases and status measured on ``motion`` with ``dyn``'s contact schedule."""
+    import dataclasses
+
+    res = residual(motion, dyn.contacts, ground, mu=config.mu)
+    phases = tuple(flight_phases(motion.kinematics.com, dyn.contacts.flight, motion.dt))
+    out = dataclasses.replace(dyn, motion=motion, com=_ro(motion.kinematics.com),
+                              contact_forces=_ro(res.contact_forces), residual=_ro(res.residual),
+                              residual_share=_ro(res.force_share), flight=phases, seconds=dyn.seconds + seconds,
+                              warnings=dyn.warnings + ((note,) if note else ()))
+    if out.status in ("converged", "infeasible"):
+        ok = out.mean_residual_share <= config.tolerance_bw and out.flight_error <= config.flight_tolerance
+        out = dataclasses.replace(out, status="converged" if ok else "infeasible")
+    return out
+
+
+def apply_to_clean(result, config: DynamicsConfig | None = None, *, refit: Literal["kinematic", "ik"] = "kinematic",
+                   com_sigma: float = 0.002):
     """The :class:`~trajopt.clean.CleanResult` with the dynamics stage run on its (kinematically cleaned) motion.
+
+    With ``refit="kinematic"`` (default) the pose is finally re-fitted to the stage's CoM through the kinematic
+    solver's CoM hook (``trajopt.clean(..., com_target=, com_sigma=)``), so stance locking, ground contact, penetration
+    and joint limits hold exactly as after the kinematic stage; ``"ik"`` keeps the stage's own fast IK re-fit.
 
     ``motion`` becomes the stage's motion (``metadata["dynamics"]`` holds :meth:`DynamicsResult.summary`), ``dynamics``
     the :class:`DynamicsResult`, the stage's time is added to ``stats.seconds``, and a stage that did not converge adds
@@ -1170,6 +1218,28 @@ def apply_to_clean(result, config: DynamicsConfig | None = None):
 
     cfg = config if config is not None else config_from_clean(result.config)
     dyn = solve_dynamics(result.motion, result.contacts, result.ground, cfg)
+    if dyn.status == "skipped":
+        return dataclasses.replace(result, dynamics=dyn, warnings=tuple(result.warnings) + dyn.warnings)
+    if refit == "kinematic" and dyn.motion is not result.motion and dyn.status in ("converged", "infeasible"):
+        from .clean import clean
+
+        t0 = time.perf_counter()
+        again = clean(result.motion, result.config.replace(dynamics=False), contacts=result.contacts,
+                      ground=result.ground, com_target=np.asarray(dyn.com), com_sigma=com_sigma)
+        if again.status == "converged":
+            hooked = rescore(dyn, again.motion, result.ground, cfg, time.perf_counter() - t0)
+            if hooked.mean_residual_share < dyn.mean_input_residual_share:
+                dyn = hooked
+            else:
+                dyn = dataclasses.replace(dyn, warnings=dyn.warnings + (
+                    "the kinematic re-fit to the dynamics CoM did not lower the residual; its own IK re-fit kept",))
+        else:
+            dyn = dataclasses.replace(dyn, warnings=dyn.warnings + (
+                f"the kinematic re-fit to the dynamics CoM ended {again.status}; its own IK re-fit kept",))
+        depth = _penetration(dyn.motion, result.ground)
+        if dyn.motion is not result.motion and depth > result.config.inequality_tolerance:
+            dyn = dataclasses.replace(rescore(dyn, result.motion, result.ground, cfg), warnings=dyn.warnings + (
+                f"the IK re-fit put the body {depth * 1000:.1f} mm into the ground: the kinematic result is kept",))
     meta = dyn.motion.metadata_dict()
     meta["dynamics"] = dyn.summary()
     notes = []
