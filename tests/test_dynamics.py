@@ -261,3 +261,43 @@ def test_flight_clips(name):
         assert r.flight_error < 0.01 and r.mean_residual_share <= 0.05
     else:
         assert r.status == "infeasible" and r.warnings
+
+
+def test_clean_runs_the_stage_by_default_and_keeps_kinematic_guarantees():
+    import trajopt
+    from motionfix.noise import corrupt
+    from motionfix.resample import resample
+
+    gt = resample(mf.load("example:jump"), 30.0)
+    noisy = corrupt(gt, seed=0)
+    kin = trajopt.clean(noisy, trajopt.CleanConfig(dynamics=False))
+    full = trajopt.clean(noisy)
+    assert kin.dynamics is None and full.status == kin.status == "converged"
+    d = full.dynamics
+    assert d is not None and d.motion is full.motion
+    assert full.motion.metadata["dynamics"]["status"] == d.status
+    assert full.summary()["dynamics"]["residual_bw"] == pytest.approx(d.mean_residual_share)
+    # physics: the residual drops (measured by the metric, with the stage's contacts) and flight is ballistic
+    before = dynamics_residual(kin.motion, d.contacts, kin.ground).mean_force_share
+    after = dynamics_residual(full.motion, d.contacts, full.ground).mean_force_share
+    assert after == pytest.approx(d.mean_residual_share, abs=1e-9)
+    assert after < 0.5 * before
+    assert d.flight_error < 0.01
+    # the kinematic guarantees still hold: nothing below the ground, stance points keep still, knees within limits
+    assert np.asarray(full.motion.kinematics.lowest_points).min() > -full.config.inequality_tolerance
+    feet = np.asarray(full.motion.kinematics.foot_points)
+    for k, name in enumerate(full.contacts.points):
+        for a, b in full.contacts.intervals(name):
+            assert np.ptp(feet[a:b, k], axis=0).max() < 2e-3
+    for name in full.motion.skeleton.revolute:
+        lo, hi = full.motion.skeleton.joint(name).limits
+        assert full.motion.joint_rotations[name].min() >= lo - 1e-3
+        assert full.motion.joint_rotations[name].max() <= hi + 1e-3
+    # --no-dynamics / CleanConfig(dynamics=False) is the kinematic result itself
+    np.testing.assert_array_equal(kin.motion.to_array(),
+                                  trajopt.clean(noisy, trajopt.CleanConfig(dynamics=False)).motion.to_array())
+
+
+def test_short_clips_are_skipped(walk):
+    r = solve_dynamics(walk.slice(0, 5))
+    assert r.status == "skipped" and r.motion.n_frames == 5 and "too short" in r.warnings[0]
