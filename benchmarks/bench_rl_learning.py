@@ -33,7 +33,7 @@ import motionfix as mf  # noqa: E402
 from motionfix.fileio import atomic_write  # noqa: E402
 from rl.config import EnvConfig, PPOConfig, TrackConfig  # noqa: E402
 from rl.imitate import evaluate, imitate  # noqa: E402
-from rl.ppo import LOG_FIELDS, plot_learning_curve  # noqa: E402
+from rl.ppo import LOG_FIELDS, TrainResult, plot_learning_curve  # noqa: E402
 from rl.reference import _tile_cycles  # noqa: E402
 from rl.track import track  # noqa: E402
 
@@ -63,6 +63,9 @@ def main(argv=None) -> dict:
     ap.add_argument("--envs", type=int, default=2)
     ap.add_argument("--work", default="/tmp/motionfix_rl_learning", help="run folders (not committed)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--reuse", action="store_true",
+                    help="reuse finished run folders in --work (same steps) instead of training again; the "
+                         "evaluation and track columns are recomputed")
     args = ap.parse_args(argv)
     names = [v for v in args.variants.split(",") if v]
     refs = references()
@@ -73,11 +76,18 @@ def main(argv=None) -> dict:
     results, curves = {}, {}
     for name in names:
         t = time.perf_counter()
-        res = imitate(refs[name], work / name, env_cfg, ppo_cfg)
-        train_s = time.perf_counter() - t
+        log = work / name / "log.json"
+        if args.reuse and log.exists() and json.loads(log.read_text())["rows"][-1]["global_step"] >= \
+                ppo_cfg.num_updates * ppo_cfg.batch_size:
+            rows = json.loads(log.read_text())["rows"]
+            res = TrainResult(work / name, rows[-1]["global_step"], len(rows), rows[-1]["seconds"], tuple(rows))
+            train_s = rows[-1]["seconds"]
+        else:
+            res = imitate(refs[name], work / name, env_cfg, ppo_cfg)
+            train_s = time.perf_counter() - t
         ev = evaluate(work / name, episodes=3, deterministic=True)
         tr = track(refs[name], TrackConfig(seconds=4.0))
-        last = [r for r in res.rows[-5:] if r["episodes"]]
+        last = [r for r in res.rows[-5:] if r["episodes"] and r["mean_return"] is not None]
         results[name] = {
             "steps": res.global_step, "train_seconds": round(train_s, 1),
             "final_mean_return_last5": float(np.mean([r["mean_return"] for r in last])) if last else None,

@@ -255,3 +255,16 @@ def test_absolute_actions_hold_the_reference_pose_when_given_it(walk, skeleton):
     assert np.all(rot.geodesic_angle(q0, sph) < 1e-12) and np.allclose(r0, rev)
     e.close()
     res.close()
+
+
+def test_passes_gymnasium_env_checker(walk):
+    """Gymnasium's own checker: spaces, reset/step signatures, seeding determinism, dtypes."""
+    import warnings
+
+    from gymnasium.utils.env_checker import check_env
+
+    e = ImitationEnv(walk)
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=".*infinity.*")  # DeepMimic's state is unbounded by design
+        check_env(e, skip_render_check=True)
+    e.close()
