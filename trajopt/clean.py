@@ -222,6 +222,31 @@ def _initial_corrections(motion: Motion, reference: Motion, vl) -> np.ndarray:
     return x
 
 
+def _drop_sliding(contacts, motion: Motion, config: CleanConfig, warnings: list[str]):
+    """Detected contact intervals over which the point travels more than ``config.max_stance_slide`` (m,
+    horizontally, in ``motion``) are dropped: such a "stance" is a pivot, a slide or a detection error, and locking
+    it would distort the pose."""
+    from motionfix.contacts import ContactSchedule
+
+    if config.max_stance_slide <= 0 or not contacts.mask.any():
+        return contacts
+    pts = np.asarray(motion.kinematics.foot_points)[..., [0, 2]]
+    mask = contacts.mask.copy()
+    dropped = 0
+    for j, name in enumerate(contacts.points):
+        for a, b in contacts.intervals(name):
+            p = pts[a:b, j]
+            if np.linalg.norm(p - p[0], axis=1).max() > config.max_stance_slide:
+                mask[a:b, j] = False
+                dropped += 1
+    if not dropped:
+        return contacts
+    warnings.append(f"{dropped} detected contact interval(s) dropped: the foot point slides more than "
+                    f"{config.max_stance_slide:g} m during them")
+    return ContactSchedule(contacts.points, mask, np.where(mask, contacts.confidence, 0.0), contacts.source,
+                           contacts.notes + (f"{dropped} sliding interval(s) dropped by trajopt",))
+
+
 def _resolve_contacts(motion: Motion, config: CleanConfig, contacts, ground, warnings: list[str], reference=None):
     from motionfix.contacts import ContactConfig, apply_overrides, detect_contacts
 
@@ -230,6 +255,7 @@ def _resolve_contacts(motion: Motion, config: CleanConfig, contacts, ground, war
                                                                              ContactConfig().height_off),
                            speed_on=config.contact_speed, speed_off=config.contact_speed * 1.7)
         detected = detect_contacts(reference if reference is not None else motion, ground, cc)
+        detected = _drop_sliding(detected, reference if reference is not None else motion, config, warnings)
         contacts = detected
     elif contacts.n_frames != motion.n_frames:
         raise ValueError(f"contact schedule has {contacts.n_frames} frames, the motion {motion.n_frames}")

@@ -47,6 +47,8 @@ class CleanConfig:
         contact_height: a foot point may enter contact below this height above the ground, m (leaves it above 1.7x).
         contact_speed: ... and below this speed, m/s (leaves it above 1.7x); estimates jitter, so this is higher than
             for mocap.
+        max_stance_slide: detected contact intervals whose point slides farther than this (m, in the low-pass
+            reference) are dropped (0 keeps them all).
         contacts_file: JSON/TOML file of contact overrides (see :func:`motionfix.contacts.apply_overrides`).
     Dynamics (the physically consistent stage after the kinematic solve, :mod:`trajopt.dynamics`):
         dynamics: run it (``--no-dynamics`` skips it).
@@ -88,6 +90,7 @@ class CleanConfig:
     place_on_floor: bool = True
     contact_height: float = 0.035
     contact_speed: float = 0.45
+    max_stance_slide: float = 0.0
     contacts_file: str | None = None
     dynamics: bool = True
     friction: float = 0.8
@@ -96,7 +99,7 @@ class CleanConfig:
     reference_cutoff_hz: float = 3.0
     reference_acceleration: bool = True
     outlier_rad: float = 0.6
-    max_iterations: int = 100
+    max_iterations: int = 200
     window: int = 600
     overlap: int = 30
 
@@ -116,7 +119,8 @@ class CleanConfig:
                 raise ValueError(f"CleanConfig.{name} must be positive, got {getattr(self, name)}")
         if self.friction < 0:
             raise ValueError(f"CleanConfig.friction must be >= 0, got {self.friction}")
-        for name in ("jerk_sigma", "regularization", "penetration_margin", "reference_cutoff_hz", "outlier_rad"):
+        for name in ("jerk_sigma", "regularization", "penetration_margin", "reference_cutoff_hz", "outlier_rad",
+                     "max_stance_slide"):
             if getattr(self, name) < 0:
                 raise ValueError(f"CleanConfig.{name} must be >= 0, got {getattr(self, name)}")
         if self.max_iterations < 1:
