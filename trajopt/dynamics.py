@@ -1202,12 +1202,13 @@ def rescore(dyn: DynamicsResult, motion: Motion, ground: Ground | None, config: 
 
 
 def apply_to_clean(result, config: DynamicsConfig | None = None, *, refit: Literal["kinematic", "ik"] = "kinematic",
-                   com_sigma: float = 0.002):
+                   com_sigma: float = 0.001):
     """The :class:`~trajopt.clean.CleanResult` with the dynamics stage run on its (kinematically cleaned) motion.
 
-    With ``refit="kinematic"`` (default) the pose is finally re-fitted to the stage's CoM through the kinematic
-    solver's CoM hook (``trajopt.clean(..., com_target=, com_sigma=)``), so stance locking, ground contact, penetration
-    and joint limits hold exactly as after the kinematic stage; ``"ik"`` keeps the stage's own fast IK re-fit.
+    With ``refit="kinematic"`` (default) the stage's IK re-fit is finally passed through the kinematic solver with
+    the stage's CoM as its CoM target (``trajopt.clean(..., com_target=, com_sigma=)``, the CoM hook), so stance
+    locking, ground contact, penetration and joint limits hold exactly as after the kinematic stage (measured: the IK
+    re-fit alone can put a shin or a heel corner millimetres into the floor); ``"ik"`` keeps the IK re-fit.
 
     ``motion`` becomes the stage's motion (``metadata["dynamics"]`` holds :meth:`DynamicsResult.summary`), ``dynamics``
     the :class:`DynamicsResult`, the stage's time is added to ``stats.seconds``, and a stage that did not converge adds
@@ -1224,7 +1225,8 @@ def apply_to_clean(result, config: DynamicsConfig | None = None, *, refit: Liter
         from .clean import clean
 
         t0 = time.perf_counter()
-        again = clean(result.motion, result.config.replace(dynamics=False), contacts=result.contacts,
+        # from the IK re-fit (already at the CoM): the solve only restores the kinematic constraints, in few steps
+        again = clean(dyn.motion, result.config.replace(dynamics=False), contacts=result.contacts,
                       ground=result.ground, com_target=np.asarray(dyn.com), com_sigma=com_sigma)
         if again.status == "converged":
             hooked = rescore(dyn, again.motion, result.ground, cfg, time.perf_counter() - t0)

@@ -1,0 +1,201 @@
+"""The dynamics stage's targets (issue 6), measured side by side in one run on this machine.
+
+Run: ``OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 python benchmarks/bench_dynamics.py`` (writes ``bench_dynamics.md``
+and ``bench_dynamics.json`` beside this file; ``--quick`` uses four clips and skips the PyBullet section).
+
+1. **Scoreboard** (:func:`motionfix.bench.bench`, ground-truth mode: every shipped clip at 30 fps, corrupted with
+   ``motionfix.noise.corrupt`` seed 0, scored against the clean clip with contacts detected on it): the noisy input,
+   the kinematic stage alone (``CleanConfig(dynamics=False)``) and kinematic + dynamics (the default), with the clean
+   clips' own row. Targets: mean ``dynamics_residual_bw`` of the cleaned motion <= 0.05; kinematic metrics kept.
+2. **Per clip**: the stage's own status, residual with its contact schedule, flight-phase parabola error.
+3. **Flight** on the clean clips with flight phases (jump, backflip, cartwheel and others) at their own frame rate:
+   largest CoM distance from a ballistic parabola before and after the stage (target <= 1 cm).
+4. **Speed**: the noisy walk tiled to 150, 300, 600 frames: frames/s of the kinematic stage and of kinematic +
+   dynamics (target >= 200 frames/s at 300 frames; linear growth).
+5. **PyBullet** (``rl.track.track``: stable-PD tracking plus a root helper wrench): mean helper force as a share of
+   body weight on ground truth, noisy input, kinematic and kinematic + dynamics references.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+FLIGHT_CLIPS = ("jump", "backflip", "cartwheel", "run", "spinkick", "dance_b")
+TRACK_CLIPS = ("walk", "jump", "run")
+
+
+def _cleaners(per_clip: list):
+    import trajopt
+    from motionfix.errors import SolveError
+
+    def kinematic(m):
+        r = trajopt.clean(m, trajopt.CleanConfig(dynamics=False))
+        if r.status != "converged":
+            raise SolveError(f"kinematic stage {r.status}", status=r.status)
+        return r.motion
+
+    def full(m):
+        r = trajopt.clean(m)
+        if r.status != "converged":
+            raise SolveError(f"kinematic stage {r.status}", status=r.status)
+        d = r.dynamics
+        clip = Path(str(m.metadata.get("source", "?"))).stem.replace("humanoid3d_", "")
+        per_clip.append({"clip": clip, "frames": m.n_frames, "status": d.status, "residual_bw_own": d.mean_residual_share,
+                         "input_residual_bw_own": d.mean_input_residual_share, "flight_error_m": d.flight_error,
+                         "flight_phases": len(d.flight), "seconds": d.seconds})
+        return r.motion
+
+    return {"noisy input": lambda m: m, "trajopt kinematic": kinematic, "trajopt + dynamics": full}
+
+
+def scoreboard(clips):
+    from motionfix.bench import bench
+
+    per_clip: list = []
+    result = bench(_cleaners(per_clip), clips=clips, seeds=1)
+    return result, per_clip
+
+
+def flight_table(names):
+    import motionfix as mf
+    from trajopt.dynamics import flight_phases, solve_dynamics
+
+    rows = []
+    for name in names:
+        m = mf.load(f"example:{name}")
+        r = solve_dynamics(m)
+        before = max((f.error for f in flight_phases(m.kinematics.com, r.contacts.flight, m.dt)), default=0.0)
+        rows.append({"clip": name, "fps": m.fps, "frames": m.n_frames, "flight_frames": int(r.contacts.flight.sum()),
+                     "status": r.status, "before_m": before, "after_m": r.flight_error,
+                     "residual_in_bw": r.mean_input_residual_share, "residual_out_bw": r.mean_residual_share,
+                     "seconds": r.seconds})
+    return rows
+
+
+def tiled_walk(n_frames: int, seed: int = 0):
+    """The shipped walk at 30 fps repeated to ``n_frames`` (root advancing one cycle per repetition), corrupted."""
+    import motionfix as mf
+    from motionfix.noise import corrupt
+    from motionfix.resample import resample
+
+    m = resample(mf.load("example:walk"), 30.0)
+    c = m.n_frames - 1
+    d = np.asarray(m.root_position[-1] - m.root_position[0])
+    d[1] = 0.0
+    idx = np.arange(n_frames)
+    poses = m.to_array()[idx % c]
+    poses[:, 0:3] += (idx // c)[:, None] * d
+    gt = mf.Motion.from_array(m.skeleton, m.fps, poses)
+    return gt, corrupt(gt, seed=seed)
+
+
+def speed_table(lengths=(150, 300, 600)):
+    import trajopt
+
+    rows = []
+    trajopt.clean(tiled_walk(60)[1])  # warm imports and caches
+    for n in lengths:
+        _, noisy = tiled_walk(n)
+        t0 = time.perf_counter()
+        kin = trajopt.clean(noisy, trajopt.CleanConfig(dynamics=False))
+        t_kin = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        full = trajopt.clean(noisy)
+        t_full = time.perf_counter() - t0
+        rows.append({"frames": n, "kinematic_s": t_kin, "full_s": t_full, "dynamics_s": full.dynamics.seconds,
+                     "kinematic_fps": n / t_kin, "full_fps": n / t_full, "status": kin.status,
+                     "dynamics_status": full.dynamics.status, "residual_bw_own": full.dynamics.mean_residual_share})
+    return rows
+
+
+def track_table(names):
+    import trajopt
+    from motionfix.bench import load_clips
+    from motionfix.noise import corrupt
+    from rl.track import track
+
+    rows = []
+    for name, gt in load_clips(names):
+        noisy = corrupt(gt, seed=0)
+        refs = {"ground truth": gt, "noisy input": noisy,
+                "trajopt kinematic": trajopt.clean(noisy, trajopt.CleanConfig(dynamics=False)).motion,
+                "trajopt + dynamics": trajopt.clean(noisy).motion}
+        for label, ref in refs.items():
+            t = track(ref)
+            rows.append({"clip": name, "reference": label, "mean_force_bw": t.mean_force_bw,
+                         "mean_torque_bw_m": t.mean_torque_bw_m, "root_error_m": t.root_position_error_m})
+    return rows
+
+
+def _md_table(headers, rows):
+    out = ["| " + " | ".join(headers) + " |", "|" + "---|" * len(headers)]
+    out += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
+    return "\n".join(out)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--quick", action="store_true", help="four clips, no PyBullet section")
+    args = ap.parse_args(argv)
+    t_start = time.perf_counter()
+    clips = ["walk", "jump", "run", "kick"] if args.quick else None
+    board, per_clip = scoreboard(clips)
+    flights = flight_table(FLIGHT_CLIPS[:3] if args.quick else FLIGHT_CLIPS)
+    speed = speed_table((150, 300) if args.quick else (150, 300, 600))
+    tracks = [] if args.quick else track_table(TRACK_CLIPS)
+
+    lines = ["# Dynamics stage benchmark (issue 6)", "",
+             f"Command: `OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 python benchmarks/bench_dynamics.py"
+             f"{' --quick' if args.quick else ''}`; {platform.machine()}, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
+             f"total {time.perf_counter() - t_start:.0f} s. All numbers from this one run.", "",
+             "## 1. Scoreboard (`motionfix.bench.bench`, ground truth contacts, level floor)", "",
+             board.to_markdown(), ""]
+    keys = ["dynamics_residual_bw", "mpjpe_mm", "accel_error_mm_per_frame2", "foot_skating_mm_per_frame",
+            "penetration_mean_mm"]
+    summary = [[row.cleaner] + [f"{row.metrics.get(k, float('nan')):.4g}" if row.ok else row.status for k in keys]
+               + [f"{row.frames_per_s:.0f}"] for row in board.rows]
+    lines += ["Selected columns:", "", _md_table(["row"] + keys + ["frames/s"], summary), ""]
+    lines += ["## 2. The stage per clip (its own contact schedule after timing shifts)", "",
+              _md_table(["clip", "frames", "status", "residual in (bw)", "residual out (bw)", "flight phases",
+                         "parabola error (cm)", "stage s"],
+                        [[r["clip"], r["frames"], r["status"], f"{r['input_residual_bw_own']:.3f}",
+                          f"{r['residual_bw_own']:.3f}", r["flight_phases"], f"{100 * r['flight_error_m']:.2f}",
+                          f"{r['seconds']:.2f}"] for r in per_clip]), ""]
+    lines += ["## 3. Flight phases of the clean clips (own frame rate), CoM vs ballistic parabola", "",
+              _md_table(["clip", "fps", "frames", "flight frames", "status", "before (cm)", "after (cm)",
+                         "residual in (bw)", "residual out (bw)"],
+                        [[r["clip"], f"{r['fps']:.0f}", r["frames"], r["flight_frames"], r["status"],
+                          f"{100 * r['before_m']:.2f}", f"{100 * r['after_m']:.3f}", f"{r['residual_in_bw']:.3f}",
+                          f"{r['residual_out_bw']:.3f}"] for r in flights]), ""]
+    lines += ["## 4. Speed (noisy walk tiled; wall time of `trajopt.clean` in-process)", "",
+              _md_table(["frames", "kinematic s", "kinematic + dynamics s", "of which dynamics s", "kinematic fps",
+                         "kinematic + dynamics fps", "dynamics status", "residual (bw)"],
+                        [[r["frames"], f"{r['kinematic_s']:.2f}", f"{r['full_s']:.2f}", f"{r['dynamics_s']:.2f}",
+                          f"{r['kinematic_fps']:.0f}", f"{r['full_fps']:.0f}", r["dynamics_status"],
+                          f"{r['residual_bw_own']:.3f}"] for r in speed]), ""]
+    if tracks:
+        lines += ["## 5. PyBullet: `rl.track.track` mean root helper force (share of body weight)", "",
+                  _md_table(["clip", "reference", "helper force (bw)", "helper torque (bw m)", "root error (m)"],
+                            [[r["clip"], r["reference"], f"{r['mean_force_bw']:.3f}", f"{r['mean_torque_bw_m']:.3f}",
+                              f"{r['root_error_m']:.3f}"] for r in tracks]), ""]
+    text = "\n".join(lines) + "\n"
+    print(text)
+    from motionfix.fileio import atomic_write
+
+    data = {"scoreboard": [{"cleaner": r.cleaner, "ok": r.ok, "metrics": r.metrics, "frames_per_s": r.frames_per_s}
+                           for r in board.rows],
+            "per_clip": per_clip, "flight": flights, "speed": speed, "track": tracks}
+    suffix = "_quick" if args.quick else ""
+    atomic_write(HERE / f"bench_dynamics{suffix}.md", text)
+    atomic_write(HERE / f"bench_dynamics{suffix}.json", json.dumps(data, indent=1, default=float) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
