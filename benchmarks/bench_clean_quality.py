@@ -13,14 +13,26 @@ import sys
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-CLEANERS = ("identity", "savgol", "gaussian", "one_euro_vibe", "one_euro_smoothnet", "butterworth", "trajopt")
+CLEANERS = ("identity", "savgol", "gaussian", "one_euro_vibe", "one_euro_smoothnet", "butterworth", "trajopt",
+            "trajopt_kinematic")
 
 
-def targets(table: dict) -> list[tuple[str, bool, str]]:
-    """The issue's quality targets checked on the aggregate rows (cleaner -> metrics)."""
-    t = table["trajopt"]
+def _kinematic(motion):
+    """``trajopt.clean`` without the dynamics stage; a non-converged status fails the run, as for ``trajopt``."""
+    import trajopt
+    from motionfix.errors import SolveError
+
+    r = trajopt.clean(motion, trajopt.CleanConfig(dynamics=False))
+    if r.status != "converged":
+        raise SolveError(f"trajopt did not converge (status {r.status!r})", status=r.status, result=r)
+    return r.motion
+
+
+def targets(table: dict, name: str = "trajopt") -> list[tuple[str, bool, str]]:
+    """The issue's quality targets checked on the aggregate rows (cleaner -> metrics) for cleaner ``name``."""
+    t = table[name]
     ref = table["(clean reference)"]
-    baselines = [k for k in table if k not in ("trajopt", "(clean reference)", "identity")]
+    baselines = [k for k in table if not k.startswith("trajopt") and k not in ("(clean reference)", "identity")]
     best_mpjpe = min(table[b]["mpjpe_mm"] for b in baselines)
     best_acc = min(table[b]["accel_error_mm_per_frame2"] for b in baselines)
     return [
@@ -44,18 +56,22 @@ def main(argv=None) -> int:
     ap.add_argument("--clips", nargs="*", default=None)
     ap.add_argument("--out", default=str(HERE / "bench_clean_quality"))
     args = ap.parse_args(argv)
-    from motionfix.bench import bench
+    from motionfix.bench import bench, register_cleaner
 
+    register_cleaner("trajopt_kinematic", _kinematic)
     result = bench(cleaners=list(CLEANERS), clips=args.clips, seeds=args.seeds)
     md = result.to_markdown() if hasattr(result, "to_markdown") else str(result)
     rows = {r.cleaner: r.metrics for r in result.rows}
     lines = [md, "", "## Quality targets (issue 5)", ""]
-    if "trajopt" in rows and rows["trajopt"]:
-        for name, ok, detail in targets(rows):
-            lines.append(f"- {'PASS' if ok else 'FAIL'}: {name} ({detail})")
-    else:
-        failed = next((r for r in result.rows if r.cleaner == "trajopt"), None)
-        lines.append(f"- trajopt row failed: {failed.first_error if failed else 'missing'}")
+    for cleaner in ("trajopt", "trajopt_kinematic"):
+        lines.append(f"{cleaner}:")
+        if rows.get(cleaner):
+            for name, ok, detail in targets(rows, cleaner):
+                lines.append(f"- {'PASS' if ok else 'FAIL'}: {name} ({detail})")
+        else:
+            failed = next((r for r in result.rows if r.cleaner == cleaner), None)
+            lines.append(f"- row failed: {failed.first_error if failed else 'missing'}")
+        lines.append("")
     text = "\n".join(lines) + "\n"
     Path(args.out + ".md").write_text(text)
     Path(args.out + ".json").write_text(json.dumps({r.cleaner: {"metrics": r.metrics, "runs": r.runs,

@@ -1,7 +1,7 @@
 """Speed of ``trajopt.clean``: throughput at 300 frames (load to save, in-process), scaling with clip length, peak
 memory, the solver comparison (IPOPT + MUMPS on the same problem) and window sizes.
 
-Run: ``OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 python benchmarks/bench_clean_speed.py`` (writes
+Run: ``OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 python benchmarks/bench_clean_speed.py [--quick]`` (writes
 ``benchmarks/bench_clean_speed.md`` and ``.json`` beside this file). Inputs: the shipped walk resampled to 30 fps,
 repeated to length (the root advancing one cycle per repetition), then corrupted with ``motionfix.noise.corrupt``
 (seed 0), so the noise is not periodic. Every number comes from this one run on this machine; ratios compare numbers
@@ -62,12 +62,19 @@ def _input_file(tmp: Path, n_frames: int) -> Path:
     return p
 
 
-def throughput(tmp: Path, n_frames: int = 300, repeats: int = 3) -> dict:
+def kinematic():
+    """The kinematic stage alone (the dynamics stage, :mod:`trajopt.dynamics`, is timed separately)."""
+    import trajopt
+
+    return trajopt.CleanConfig(dynamics=False)
+
+
+def throughput(tmp: Path, n_frames: int = 300, repeats: int = 3, config=None) -> dict:
     path = _input_file(tmp, n_frames)
-    load_clean_save(path, tmp / "warmup.txt")  # imports, CasADi stage build / compiled-library load
+    load_clean_save(path, tmp / "warmup.txt", config)  # imports, CasADi stage build / compiled-library load
     times, statuses, iters = [], [], []
     for k in range(repeats):
-        s, r = load_clean_save(path, tmp / f"out_{k}.txt")
+        s, r = load_clean_save(path, tmp / f"out_{k}.txt", config)
         times.append(s)
         statuses.append(r.status)
         iters.append(r.stats.iterations)
@@ -79,7 +86,7 @@ def throughput(tmp: Path, n_frames: int = 300, repeats: int = 3) -> dict:
 def scaling(tmp: Path, sizes=(300, 1000, 3000, 9000)) -> dict:
     rows = []
     for n in sizes:
-        s, r = load_clean_save(_input_file(tmp, n), tmp / f"scale_{n}.txt")
+        s, r = load_clean_save(_input_file(tmp, n), tmp / f"scale_{n}.txt", kinematic())
         rows.append({"frames": n, "seconds": s, "frames_per_s": n / s, "status": r.status,
                      "iterations": r.stats.iterations, "windows": r.stats.windows})
     x = np.log([r["frames"] for r in rows])
@@ -111,7 +118,7 @@ def _memory_child(mode: str, path: str, out: str) -> None:
     if mode == "clean":
         import trajopt
 
-        r = trajopt.clean(mf.load(path))
+        r = trajopt.clean(mf.load(path), trajopt.CleanConfig(dynamics=False))
         mf.save(r.motion, out)
         status = r.status
     else:
@@ -132,7 +139,7 @@ def ipopt_versus_lm(n_frames: int = 60) -> dict:
     from trajopt import symbolic
 
     _, noisy = tiled_walk(n_frames)
-    config = trajopt.CleanConfig(huber=1e6)
+    config = trajopt.CleanConfig(huber=1e6, dynamics=False)
     ground, _ = estimate_ground(noisy)
     contacts = detect_contacts(noisy, ground)
     problem = build_problem(noisy, config, contacts, ground)
@@ -197,7 +204,7 @@ def window_sizes(tmp: Path, n_frames: int = 3000, sizes=(150, 300, 600, 1200)) -
     rows = []
     for w in sizes:
         s, r = load_clean_save(_input_file(tmp, n_frames), tmp / f"win_{w}.txt",
-                               trajopt.CleanConfig(window=w, overlap=min(30, w // 4)))
+                               trajopt.CleanConfig(window=w, overlap=min(30, w // 4), dynamics=False))
         rows.append({"window": w, "seconds": s, "frames_per_s": n_frames / s, "status": r.status,
                      "iterations": r.stats.iterations, "windows": r.stats.windows})
     return rows
@@ -205,11 +212,14 @@ def window_sizes(tmp: Path, n_frames: int = 3000, sizes=(150, 300, 600, 1200)) -
 
 def render(res: dict) -> str:
     lines = ["# trajopt.clean speed (this 2-core machine, one run; see bench_clean_speed.py)", ""]
-    tp = res["throughput"]
-    lines += [f"Throughput, {tp['frames']}-frame clip, load -> clean -> save in-process (median of "
-              f"{len(tp['seconds'])}, after a warm-up): **{tp['frames_per_s']:.0f} frames/s** "
-              f"({tp['seconds_median']:.3f} s; status {', '.join(tp['status'])}; iterations {tp['iterations']}). "
-              "Target: >= 500 frames/s.", ""]
+    for key, label in (("throughput", "kinematic stage (`dynamics=False`)"),
+                       ("throughput_with_dynamics", "default config (kinematic + dynamics stage)")):
+        tp = res[key]
+        lines += [f"Throughput, {label}, {tp['frames']}-frame clip, load -> clean -> save in-process (median of "
+                  f"{len(tp['seconds'])}, after a warm-up): **{tp['frames_per_s']:.0f} frames/s** "
+                  f"({tp['seconds_median']:.3f} s; status {', '.join(tp['status'])}; iterations {tp['iterations']}). "
+                  "Target: >= 500 frames/s.", ""]
+    lines += ["Scaling, peak memory, solver comparison and window sizes below: kinematic stage.", ""]
     sc = res["scaling"]
     lines += ["| frames | seconds | frames/s | windows | iterations | status |", "|---|---|---|---|---|---|"]
     lines += [f"| {r['frames']} | {r['seconds']:.2f} | {r['frames_per_s']:.0f} | {r['windows']} | {r['iterations']} | "
@@ -252,8 +262,10 @@ def main(argv=None) -> int:
     res = {}
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
-        res["throughput"] = throughput(tmp)
+        res["throughput"] = throughput(tmp, config=kinematic())
         print(json.dumps(res["throughput"]), flush=True)
+        res["throughput_with_dynamics"] = throughput(tmp)
+        print(json.dumps(res["throughput_with_dynamics"]), flush=True)
         res["scaling"] = scaling(tmp, (300, 1000, 3000) if args.quick else (300, 1000, 3000, 9000))
         print(json.dumps(res["scaling"]), flush=True)
         if not args.quick:

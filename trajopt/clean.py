@@ -21,7 +21,7 @@ from motionfix.motion import Motion
 from .config import CleanConfig
 from .problem import build_problem, ground_plane
 from .solver import SolverOptions, solve
-from .symbolic import apply_corrections
+from .symbolic import VariableLayout, apply_corrections
 
 __all__ = ["clean", "CleanResult", "SolveStats", "STATUSES", "SOLVER_NAME"]
 
@@ -316,8 +316,6 @@ def clean(motion: Motion, config: CleanConfig = CleanConfig(), contacts=None, gr
     reference = _reference(motion, config)
     contacts = _resolve_contacts(motion, config, contacts, ground, warnings, reference)
     outliers = _outlier_confidence(motion, reference, config)
-    from .symbolic import VariableLayout
-
     x_start = _initial_corrections(motion, reference, VariableLayout.of(motion.skeleton))
 
     poses = motion.to_array()

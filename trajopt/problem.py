@@ -12,8 +12,9 @@ Term catalogue (name: residual, unit):
 * ``regularization``: all corrections, confidence-independent, small.
 * ``points3d``: world joint positions minus observed 3D points, m; ``keypoints2d``: projections minus observed 2D
   keypoints, px.
-* ``acceleration`` / ``jerk``: second / third differences of joint, link-CoM and foot-point positions, m/s^2, m/s^3;
-  ``hinge_acceleration``: second differences of hinge angles, rad/s^2.
+* ``acceleration`` / ``jerk``: second / third differences of joint, link-CoM and foot-point positions, m/s^2, m/s^3
+  (the acceleration minus that of the low-pass reference when one is given: only high-frequency content is
+  penalised); ``hinge_acceleration``: second differences of hinge angles, rad/s^2.
 * ``com_target``: whole-body CoM minus a target trajectory (the dynamics stage's hook), m.
 * ``anchor``: corrections of frames fixed by a previous window, rad or m.
 * constraints ``stance`` (a stance point's motion between consecutive contact frames, m), ``ground_contact`` (stance

@@ -31,7 +31,6 @@ from .symbolic import evaluate_stages_buffered
 
 __all__ = ["SolverOptions", "SolveReport", "solve"]
 
-_DEBUG = False
 
 
 @dataclass(frozen=True)
@@ -46,6 +45,7 @@ class SolverOptions:
         damping: initial Levenberg-Marquardt damping (relative to the diagonal of H).
         penalty_growth: factor on a constraint's penalty weight when its violation did not shrink enough.
         max_penalty_growths: cap on how often a penalty may grow.
+        verbose: print one line per iteration (objective, relative decrease, step, damping) and multiplier updates.
     """
 
     max_iterations: int = 30
@@ -55,6 +55,7 @@ class SolverOptions:
     damping: float = 1e-6
     penalty_growth: float = 10.0
     max_penalty_growths: int = 4
+    verbose: bool = False
 
 
 @dataclass
@@ -333,13 +334,6 @@ def solve(problem: Problem, options: SolverOptions = SolverOptions(), x0: np.nda
                 damping *= max(1.0 / 3.0, 1.0 - (2.0 * min(gain, 1.0) - 1.0) ** 3)
                 nu = 2.0
                 break
-            if _DEBUG:
-                parts = {tm.name: _term_cost(tm, _term_values(tm, f_new)) - _term_cost(tm, _term_values(tm, feats))
-                         for tm in cost_terms}
-                parts.update({c.term.name + str(i): 2 * (c.value(_term_values(c.term, f_new)) - c.value(
-                    _term_values(c.term, feats))) for i, c in enumerate(cons)})
-                print(f"   reject gain {gain:.3g} pred {predicted:.3g} actual {cur - new:.3g}",
-                      {k: f"{v:.3g}" for k, v in parts.items()})
             damping, nu = max(damping, 1e-9) * nu, nu * 2.0
         if not accepted:
             status, message = "failed", "Levenberg-Marquardt could not find a descent step"
@@ -348,7 +342,7 @@ def solve(problem: Problem, options: SolverOptions = SolverOptions(), x0: np.nda
         x = x_new
         feats, jt, cur = f_new, jt_new, new
         step = float(np.max(np.abs(dx.reshape(-1)) / scales)) if dx.size else 0.0
-        if _DEBUG:
+        if options.verbose:
             print(f"it {it} merit {cur:.6g} rel {rel:.3g} step {step:.3g} damping {damping:.3g}")
         small = rel < options.tolerance or step < options.step_tolerance
         if small and not _inequality_ok(problem, feats) and ineq_growths < options.max_penalty_growths:
@@ -358,7 +352,7 @@ def solve(problem: Problem, options: SolverOptions = SolverOptions(), x0: np.nda
                           > problem.inequality_tolerance else tm for tm in cost_terms]
             ineq_growths += 1
             cur = merit(feats)
-            if _DEBUG:
+            if options.verbose:
                 print("  inequality penalties stiffened")
             continue
         if not cons:
@@ -373,7 +367,7 @@ def solve(problem: Problem, options: SolverOptions = SolverOptions(), x0: np.nda
             break
         if rel < options.multiplier_tolerance or step < options.step_tolerance:
             viols = [c.update(v, problem.tolerance, options) for c, v in zip(cons, values)]
-            if _DEBUG:
+            if options.verbose:
                 print("  multipliers updated; violations", [f"{c.term.name}:{v:.2g}" for c, v in zip(cons, viols)])
             cur = merit(feats)
     seconds = time.perf_counter() - start
