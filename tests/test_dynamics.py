@@ -173,11 +173,12 @@ def test_jump_feet_stay_where_they_stood(jump, jump_result):
 
 
 def test_a_floating_clip_with_no_contacts_is_infeasible_and_returned_unchanged(walk):
+    floating = walk.translated([0.0, 1.0, 0.0])  # a walk a metre above the floor: nothing to push against
     none = ContactSchedule(tuple(p.name for p in walk.skeleton.foot_points), np.zeros((walk.n_frames, 4), bool))
     t0 = time.perf_counter()
-    r = solve_dynamics(walk, none, PlaneGround.flat(0.0))
+    r = solve_dynamics(floating, none, PlaneGround.flat(0.0))
     assert time.perf_counter() - t0 < 10
-    assert r.status == "infeasible" and r.motion is walk
+    assert r.status == "infeasible" and r.motion is floating
     assert "no contact" in " ".join(r.warnings)
     # everything is residual: the body weight, on average, is unsupported
     assert r.mean_residual_share == pytest.approx(r.mean_input_residual_share)
@@ -199,8 +200,8 @@ def test_contact_timing_shifts_when_landing_is_labelled_late(jump):
     landing = np.flatnonzero(~mask.any(axis=1)).max() + 1
     mask[landing:landing + 2] = False  # the landing labelled two frames late
     late = ContactSchedule(contacts.points, mask)
-    fixed = solve_dynamics(jump, late, ground, DynamicsConfig(timing_shift=0.0))
-    shifted = solve_dynamics(jump, late, ground)
+    fixed = solve_dynamics(jump, late, ground, DynamicsConfig(timing_shift=0.0, relabel_height=0.0))
+    shifted = solve_dynamics(jump, late, ground, DynamicsConfig(relabel_height=0.0))
     assert shifted.contacts.mask.sum() > late.mask.sum()
     assert "timing" in shifted.contacts.source
     assert shifted.mean_residual_share < fixed.mean_residual_share
@@ -301,3 +302,16 @@ def test_clean_runs_the_stage_by_default_and_keeps_kinematic_guarantees():
 def test_short_clips_are_skipped(walk):
     r = solve_dynamics(walk.slice(0, 5))
     assert r.status == "skipped" and r.motion.n_frames == 5 and "too short" in r.warnings[0]
+
+
+def test_missed_contacts_in_the_middle_of_a_stance_are_relabelled(walk):
+    ground = PlaneGround.flat(0.0084)
+    contacts = detect_contacts(walk, ground)
+    mask = np.array(contacts.mask)
+    mask[10:20] = False  # ten frames of stance missed: without relabelling they would be a (long, impossible) flight
+    holed = ContactSchedule(contacts.points, mask)
+    off = solve_dynamics(walk, holed, ground, DynamicsConfig(relabel_height=0.0, timing_shift=0.0))
+    on = solve_dynamics(walk, holed, ground)
+    assert on.status == "converged" and on.mean_residual_share < 0.02
+    assert off.mean_residual_share > 5 * on.mean_residual_share
+    assert on.contacts.mask[10:20].any() and not on.contacts.flight[10:20].all()

@@ -81,6 +81,8 @@ class DynamicsConfig:
         timing_shift: contact intervals may grow by up to this long at each end, s (0 disables).
         timing_height: a candidate frame's foot point must be within this height of the ground, m.
         timing_price: price of force at candidate frames, per bw (forces appear there only to remove residual).
+        relabel_height: any frame where a point is within this height of the ground is a (priced) contact candidate
+            too, wherever the schedule is: a missed contact must not become a flight phase, m (0 disables).
         swing_ramp: foot points farther than this from their contacts (s) move with the CoM correction instead of
             staying put (a ramp in between), so flight corrections translate the whole body.
         iterations: outer iterations (QP, then pose re-fit).
@@ -105,9 +107,10 @@ class DynamicsConfig:
     timing_shift: float = 0.1
     timing_height: float = 0.06
     timing_price: float = 0.02
+    relabel_height: float = 0.03
     swing_ramp: float = 0.15
     iterations: int = 2
-    sqp_iterations: int = 2
+    sqp_iterations: int = 1
     refit_iterations: int = 6
     time_limit: float = 30.0
     solver: str = "ipm"
@@ -123,7 +126,7 @@ class DynamicsConfig:
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"DynamicsConfig.{name} must be positive and finite, got {v!r}")
-        for name in ("force_regularization", "force_smoothness", "timing_price"):
+        for name in ("force_regularization", "force_smoothness", "timing_price", "relabel_height"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"DynamicsConfig.{name} must be finite and >= 0, got {v!r}")
@@ -1091,6 +1094,10 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
             f"terrain: {terrain_error}; the dynamics stage needs ground under the feet; kinematic result kept",))
     allowed, optional = _timing_candidates(contacts, heights, int(round(config.timing_shift * motion.fps)),
                                            config.timing_height)
+    if config.relabel_height > 0:
+        low = (heights <= config.relabel_height) & ~allowed
+        optional = optional | low
+        allowed = allowed | low
     flight_share = float((~allowed.any(axis=1)).mean())
     if not allowed.any() or flight_share > config.max_flight_share:
         return result(motion, "infeasible", contacts, zero_forces, 0, (
