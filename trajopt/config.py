@@ -83,7 +83,7 @@ class CleanConfig:
     ground_contact: bool = True
     penetration: bool = True
     joint_limits: bool = True
-    constraint_tolerance: float = 2e-5
+    constraint_tolerance: float = 5e-6
     inequality_tolerance: float = 1e-3
     penetration_margin: float = 0.0
     ground_height: float | None = None

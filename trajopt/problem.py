@@ -40,7 +40,7 @@ TermKind = Literal["cost", "equality", "inequality"]
 #: constraint penalty weights (1/unit^2) the augmented Lagrangian starts from, relative to the stiffest cost weight
 _PENALTY_RELATIVE = 300.0
 #: inequality penalty weights relative to the equality penalty (no multipliers: their stiffness alone keeps them)
-_INEQUALITY_RELATIVE = 30.0
+_INEQUALITY_RELATIVE = 1.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -307,10 +307,12 @@ def build_problem(motion: Motion, config: CleanConfig, contacts, ground, *, com_
             lo = np.array([l[0] for _, l in lim])
             hi = np.array([l[1] for _, l in lim])
             w = np.full((t, len(rows)), _INEQUALITY_RELATIVE * penalty)
-            terms.append(Term("joint_limits", "inequality", rows, (1.0,), np.repeat(lo[None], t, 0), w, None, 1, "rad",
-                              softness=1e-3))
-            terms.append(Term("joint_limits", "inequality", rows, (-1.0,), np.repeat(-hi[None], t, 0), w.copy(), None,
+            # the penalty admits violations up to the tolerance: aim that far inside, so that none remains
+            margin = config.inequality_tolerance
+            terms.append(Term("joint_limits", "inequality", rows, (1.0,), np.repeat(lo[None] + margin, t, 0), w, None,
                               1, "rad", softness=1e-3))
+            terms.append(Term("joint_limits", "inequality", rows, (-1.0,), np.repeat(-hi[None] + margin, t, 0),
+                              w.copy(), None, 1, "rad", softness=1e-3))
     poses = motion.to_array()
     return Problem(stage, poses, pack_globals(normal, obs.camera if camera else None), tuple(terms),
                    config.constraint_tolerance, offset, config.inequality_tolerance)
