@@ -89,7 +89,7 @@ class CleanConfig:
     ground_height: float | None = None
     place_on_floor: bool = True
     contact_height: float = 0.035
-    contact_speed: float = 0.45
+    contact_speed: float = 1.0
     max_stance_slide: float = 0.0
     contacts_file: str | None = None
     dynamics: bool = True

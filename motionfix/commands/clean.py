@@ -130,7 +130,6 @@ def run(args) -> int:
     mf.save(cleaned, out)
     config.save(config_path)
     atomic_write(summary_path, json.dumps(summary, indent=2, default=_json_default) + "\n")
-    # further outputs of a clean (the quality report's --report) go here, after the motion is written
     if not args.quiet:
         print(f"{args.input} -> {out}: {line}")
         for w in result.warnings:
