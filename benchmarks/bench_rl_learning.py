@@ -68,7 +68,8 @@ def main(argv=None) -> dict:
                          "evaluation and track columns are recomputed")
     args = ap.parse_args(argv)
     names = [v for v in args.variants.split(",") if v]
-    refs = references()
+    refs = references() if not args.reuse or any(
+        not (Path(args.work) / n / "reference.txt").exists() for n in names) else {}
     env_cfg = EnvConfig(episode_seconds=10.0)
     ppo_cfg = PPOConfig(total_steps=args.steps, num_envs=args.envs, rollout_steps=1024, minibatches=8,
                         seed=args.seed, checkpoint_every=5)
@@ -83,10 +84,12 @@ def main(argv=None) -> dict:
             res = TrainResult(work / name, rows[-1]["global_step"], len(rows), rows[-1]["seconds"], tuple(rows))
             train_s = rows[-1]["seconds"]
         else:
+            refs = refs or references()
             res = imitate(refs[name], work / name, env_cfg, ppo_cfg)
             train_s = time.perf_counter() - t
         ev = evaluate(work / name, episodes=3, deterministic=True)
-        tr = track(refs[name], TrackConfig(seconds=4.0))
+        # the reference the policy was trained on (the run folder's copy: trajopt may have changed since)
+        tr = track(mf.load(work / name / "reference.txt"), TrackConfig(seconds=4.0))
         last = [r for r in res.rows[-5:] if r["episodes"] and r["mean_return"] is not None]
         results[name] = {
             "steps": res.global_step, "train_seconds": round(train_s, 1),
@@ -113,7 +116,8 @@ def main(argv=None) -> dict:
                         labels=curves)
     md = ["# Learning: cleaned vs noisy reference (equal sample budgets)", "",
           f"`OMP_NUM_THREADS=1 python benchmarks/bench_rl_learning.py --steps {args.steps} --variants "
-          f"{args.variants}` ({args.envs} environments in subprocesses, 2 cores shared with other jobs). "
+          f"{args.variants}` ({args.envs} environments in subprocesses, 2 cores shared with other jobs; "
+          "`--reuse` re-evaluates finished runs without training again). "
           "Curves: `rl_learning.png`, rows: `rl_learning.csv`.", "",
           "| reference | steps | train s | return (last 5 updates) | episode s (last 5) | eval episode s (frame 0, "
           "deterministic) | eval falls | eval pose reward | track helper force (x body weight) |",

@@ -72,9 +72,19 @@ class Timed:
         return self.units / self.seconds
 
 
+PHYSICS_SECONDS = [0.0]  # time the motionfix env spends inside HumanoidSim.step (stable-PD commands + steps)
+
+
 def motionfix_chunk(env: ImitationEnv):
     action = np.zeros(env.action_space.shape, dtype=np.float32)
     env.reset(seed=0)
+    physics_step = env.sim.step
+
+    def timed_step(n, before_step=None):
+        t = time.perf_counter()
+        physics_step(n, before_step)
+        PHYSICS_SECONDS[0] += time.perf_counter() - t
+    env.sim.step = timed_step
 
     def chunk(steps: int) -> int:
         for _ in range(steps):
@@ -181,6 +191,7 @@ def main() -> dict:
         "ratio_vs_bare_sim": round(rate["motionfix"] / bare_ctrl, 3),
         "ratio_vs_bare_sim_reset_1s": round(rate["motionfix"] * 8 / rate["bare_sim_steps_reset_1s"], 3),
         "ratio_vs_stable_pd_floor": round(rate["motionfix"] * 8 / rate["stable_pd_sim_steps"], 3),
+        "motionfix_physics_share": round(PHYSICS_SECONDS[0] / subjects["motionfix"].seconds, 3),
         "targets": {"ratio_vs_pybullet_env": 1.5, "ratio_vs_bare_sim": 0.8},
         "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
                    f"OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')}",
@@ -210,7 +221,11 @@ def main() -> dict:
         "PyBullet clears a stable-PD command after every simulation step, so each of the 8 steps of a control step "
         "pays one `setJointMotorControlMultiDofArray(STABLE_PD_CONTROL)` call, which computes the mass matrix and "
         "costs about as much as the step itself; the last row is that floor. The Python around it (targets, four "
-        "batched state queries, observation, reward, contacts) is the gap between the first and the last row.",
+        "batched state queries, observation, reward, contacts) is the gap between the first and the last row "
+        "(the floor runs upright for 1 s from frame 0, the env also pays for falls and resets). Measured inside the "
+        f"motionfix env in the same run: {out['motionfix_physics_share'] * 100:.0f} % of its time is spent in the "
+        f"stable-PD commands and `stepSimulation`, {100 - out['motionfix_physics_share'] * 100:.0f} % in Python "
+        "and the state queries.",
         "",
         f"Machine: {out['machine']}.",
         "",

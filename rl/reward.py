@@ -11,6 +11,7 @@ centre-of-mass term is computed (from the simulated links' mass-weighted centres
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -78,17 +79,20 @@ def _quat_angle_sq(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return (2.0 * np.arccos(np.minimum(d, 1.0))) ** 2
 
 
+def _sq(a: np.ndarray, b: np.ndarray) -> float:
+    d = (a - b).ravel()
+    return float(d @ d)
+
+
 def imitation_reward(sim: PoseState, ref: PoseState) -> RewardTerms:
     """DeepMimic's reward of the simulated state ``sim`` against the reference ``ref`` (module docstring)."""
     pose_err = float(_quat_angle_sq(sim.root_rotation, ref.root_rotation)
-                     + _quat_angle_sq(sim.spherical, ref.spherical).sum()
-                     + np.sum((sim.revolute - ref.revolute) ** 2))
-    vel_err = float(np.sum((sim.root_angular_velocity - ref.root_angular_velocity) ** 2)
-                    + np.sum((sim.spherical_velocity - ref.spherical_velocity) ** 2)
-                    + np.sum((sim.revolute_velocity - ref.revolute_velocity) ** 2))
-    ee_err = float(np.sum((sim.end_effectors - ref.end_effectors) ** 2))
-    com_err = float(np.sum((sim.com - ref.com) ** 2))
+                     + _quat_angle_sq(sim.spherical, ref.spherical).sum()) + _sq(sim.revolute, ref.revolute)
+    vel_err = (_sq(sim.root_angular_velocity, ref.root_angular_velocity)
+               + _sq(sim.spherical_velocity, ref.spherical_velocity) + _sq(sim.revolute_velocity, ref.revolute_velocity))
+    ee_err = _sq(sim.end_effectors, ref.end_effectors)
+    com_err = _sq(sim.com, ref.com)
     errors = (pose_err, vel_err, ee_err, com_err)
-    terms = [float(np.exp(-s * e)) for s, e in zip(SCALES, errors)]
-    total = float(sum(w * t for w, t in zip(WEIGHTS, terms)))
+    terms = [math.exp(-s * e) for s, e in zip(SCALES, errors)]
+    total = sum(w * t for w, t in zip(WEIGHTS, terms))
     return RewardTerms(total, *terms, *errors)
