@@ -129,6 +129,20 @@ def main(argv=None) -> dict:
                   f"{r['eval_falls']}/{r['eval_episodes']} | {r['eval_reward_pose']:.3f} | "
                   f"{r['track_mean_force_bw']:.2f} |")
     md.append("")
+    first = {n: float(np.nanmean([r["mean_return"] if r["mean_return"] is not None else np.nan
+                                  for r in rows[:5]])) for n, rows in curves.items()}
+    md.append("Return over the first 5 updates -> last 5: " + "; ".join(
+        f"{n} {first[n]:.2f} -> {r['final_mean_return_last5']:.2f}" for n, r in results.items()
+        if r["final_mean_return_last5"] is not None) + ".")
+    md.append("")
+    md.append("Reading: the 10 s target (a walk episode without a fall) is far from reached at this budget: "
+              "DeepMimic reports about 60M samples per skill, these runs have under 0.1M each (about 10 minutes "
+              "on the shared 2-core machine), and episodes still end in a fall after about a second. What the "
+              "equal-budget comparison does show is the ordering: the cleaned reference is learned faster than the "
+              "noisy estimate it came from (higher return and longer episodes throughout), with episode lengths close "
+              "to those on the original motion capture and returns below it; and `rl.track` needs less helper force "
+              "on the cleaned reference than on the noisy one (table).")
+    md.append("")
     atomic_write(HERE / "rl_learning.md", "\n".join(md))
     print("\n".join(md))
     return out
