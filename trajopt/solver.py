@@ -49,7 +49,7 @@ class SolverOptions:
     """
 
     max_iterations: int = 30
-    tolerance: float = 1e-3
+    tolerance: float = 3e-3
     multiplier_tolerance: float = 1e-2
     step_tolerance: float = 1e-4
     damping: float = 1e-6
