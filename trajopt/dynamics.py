@@ -6,8 +6,9 @@ jump that hangs in the air). This stage moves the body so that its centroidal dy
 1. **Problem** (:class:`CentroidalProblem`): the kinematic CoM ``c_ref`` (T, 3), the angular-momentum rate ``dL/dt``
    (T, 3) of the current pose (link masses *and* inertias, time-varying with pose, from
    :func:`motionfix.centroidal.centroidal`), the foot points ``p`` (T, P, 3), the terrain normals under them, and where
-   a contact force may act (the contact schedule, plus candidate frames a few frames outside each contact interval, so
-   contact timing can shift where that removes residual).
+   a contact force may act: the contact schedule, plus priced candidates (up to ``timing_shift`` s outside each
+   interval and its end frames, so contact timing can shift where that removes residual, and any frame where a point
+   is within ``relabel_height`` of the ground, so a missed contact does not become an impossible flight phase).
 2. **Transcription** (:func:`transcribe`) into a sparse convex QP over named variables, in body-weight units:
    ``com`` (T, 3) m and ``lambda`` (A, 4) >= 0, the non-negative weights of the friction-pyramid edges
    ``n +- mu t1, n +- mu t2`` (:func:`motionfix.centroidal.friction_pyramid`) of every allowed (frame, point) pair.
@@ -18,13 +19,16 @@ jump that hangs in the air). This stage moves the body so that its centroidal dy
    * torque residual ``dL/dt - sum (p - c) x f``, bilinear ``c x f`` linearised about the previous iterate (SQP);
    * ``|c - c_ref| / com_sigma`` (stay close to the kinematic CoM) with a hard box ``|c - c_ref| <= max_com_shift``,
      and ``|D2 (c - c_ref)| / shift_accel_sigma`` (the correction stays smooth);
-   * small force regularisation and smoothness; a linear price on force at timing-shift candidate frames.
+   * small force regularisation (optional smoothness); a linear price on force at candidate frames.
 
    Solved by :func:`box_qp`, a primal-dual interior-point method on the sparse normal equations (the only
    constraints are bounds), with an iteration and time limit; CasADi's OSQP and PIQP plugins are options.
 3. **Re-fit** (:func:`refit_com`): a damped Gauss-Newton IK on every frame moves root and joints so the pose's CoM
-   hits the optimised CoM (to micrometres) while all foot points stay where the kinematic stage put them (lifted out
-   of the terrain where they penetrate). The pose changes, so ``dL/dt`` changes: steps 1-3 repeat ``iterations`` times.
+   hits the optimised CoM (to micrometres) while stance foot points stay where the kinematic stage put them (lifted
+   out of the terrain where they penetrate) and swing feet move with the correction. The pose changes, so ``dL/dt``
+   changes: steps 1-3 repeat ``iterations`` times. Inside ``trajopt.clean`` (:func:`apply_to_clean`) the result then
+   goes once more through the kinematic solver with the optimised CoM as its CoM target (the CoM hook), so stance,
+   ground contact, penetration and joint limits hold as exactly as after the kinematic stage.
 
 The result (:class:`DynamicsResult`) reports the residual of the final motion as the metric computes it
 (:func:`motionfix.centroidal.dynamics_residual`: N and N m per frame, and share of body weight), the contact forces,
