@@ -132,3 +132,28 @@ def test_stair_penetration_is_measured_against_the_steps():
     pts = np.array([[0.65, 0.15, 0.0], [0.2, 0.15, 0.0], [0.65, 0.05, 0.0]])
     np.testing.assert_allclose(g.signed_distance(pts), [0.0, 0.15, -0.10], atol=1e-9)
     assert mf.UP_AXIS == 1
+
+
+def test_clean_cli_with_terrain(tmp_path, capsys):
+    import json
+
+    from motionfix.cli import main
+
+    flat = tmp_path / "floor.obj"
+    slope(0.0, size=30.0).export(flat)
+    out = tmp_path / "walk.txt"
+    assert main(["clean", "example:walk", "-o", str(out), "--terrain", str(flat), "--friction", "0.6",
+                 "--quiet"]) == 0
+    summary = json.loads((tmp_path / "walk.txt.clean.json").read_text())
+    assert summary["ground"]["kind"] == "mesh" and summary["config"]["friction"] == 0.6
+    assert summary["dynamics"]["status"] in ("converged", "infeasible")
+    assert summary["dynamics"]["residual_bw"] <= summary["dynamics"]["input_residual_bw"]
+    # --no-dynamics skips the stage; a terrain with no faces under the feet is a one-line error (exit 1)
+    assert main(["clean", "example:walk", "-o", str(tmp_path / "k.txt"), "--no-dynamics", "--quiet"]) == 0
+    assert json.loads((tmp_path / "k.txt.clean.json").read_text())["dynamics"] is None
+    far = tmp_path / "far.obj"
+    slope(0.0, size=1.0).apply_translation([50.0, 0.0, 0.0]).export(far)
+    capsys.readouterr()
+    assert main(["clean", "example:walk", "-o", str(tmp_path / "x.txt"), "--terrain", str(far)]) == 1
+    assert "no terrain face under" in capsys.readouterr().err
+    assert not (tmp_path / "x.txt").exists()

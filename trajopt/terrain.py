@@ -50,14 +50,14 @@ class MeshGround(Ground):
 
         if on_miss not in ("raise", "nan"):
             raise ValueError(f"on_miss must be 'raise' or 'nan', got {on_miss!r}")
-        where = source or "terrain mesh"
+        where = "the terrain mesh"  # FormatError puts the file name in front
         if isinstance(mesh, trimesh.Scene):
             geoms = [g for g in mesh.dump() if isinstance(g, trimesh.Trimesh)] if mesh.geometry else []
             if not geoms:
                 raise FormatError(source, "the scene holds no triangle mesh to stand on")
             mesh = trimesh.util.concatenate(geoms)
         if not isinstance(mesh, trimesh.Trimesh):
-            raise FormatError(source, f"{where}: expected a triangle mesh, got {type(mesh).__name__} "
+            raise FormatError(source, f"expected a triangle mesh, got {type(mesh).__name__} "
                               "(a point cloud or path has no faces to stand on)")
         notes = []
         faces = np.asarray(mesh.faces)
