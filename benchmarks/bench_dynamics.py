@@ -46,7 +46,8 @@ def _cleaners(per_clip: list):
             raise SolveError(f"kinematic stage {r.status}", status=r.status)
         d = r.dynamics
         clip = Path(str(m.metadata.get("source", "?"))).stem.replace("humanoid3d_", "")
-        per_clip.append({"clip": clip, "frames": m.n_frames, "status": d.status, "residual_bw_own": d.mean_residual_share,
+        per_clip.append({"clip": clip, "frames": m.n_frames, "status": d.status,
+                         "residual_bw_own": d.mean_residual_share,
                          "input_residual_bw_own": d.mean_input_residual_share, "flight_error_m": d.flight_error,
                          "flight_phases": len(d.flight), "seconds": d.seconds})
         return r.motion
@@ -152,7 +153,8 @@ def main(argv=None) -> int:
 
     lines = ["# Dynamics stage benchmark (issue 6)", "",
              f"Command: `OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 python benchmarks/bench_dynamics.py"
-             f"{' --quick' if args.quick else ''}`; {platform.machine()}, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
+             f"{' --quick' if args.quick else ''}`; {platform.machine()}, "
+             f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
              f"total {time.perf_counter() - t_start:.0f} s. All numbers from this one run.", "",
              "## 1. Scoreboard (`motionfix.bench.bench`, ground truth contacts, level floor)", "",
              board.to_markdown(), ""]

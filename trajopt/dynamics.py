@@ -834,8 +834,9 @@ def refit_com(motion: Motion, com_target: np.ndarray, point_targets: np.ndarray 
             done -= 1
             break
         jw = jac * w[None, :, None]
-        lhs = np.einsum("tri,trj->tij", jw, jac) + np.diag(reg)[None]
-        rhs = np.einsum("tri,tr->ti", jw, err) - reg[None] * total
+        jwt = np.swapaxes(jw, 1, 2)
+        lhs = jwt @ jac + np.diag(reg)[None]
+        rhs = (jwt @ err[..., None])[..., 0] - reg[None] * total
         step = np.linalg.solve(lhs, rhs[..., None])[..., 0]
         total += step
         current = _apply_step(current, layout, step)
