@@ -247,13 +247,15 @@ def stage_function(skeleton: Skeleton, camera: bool = False):
     # J^T is (n, m) column-major, i.e. the C-ordered (m, n) Jacobian of each frame in the mapped output buffer
     fun = ca.Function("stage", [x, pose, glob], [f, ca.densify(jac.T)], ["x", "pose", "globals"], ["f", "JT"])
     values = ca.Function("stage_values", [x, pose, glob], [f], ["x", "pose", "globals"], ["f"])
-    fun, values = _compiled(fun, values)
+    fun, values = _compiled(fun, values, _CFLAGS_CAMERA if camera else _CFLAGS)
     return Stage(fun, values, vl, FeatureLayout(slices, c, camera))
 
 
-#: C compiler flags of the stage library: -O0 compiles the ~100k-line generated file in seconds (-O1 takes 3-4x
-#: longer) and evaluates only about 2x slower, a small share of an iteration (measured)
-_CFLAGS = ("-O0", "-fPIC", "-shared")
+#: C compiler flags of the stage library. -O1 evaluates about 5x faster than -O0 (3-15 ms against 40-75 ms for 300
+#: frames here, a large share of an iteration) but compiles 3-5x longer (15-45 s against 4-10 s, once per machine:
+#: the library is cached), so the main stage gets -O1 and the larger, rarely used camera stage -O0 (measured)
+_CFLAGS = ("-O1", "-fPIC", "-shared")
+_CFLAGS_CAMERA = ("-O0", "-fPIC", "-shared")
 
 
 def _cache_dir() -> Path:
@@ -262,7 +264,7 @@ def _cache_dir() -> Path:
     return Path(base) / "trajopt"
 
 
-def _compiled(fun, values):
+def _compiled(fun, values, cflags=_CFLAGS):
     """The stage functions as C code compiled once into a shared library cached on disk (CasADi code generation;
     about 20x faster than CasADi's SX virtual machine here), or the SX functions unchanged when no C compiler is
     found, compilation fails, or ``MOTIONFIX_NO_COMPILE=1``."""
@@ -280,13 +282,13 @@ def _compiled(fun, values):
             cg.add(values)
             cg.generate(tmp + os.sep)
             src = Path(tmp, "stage.c").read_bytes()
-            key = hashlib.sha1(src + ca.__version__.encode() + " ".join(_CFLAGS).encode()).hexdigest()[:16]
+            key = hashlib.sha1(src + ca.__version__.encode() + " ".join(cflags).encode()).hexdigest()[:16]
             cache = _cache_dir()
             lib = cache / f"stage_{key}.so"
             if not lib.is_file():
                 cache.mkdir(parents=True, exist_ok=True)
                 out = cache / f".stage_{key}.{os.getpid()}.so"
-                subprocess.run([cc, *_CFLAGS, str(Path(tmp, "stage.c")), "-o", str(out)],
+                subprocess.run([cc, *cflags, str(Path(tmp, "stage.c")), "-o", str(out)],
                                check=True, capture_output=True, timeout=300)
                 os.replace(out, lib)
         return ca.external(fun.name(), str(lib)), ca.external(values.name(), str(lib))
@@ -356,20 +358,24 @@ class _MappedEvaluator:
         self._x = np.zeros((tp, n))
         self._pose = np.zeros((tp, stage.variables.skeleton.pose_size))
         self._glob = np.zeros((tp, GLOBALS_SIZE))
-        self._f = np.zeros((tp, m))
-        self._jac = np.zeros((tp, m, n))  # column-major (n, m T) output: frame s's (m, n) Jacobian, C order
 
     def _run(self, jacobian: bool):
+        """Evaluate into fresh output arrays (returned, so nothing is copied afterwards)."""
+        tp = self.chunks * _CHUNK
+        _, n, m = self.shape
+        f = np.empty((tp, m))
+        jac = np.empty((tp, m, n)) if jacobian else None  # column-major (n, m T): frame s's (m, n) Jacobian
         buf, ev = (self._buf_full, self._eval_full) if jacobian else (self._buf_vals, self._eval_vals)
         for c in range(self.chunks):
             sl = slice(c * _CHUNK, (c + 1) * _CHUNK)
             buf.set_arg(0, memoryview(self._x[sl]))
             buf.set_arg(1, memoryview(self._pose[sl]))
             buf.set_arg(2, memoryview(self._glob[sl]))
-            buf.set_res(0, memoryview(self._f[sl]))
+            buf.set_res(0, memoryview(f[sl]))
             if jacobian:
-                buf.set_res(1, memoryview(self._jac[sl]))
+                buf.set_res(1, memoryview(jac[sl]))
             ev()
+        return f, jac
 
     def __call__(self, x: np.ndarray, poses: np.ndarray, globals_: np.ndarray, jacobian: bool = True):
         t = self.shape[0]
@@ -378,10 +384,10 @@ class _MappedEvaluator:
         self._pose[:t] = poses
         self._pose[t:] = poses[-1]
         self._glob[...] = globals_
-        self._run(jacobian)
+        f, jac = self._run(jacobian)
         if not jacobian:
-            return self._f[:t].copy()
-        return self._f[:t].copy(), self._jac[:t].copy()
+            return f[:t]
+        return f[:t], jac[:t]
 
 
 def evaluate_stages_buffered(stage: Stage, n_frames: int) -> _MappedEvaluator:
