@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 import motionfix as mf
@@ -133,3 +134,18 @@ def test_commands_have_help(capsys):
             main([cmd, "--help"])
         assert e.value.code == 0
         assert cmd in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_imitation_learning_improves_return_on_the_walk(walk, tmp_path):
+    """A few minutes of PPO on the shipped walk: episodes get longer and return rises (benchmarks/rl_learning.md has
+    the full curves)."""
+    from rl import EnvConfig, PPOConfig, imitate
+
+    res = imitate(walk, tmp_path / "run", EnvConfig(), PPOConfig(total_steps=32768, num_envs=2, rollout_steps=1024,
+                                                                 minibatches=8, seed=0))
+    rows = [r for r in res.rows if r["episodes"]]
+    first = np.mean([r["mean_return"] for r in rows[:3]])
+    last = np.mean([r["mean_return"] for r in rows[-3:]])
+    assert last > first + 0.5
+    assert np.mean([r["mean_length_s"] for r in rows[-3:]]) > np.mean([r["mean_length_s"] for r in rows[:3]])
