@@ -34,23 +34,10 @@ from motionfix.fileio import atomic_write  # noqa: E402
 from rl.config import EnvConfig  # noqa: E402
 from rl.env import ImitationEnv  # noqa: E402
 from rl.sim import _quiet_stdout  # noqa: E402
+from rl.pybullet_reference import import_pybullet_deepmimic  # noqa: E402
 
 CHUNK = 250  # control steps per chunk
 ROUNDS = 12  # chunks per subject, interleaved
-
-
-def import_pybullet_deepmimic(module: str):
-    """``pybullet_envs.deep_mimic.<module>`` without ``pybullet_envs/__init__`` (which imports the old ``gym``)."""
-    import importlib
-    import importlib.util
-    import types
-
-    if "pybullet_envs" not in sys.modules:
-        spec = importlib.util.find_spec("pybullet_envs")
-        pkg = types.ModuleType("pybullet_envs")
-        pkg.__path__ = list(spec.submodule_search_locations)
-        sys.modules["pybullet_envs"] = pkg
-    return importlib.import_module(f"pybullet_envs.deep_mimic.{module}")
 
 
 class Timed:

@@ -25,6 +25,8 @@ from motionfix.retarget import (JointMap, SourceSkeleton, axis_conversion, human
                                 source_global_rotations, source_leg_length)
 from motionfix.skeleton import Skeleton
 
+from . import npz_members
+
 __all__ = ["load", "sniff", "JOINTS", "PARENTS", "REST_POSITIONS", "TO_HUMANOID", "source_skeleton", "joint_map",
            "to_humanoid", "from_humanoid", "pose_matrices"]
 
@@ -141,21 +143,11 @@ def from_humanoid(motion: Motion, *, world: str | np.ndarray = "y-up", scale: fl
 
 # ---- files -------------------------------------------------------------------------------------------------------
 
-def _npz_keys(path: Path) -> set[str]:
-    import zipfile
-
-    try:
-        with zipfile.ZipFile(path) as z:
-            return {n[:-4] if n.endswith(".npy") else n for n in z.namelist()}
-    except (zipfile.BadZipFile, OSError):
-        return set()
-
-
 def sniff(path: Path) -> bool:
     """True for an AMASS-style ``.npz`` (``poses``) or a pickle whose keys look like SMPL parameters."""
     p = Path(path)
     if p.suffix.lower() == ".npz":
-        return "poses" in _npz_keys(p)
+        return "poses" in npz_members(p)
     from .safe_pickle import head
 
     start = head(p)

@@ -26,6 +26,8 @@ from motionfix.retarget import (axis_conversion, humanoid_leg_length, leg_length
                                 rescale_to_humanoid)
 from motionfix.skeleton import Skeleton
 
+from . import npz_members
+
 from .openpose import BODY_25B, Keypoints2D
 
 __all__ = ["load", "load_2d", "sniff", "export_from_motion", "H36M_JOINTS", "TO_HUMANOID", "COCO_JOINTS"]
@@ -46,20 +48,12 @@ TO_HUMANOID: dict[str, str] = {
 COCO_JOINTS: tuple[str, ...] = BODY_25B[:17]
 
 
-def _npz_members(path: Path) -> set[str]:
-    try:
-        with zipfile.ZipFile(path) as z:
-            return {n[:-4] if n.endswith(".npy") else n for n in z.namelist()}
-    except (zipfile.BadZipFile, OSError):
-        return set()
-
-
 def sniff(path: Path) -> bool:
     """``.npy`` files are VideoPose3D's; ``.npz`` files if they hold ``positions_2d`` or ``keypoints`` + ``boxes``."""
     p = Path(path)
     if p.suffix.lower() == ".npy":
         return True
-    keys = _npz_members(p)
+    keys = npz_members(p)
     return "positions_2d" in keys or {"keypoints", "boxes"} <= keys
 
 
@@ -168,7 +162,7 @@ def load_2d(path: str | Path, *, video: str | None = None, fps: float = 30.0) ->
         fps: frame rate, Hz.
     """
     path = check_input_file(path)
-    keys = _npz_members(path)
+    keys = npz_members(path)
     if not keys:
         raise FormatError(path, "not a readable .npz archive")
     assumptions = [f"{fps:g} fps (the file stores none)"]

@@ -65,18 +65,3 @@ def bullet():
     b = BulletHumanoid()
     yield b
     b.close()
-
-
-def import_pybullet_deepmimic(module: str):
-    """Import ``pybullet_envs.deep_mimic.<module>`` without running ``pybullet_envs/__init__`` (it needs old gym)."""
-    import importlib
-    import importlib.util
-    import sys
-    import types
-
-    if "pybullet_envs" not in sys.modules:
-        spec = importlib.util.find_spec("pybullet_envs")
-        pkg = types.ModuleType("pybullet_envs")
-        pkg.__path__ = list(spec.submodule_search_locations)
-        sys.modules["pybullet_envs"] = pkg
-    return importlib.import_module(f"pybullet_envs.deep_mimic.{module}")

@@ -108,7 +108,7 @@ def test_save_is_atomic_and_never_overwrites_its_input(tmp_path, walk):
 
 def test_saved_file_reads_in_pybullet_deepmimic_loader(tmp_path, walk):
     """PyBullet's own DeepMimic loader reads our file: same frames, w-first quaternions, 44 columns."""
-    from conftest import import_pybullet_deepmimic
+    from rl.pybullet_reference import import_pybullet_deepmimic
 
     mcd = import_pybullet_deepmimic("env.motion_capture_data").MotionCaptureData()
     out = mf.save(walk, tmp_path / "walk.txt")

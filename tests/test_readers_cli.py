@@ -69,7 +69,7 @@ def test_reader_output_passes_info_and_convert_and_plays_in_pybullet(tmp_path, w
     back = mf.load(out)
     assert back.allclose(motion, atol=1e-9)
 
-    from conftest import import_pybullet_deepmimic
+    from rl.pybullet_reference import import_pybullet_deepmimic
 
     mcd = import_pybullet_deepmimic("env.motion_capture_data").MotionCaptureData()
     mcd.Load(str(out))
