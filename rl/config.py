@@ -194,7 +194,7 @@ class PPOConfig:
             raise ValueError(f"PPOConfig: batch {self.num_envs * self.rollout_steps} is not divisible by "
                              f"{self.minibatches} minibatches")
         if not (0 < self.gamma <= 1 and 0 <= self.gae_lambda <= 1):
-            raise ValueError(f"PPOConfig: gamma must be in (0, 1] and gae_lambda in [0, 1]")
+            raise ValueError(f"PPOConfig: gamma must be in (0, 1] and gae_lambda in [0, 1], got {self.gamma} and {self.gae_lambda}")
 
     @property
     def batch_size(self) -> int:

@@ -27,7 +27,6 @@ class BulletHumanoid:
 
     def __init__(self):
         import pybullet as pb
-        import pybullet_data
 
         self.pb = pb
         self.client = pb.connect(pb.DIRECT)
