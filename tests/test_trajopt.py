@@ -298,6 +298,28 @@ def test_observed_3d_points_pull_towards_them(walk30):
     assert "points3d" in r1.objective
 
 
+def test_observed_2d_keypoints_pull_towards_their_projections(walk30):
+    from motionfix.noise import corrupt
+
+    noisy = corrupt(walk30, seed=2, level=0.7)
+    cam = mf.Camera(np.array([[1200.0, 0, 640], [0, 1200.0, 360], [0, 0, 1]]),
+                    np.array([[0.0, 0, -1], [0, -1, 0], [-1, 0, 0]]), np.array([0.0, 1.0, 5.0]))
+    names = ["left_wrist", "right_wrist", "left_ankle", "right_ankle", "left_knee", "right_knee"]
+    uv = {n: cam.project(walk30.kinematics.position(n)) for n in names}
+    assert all(np.all(np.isfinite(v)) for v in uv.values())
+    obs = mf.Observations(keypoints2d=uv, keypoints2d_confidence={n: np.ones(walk30.n_frames) for n in names},
+                          camera=cam)
+    config = K(ground_height=0.0, stance=False, ground_contact=False)
+    r0 = trajopt.clean(noisy, config)
+    r1 = trajopt.clean(noisy.replace(observations=obs), config)
+    assert r1.status == "converged" and "keypoints2d" in r1.objective
+
+    def reprojection(m):
+        return np.mean([np.linalg.norm(cam.project(m.kinematics.position(n)) - uv[n], axis=1).mean() for n in names])
+
+    assert reprojection(r1.motion) < 0.5 * reprojection(r0.motion)
+
+
 def test_status_iteration_limit_is_reported(noisy_walk):
     r = trajopt.clean(noisy_walk, K(max_iterations=1))
     assert r.status in ("iteration_limit", "infeasible")
