@@ -20,3 +20,20 @@ __all__ = [
     "MotionfixError", "FormatError", "SolveError", "UnsafePickleError",
     "GRAVITY", "UP_AXIS", "__version__",
 ]
+
+#: Submodules imported on first attribute access (``motionfix.metrics``, ``motionfix.report``, ...), so that
+#: ``import motionfix`` stays light.
+_LAZY_SUBMODULES = ("metrics", "report", "contacts", "ground", "batch", "bench", "noise", "baselines", "centroidal",
+                    "derivatives", "rotations", "resample", "retarget", "video", "progress")
+
+
+def __getattr__(name: str):
+    if name in _LAZY_SUBMODULES:
+        import importlib
+
+        return importlib.import_module(f"{__name__}.{name}")
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(list(globals()) + list(_LAZY_SUBMODULES))
