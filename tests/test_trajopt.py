@@ -392,6 +392,65 @@ def test_wrong_inputs(walk30):
         trajopt.clean(walk30, K(), contacts=bad)
 
 
+# ---- soft stance (likely but unlabelled contacts) -------------------------------------------------------------------
+def test_contact_likelihood_is_one_at_rest_on_the_ground_and_zero_high_or_fast(skeleton, walk30):
+    from trajopt.clean import _contact_likelihood
+
+    cfg = K()
+    rest = _static(skeleton, walk30, 12)  # the right foot flat on y = 0, the left one in the air
+    lk = _contact_likelihood(rest, PlaneGround.flat(0.0), cfg)
+    pts = np.asarray(rest.kinematics.foot_points)
+    expected = np.clip(1.0 - np.maximum(pts[..., 1], 0.0) / cfg.soft_stance_height, 0.0, 1.0)
+    np.testing.assert_allclose(lk, expected, atol=1e-9)  # at rest only the height counts
+    assert lk.max() > 0.99 and lk.min() == 0.0  # a point on the floor, one well above it
+    fast = rest.replace(root_position=rest.root_position + np.outer(
+        np.arange(12) * 2.0 * cfg.soft_stance_speed / 30.0, [1.0, 0.0, 0.0]))  # gliding at twice the speed scale
+    assert np.all(_contact_likelihood(fast, PlaneGround.flat(0.0), cfg) == 0.0)
+    assert _contact_likelihood(rest, PlaneGround.flat(0.0), K(soft_stance_sigma=0.0)) is None
+
+
+def test_soft_stance_term_weights(walk30):
+    m = walk30.slice(0, 10)
+    g = PlaneGround.flat(0.0)
+    contacts = mf.contacts.detect_contacts(m, g)
+    names = [fp.name for fp in m.skeleton.foot_points]
+    lk = np.linspace(0.0, 1.0, 10)[:, None] * np.ones((1, len(names)))
+    pb = build_problem(m, K(soft_stance_sigma=0.2), contacts, g, contact_likelihood=lk)
+    tm = pb.term("soft_stance")
+    assert tm.stencil == (-1.0, 1.0) and tm.kind == "cost" and len(tm.rows) == 2 * len(names)  # x and z per point
+    hard = contacts.mask[1:] & contacts.mask[:-1]
+    full = m.fps ** 2 / 0.2 ** 2
+    for j, name in enumerate(names):
+        c = contacts.index(name)
+        expected = np.where(hard[:, c], 0.0, lk[:-1, j] * full)  # the smaller of the two frames' likelihoods
+        np.testing.assert_allclose(tm.weight[:, 2 * j], expected)
+        np.testing.assert_allclose(tm.weight[:, 2 * j + 1], expected)
+    with pytest.raises(KeyError):
+        build_problem(m, K(soft_stance_sigma=0.0), contacts, g, contact_likelihood=lk).term("soft_stance")
+    with pytest.raises(ValueError, match="contact_likelihood"):
+        build_problem(m, K(), contacts, g, contact_likelihood=lk[:5])
+
+
+def test_soft_stance_reduces_sliding_of_unlabelled_low_slow_feet(walk30, noisy_walk):
+    """Without stance labels (empty schedule) the soft lock alone keeps likely-contact foot points from sliding."""
+    from trajopt.clean import _contact_likelihood
+
+    none = ContactSchedule(tuple(fp.name for fp in walk30.skeleton.foot_points),
+                           np.zeros((walk30.n_frames, len(walk30.skeleton.foot_points)), bool),
+                           np.zeros((walk30.n_frames, len(walk30.skeleton.foot_points))), "given")
+    gt = mf.contacts.detect_contacts(walk30, PlaneGround.flat(0.0))
+    slides = {}
+    for sigma in (0.0, 0.05):
+        r = trajopt.clean(noisy_walk, K(soft_stance_sigma=sigma), contacts=none)
+        assert r.status == "converged"
+        slides[sigma] = mf.metrics.foot_skating(r.motion, gt).mean_mm_per_frame
+        if sigma:
+            assert r.objective["soft_stance"] > 0
+        else:
+            assert "soft_stance" not in r.objective
+    assert slides[0.05] < 0.7 * slides[0.0], slides
+
+
 # ---- config ------------------------------------------------------------------------------------------------------
 @pytest.mark.parametrize("suffix", [".toml", ".json"])
 def test_config_round_trip(tmp_path, suffix):

@@ -222,6 +222,22 @@ def _initial_corrections(motion: Motion, reference: Motion, vl) -> np.ndarray:
     return x
 
 
+def _contact_likelihood(reference: Motion, ground, config: CleanConfig) -> np.ndarray | None:
+    """(T, P) likelihood in [0, 1] that each foot point is in contact, from its height above ``ground`` and its speed
+    in the low-pass ``reference``: 1 on the ground at rest, falling linearly to 0 at ``config.soft_stance_height`` and
+    at ``config.soft_stance_speed`` (``None`` when the soft lock is off)."""
+    from motionfix import derivatives
+
+    if config.soft_stance_sigma <= 0 or reference.n_frames < 2:
+        return None
+    pts = np.asarray(reference.kinematics.foot_points)  # (T, P, 3)
+    height = np.maximum(np.asarray(ground.signed_distance(pts)), 0.0)
+    speed = np.linalg.norm(derivatives.velocity(pts, reference.dt, method="smoothed"), axis=-1)
+    low = np.clip(1.0 - height / config.soft_stance_height, 0.0, 1.0)
+    slow = np.clip(1.0 - speed / config.soft_stance_speed, 0.0, 1.0)
+    return low * slow
+
+
 def _drop_sliding(contacts, motion: Motion, config: CleanConfig, warnings: list[str]):
     """Detected contact intervals over which the point travels more than ``config.max_stance_slide`` (m,
     horizontally, in ``motion``) are dropped: such a "stance" is a pivot, a slide or a detection error, and locking
@@ -316,6 +332,7 @@ def clean(motion: Motion, config: CleanConfig = CleanConfig(), contacts=None, gr
     reference = _reference(motion, config)
     contacts = _resolve_contacts(motion, config, contacts, ground, warnings, reference)
     outliers = _outlier_confidence(motion, reference, config)
+    likelihood = _contact_likelihood(reference, ground, config)
     x_start = _initial_corrections(motion, reference, VariableLayout.of(motion.skeleton))
 
     poses = motion.to_array()
@@ -345,7 +362,8 @@ def clean(motion: Motion, config: CleanConfig = CleanConfig(), contacts=None, gr
         problem = build_problem(sub, config, sub_contacts, ground, com_target=sub_com, com_sigma=com_sigma,
                                 anchor=anchor, joint_confidence={k: v[a:b] for k, v in outliers.items()},
                                 reference=reference.slice(a, b) if config.reference_acceleration and
-                                reference is not motion else None)
+                                reference is not motion else None,
+                                contact_likelihood=None if likelihood is None else likelihood[a:b])
         x0 = x_start[a:b].copy()
         if anchor is not None:
             x0[:n_anchor] = anchor[1][:n_anchor]

@@ -49,6 +49,9 @@ class CleanConfig:
             for mocap.
         max_stance_slide: detected contact intervals whose point slides farther than this (m, in the low-pass
             reference) are dropped (0 keeps them all).
+        soft_stance_sigma: horizontal speed scale (m/s) of a soft lock on foot points that are likely in contact but
+            not labelled so (0 disables): the likelihood is 1 on the ground at rest and falls linearly to 0 at
+            ``soft_stance_height`` (m) above the ground and at ``soft_stance_speed`` (m/s), in the low-pass reference.
         contacts_file: JSON/TOML file of contact overrides (see :func:`motionfix.contacts.apply_overrides`).
     Dynamics (the physically consistent stage after the kinematic solve, :mod:`trajopt.dynamics`):
         dynamics: run it (``--no-dynamics`` skips it).
@@ -91,6 +94,9 @@ class CleanConfig:
     contact_height: float = 0.035
     contact_speed: float = 1.0
     max_stance_slide: float = 0.0
+    soft_stance_sigma: float = 0.15
+    soft_stance_height: float = 0.08
+    soft_stance_speed: float = 1.5
     contacts_file: str | None = None
     dynamics: bool = True
     friction: float = 0.8
@@ -112,7 +118,7 @@ class CleanConfig:
                 raise ValueError(f"CleanConfig.{f.name} must be a finite number, got {v!r}")
         positive = ("rotation_sigma", "root_rotation_sigma", "twist_sigma", "translation_sigma", "point_sigma",
                     "keypoint_sigma", "huber", "accel_sigma", "hinge_accel_sigma", "constraint_tolerance", "contact_height",
-                    "contact_speed",
+                    "contact_speed", "soft_stance_height", "soft_stance_speed",
                     "inequality_tolerance", "dynamics_time_limit")
         for name in positive:
             if not getattr(self, name) > 0:
@@ -120,7 +126,7 @@ class CleanConfig:
         if self.friction < 0:
             raise ValueError(f"CleanConfig.friction must be >= 0, got {self.friction}")
         for name in ("jerk_sigma", "regularization", "penetration_margin", "reference_cutoff_hz", "outlier_rad",
-                     "max_stance_slide"):
+                     "max_stance_slide", "soft_stance_sigma"):
             if getattr(self, name) < 0:
                 raise ValueError(f"CleanConfig.{name} must be >= 0, got {getattr(self, name)}")
         if self.max_iterations < 1:

@@ -17,6 +17,8 @@ Term catalogue (name: residual, unit):
   penalised); ``hinge_acceleration``: second differences of hinge angles, rad/s^2.
 * ``com_target``: whole-body CoM minus a target trajectory (the dynamics stage's hook), m.
 * ``anchor``: corrections of frames fixed by a previous window, rad or m.
+* ``soft_stance``: horizontal motion of a foot point between consecutive frames, weighted by how likely it is in
+  contact there (low and slow in the low-pass reference) while no stance constraint holds it, m per frame.
 * constraints ``stance`` (a stance point's motion between consecutive contact frames, m), ``ground_contact`` (stance
   point height above the ground, m), ``penetration`` (lowest point of every collision shape above the ground, m,
   inequality), ``joint_limits`` (hinge angles inside their limits, rad, inequality).
@@ -147,7 +149,8 @@ def _per_frame(values: np.ndarray, k: int) -> np.ndarray:
 
 def build_problem(motion: Motion, config: CleanConfig, contacts, ground, *, com_target: np.ndarray | None = None,
                   com_sigma: float = 0.01, anchor: tuple[np.ndarray, np.ndarray] | None = None,
-                  joint_confidence: dict | None = None, reference: Motion | None = None) -> Problem:
+                  joint_confidence: dict | None = None, reference: Motion | None = None,
+                  contact_likelihood: np.ndarray | None = None) -> Problem:
     """Specify the cleaning problem of ``motion``.
 
     Args:
@@ -163,6 +166,10 @@ def build_problem(motion: Motion, config: CleanConfig, contacts, ground, *, com_
         reference: optional low-pass copy of ``motion`` (same frames): the acceleration terms then penalise the
             deviation from *its* accelerations (high-frequency content) instead of all acceleration, so that real,
             fast motion is not flattened.
+        contact_likelihood: optional (T, P) values in [0, 1] over ``skeleton.foot_points``: how likely each foot
+            point is in contact; with ``config.soft_stance_sigma > 0`` the horizontal motion of a point between two
+            frames not joined by a stance constraint costs ``(speed / soft_stance_sigma)^2`` times the smaller of the
+            two likelihoods (a soft lock where the contact labels are uncertain).
     """
     obs = motion.observations
     camera = bool(obs.keypoints2d) and obs.camera is not None
@@ -291,6 +298,18 @@ def build_problem(motion: Motion, config: CleanConfig, contacts, ground, *, com_
         w = np.repeat(np.where(both, penalty, 0.0), 3, axis=1)
         rows = fl.rows([f"foot:{n}" for n in fp_names])
         terms.append(Term("stance", "equality", rows, (-1.0, 1.0), np.zeros_like(w), w, None, 1, "m"))
+    if config.soft_stance_sigma > 0 and contact_likelihood is not None and t >= 2:
+        lk = np.asarray(contact_likelihood, float)
+        if lk.shape != (t, len(fp_names)):
+            raise ValueError(f"contact_likelihood must have shape ({t}, {len(fp_names)}), got {lk.shape}")
+        pair = np.minimum(lk[1:], lk[:-1]) * ~(mask[1:] & mask[:-1] if config.stance else np.zeros((t - 1, 1), bool))
+        if pair.any():
+            from motionfix.conventions import HORIZONTAL_AXES
+
+            axes = list(HORIZONTAL_AXES)
+            rows = np.concatenate([fl.rows([f"foot:{n}"])[axes] for n in fp_names])
+            w = np.repeat(pair, len(axes), axis=1) * (fps ** 2 / config.soft_stance_sigma ** 2)
+            terms.append(Term("soft_stance", "cost", rows, (-1.0, 1.0), np.zeros_like(w), w, None, 1, "m"))
     if config.ground_contact and mask.any():
         rows = fl.rows([f"foot_height:{n}" for n in fp_names])
         w = np.where(mask, penalty, 0.0)
