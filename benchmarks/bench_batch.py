@@ -12,12 +12,14 @@ the run and counted in its time), ``ray2up`` (the same cluster started before th
 running cluster with ``--ray-address``).
 
 Clips: the shipped walk, run and jump clips tiled (looped, root advanced each cycle) to ``--frames`` frames at their
-own frame rate and corrupted by :func:`motionfix.noise.corrupt` with one seed per clip. Wall time per engine includes
+own frame rate and corrupted by :func:`motionfix.noise.corrupt` with one seed per clip. One clip is cleaned in the
+benchmark's own process first (trajopt compiles and caches its stage library on first use). Wall time per engine includes
 starting its workers (and, for Ray, its local cluster). Appends ``benchmarks/bench_batch.md`` and writes
 ``benchmarks/bench_batch_<name>.json``.
 
 The machine is shared: ``os.getloadavg()`` before and after each engine is printed; other processes' load lowers the
-2-worker speed-up (2 cores), so compare the ratios of one run only.
+2-worker speed-up (2 cores), so compare the ratios of one run only. The packages are copied to a temporary directory
+first and every engine runs that copy (others edit the working tree during a run).
 """
 from __future__ import annotations
 
@@ -83,6 +85,19 @@ def same_outputs(a, b) -> tuple[int, int]:
     return n, diff
 
 
+def warm_up(cleaner: str, path: Path) -> None:
+    """Clean one clip in this process first: trajopt compiles its stage library once per machine (cached on disk),
+    which must not be charged to whichever engine happens to run first."""
+    import importlib
+
+    import motionfix as mf
+
+    module, _, name = cleaner.partition(":")
+    t0 = time.perf_counter()
+    getattr(importlib.import_module(module), name)(mf.load(path))
+    print(f"warm-up: one clip in {time.perf_counter() - t0:.1f} s", flush=True)
+
+
 def run_engine(label: str, inputs, out: Path, args):
     """Clean ``inputs`` into ``out`` with the engine ``label``; returns (result, wall s, load before, load after)."""
     from motionfix.batch import clean_many
@@ -107,7 +122,41 @@ def run_engine(label: str, inputs, out: Path, args):
     return res, wall, load0, load1
 
 
+#: Packages copied into the snapshot every engine runs (the working tree may change during a long run).
+PACKAGES = ("motionfix", "trajopt", "data_formats", "rl")
+SNAPSHOT_ENV = "MOTIONFIX_BENCH_SNAPSHOT"
+
+
+def run_on_snapshot(argv) -> int:
+    """Copy the packages to a temporary directory and rerun this script with them first on ``PYTHONPATH``, so that
+    all engines (workers and Ray's included) run the same code even if the working tree changes meanwhile."""
+    import subprocess
+
+    root = HERE.parent
+    snap = Path(tempfile.mkdtemp(prefix="bench-batch-code-"))
+    try:
+        for pkg in PACKAGES:
+            if (root / pkg).is_dir():
+                shutil.copytree(root / pkg, snap / pkg, ignore=shutil.ignore_patterns("__pycache__"))
+        head = subprocess.run(["git", "-C", str(root), "rev-parse", "--short", "HEAD"], capture_output=True,
+                              text=True).stdout.strip()
+        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--", *PACKAGES],
+                               capture_output=True, text=True).stdout.strip()
+        env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(snap)] + [p for p in [os.environ.get("PYTHONPATH")]
+                                                                         if p]),
+                   **{SNAPSHOT_ENV: f"{head}{' + uncommitted changes' if dirty else ''}"})
+        return subprocess.run([sys.executable, str(Path(__file__).resolve()), *argv], env=env).returncode
+    finally:
+        shutil.rmtree(snap, ignore_errors=True)
+
+
 def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if SNAPSHOT_ENV not in os.environ:
+        return run_on_snapshot(argv)
+    import motionfix
+
+    print(f"code: {Path(motionfix.__file__).parent} (commit {os.environ[SNAPSHOT_ENV]})", flush=True)
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--clips", type=int, default=200)
     ap.add_argument("--frames", type=int, default=300)
@@ -121,9 +170,11 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     work = Path(tempfile.mkdtemp(prefix="bench-batch-"))
+    os.chdir(work)  # nothing resolves to the working tree through the current directory (Ray workers inherit it)
     try:
         (work / "in").mkdir()
         inputs = make_inputs(work / "in", args.clips, args.frames)
+        warm_up(args.cleaner, inputs[0])
         labels = args.engines.split(",")
         rows = []
         first = {}  # engine -> its first result, for the byte comparison
@@ -155,12 +206,13 @@ def main(argv=None) -> int:
         for label in ("ray2", "ray2up"):
             if "local2" in best and label in best:
                 ratios[f"{label}_over_local2"] = round(best[label] / best["local2"], 3)
-        doc = {"name": args.name, "clips": args.clips, "frames": args.frames, "cleaner": args.cleaner,
+        doc = {"name": args.name, "code": os.environ[SNAPSHOT_ENV], "clips": args.clips, "frames": args.frames,
+               "cleaner": args.cleaner,
                "cpus": os.cpu_count(), "python": platform.python_version(),
                "date": datetime.now(timezone.utc).isoformat(timespec="seconds"), "runs": rows, "ratios": ratios}
         (HERE / f"bench_batch_{args.name}.json").write_text(json.dumps(doc, indent=2) + "\n")
         lines = [f"\n## {args.name}: {args.clips} clips x {args.frames} frames, cleaner `{args.cleaner}` "
-                 f"({doc['date']}, {doc['cpus']} CPUs, {args.repeat} passes)\n",
+                 f"({doc['date']}, {doc['cpus']} CPUs, {args.repeat} passes, code {doc['code']})\n",
                  "| pass | engine | clips | ok | failed | wall s | clips/s | median s/clip (CPU s) "
                  "| load before -> after | files differing from local2 |", "|---|---|---|---|---|---|---|---|---|---|"]
         for r in rows:

@@ -89,3 +89,36 @@ def test_ray_killed_worker_is_rerun_and_hung_clip_cancelled(tmp_path):
     recs = {Path(r["input"]).name: r for r in res.records}
     assert recs["long.txt"]["reason"] == "timeout"
     assert not [r for n, r in recs.items() if n != "long.txt" and r["reason"] in ("worker_lost", "timeout", "error")]
+
+
+@pytest.mark.slow
+def test_ray_cluster_by_address(tmp_path):
+    """A cluster started outside the run (``ray start --head``) is used by address and left running."""
+    import socket
+    import subprocess
+    import sys
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    ray_cli = Path(sys.executable).with_name("ray")
+    head = subprocess.Popen([str(ray_cli), "start", "--head", "--block", f"--port={port}", "--num-cpus=2",
+                             "--include-dashboard=false", "--disable-usage-stats"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        inp = tmp_path / "in"
+        make_clips(inp, [("run", "run", 0), ("walk", "walk", 1)])
+        res = None
+        for _ in range(60):  # wait for the head to accept drivers
+            try:
+                res = clean_many(inp, tmp_path / "out", engine="ray", ray_address=f"127.0.0.1:{port}",
+                                 show_progress=False)
+                break
+            except ConnectionError:
+                time.sleep(1)
+        assert res is not None and res.workers == 2  # the cluster's CPUs
+        assert [r["reason"] for r in res.records if r["status"] != "ok"] in ([], ["unconverged"])
+        assert head.poll() is None  # the cluster is still up
+    finally:
+        os.killpg(head.pid, signal.SIGTERM)
+        head.wait(60)
