@@ -231,7 +231,8 @@ def _contact_likelihood(reference: Motion, ground, config: CleanConfig) -> np.nd
     if config.soft_stance_sigma <= 0 or reference.n_frames < 2:
         return None
     pts = np.asarray(reference.kinematics.foot_points)  # (T, P, 3)
-    height = np.maximum(np.asarray(ground.signed_distance(pts)), 0.0)
+    # a terrain mesh may not answer for a point off its extent (NaN): no likelihood there
+    height = np.maximum(np.nan_to_num(np.asarray(ground.signed_distance(pts), float), nan=np.inf), 0.0)
     speed = np.linalg.norm(derivatives.velocity(pts, reference.dt, method="smoothed"), axis=-1)
     low = np.clip(1.0 - height / config.soft_stance_height, 0.0, 1.0)
     slow = np.clip(1.0 - speed / config.soft_stance_speed, 0.0, 1.0)

@@ -94,7 +94,7 @@ class CleanConfig:
     contact_height: float = 0.035
     contact_speed: float = 1.0
     max_stance_slide: float = 0.0
-    soft_stance_sigma: float = 0.15
+    soft_stance_sigma: float = 0.1
     soft_stance_height: float = 0.08
     soft_stance_speed: float = 1.5
     contacts_file: str | None = None
