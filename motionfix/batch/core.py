@@ -228,7 +228,7 @@ def clean_many(paths: str | Path | Sequence[str | Path], out_dir: str | Path, co
         for i, p in enumerate(inputs):
             by_name.setdefault(_stem(p).casefold(), []).append(i)
         to_run: list[ClipTask] = []
-        immediate: list[tuple[ClipTask, ClipOutcome, dict]] = []
+        immediate: list[tuple[ClipTask, ClipOutcome]] = []
         for i, p in enumerate(inputs):
             task = ClipTask(i, input_strs[i], _stem(p), config, report, cleaner)
             writer.sweep(task)
@@ -237,10 +237,10 @@ def clean_many(paths: str | Path | Sequence[str | Path], out_dir: str | Path, co
                 names = task.file_names()["motion"]
                 immediate.append((task, ClipOutcome.failure(
                     "duplicate_output", f"{p}: its output name {names} is also the output name of "
-                    f"{', '.join(map(str, same))}; rename one of them"), {}))
+                    f"{', '.join(map(str, same))}; rename one of them")))
                 continue
             if out_problem:
-                immediate.append((task, ClipOutcome.failure("output_not_writable", f"{p}: {out_problem}"), {}))
+                immediate.append((task, ClipOutcome.failure("output_not_writable", f"{p}: {out_problem}")))
                 continue
             try:
                 st = p.stat()
@@ -248,7 +248,7 @@ def clean_many(paths: str | Path | Sequence[str | Path], out_dir: str | Path, co
                     raise OSError(errno.EINVAL, "not a regular file")
                 fp = {"input_size": st.st_size, "input_mtime_ns": st.st_mtime_ns, "input_sha256": file_digest(p)}
             except OSError as e:
-                immediate.append((task, ClipOutcome.failure("read_error", f"{p}: {e.strerror or e}"), {}))
+                immediate.append((task, ClipOutcome.failure("read_error", f"{p}: {e.strerror or e}")))
                 continue
             prev = latest.get(task.input)
             if prev is not None and _up_to_date(prev, fp, cfg, out_dir, task.file_names()):
@@ -263,14 +263,14 @@ def clean_many(paths: str | Path | Sequence[str | Path], out_dir: str | Path, co
 
         from motionfix.progress import Progress
 
-        with Progress(len(immediate) + len(to_run), f"cleaning ({eng.name})",
-                      force=False) if show_progress else contextlib.nullcontext() as bar:
+        with Progress(len(immediate) + len(to_run), f"cleaning ({eng.name})") if show_progress \
+                else contextlib.nullcontext() as bar:
             writer.bar = bar
-            for task, outcome, _ in immediate:
+            for task, outcome in immediate:
                 writer.commit(task, outcome)
             eng.run(to_run, writer.commit)
         result.workers = eng.workers
-        result.ran = [t.input for t, _, _ in immediate] + [t.input for t in to_run]
+        result.ran = [t.input for t, _ in immediate] + [t.input for t in to_run]
         book.compact()
         latest = book.latest()
         result.records = [latest[s] for s in input_strs if s in latest]
