@@ -17,7 +17,8 @@ from motionfix.contacts import ContactSchedule, detect_contacts
 from motionfix.conventions import G
 from motionfix.ground import PlaneGround
 from trajopt import dynamics as dyn
-from trajopt.dynamics import DynamicsConfig, box_qp, difference_operator, refit_com, solve_dynamics
+from trajopt.dynamics import (CLEAN_MAX_ACCEL_CHANGE, CLEAN_MAX_POSE_CHANGE, DynamicsConfig, box_qp,
+                              difference_operator, pose_change, refit_com, solve_dynamics)
 
 
 @pytest.fixture(scope="module")
@@ -241,12 +242,14 @@ def test_mesh_slope_gives_the_same_result_as_the_equivalent_plane(walk):
     a = solve_dynamics(motion, contacts, mesh)
     b = solve_dynamics(motion, contacts, plane)
     assert a.status == b.status == "converged"
-    # (the plane measures heights along its normal, the mesh vertically: the same contacts, nearly the same targets)
-    np.testing.assert_allclose(a.com, b.com, atol=1e-5)
+    # (the plane measures heights along its normal, the mesh vertically: the same contacts, nearly the same targets;
+    # a foot's pinned points are lifted together, by heights that differ by 1 - cos 8 deg between the two)
+    np.testing.assert_allclose(a.com, b.com, atol=3e-5)
     # per-point forces are not unique where several points can push; the wrench they supply is
-    # (to 0.5 N of 441 N: the first frame's one-sided stencil amplifies the 1e-5 m CoM difference)
-    np.testing.assert_allclose(a.contact_forces.sum(axis=1), b.contact_forces.sum(axis=1), atol=0.5)
-    np.testing.assert_allclose(a.residual, b.residual, atol=0.5)
+    # (to 1.5 N of 441 N: the first frame's one-sided stencil amplifies the 1e-5 m CoM difference)
+    np.testing.assert_allclose(a.contact_forces.sum(axis=1), b.contact_forces.sum(axis=1), atol=1.5)
+    np.testing.assert_allclose(a.contact_forces.sum(axis=1)[1:], b.contact_forces.sum(axis=1)[1:], atol=0.5)
+    np.testing.assert_allclose(a.residual, b.residual, atol=1.5)
     # the friction cones follow the slope: forces have a tangential component along the incline
     f = a.contact_forces[a.contacts.mask]
     assert np.abs(f[:, 0]).max() > 1.0
@@ -282,8 +285,16 @@ def test_clean_runs_the_stage_by_default_and_keeps_kinematic_guarantees():
     before = dynamics_residual(kin.motion, d.contacts, kin.ground).mean_force_share
     after = dynamics_residual(full.motion, d.contacts, full.ground).mean_force_share
     assert after == pytest.approx(d.mean_residual_share, abs=1e-9)
-    assert after < 0.5 * before
-    assert d.flight_error < 0.01
+    assert after < 0.8 * before
+    assert d.flight_error < 0.02
+    # the quality gate: the pose and its accelerations stay within the stated bounds of the kinematic result
+    # (measured: without it the correction moves the pose 15 mm and its accelerations 3.2 m/s^2; scaled down here)
+    moved, accel = pose_change(full.motion, kin.motion)
+    assert 0 < moved <= CLEAN_MAX_POSE_CHANGE and 0 < accel <= CLEAN_MAX_ACCEL_CHANGE
+    assert any("scaled to" in w for w in d.warnings)
+    ungated = solve_dynamics(kin.motion, kin.contacts, kin.ground)
+    assert pose_change(ungated.motion, kin.motion)[1] > CLEAN_MAX_ACCEL_CHANGE
+    assert ungated.mean_residual_share < after
     # the kinematic guarantees still hold: nothing below the ground, stance points keep still, knees within limits
     assert np.asarray(full.motion.kinematics.lowest_points).min() > -full.config.inequality_tolerance
     feet = np.asarray(full.motion.kinematics.foot_points)

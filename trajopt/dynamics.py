@@ -54,12 +54,18 @@ from motionfix.motion import Motion
 __all__ = ["DynamicsConfig", "DynamicsResult", "FlightPhase", "CentroidalProblem", "CentroidalSolution", "RefitInfo",
            "solve_dynamics", "apply_to_clean", "config_from_clean", "rescore", "transcribe", "solve_centroidal",
            "box_qp", "residual", "refit_com", "flight_phases", "difference_operator", "DynamicsStatus", "QP_SOLVERS",
-           "MIN_FRAMES"]
+           "MIN_FRAMES", "pose_change", "keep_quality", "CLEAN_MAX_POSE_CHANGE", "CLEAN_MAX_ACCEL_CHANGE"]
 
 DynamicsStatus = Literal["converged", "infeasible", "time_limit", "failed", "skipped"]
 
 #: Clips shorter than this (frames) are passed through (``"skipped"``): too short for accelerations.
 MIN_FRAMES = 8
+#: The quality gate inside ``trajopt.clean`` (:func:`config_from_clean`): the dynamics result may move the pose at
+#: most this far from the kinematic result (root-aligned mean joint displacement, m) ...
+CLEAN_MAX_POSE_CHANGE = 0.010
+#: ... and its root-aligned joint accelerations at most this much on average (m/s^2; 1 mm/frame^2 at 30 fps).
+#: Measured on the 15 bench clips: the metrics against the ground truth worsen by about a third of these bounds.
+CLEAN_MAX_ACCEL_CHANGE = 0.9
 #: QP solvers of this stage (``DynamicsConfig.solver``): ``"ipm"`` (:func:`box_qp`, default), or the CasADi
 #: plugins ``"osqp"`` and ``"piqp"`` (OSQP's first-order iterations stall on this problem's conditioning and PIQP
 #: misreports some instances as infeasible, measured; kept for comparison).
@@ -98,6 +104,18 @@ class DynamicsConfig:
         tolerance_bw: mean residual force (bw) at or below which the stage reports ``"converged"``.
         flight_tolerance: largest CoM deviation from a ballistic parabola in flight for ``"converged"``, m.
         max_flight_share: clips with a larger share of frames without any allowed contact are infeasible.
+        keep_depth: pinned points at most this deep inside the terrain stay where they are (deeper ones are lifted
+            onto it), m; inside ``trajopt.clean`` the kinematic stage's ``inequality_tolerance``, so its stance feet
+            do not move.
+        max_pose_change: quality gate: largest root-aligned mean joint displacement from the input motion (the
+            MPJPE of the result against the kinematic result), m; ``inf`` disables. By the triangle inequality the
+            result's MPJPE against any reference is at most this much worse than the input's.
+        max_accel_change: quality gate: largest mean root-aligned joint acceleration change from the input motion
+            (the acceleration error of the result against the kinematic result), m/s^2; ``inf`` disables. A result
+            beyond either limit has its CoM correction scaled down (see :func:`keep_quality`), or is dropped.
+            Both default to no gate; inside ``trajopt.clean`` (:func:`config_from_clean`) they are
+            :data:`CLEAN_MAX_POSE_CHANGE` and :data:`CLEAN_MAX_ACCEL_CHANGE`.
+        quality_tries: re-fits with a smaller CoM correction before the gate gives up and keeps the input.
     """
 
     mu: float = 0.8
@@ -122,6 +140,10 @@ class DynamicsConfig:
     tolerance_bw: float = 0.05
     flight_tolerance: float = 0.01
     max_flight_share: float = 0.8
+    keep_depth: float = 0.0
+    max_pose_change: float = float("inf")
+    max_accel_change: float = float("inf")
+    quality_tries: int = 3
 
     def __post_init__(self):
         positive = ("com_sigma", "max_com_shift", "residual_sigma", "torque_sigma", "time_limit", "tolerance_bw",
@@ -130,13 +152,17 @@ class DynamicsConfig:
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"DynamicsConfig.{name} must be positive and finite, got {v!r}")
-        for name in ("force_regularization", "force_smoothness", "timing_price", "relabel_height"):
+        for name in ("force_regularization", "force_smoothness", "timing_price", "relabel_height", "keep_depth"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"DynamicsConfig.{name} must be finite and >= 0, got {v!r}")
         if not (np.isfinite(self.mu) and self.mu >= 0):
             raise ValueError(f"DynamicsConfig.mu (friction coefficient) must be finite and >= 0, got {self.mu!r}")
-        for name in ("iterations", "sqp_iterations", "refit_iterations", "max_qp_iterations"):
+        for name in ("max_pose_change", "max_accel_change"):
+            v = getattr(self, name)
+            if not (v > 0):  # inf allowed: no gate
+                raise ValueError(f"DynamicsConfig.{name} must be positive (inf disables the gate), got {v!r}")
+        for name in ("iterations", "sqp_iterations", "refit_iterations", "max_qp_iterations", "quality_tries"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"DynamicsConfig.{name} must be at least 1, got {getattr(self, name)!r}")
         for name in ("timing_shift", "swing_ramp"):
@@ -717,8 +743,32 @@ def _dof_layout(skeleton) -> list[_Dof]:
     return out
 
 
-def _refit_jacobian(motion: Motion, layout: list[_Dof], subtree: np.ndarray):
-    """CoM (T, 3) and foot points (T, P, 3) of ``motion`` and their Jacobian (T, 3 + 3P, n_dof) w.r.t. the DoFs."""
+def sole_points(skeleton) -> tuple[tuple[str, np.ndarray], ...]:
+    """The re-fit's pinned points: every foot point ``(joint name, (3,) offset in the link frame, m)`` and, per foot,
+    a corner of the sole beside the heel point (sole centre line + half the box's width), so that a stance foot's
+    three points fix its orientation too (with heel and toe alone it may roll about its centre line and put a sole
+    corner into the ground)."""
+    out = [(fp.joint, np.asarray(fp.offset, float)) for fp in skeleton.foot_points]
+    for joint in dict.fromkeys(fp.joint for fp in skeleton.foot_points):
+        box = next(s for s in skeleton.joint(joint).shapes if s.kind == "box")
+        r = rot.to_matrix(box.rotation)
+        half = 0.5 * np.asarray(box.size, float)
+        down = int(np.argmax(np.abs(r[UP_AXIS, :])))
+        across = min((a for a in range(3) if a != down), key=lambda a: half[a])
+        heel = next(fp for fp in skeleton.foot_points if fp.joint == joint and fp.kind == "heel")
+        out.append((joint, np.asarray(heel.offset, float) + r[:, across] * half[across]))
+    return tuple(out)
+
+
+def _points_world(motion: Motion, points) -> np.ndarray:
+    """(T, len(points), 3) world positions of ``(joint, offset)`` points."""
+    fk = motion.kinematics
+    return np.stack([fk.transform_points(j, off[None])[:, 0] for j, off in points], axis=1)
+
+
+def _refit_jacobian(motion: Motion, layout: list[_Dof], subtree: np.ndarray, points=None):
+    """CoM (T, 3) and pinned points (T, P, 3) of ``motion`` (``points``: ``(joint, offset)`` pairs, default the foot
+    points) and their Jacobian (T, 3 + 3P, n_dof) w.r.t. the DoFs."""
     sk = motion.skeleton
     fk = motion.kinematics
     pos = np.asarray(fk.positions)  # (T, J, 3)
@@ -727,8 +777,12 @@ def _refit_jacobian(motion: Motion, layout: list[_Dof], subtree: np.ndarray):
     m = sk.masses
     total = m.sum()
     com = np.asarray(fk.com)
-    feet = np.asarray(fk.foot_points)  # (T, P, 3)
-    foot_link = sk.indices([fp.joint for fp in sk.foot_points])
+    if points is None:
+        feet = np.asarray(fk.foot_points)  # (T, P, 3)
+        foot_link = sk.indices([fp.joint for fp in sk.foot_points])
+    else:
+        feet = _points_world(motion, points)
+        foot_link = sk.indices([j for j, _ in points])
     sub_mass = subtree.astype(float) @ m  # (J,)
     sub_com = (np.einsum("ji,tia,i->tja", subtree.astype(float), link_com, m)
                / np.maximum(sub_mass, 1e-12)[None, :, None])
@@ -794,7 +848,7 @@ class RefitInfo:
 
 def refit_com(motion: Motion, com_target: np.ndarray, point_targets: np.ndarray | None = None, *,
               iterations: int = 6, tolerance: float = 1e-7, com_sigma: float = 1e-4, point_sigma: float = 1e-5,
-              translation_sigma: float = 0.1, rotation_sigma: float = 0.3) -> tuple[Motion, RefitInfo]:
+              translation_sigma: float = 0.1, rotation_sigma: float = 0.3, points=None) -> tuple[Motion, RefitInfo]:
     """Move root and joints so the CoM follows ``com_target`` while the foot points stay at ``point_targets``.
 
     Per frame, damped Gauss-Newton on ``|c(q) - c*|/com_sigma`` and ``|p(q) - p*|/point_sigma`` plus the total change
@@ -807,6 +861,8 @@ def refit_com(motion: Motion, com_target: np.ndarray, point_targets: np.ndarray 
         motion: the pose trajectory to adjust.
         com_target: (T, 3) CoM to reach, m.
         point_targets: (T, P, 3) foot point positions to keep, m (default: the input's own).
+        points: the ``P`` pinned points as ``(joint name, (3,) offset)`` pairs (default: the skeleton's foot points;
+            :func:`sole_points` adds a sole corner per foot).
     """
     sk = motion.skeleton
     target = np.asarray(com_target, float)
@@ -814,7 +870,9 @@ def refit_com(motion: Motion, com_target: np.ndarray, point_targets: np.ndarray 
         raise ValueError(f"com_target must have shape ({motion.n_frames}, 3), got {target.shape}")
     layout = _dof_layout(sk)
     subtree = _subtree_matrix(sk)
-    pts_target = np.asarray(motion.kinematics.foot_points if point_targets is None else point_targets, float)
+    if point_targets is None:
+        point_targets = motion.kinematics.foot_points if points is None else _points_world(motion, points)
+    pts_target = np.asarray(point_targets, float)
     n_dof = layout[-1].columns.stop
     reg = np.empty(n_dof)
     for d in layout:
@@ -826,7 +884,7 @@ def refit_com(motion: Motion, com_target: np.ndarray, point_targets: np.ndarray 
     com_err = point_err = np.inf
     done = 0
     for done in range(1, iterations + 1):
-        com, feet, jac = _refit_jacobian(current, layout, subtree)
+        com, feet, jac = _refit_jacobian(current, layout, subtree, points)
         err = np.concatenate([target - com, (pts_target - feet).reshape(len(com), -1)], axis=1)  # (T, 3 + 3P)
         com_err = float(np.abs(err[:, :3]).max())
         point_err = float(np.abs(err[:, 3:]).max()) if P else 0.0
@@ -841,7 +899,7 @@ def refit_com(motion: Motion, com_target: np.ndarray, point_targets: np.ndarray 
         total += step
         current = _apply_step(current, layout, step)
     else:
-        com, feet, _ = _refit_jacobian(current, layout, subtree)
+        com, feet, _ = _refit_jacobian(current, layout, subtree, points)
         com_err = float(np.abs(target - com).max())
         point_err = float(np.abs(pts_target - feet).max()) if P else 0.0
     return current, RefitInfo(com_err, point_err, done)
@@ -1011,12 +1069,28 @@ def _swing_follow(allowed: np.ndarray, ramp: int) -> np.ndarray:
     return np.clip(dist / ramp, 0.0, 1.0)
 
 
-def _point_targets(feet: np.ndarray, follow: np.ndarray, shift: np.ndarray, ground: Ground) -> np.ndarray:
-    """Foot point targets (T, P, 3): where the kinematic stage put them in contact, moved with the CoM ``shift``
-    (T, 3) away from contact (``follow``), and never inside the terrain."""
-    target = feet + follow[..., None] * shift[:, None, :]
-    h = _heights(ground, target)
-    target[..., UP_AXIS] -= np.minimum(h, 0.0)
+def _point_targets(feet: np.ndarray, follow: np.ndarray, shift: np.ndarray, ground: Ground,
+                   groups: np.ndarray | None = None, low: float = 0.03, deep: float = 0.0) -> np.ndarray:
+    """Pinned point targets (T, P, 3): the points as the input has them (points more than ``deep`` m inside the
+    terrain lifted onto it; shallower ones stay, so a stance foot the kinematic stage placed within its tolerance
+    does not move), moved with the CoM ``shift`` (T, 3) away from contact (``follow``); a point within ``low`` m of
+    the ground is never moved lower than that (a swing foot skimming the floor would put its sole's edge in).
+    Points of one foot (equal ``groups`` (P,) labels) move together, with the foot's smallest ``follow`` and largest
+    such lift, so a moving foot only translates and its sole keeps its clearance."""
+    if groups is None:
+        groups = np.arange(feet.shape[1])
+    base = np.array(feet, float)
+    h0 = _heights(ground, base)
+    base[..., UP_AXIS] -= np.where(h0 < -deep, h0, 0.0)
+    h0 = np.maximum(h0, np.where(h0 < -deep, 0.0, h0))
+    follow = np.array(follow, float)
+    for g in np.unique(groups):
+        follow[:, groups == g] = follow[:, groups == g].min(axis=1, keepdims=True)
+    target = base + follow[..., None] * shift[:, None, :]
+    lift = np.maximum(np.minimum(h0, low) - _heights(ground, target), 0.0)  # up to where it may not go below
+    for g in np.unique(groups):
+        lift[:, groups == g] = lift[:, groups == g].max(axis=1, keepdims=True)
+    target[..., UP_AXIS] += lift
     return target
 
 
@@ -1109,9 +1183,16 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
             f"{flight_share:.0%} of frames have no contact to push with (limit {config.max_flight_share:.0%}); "
             "a ballistic CoM would change the motion beyond recognition: kinematic result kept",))
     follow = _swing_follow(allowed, max(1, int(round(config.swing_ramp * motion.fps))))
+    # pinned points of the re-fit: foot points and a sole corner per foot (moving as that foot's heel point)
+    pinned = sole_points(sk)
+    pinned0 = _points_world(motion, pinned)
+    heel_of = {fp.joint: k for k, fp in enumerate(sk.foot_points) if fp.kind == "heel"}
+    pinned_follow = np.concatenate([follow, follow[:, [heel_of[j] for j, _ in pinned[len(names):]]]], axis=1)
+    pinned_foot = np.unique([j for j, _ in pinned], return_inverse=True)[1]
+    lifted = dict(groups=pinned_foot, deep=config.keep_depth)
 
     current = motion
-    best = (input_residual.mean_force_share, motion, np.zeros(feet0.shape), contacts, input_residual)
+    best = (input_residual.mean_force_share, motion, np.zeros(feet0.shape), contacts, input_residual, com_ref)
     status: DynamicsStatus = "converged"
     force0 = np.where(allowed.any(axis=1)[:, None], -mass * GRAVITY[None], 0.0)
     com0 = com_ref
@@ -1143,8 +1224,10 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
             break
         if status == "time_limit" and not np.all(np.isfinite(solution.com)):
             break
-        point_targets = _point_targets(feet0, follow, np.asarray(solution.com) - com_ref, ground)
-        current, info = refit_com(motion, solution.com, point_targets, iterations=int(config.refit_iterations))
+        point_targets = _point_targets(pinned0, pinned_follow, np.asarray(solution.com) - com_ref, ground,
+                                       **lifted)
+        current, info = refit_com(motion, solution.com, point_targets, iterations=int(config.refit_iterations),
+                                  points=pinned)
         iters = it + 1
         if info.com_error > 1e-4:
             warnings.append(f"pose re-fit left a CoM error of {info.com_error * 1000:.2f} mm")
@@ -1157,13 +1240,32 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
                                    if shifted.any() else contacts.notes)
         res_now = residual(current, schedule, ground, mu=config.mu)
         if res_now.mean_force_share < best[0]:
-            best = (res_now.mean_force_share, current, np.asarray(solution.forces), schedule, res_now)
+            best = (res_now.mean_force_share, current, np.asarray(solution.forces), schedule, res_now,
+                    np.asarray(solution.com))
         if status == "time_limit":
             break
     if solution is None:
         return result(motion, status if status == "time_limit" else "failed", contacts, zero_forces, 0,
                       ("no QP solve finished within the time limit",))
-    _, out, planned, schedule, res_best = best
+    _, out, planned, schedule, res_best, com_target = best
+    if out is not motion:
+        def refit_scaled(scale):
+            shift = scale * (com_target - com_ref)
+            return refit_com(motion, com_ref + shift, _point_targets(pinned0, pinned_follow, shift, ground, **lifted),
+                             iterations=int(config.refit_iterations), points=pinned)[0]
+
+        out, scale, note = keep_quality(motion, out, refit_scaled, config)
+        if note:
+            warnings.append(note)
+        if out is motion:
+            planned, schedule, res_best = zero_forces, contacts, input_residual
+        elif scale < 1:
+            res_scaled = residual(out, schedule, ground, mu=config.mu)
+            if res_scaled.mean_force_share < input_residual.mean_force_share:
+                planned, res_best = planned * scale, res_scaled
+            else:
+                warnings.append("the scaled CoM correction did not lower the residual: input motion kept")
+                out, planned, schedule, res_best = motion, zero_forces, contacts, input_residual
     res = result(out, status, schedule, planned, iters, res_given=res_best)
     if status == "converged" and (res.mean_residual_share > config.tolerance_bw
                                   or res.flight_error > config.flight_tolerance):
@@ -1173,14 +1275,60 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
     return res
 
 
+def pose_change(candidate: Motion, reference: Motion) -> tuple[float, float]:
+    """How far ``candidate`` moved from ``reference`` (same skeleton and frames) in the metrics' own terms:
+    ``(pose m, acceleration m/s^2)``, the root-aligned MPJPE and acceleration error of ``candidate`` scored against
+    ``reference`` (:func:`motionfix.metrics.mpjpe`, :func:`motionfix.metrics.acceleration_error`). By the triangle
+    inequality (per joint and frame) neither metric of ``candidate`` against any ground truth exceeds that of
+    ``reference`` by more than these values."""
+    from motionfix.metrics import acceleration_error, mpjpe
+
+    return (mpjpe(candidate, reference).mean_mm / 1000.0,
+            acceleration_error(candidate, reference, candidate.fps).m_per_s2)
+
+
+def keep_quality(reference: Motion, candidate: Motion, refit_scaled, config: DynamicsConfig = DynamicsConfig()):
+    """The quality gate: ``candidate`` if its :func:`pose_change` from ``reference`` is within
+    ``config.max_pose_change`` and ``config.max_accel_change``; else ``refit_scaled(scale)`` (the re-fit with the CoM
+    correction scaled by ``scale`` < 1; both changes are close to linear in it) for up to ``config.quality_tries``
+    shrinking scales (none when ``refit_scaled`` is ``None``); else ``reference``.
+
+    Returns:
+        ``(motion, scale, note)``: the motion kept, the scale of the CoM correction in it (1, < 1, or 0 for
+        ``reference``) and a note for the warnings (``""`` when the candidate passed as it is).
+    """
+    def excess(m):
+        dp, da = pose_change(m, reference)
+        return max(dp / config.max_pose_change, da / config.max_accel_change), dp, da
+
+    over, dp0, da0 = excess(candidate)
+    if over <= 1.0:
+        return candidate, 1.0, ""
+    first = (f"the full CoM correction moves the pose {dp0 * 1000:.1f} mm and its acceleration {da0:.2f} m/s^2 from "
+             f"the kinematic result (limits {config.max_pose_change * 1000:.1f} mm, {config.max_accel_change:.2f} "
+             "m/s^2)")
+    scale = 1.0
+    for _ in range(int(config.quality_tries) if refit_scaled is not None else 0):
+        scale *= 0.95 / over
+        m = refit_scaled(scale)
+        over, dp, da = excess(m)
+        if over <= 1.0:
+            return m, scale, f"{first}: scaled to {scale:.0%} ({dp * 1000:.1f} mm, {da:.2f} m/s^2)"
+    return reference, 0.0, f"{first}: no scaled correction within the limits; kinematic result kept"
+
+
 # ---- the stage inside trajopt.clean ---------------------------------------------------------------------------------
 
 def config_from_clean(clean_config) -> DynamicsConfig:
     """The :class:`DynamicsConfig` of a :class:`~trajopt.config.CleanConfig` (its ``friction`` and
-    ``dynamics_time_limit`` options; defaults where a config lacks them)."""
+    ``dynamics_time_limit`` options; defaults where a config lacks them), with the quality gate on
+    (:data:`CLEAN_MAX_POSE_CHANGE`, :data:`CLEAN_MAX_ACCEL_CHANGE`) and stance feet kept where the kinematic stage
+    put them (``keep_depth`` = its ``inequality_tolerance``)."""
     base = DynamicsConfig()
     return DynamicsConfig(mu=float(getattr(clean_config, "friction", base.mu)),
-                          time_limit=float(getattr(clean_config, "dynamics_time_limit", base.time_limit)))
+                          time_limit=float(getattr(clean_config, "dynamics_time_limit", base.time_limit)),
+                          max_pose_change=CLEAN_MAX_POSE_CHANGE, max_accel_change=CLEAN_MAX_ACCEL_CHANGE,
+                          keep_depth=float(getattr(clean_config, "inequality_tolerance", base.keep_depth)))
 
 
 def _penetration(motion: Motion, ground: Ground) -> float:
@@ -1213,14 +1361,45 @@ def rescore(dyn: DynamicsResult, motion: Motion, ground: Ground | None, config: 
     return out
 
 
-def apply_to_clean(result, config: DynamicsConfig | None = None, *, refit: Literal["kinematic", "ik"] = "kinematic",
-                   com_sigma: float = 0.001):
+def _ik_violation(motion: Motion, result) -> str:
+    """Why the IK re-fit ``motion`` fails a kinematic guarantee of the kinematic result ``result`` (``""`` if it
+    keeps them all): penetration within the kinematic stage's tolerance, joint limits no worse than the kinematic
+    result's (or within the tolerance), and every stance interval's foot point as still as in the kinematic result
+    (0.1 mm slack)."""
+    from motionfix.metrics import joint_limit_violations
+
+    tol = float(result.config.inequality_tolerance)
+    depth = _penetration(motion, result.ground)
+    if depth > tol:
+        return f"the IK re-fit puts the body {depth * 1000:.2f} mm into the ground"
+    before = joint_limit_violations(result.motion).max_excess_rad
+    for name, excess in joint_limit_violations(motion).max_excess_rad.items():
+        if excess > max(tol, before.get(name, 0.0) + 1e-6):
+            return f"the IK re-fit takes joint {name} {excess:.4f} rad beyond its limits"
+    feet = np.asarray(motion.kinematics.foot_points)
+    feet_kin = np.asarray(result.motion.kinematics.foot_points)
+    for k, name in enumerate(result.contacts.points):
+        for a, b in result.contacts.intervals(name):
+            moved = float(np.ptp(feet[a:b, k], axis=0).max())
+            if moved > float(np.ptp(feet_kin[a:b, k], axis=0).max()) + 1e-4:
+                return f"the IK re-fit lets stance point {name} slide {moved * 1000:.2f} mm in frames {a}-{b}"
+    return ""
+
+
+def apply_to_clean(result, config: DynamicsConfig | None = None, *,
+                   refit: Literal["auto", "kinematic", "ik"] = "auto", com_sigma: float = 0.001):
     """The :class:`~trajopt.clean.CleanResult` with the dynamics stage run on its (kinematically cleaned) motion.
 
-    With ``refit="kinematic"`` (default) the stage's IK re-fit is finally passed through the kinematic solver with
-    the stage's CoM as its CoM target (``trajopt.clean(..., com_target=, com_sigma=)``, the CoM hook), so stance
-    locking, ground contact, penetration and joint limits hold exactly as after the kinematic stage (measured: the IK
-    re-fit alone can put a shin or a heel corner millimetres into the floor); ``"ik"`` keeps the IK re-fit.
+    With ``refit="auto"`` (default) the stage's IK re-fit is kept where it provably keeps the kinematic guarantees
+    (penetration within ``inequality_tolerance``, joint limits no worse, stance points as still as after the
+    kinematic stage: :func:`_ik_violation`), and the kinematic result otherwise (with a warning saying why). With
+    ``refit="kinematic"`` the IK re-fit is finally passed through the kinematic solver with the stage's CoM as its CoM target (``trajopt.clean(..., com_target=,
+    com_sigma=)``, the CoM hook), so stance locking, ground contact, penetration and joint limits hold exactly as after
+    the kinematic stage (measured: the IK re-fit alone can put a shin or a heel corner millimetres into the floor).
+    The hook's result passes the quality gate (:func:`keep_quality`) against the kinematic result too, or the
+    kinematic result is kept (measured on the 15 bench clips: the re-solve moves the pose 5-150 mm and its
+    acceleration 1-20 m/s^2 from the kinematic result, so the gate rejects it everywhere; hence not the default).
+    ``"ik"`` keeps the IK re-fit unchecked.
 
     ``motion`` becomes the stage's motion (``metadata["dynamics"]`` holds :meth:`DynamicsResult.summary`), ``dynamics``
     the :class:`DynamicsResult`, the stage's time is added to ``stats.seconds``, and a stage that did not converge adds
@@ -1233,6 +1412,14 @@ def apply_to_clean(result, config: DynamicsConfig | None = None, *, refit: Liter
     dyn = solve_dynamics(result.motion, result.contacts, result.ground, cfg)
     if dyn.status == "skipped":
         return dataclasses.replace(result, dynamics=dyn, warnings=tuple(result.warnings) + dyn.warnings)
+    if refit not in ("auto", "kinematic", "ik"):
+        raise ValueError(f"refit must be 'auto', 'kinematic' or 'ik', got {refit!r}")
+    why = ""
+    if refit == "auto" and dyn.motion is not result.motion:
+        why = _ik_violation(dyn.motion, result)
+        if why:  # the kinematic re-fit (CoM hook) fails the quality gate on every bench clip (measured): not tried
+            dyn = dataclasses.replace(rescore(dyn, result.motion, result.ground, cfg), warnings=dyn.warnings + (
+                f"{why}: the kinematic result is kept",))
     if refit == "kinematic" and dyn.motion is not result.motion and dyn.status in ("converged", "infeasible"):
         from .clean import clean
 
@@ -1240,20 +1427,24 @@ def apply_to_clean(result, config: DynamicsConfig | None = None, *, refit: Liter
         # from the IK re-fit (already at the CoM): the solve only restores the kinematic constraints, in few steps
         again = clean(dyn.motion, result.config.replace(dynamics=False), contacts=result.contacts,
                       ground=result.ground, com_target=np.asarray(dyn.com), com_sigma=com_sigma)
-        if again.status == "converged":
-            hooked = rescore(dyn, again.motion, result.ground, cfg, time.perf_counter() - t0)
-            if hooked.mean_residual_share < dyn.mean_input_residual_share:
-                dyn = hooked
-            else:
-                dyn = dataclasses.replace(dyn, warnings=dyn.warnings + (
-                    "the kinematic re-fit to the dynamics CoM did not lower the residual; its own IK re-fit kept",))
+        seconds = time.perf_counter() - t0
+        ik_fit = dyn.motion
+        if again.status != "converged":
+            note = f"the kinematic re-fit to the dynamics CoM ended {again.status}"
         else:
-            dyn = dataclasses.replace(dyn, warnings=dyn.warnings + (
-                f"the kinematic re-fit to the dynamics CoM ended {again.status}; its own IK re-fit kept",))
-        depth = _penetration(dyn.motion, result.ground)
-        if dyn.motion is not result.motion and depth > result.config.inequality_tolerance:
-            dyn = dataclasses.replace(rescore(dyn, result.motion, result.ground, cfg), warnings=dyn.warnings + (
-                f"the IK re-fit put the body {depth * 1000:.1f} mm into the ground: the kinematic result is kept",))
+            note = keep_quality(result.motion, again.motion, None, cfg)[2]
+            hooked = rescore(dyn, again.motion, result.ground, cfg, seconds)
+            if note:
+                note = f"kinematic re-fit: {note}"
+            elif hooked.mean_residual_share >= dyn.mean_input_residual_share:
+                note = "the kinematic re-fit to the dynamics CoM did not lower the residual"
+            else:
+                dyn = hooked
+        if note:
+            keep_ik = _penetration(ik_fit, result.ground) <= result.config.inequality_tolerance
+            dyn = dataclasses.replace(dyn if keep_ik else rescore(dyn, result.motion, result.ground, cfg, seconds),
+                                      warnings=dyn.warnings + (
+                note + ("; its own IK re-fit kept" if keep_ik else "; the kinematic result is kept"),))
     meta = dyn.motion.metadata_dict()
     meta["dynamics"] = dyn.summary()
     notes = []
