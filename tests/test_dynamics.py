@@ -326,3 +326,91 @@ def test_missed_contacts_in_the_middle_of_a_stance_are_relabelled(walk):
     assert on.status == "converged" and on.mean_residual_share < 0.02
     assert off.mean_residual_share > 5 * on.mean_residual_share
     assert on.contacts.mask[10:20].any() and not on.contacts.flight[10:20].all()
+
+
+# ---- keeping the kinematic quality (quality gate, IK re-fit checks) -------------------------------------------------
+
+def test_sole_points_pin_each_foot_with_three_points_on_its_sole(walk):
+    sk = walk.skeleton
+    pts = dyn.sole_points(sk)
+    assert len(pts) == len(sk.foot_points) + len({fp.joint for fp in sk.foot_points})
+    world = dyn._points_world(walk, pts)
+    np.testing.assert_allclose(world[:, :len(sk.foot_points)], walk.kinematics.foot_points, atol=1e-12)
+    low = np.asarray(walk.kinematics.lowest_points)
+    for joint in {fp.joint for fp in sk.foot_points}:
+        rows = [k for k, (j, _) in enumerate(pts) if j == joint]
+        a, b, c = (world[:, k] for k in rows)
+        # not collinear (the foot's orientation is fixed), and the corner is on the sole: as low as the foot box
+        assert np.linalg.norm(np.cross(b - a, c - a), axis=-1).min() > 1e-4
+        corner_offset = pts[rows[-1]][1]
+        box = next(s for s in sk.joint(joint).shapes if s.kind == "box")
+        assert np.abs(np.abs(corner_offset - box.origin) - 0.5 * np.asarray(box.size)).min() < 1e-9
+        assert np.all(c[:, 1] >= low[:, sk.index(joint)] - 1e-9)
+
+
+def test_refit_with_a_sole_corner_keeps_a_stance_foot_rigid(walk):
+    # heel and toe alone leave the foot free to roll about its centre line; the third point removes that freedom
+    pts = dyn.sole_points(walk.skeleton)
+    com = np.asarray(walk.kinematics.com) + np.array([0.01, -0.01, 0.02])
+    out, info = refit_com(walk, com, points=pts)
+    free, _ = refit_com(walk, com)
+    assert info.point_error < 1e-4 and info.com_error < 1e-4
+    for joint in {j for j, _ in pts}:
+        i = walk.skeleton.index(joint)
+        before = walk.kinematics.rotations[:, i]
+        pinned = np.abs(out.kinematics.rotations[:, i] - before).max()
+        rolled = np.abs(free.kinematics.rotations[:, i] - before).max()
+        assert pinned < 1e-3 < rolled
+
+
+def test_quality_gate_scales_the_correction_into_its_bounds(walk):
+    config = DynamicsConfig(max_pose_change=0.004, max_accel_change=10.0)
+    wiggle = 0.03 * np.sin(np.linspace(0, 6 * np.pi, walk.n_frames))[:, None] * np.array([1.0, 0.0, 0.0])
+    com = np.asarray(walk.kinematics.com)
+
+    def refit(scale):
+        return refit_com(walk, com + scale * wiggle)[0]
+
+    full = refit(1.0)
+    assert pose_change(full, walk)[0] > config.max_pose_change
+    kept, scale, note = dyn.keep_quality(walk, full, refit, config)
+    moved = pose_change(kept, walk)[0]
+    assert 0 < scale < 1 and 0 < moved <= config.max_pose_change and "scaled to" in note
+    # within the bounds the candidate passes as it is; with nothing to scale it is dropped for the reference
+    assert dyn.keep_quality(walk, full, refit, DynamicsConfig())[:2] == (full, 1.0)
+    dropped, scale, note = dyn.keep_quality(walk, full, None, config)
+    assert dropped is walk and scale == 0 and "kinematic result kept" in note
+    with pytest.raises(ValueError, match="max_pose_change"):
+        DynamicsConfig(max_pose_change=0.0)
+    with pytest.raises(ValueError, match="max_accel_change"):
+        DynamicsConfig(max_accel_change=float("nan"))
+
+
+def test_ik_refit_check_catches_penetration_sliding_and_limits():
+    import dataclasses
+
+    import trajopt
+    from motionfix.noise import corrupt
+    from motionfix.resample import resample
+
+    gt = resample(mf.load("example:walk"), 30.0)
+    kin = trajopt.clean(corrupt(gt, seed=0), trajopt.CleanConfig(dynamics=False))
+    assert dyn._ik_violation(kin.motion, kin) == ""
+    sunk = kin.motion.replace(root_position=np.asarray(kin.motion.root_position) - np.array([0.0, 0.01, 0.0]))
+    assert "into the ground" in dyn._ik_violation(sunk, kin)
+    name = kin.contacts.points[0]
+    a, b = kin.contacts.intervals(name)[0]
+    drift = np.zeros((kin.motion.n_frames, 3))
+    drift[a:b, 0] = np.linspace(0.0, 0.005, b - a)
+    slid = kin.motion.replace(root_position=np.asarray(kin.motion.root_position) + drift + [0.0, 0.002, 0.0])
+    assert "slide" in dyn._ik_violation(slid, kin)
+    knee = next(j for j in kin.motion.skeleton.revolute if kin.motion.skeleton.joint(j).limits is not None)
+    lo, hi = kin.motion.skeleton.joint(knee).limits
+    bent = kin.motion.replace(joint_rotations={**kin.motion.joint_rotations,
+                                               knee: np.full(kin.motion.n_frames, hi + 0.1)})
+    assert "beyond its limits" in dyn._ik_violation(bent, kin) or "ground" in dyn._ik_violation(bent, kin)
+    # the default stage inside trajopt.clean keeps the kinematic guarantees (or the kinematic result itself)
+    full = dyn.apply_to_clean(dataclasses.replace(kin))
+    assert dyn._ik_violation(full.motion, kin) == ""
+    with pytest.raises(ValueError, match="refit"):
+        dyn.apply_to_clean(kin, refit="none")

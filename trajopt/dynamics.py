@@ -62,10 +62,11 @@ DynamicsStatus = Literal["converged", "infeasible", "time_limit", "failed", "ski
 MIN_FRAMES = 8
 #: The quality gate inside ``trajopt.clean`` (:func:`config_from_clean`): the dynamics result may move the pose at
 #: most this far from the kinematic result (root-aligned mean joint displacement, m) ...
-CLEAN_MAX_POSE_CHANGE = 0.010
-#: ... and its root-aligned joint accelerations at most this much on average (m/s^2; 1 mm/frame^2 at 30 fps).
-#: Measured on the 15 bench clips: the metrics against the ground truth worsen by about a third of these bounds.
-CLEAN_MAX_ACCEL_CHANGE = 0.9
+CLEAN_MAX_POSE_CHANGE = 0.015
+#: ... and its root-aligned joint accelerations at most this much on average (m/s^2; 2 mm/frame^2 at 30 fps).
+#: Measured on the 15 bench clips (mean over clips, against the ground truth): MPJPE +0.3 mm, acceleration error
+#: +0.26 mm/frame^2, residual 0.509 -> 0.473 bw; with 10 mm and 0.9 m/s^2: +0.0 mm, +0.08, 0.489 bw.
+CLEAN_MAX_ACCEL_CHANGE = 1.8
 #: QP solvers of this stage (``DynamicsConfig.solver``): ``"ipm"`` (:func:`box_qp`, default), or the CasADi
 #: plugins ``"osqp"`` and ``"piqp"`` (OSQP's first-order iterations stall on this problem's conditioning and PIQP
 #: misreports some instances as infeasible, measured; kept for comparison).
