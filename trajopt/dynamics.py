@@ -24,11 +24,18 @@ jump that hangs in the air). This stage moves the body so that its centroidal dy
    Solved by :func:`box_qp`, a primal-dual interior-point method on the sparse normal equations (the only
    constraints are bounds), with an iteration and time limit; CasADi's OSQP and PIQP plugins are options.
 3. **Re-fit** (:func:`refit_com`): a damped Gauss-Newton IK on every frame moves root and joints so the pose's CoM
-   hits the optimised CoM (to micrometres) while stance foot points stay where the kinematic stage put them (lifted
-   out of the terrain where they penetrate) and swing feet move with the correction. The pose changes, so ``dL/dt``
-   changes: steps 1-3 repeat ``iterations`` times. Inside ``trajopt.clean`` (:func:`apply_to_clean`) the result then
-   goes once more through the kinematic solver with the optimised CoM as its CoM target (the CoM hook), so stance,
-   ground contact, penetration and joint limits hold as exactly as after the kinematic stage.
+   hits the optimised CoM (to micrometres) while each stance foot's heel, toe and a sole corner
+   (:func:`sole_points`: position *and* orientation) stay where the kinematic stage put them (lifted out of the
+   terrain where they are deeper than ``keep_depth``) and swing feet translate rigidly with the correction, never
+   lower than they were near the floor. The pose changes, so ``dL/dt`` changes: steps 1-3 repeat ``iterations``
+   times.
+4. **Quality gate** (:func:`keep_quality`, on inside ``trajopt.clean``): the result may move the pose at most
+   ``max_pose_change`` (root-aligned MPJPE against the kinematic result) and its accelerations at most
+   ``max_accel_change``; beyond that the CoM correction is scaled down and re-fitted, or the input kept. Inside
+   ``trajopt.clean`` (:func:`apply_to_clean`) the IK re-fit is then kept only if it provably keeps the kinematic
+   guarantees (penetration, stance locks, joint limits: :func:`_ik_violation`), else the kinematic result is kept;
+   the older path through the kinematic solver with the optimised CoM as its target (the CoM hook) remains as
+   ``refit="kinematic"``.
 
 The result (:class:`DynamicsResult`) reports the residual of the final motion as the metric computes it
 (:func:`motionfix.centroidal.dynamics_residual`: N and N m per frame, and share of body weight), the contact forces,
@@ -1394,9 +1401,11 @@ def apply_to_clean(result, config: DynamicsConfig | None = None, *,
     With ``refit="auto"`` (default) the stage's IK re-fit is kept where it provably keeps the kinematic guarantees
     (penetration within ``inequality_tolerance``, joint limits no worse, stance points as still as after the
     kinematic stage: :func:`_ik_violation`), and the kinematic result otherwise (with a warning saying why). With
-    ``refit="kinematic"`` the IK re-fit is finally passed through the kinematic solver with the stage's CoM as its CoM target (``trajopt.clean(..., com_target=,
-    com_sigma=)``, the CoM hook), so stance locking, ground contact, penetration and joint limits hold exactly as after
-    the kinematic stage (measured: the IK re-fit alone can put a shin or a heel corner millimetres into the floor).
+    ``refit="kinematic"`` the IK re-fit is finally passed through the kinematic solver with the stage's CoM as its
+    CoM target (``trajopt.clean(..., com_target=, com_sigma=)``, the CoM hook), so stance locking, ground contact,
+    penetration and joint limits hold exactly as after the kinematic stage (the IK re-fit pins heel, toe and a sole
+    corner of each foot, yet a body lying on the floor can still go millimetres into it: then "auto" keeps the
+    kinematic result).
     The hook's result passes the quality gate (:func:`keep_quality`) against the kinematic result too, or the
     kinematic result is kept (measured on the 15 bench clips: the re-solve moves the pose 5-150 mm and its
     acceleration 1-20 m/s^2 from the kinematic result, so the gate rejects it everywhere; hence not the default).
