@@ -13,8 +13,8 @@ running cluster with ``--ray-address``).
 
 Clips: the shipped walk, run and jump clips tiled (looped, root advanced each cycle) to ``--frames`` frames at their
 own frame rate and corrupted by :func:`motionfix.noise.corrupt` with one seed per clip. One clip is cleaned in the
-benchmark's own process first (trajopt compiles and caches its stage library on first use). Wall time per engine includes
-starting its workers (and, for Ray, its local cluster). Appends ``benchmarks/bench_batch.md`` and writes
+benchmark's own process first (trajopt compiles and caches its stage library on first use). Wall time per engine
+includes starting its workers (and, for Ray, its local cluster). Appends ``benchmarks/bench_batch.md`` and writes
 ``benchmarks/bench_batch_<name>.json``.
 
 The machine is shared: ``os.getloadavg()`` before and after each engine is printed; other processes' load lowers the
@@ -110,7 +110,7 @@ def run_engine(label: str, inputs, out: Path, args):
         from motionfix.batch.engines import THREAD_ENV
 
         os.environ.update(THREAD_ENV)
-        ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, logging_level="warning")
+        ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False, logging_level="warning")
     load0 = os.getloadavg()[0]
     t0 = time.perf_counter()
     res = clean_many(inputs, out, engine=engine, workers=workers, cleaner=args.cleaner, time_limit=args.time_limit,

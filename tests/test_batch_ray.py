@@ -122,3 +122,6 @@ def test_ray_cluster_by_address(tmp_path):
     finally:
         os.killpg(head.pid, signal.SIGTERM)
         head.wait(60)
+        current = Path("/tmp/ray/ray_current_cluster")  # `ray start` leaves its address here for ray.init()
+        if current.is_file() and current.read_text().strip().endswith(f":{port}"):
+            current.unlink()

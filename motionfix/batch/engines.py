@@ -325,7 +325,8 @@ class RayEngine(Engine):
                          logging_level=logging.WARNING)
             else:
                 with _environment(THREAD_ENV):  # the local raylet and its workers inherit it
-                    ray.init(num_cpus=self.workers or _default_workers(), include_dashboard=False,
+                    # address="local": a new cluster even if this machine runs another one (``ray start``)
+                    ray.init(address="local", num_cpus=self.workers or _default_workers(), include_dashboard=False,
                              log_to_driver=False, logging_level=logging.WARNING)
         try:
             capacity = self.workers or max(1, int(ray.cluster_resources().get("CPU", 1)))
