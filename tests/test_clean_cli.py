@@ -27,7 +27,8 @@ def test_help(capsys):
         main(["clean", "--help"])
     assert e.value.code == 0
     out = capsys.readouterr().out
-    for flag in ("--output", "--config", "--allow-unconverged", "--accel-sigma", "--no-stance", "--contacts"):
+    for flag in ("--output", "--config", "--allow-unconverged", "--accel-sigma", "--no-stance", "--contacts",
+                 "--soft-stance-sigma", "--soft-stance-height", "--soft-stance-speed"):
         assert flag in out
 
 
@@ -62,6 +63,21 @@ def test_config_file_and_override(noisy_file, tmp_path):
                  "--quiet"]) == 0
     resolved = CleanConfig.load(out.with_name(out.name + ".config.toml"))
     assert resolved.accel_sigma == 2.0 and resolved.max_iterations == 70
+
+
+def test_soft_stance_options(noisy_file, tmp_path):
+    """``--soft-stance-sigma 0`` switches the soft lock off (no such objective term); the default has it on."""
+    runs = {}
+    for name, extra in (("off", ["--soft-stance-sigma", "0"]), ("on", [])):
+        out = tmp_path / f"{name}.txt"
+        assert main(["clean", str(noisy_file), "-o", str(out), "--no-dynamics", "--quiet", *extra]) == 0
+        runs[name] = json.loads(out.with_name(out.name + ".clean.json").read_text())
+        resolved = CleanConfig.load(out.with_name(out.name + ".config.toml"))
+        assert resolved.soft_stance_sigma == (0.0 if name == "off" else CleanConfig().soft_stance_sigma)
+    assert "soft_stance" not in runs["off"]["objective"]
+    assert runs["on"]["objective"]["soft_stance"] > 0
+    with pytest.raises(ValueError, match="soft_stance_speed"):
+        CleanConfig(soft_stance_speed=0.0)
 
 
 def test_unconverged_writes_nothing_unless_allowed(noisy_file, tmp_path, capsys):

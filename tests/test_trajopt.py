@@ -451,6 +451,20 @@ def test_soft_stance_reduces_sliding_of_unlabelled_low_slow_feet(walk30, noisy_w
     assert slides[0.05] < 0.7 * slides[0.0], slides
 
 
+def test_damping_schedule_reaches_the_same_solution(noisy_walk, noisy_result):
+    """The default damping schedule (fast decrease, reset after multiplier updates) and the plain Nielsen schedule
+    (decrease at most 3x, no reset) are two routes to the same constrained minimum."""
+    from trajopt.solver import SolverOptions
+
+    plain = trajopt.clean(noisy_walk, K(), options=SolverOptions(max_iterations=200, damping_decrease=1.0 / 3.0,
+                                                                 damping_reset=np.inf))
+    assert plain.status == noisy_result.status == "converged"
+    a = np.asarray(plain.motion.kinematics.positions)
+    b = np.asarray(noisy_result.motion.kinematics.positions)
+    assert np.linalg.norm(a - b, axis=-1).mean() < 2e-3  # m: within the objective tolerance's reach
+    assert plain.stats.violations["stance"] <= plain.stats.tolerance
+
+
 # ---- config ------------------------------------------------------------------------------------------------------
 @pytest.mark.parametrize("suffix", [".toml", ".json"])
 def test_config_round_trip(tmp_path, suffix):

@@ -43,6 +43,10 @@ class SolverOptions:
         multiplier_tolerance: relative decrease below which the multipliers are updated.
         step_tolerance: largest scaled step (step / variable scale) below which it counts as solved.
         damping: initial Levenberg-Marquardt damping (relative to the diagonal of H).
+        damping_decrease: smallest factor on the damping after a step that did as well as its model predicted
+            (Nielsen's rule ``max(damping_decrease, 1 - (2 gain - 1)^3)``).
+        damping_reset: the damping is capped to this after a multiplier update or a penalty stiffening: the problem
+            changed, and a damping that grew on the nearly solved previous one would only slow the next steps.
         penalty_growth: factor on a constraint's penalty weight when its violation did not shrink enough.
         max_penalty_growths: cap on how often a penalty may grow.
         verbose: print one line per iteration (objective, relative decrease, step, damping) and multiplier updates.
@@ -53,6 +57,8 @@ class SolverOptions:
     multiplier_tolerance: float = 1e-2
     step_tolerance: float = 1e-4
     damping: float = 1e-6
+    damping_decrease: float = 0.1
+    damping_reset: float = 1e-3
     penalty_growth: float = 10.0
     max_penalty_growths: int = 4
     verbose: bool = False
@@ -331,7 +337,7 @@ def solve(problem: Problem, options: SolverOptions = SolverOptions(), x0: np.nda
             gain = (cur - new) / predicted if predicted > 0 else -1.0
             if np.isfinite(new) and (gain > 0 or new <= cur):
                 accepted = True
-                damping *= max(1.0 / 3.0, 1.0 - (2.0 * min(gain, 1.0) - 1.0) ** 3)
+                damping *= max(options.damping_decrease, 1.0 - (2.0 * min(gain, 1.0) - 1.0) ** 3)
                 nu = 2.0
                 break
             damping, nu = max(damping, 1e-9) * nu, nu * 2.0
@@ -352,6 +358,7 @@ def solve(problem: Problem, options: SolverOptions = SolverOptions(), x0: np.nda
                           > problem.inequality_tolerance else tm for tm in cost_terms]
             ineq_growths += 1
             cur = merit(feats)
+            damping = min(damping, options.damping_reset)
             if options.verbose:
                 print("  inequality penalties stiffened")
             continue
@@ -370,6 +377,7 @@ def solve(problem: Problem, options: SolverOptions = SolverOptions(), x0: np.nda
             if options.verbose:
                 print("  multipliers updated; violations", [f"{c.term.name}:{v:.2g}" for c, v in zip(cons, viols)])
             cur = merit(feats)
+            damping = min(damping, options.damping_reset)
     seconds = time.perf_counter() - start
     objective = {}
     violations = {}
