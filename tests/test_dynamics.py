@@ -242,14 +242,12 @@ def test_mesh_slope_gives_the_same_result_as_the_equivalent_plane(walk):
     a = solve_dynamics(motion, contacts, mesh)
     b = solve_dynamics(motion, contacts, plane)
     assert a.status == b.status == "converged"
-    # (the plane measures heights along its normal, the mesh vertically: the same contacts, nearly the same targets;
-    # a foot's pinned points are lifted together, by heights that differ by 1 - cos 8 deg between the two)
-    np.testing.assert_allclose(a.com, b.com, atol=3e-5)
+    # (the plane measures heights along its normal, the mesh vertically: the same contacts, nearly the same targets)
+    np.testing.assert_allclose(a.com, b.com, atol=1e-5)
     # per-point forces are not unique where several points can push; the wrench they supply is
-    # (to 1.5 N of 441 N: the first frame's one-sided stencil amplifies the 1e-5 m CoM difference)
-    np.testing.assert_allclose(a.contact_forces.sum(axis=1), b.contact_forces.sum(axis=1), atol=1.5)
-    np.testing.assert_allclose(a.contact_forces.sum(axis=1)[1:], b.contact_forces.sum(axis=1)[1:], atol=0.5)
-    np.testing.assert_allclose(a.residual, b.residual, atol=1.5)
+    # (to 0.5 N of 441 N: the first frame's one-sided stencil amplifies the 1e-5 m CoM difference)
+    np.testing.assert_allclose(a.contact_forces.sum(axis=1), b.contact_forces.sum(axis=1), atol=0.5)
+    np.testing.assert_allclose(a.residual, b.residual, atol=0.5)
     # the friction cones follow the slope: forces have a tangential component along the incline
     f = a.contact_forces[a.contacts.mask]
     assert np.abs(f[:, 0]).max() > 1.0

@@ -24,11 +24,11 @@ jump that hangs in the air). This stage moves the body so that its centroidal dy
    Solved by :func:`box_qp`, a primal-dual interior-point method on the sparse normal equations (the only
    constraints are bounds), with an iteration and time limit; CasADi's OSQP and PIQP plugins are options.
 3. **Re-fit** (:func:`refit_com`): a damped Gauss-Newton IK on every frame moves root and joints so the pose's CoM
-   hits the optimised CoM (to micrometres) while each stance foot's heel, toe and a sole corner
-   (:func:`sole_points`: position *and* orientation) stay where the kinematic stage put them (lifted out of the
-   terrain where they are deeper than ``keep_depth``) and swing feet translate rigidly with the correction, never
-   lower than they were near the floor. The pose changes, so ``dL/dt`` changes: steps 1-3 repeat ``iterations``
-   times.
+   hits the optimised CoM (to micrometres) while stance foot points stay where the kinematic stage put them (lifted
+   out of the terrain where they are deeper than ``keep_depth``) and swing feet move with the correction; with
+   ``rigid_feet`` (on inside ``trajopt.clean``) a sole corner is pinned too (:func:`sole_points`: each foot's
+   position *and* orientation) and swing feet translate rigidly, never lower than they were near the floor. The
+   pose changes, so ``dL/dt`` changes: steps 1-3 repeat ``iterations`` times.
 4. **Quality gate** (:func:`keep_quality`, on inside ``trajopt.clean``): the result may move the pose at most
    ``max_pose_change`` (root-aligned MPJPE against the kinematic result) and its accelerations at most
    ``max_accel_change``; beyond that the CoM correction is scaled down and re-fitted, or the input kept. Inside
@@ -115,6 +115,10 @@ class DynamicsConfig:
         keep_depth: pinned points at most this deep inside the terrain stay where they are (deeper ones are lifted
             onto it), m; inside ``trajopt.clean`` the kinematic stage's ``inequality_tolerance``, so its stance feet
             do not move.
+        rigid_feet: the re-fit pins a sole corner of each foot besides heel and toe, and moves each foot as one
+            (:func:`sole_points`), so a stance foot cannot roll a sole edge into the ground and a swing foot cannot
+            dip below its height near the floor; on inside ``trajopt.clean``. Off, the feet have more freedom to
+            reach the CoM (measured on the clean run at 30 fps: residual 0.023 bw off, 0.101 bw on).
         max_pose_change: quality gate: largest root-aligned mean joint displacement from the input motion (the
             MPJPE of the result against the kinematic result), m; ``inf`` disables. By the triangle inequality the
             result's MPJPE against any reference is at most this much worse than the input's.
@@ -149,6 +153,7 @@ class DynamicsConfig:
     flight_tolerance: float = 0.01
     max_flight_share: float = 0.8
     keep_depth: float = 0.0
+    rigid_feet: bool = False
     max_pose_change: float = float("inf")
     max_accel_change: float = float("inf")
     quality_tries: int = 3
@@ -1192,12 +1197,14 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
             "a ballistic CoM would change the motion beyond recognition: kinematic result kept",))
     follow = _swing_follow(allowed, max(1, int(round(config.swing_ramp * motion.fps))))
     # pinned points of the re-fit: foot points and a sole corner per foot (moving as that foot's heel point)
-    pinned = sole_points(sk)
+    pinned = sole_points(sk) if config.rigid_feet else tuple((fp.joint, np.asarray(fp.offset)) for fp in
+                                                             sk.foot_points)
     pinned0 = _points_world(motion, pinned)
     heel_of = {fp.joint: k for k, fp in enumerate(sk.foot_points) if fp.kind == "heel"}
     pinned_follow = np.concatenate([follow, follow[:, [heel_of[j] for j, _ in pinned[len(names):]]]], axis=1)
-    pinned_foot = np.unique([j for j, _ in pinned], return_inverse=True)[1]
-    lifted = dict(groups=pinned_foot, deep=config.keep_depth)
+    pinned_foot = (np.unique([j for j, _ in pinned], return_inverse=True)[1] if config.rigid_feet
+                   else np.arange(len(pinned)))
+    lifted = dict(groups=pinned_foot, deep=config.keep_depth, low=0.03 if config.rigid_feet else 0.0)
 
     current = motion
     best = (input_residual.mean_force_share, motion, np.zeros(feet0.shape), contacts, input_residual, com_ref)
@@ -1336,7 +1343,8 @@ def config_from_clean(clean_config) -> DynamicsConfig:
     return DynamicsConfig(mu=float(getattr(clean_config, "friction", base.mu)),
                           time_limit=float(getattr(clean_config, "dynamics_time_limit", base.time_limit)),
                           max_pose_change=CLEAN_MAX_POSE_CHANGE, max_accel_change=CLEAN_MAX_ACCEL_CHANGE,
-                          keep_depth=float(getattr(clean_config, "inequality_tolerance", base.keep_depth)))
+                          keep_depth=float(getattr(clean_config, "inequality_tolerance", base.keep_depth)),
+                          rigid_feet=True)
 
 
 def _penetration(motion: Motion, ground: Ground) -> float:
