@@ -30,6 +30,17 @@ FLIGHT_CLIPS = ("jump", "backflip", "cartwheel", "run", "spinkick", "dance_b")
 TRACK_CLIPS = ("walk", "jump", "run")
 
 
+def _kept(d) -> str:
+    """What the quality gate and the IK re-fit check kept: the full correction, a scaled one, or the kinematic
+    result (from the stage's warnings)."""
+    if any(("kinematic result" in w or "input motion" in w) and "kept" in w for w in d.warnings):
+        return "kinematic kept"
+    for w in d.warnings:
+        if "scaled to" in w:
+            return "scaled " + w.split("scaled to ")[1].split(" ")[0]
+    return "full"
+
+
 def _cleaners(per_clip: list):
     import trajopt
     from motionfix.errors import SolveError
@@ -49,7 +60,7 @@ def _cleaners(per_clip: list):
         per_clip.append({"clip": clip, "frames": m.n_frames, "status": d.status,
                          "residual_bw_own": d.mean_residual_share,
                          "input_residual_bw_own": d.mean_input_residual_share, "flight_error_m": d.flight_error,
-                         "flight_phases": len(d.flight), "seconds": d.seconds})
+                         "flight_phases": len(d.flight), "seconds": d.seconds, "kept": _kept(d)})
         return r.motion
 
     return {"noisy input": lambda m: m, "trajopt kinematic": kinematic, "trajopt + dynamics": full}
@@ -164,9 +175,9 @@ def main(argv=None) -> int:
                + [f"{row.frames_per_s:.0f}"] for row in board.rows]
     lines += ["Selected columns:", "", _md_table(["row"] + keys + ["frames/s"], summary), ""]
     lines += ["## 2. The stage per clip (its own contact schedule after timing shifts)", "",
-              _md_table(["clip", "frames", "status", "residual in (bw)", "residual out (bw)", "flight phases",
+              _md_table(["clip", "frames", "status", "kept", "residual in (bw)", "residual out (bw)", "flight phases",
                          "parabola error (cm)", "stage s"],
-                        [[r["clip"], r["frames"], r["status"], f"{r['input_residual_bw_own']:.3f}",
+                        [[r["clip"], r["frames"], r["status"], r["kept"], f"{r['input_residual_bw_own']:.3f}",
                           f"{r['residual_bw_own']:.3f}", r["flight_phases"], f"{100 * r['flight_error_m']:.2f}",
                           f"{r['seconds']:.2f}"] for r in per_clip]), ""]
     lines += ["## 3. Flight phases of the clean clips (own frame rate), CoM vs ballistic parabola", "",
@@ -177,9 +188,10 @@ def main(argv=None) -> int:
                           f"{r['residual_out_bw']:.3f}"] for r in flights]), ""]
     lines += ["## 4. Speed (noisy walk tiled; wall time of `trajopt.clean` in-process)", "",
               _md_table(["frames", "kinematic s", "kinematic + dynamics s", "of which dynamics s", "kinematic fps",
-                         "kinematic + dynamics fps", "dynamics status", "residual (bw)"],
+                         "kinematic + dynamics fps", "dynamics stage fps", "dynamics status", "residual (bw)"],
                         [[r["frames"], f"{r['kinematic_s']:.2f}", f"{r['full_s']:.2f}", f"{r['dynamics_s']:.2f}",
-                          f"{r['kinematic_fps']:.0f}", f"{r['full_fps']:.0f}", r["dynamics_status"],
+                          f"{r['kinematic_fps']:.0f}", f"{r['full_fps']:.0f}", f"{r['frames'] / r['dynamics_s']:.0f}",
+                          r["dynamics_status"],
                           f"{r['residual_bw_own']:.3f}"] for r in speed]), ""]
     if tracks:
         lines += ["## 5. PyBullet: `rl.track.track` mean root helper force (share of body weight)", "",

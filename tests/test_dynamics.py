@@ -410,5 +410,10 @@ def test_ik_refit_check_catches_penetration_sliding_and_limits():
     # the default stage inside trajopt.clean keeps the kinematic guarantees (or the kinematic result itself)
     full = dyn.apply_to_clean(dataclasses.replace(kin))
     assert dyn._ik_violation(full.motion, kin) == ""
+    # the kinematic re-solve to the dynamics CoM (refit="kinematic") passes the same gate or keeps the kinematic result
+    hooked = dyn.apply_to_clean(kin, refit="kinematic")
+    moved, accel = pose_change(hooked.motion, kin.motion)
+    assert moved <= CLEAN_MAX_POSE_CHANGE and accel <= CLEAN_MAX_ACCEL_CHANGE
+    assert dyn._penetration(hooked.motion, kin.ground) <= kin.config.inequality_tolerance
     with pytest.raises(ValueError, match="refit"):
         dyn.apply_to_clean(kin, refit="none")
