@@ -141,6 +141,13 @@ def test_banded_normal_equations_match_dense_jacobian(walk30):
     jd = np.array(rows)
     np.testing.assert_allclose(dense, jd.T @ jd, rtol=1e-9, atol=1e-9 * np.abs(dense).max())
     np.testing.assert_allclose(grad.reshape(-1), jd.T @ np.array(res), rtol=1e-9, atol=1e-9 * np.abs(grad).max())
+    # single-precision products (the solver's default): the same matrix to float32 rounding, the same gradient
+    grad32, blocks32 = S._assemble(pb, S._Structure(pb), feats, jac, lin, [], np.float32)
+    np.testing.assert_array_equal(grad32, grad)
+    for b64, b32 in zip(blocks, blocks32):
+        assert b32.dtype == np.float64
+        np.testing.assert_allclose(b32, b64, rtol=0, atol=1e-6 * np.abs(b64).max())
+        assert np.abs(b32 - b64).max() > 0  # really computed in single precision
 
 
 # ---- cleaning guarantees -------------------------------------------------------------------------------------------

@@ -47,6 +47,9 @@ class SolverOptions:
             (Nielsen's rule ``max(damping_decrease, 1 - (2 gain - 1)^3)``).
         damping_reset: the damping is capped to this after a multiplier update or a penalty stiffening: the problem
             changed, and a damping that grew on the nearly solved previous one would only slow the next steps.
+        float32_products: form the Gauss-Newton matrix's products ``F^T diag(q) F`` in single precision (about
+            twice as fast; entries within ~1e-7 of the largest). The matrix only shapes the step: the gradient, the
+            merit that accepts or rejects a step, the factorisation and the convergence tests stay in double precision.
         penalty_growth: factor on a constraint's penalty weight when its violation did not shrink enough.
         max_penalty_growths: cap on how often a penalty may grow.
         verbose: print one line per iteration (objective, relative decrease, step, damping) and multiplier updates.
@@ -59,6 +62,7 @@ class SolverOptions:
     damping: float = 1e-6
     damping_decrease: float = 0.1
     damping_reset: float = 1e-3
+    float32_products: bool = True
     penalty_growth: float = 10.0
     max_penalty_growths: int = 4
     verbose: bool = False
@@ -202,8 +206,9 @@ class _Structure:
         self.coupled = _row_span(np.unique(np.concatenate(coupled))) if coupled else slice(0, 0)
 
 
-def _assemble(problem: Problem, structure: _Structure, feats, jac, costs, constraints):
-    """Gradient (T, n) and banded Gauss-Newton blocks H_d (T - d, n, n), d < K."""
+def _assemble(problem: Problem, structure: _Structure, feats, jac, costs, constraints, dt=np.float64):
+    """Gradient (T, n) and banded Gauss-Newton blocks H_d (T - d, n, n), d < K (float64; the products
+    ``F^T diag(q) F`` are formed in ``dt``)."""
     t, m = feats.shape
     n = jac.shape[2]
     kmax = problem.bandwidth
@@ -226,15 +231,15 @@ def _assemble(problem: Problem, structure: _Structure, feats, jac, costs, constr
     blocks = []
     sx, so, sc = structure.x, structure.other, structure.coupled
     # band 0: the variables' own rows are identity rows of the Jacobian; the rest through F^T diag(q) F
-    j0 = jac[:, so]
-    h0 = np.matmul((j0 * q[0][:, so, None]).transpose(0, 2, 1), j0)
+    j0 = jac[:, so].astype(dt, copy=False)
+    h0 = np.matmul((j0 * q[0][:, so, None].astype(dt)).transpose(0, 2, 1), j0).astype(np.float64)
     diag_idx = np.arange(n)
     h0[:, diag_idx, diag_idx] += q[0][:, sx]
     blocks.append(h0)
-    jc = jac[:, sc]
+    jc = jac[:, sc].astype(dt, copy=False)
     for d in range(1, kmax):
-        qd = q[d, :t - d, sc]
-        blocks.append(np.matmul((jc[:t - d] * qd[:, :, None]).transpose(0, 2, 1), jc[d:]))
+        qd = q[d, :t - d, sc].astype(dt, copy=False)
+        blocks.append(np.matmul((jc[:t - d] * qd[:, :, None]).transpose(0, 2, 1), jc[d:]).astype(np.float64))
     return grad, blocks
 
 
@@ -290,6 +295,7 @@ def solve(problem: Problem, options: SolverOptions = SolverOptions(), x0: np.nda
     structure = _Structure(problem)
     scales = np.tile(problem.variables.scales, t)
     evaluator = evaluate_stages_buffered(problem.stage, t)
+    product_dtype = np.float32 if options.float32_products else np.float64
 
     def evaluate(xv, jacobian=True):
         return evaluator(xv, problem.poses, problem.globals, jacobian)
@@ -314,7 +320,7 @@ def solve(problem: Problem, options: SolverOptions = SolverOptions(), x0: np.nda
             else:
                 costs.append((tm, (_robust_weights(tm, v, tm.weight), v)))
         lin = [(c.term, c.linearization(_term_values(c.term, feats))) for c in cons]
-        grad, blocks = _assemble(problem, structure, feats, jt, costs, lin)
+        grad, blocks = _assemble(problem, structure, feats, jt, costs, lin, product_dtype)
         ab = banded.matrix(blocks)
         diag = ab[banded.u].copy()
         accepted = False
