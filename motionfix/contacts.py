@@ -21,7 +21,7 @@ from .ground import Ground, PlaneGround, fit_ground
 from .motion import Motion
 
 __all__ = ["ContactConfig", "ContactSchedule", "detect_contacts", "estimate_ground", "apply_overrides",
-           "load_overrides"]
+           "load_overrides", "true_runs"]
 
 
 @dataclass(frozen=True)
@@ -101,7 +101,7 @@ class ContactSchedule:
 
     def intervals(self, name: str) -> list[tuple[int, int]]:
         """Contact intervals of one point as ``(start, stop)`` frame ranges (stop exclusive)."""
-        return _runs(self.mask[:, self.index(name)])
+        return true_runs(self.mask[:, self.index(name)])
 
     def all_intervals(self) -> dict[str, list[tuple[int, int]]]:
         return {p: self.intervals(p) for p in self.points}
@@ -135,7 +135,8 @@ class ContactSchedule:
         return ContactSchedule(self.points, self.mask[sl], self.confidence[sl], self.source, self.notes)
 
 
-def _runs(m: np.ndarray) -> list[tuple[int, int]]:
+def true_runs(m: np.ndarray) -> list[tuple[int, int]]:
+    """``(start, stop)`` frame ranges (stop exclusive) of the runs of True in a (T,) bool array."""
     d = np.diff(np.concatenate([[0], m.astype(np.int8), [0]]))
     return list(zip(np.flatnonzero(d == 1).tolist(), np.flatnonzero(d == -1).tolist()))
 
@@ -154,10 +155,10 @@ def _hysteresis(enter: np.ndarray, stay: np.ndarray) -> np.ndarray:
 def _clean_runs(col: np.ndarray, min_len: int, min_gap: int) -> np.ndarray:
     col = col.copy()
     # fill short gaps between contacts first, then drop short contacts
-    for a, b in _runs(~col):
+    for a, b in true_runs(~col):
         if a > 0 and b < len(col) and b - a < min_gap:
             col[a:b] = True
-    for a, b in _runs(col):
+    for a, b in true_runs(col):
         if b - a < min_len:
             col[a:b] = False
     return col

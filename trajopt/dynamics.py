@@ -54,7 +54,7 @@ import numpy as np
 from motionfix import derivatives
 from motionfix import rotations as rot
 from motionfix.conventions import GRAVITY, G, UP_AXIS
-from motionfix.contacts import ContactSchedule
+from motionfix.contacts import ContactSchedule, true_runs
 from motionfix.ground import Ground
 from motionfix.motion import Motion
 
@@ -940,9 +940,8 @@ def flight_phases(com: np.ndarray, flight: np.ndarray, dt: float, min_frames: in
     """
     com = np.asarray(com, float)
     flight = np.asarray(flight, bool)
-    d = np.diff(np.concatenate([[0], flight.astype(np.int8), [0]]))
     out = []
-    for a, b in zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1)):
+    for a, b in true_runs(flight):
         if b - a < min_frames:
             continue
         t = np.arange(b - a) * dt
