@@ -25,19 +25,13 @@ HERE = Path(__file__).resolve().parent
 
 
 def tiled_walk(n_frames: int, seed: int = 0):
-    """The noisy input: the shipped walk at 30 fps repeated to ``n_frames`` frames, then corrupted."""
+    """The shipped walk at 30 fps repeated to ``n_frames`` (root advancing one cycle per repetition), and its
+    corrupted copy: ``(ground_truth, noisy)``."""
     import motionfix as mf
     from motionfix.noise import corrupt
-    from motionfix.resample import resample
+    from motionfix.resample import resample, tile
 
-    m = resample(mf.load("example:walk"), 30.0)
-    c = m.n_frames - 1
-    d = np.asarray(m.root_position[-1] - m.root_position[0])
-    d[1] = 0.0
-    idx = np.arange(n_frames)
-    poses = m.to_array()[idx % c]
-    poses[:, 0:3] += (idx // c)[:, None] * d
-    gt = mf.Motion.from_array(m.skeleton, m.fps, poses)
+    gt = tile(resample(mf.load("example:walk"), 30.0), n_frames)
     return gt, corrupt(gt, seed=seed)
 
 

@@ -4,9 +4,10 @@ from __future__ import annotations
 import numpy as np
 
 from . import rotations as rot
+from .conventions import HORIZONTAL_AXES
 from .motion import Motion
 
-__all__ = ["resample", "interpolate_frames"]
+__all__ = ["resample", "interpolate_frames", "tile"]
 
 
 def _interp_quat(q: np.ndarray, src: np.ndarray, dst: np.ndarray) -> np.ndarray:
@@ -52,3 +53,26 @@ def resample(motion: Motion, fps: float) -> Motion:
     n = max(1, int(round(motion.duration * fps)) + 1)
     out = interpolate_frames(motion, motion.times, np.arange(n) / fps, fps)
     return out.with_note("assumptions", f"resampled from {motion.fps:g} to {fps:g} fps")
+
+
+def tile(motion: Motion, n_frames: int) -> Motion:
+    """A looping clip repeated to ``n_frames`` frames, the root carried forward cycle after cycle.
+
+    Frame ``k`` of the result is clip frame ``k mod (T - 1)`` (a looping clip's last frame is the next cycle's first),
+    its root shifted horizontally by the clip's root displacement once per completed cycle. Observations are dropped
+    and the loop mode becomes ``"none"``.
+    """
+    if motion.n_frames < 2:
+        raise ValueError("tiling needs a clip of at least 2 frames")
+    if n_frames < 1:
+        raise ValueError(f"n_frames must be positive, got {n_frames}")
+    cycle = motion.n_frames - 1
+    idx = np.arange(int(n_frames))
+    src, reps = idx % cycle, idx // cycle
+    hz = list(HORIZONTAL_AXES)
+    shift = np.zeros(3)
+    shift[hz] = motion.root_position[-1, hz] - motion.root_position[0, hz]
+    return motion.replace(root_position=motion.root_position[src] + reps[:, None] * shift,
+                          root_rotation=motion.root_rotation[src],
+                          joint_rotations={name: v[src] for name, v in motion.joint_rotations.items()},
+                          confidence=motion.confidence[src], observations=None, loop="none")

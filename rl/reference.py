@@ -14,8 +14,7 @@ import numpy as np
 
 import motionfix.derivatives as deriv
 from motionfix import Motion
-from motionfix.conventions import HORIZONTAL_AXES
-from motionfix.resample import interpolate_frames
+from motionfix.resample import interpolate_frames, tile
 
 __all__ = ["Reference", "build_reference", "check_reference_motion"]
 
@@ -95,17 +94,7 @@ def check_reference_motion(motion: Motion, policy_hz: float, ground_tolerance: f
 
 def _tile_cycles(motion: Motion, cycles: int) -> Motion:
     """A looping motion repeated ``cycles`` times; each repeat shifted by the clip's horizontal root displacement."""
-    body = motion.slice(0, motion.n_frames - 1)  # the last frame repeats the first of the next cycle
-    n = body.n_frames
-    shift = np.zeros(3)
-    hz = list(HORIZONTAL_AXES)
-    shift[hz] = motion.root_position[-1, hz] - motion.root_position[0, hz]
-    k = np.repeat(np.arange(cycles), n)
-    tile = lambda a: np.concatenate([a] * cycles, axis=0)  # noqa: E731
-    return motion.replace(root_position=tile(body.root_position) + k[:, None] * shift,
-                          root_rotation=tile(body.root_rotation),
-                          joint_rotations={name: tile(v) for name, v in body.joint_rotations.items()},
-                          confidence=tile(body.confidence), observations=None, loop="none")
+    return tile(motion, cycles * (motion.n_frames - 1))
 
 
 def build_reference(motion: Motion, policy_hz: float = 30.0, horizon_seconds: float = 10.0,

@@ -91,3 +91,20 @@ def test_core_import_does_not_load_torch_or_pybullet():
            "print('torch' in sys.modules, 'pybullet' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.split() == ["False", "False"]
+
+
+def test_tile_carries_the_root_forward_cycle_after_cycle(walk):
+    from motionfix.resample import tile
+
+    c = walk.n_frames - 1
+    t = tile(walk, 3 * c + 1)
+    assert t.n_frames == 3 * c + 1 and t.loop == "none"
+    step = walk.root_position[-1] - walk.root_position[0]
+    np.testing.assert_allclose(t.root_position[c:2 * c] - walk.root_position[:c], np.broadcast_to(
+        [step[0], 0.0, step[2]], (c, 3)), atol=1e-12)
+    np.testing.assert_array_equal(t.joint_rotations["chest"][2 * c:3 * c], walk.joint_rotations["chest"][:c])
+    # a looping clip's last frame is the next cycle's first: the seam is as continuous as the clip itself
+    jump = np.linalg.norm(t.root_position[c] - t.root_position[c - 1])
+    assert jump < 3 * np.linalg.norm(np.diff(walk.root_position, axis=0), axis=1).max()
+    with pytest.raises(ValueError, match="at least 2 frames"):
+        tile(walk.slice(0, 1), 10)

@@ -129,7 +129,6 @@ def test_banded_normal_equations_match_dense_jacobian(walk30):
     # the same from an explicit stacked Jacobian of all weighted residuals
     rows, res = [], []
     for tm, (w, e) in lin:
-        k = len(tm.stencil)
         for s in range(w.shape[0]):
             for r_i, row in enumerate(tm.rows):
                 jr = np.zeros(t * n)
@@ -264,13 +263,9 @@ def test_windows_blend_without_seams(skeleton, walk30):
 
 def _tile(m: mf.Motion, n: int) -> mf.Motion:
     """A looping clip repeated to ``n`` frames, the root advancing by one cycle's displacement per repetition."""
-    c = m.n_frames - 1
-    d = np.asarray(m.root_position[-1] - m.root_position[0])
-    d[1] = 0.0
-    idx = np.arange(n)
-    poses = m.to_array()[idx % c]
-    poses[:, 0:3] += (idx // c)[:, None] * d
-    return mf.Motion.from_array(m.skeleton, m.fps, poses)
+    from motionfix.resample import tile
+
+    return tile(m, n)
 
 
 def test_com_target_hook_moves_the_com(walk30):
@@ -440,8 +435,6 @@ def test_soft_stance_term_weights(walk30):
 
 def test_soft_stance_reduces_sliding_of_unlabelled_low_slow_feet(walk30, noisy_walk):
     """Without stance labels (empty schedule) the soft lock alone keeps likely-contact foot points from sliding."""
-    from trajopt.clean import _contact_likelihood
-
     none = ContactSchedule(tuple(fp.name for fp in walk30.skeleton.foot_points),
                            np.zeros((walk30.n_frames, len(walk30.skeleton.foot_points)), bool),
                            np.zeros((walk30.n_frames, len(walk30.skeleton.foot_points))), "given")
