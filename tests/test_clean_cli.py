@@ -84,7 +84,7 @@ def test_unconverged_writes_nothing_unless_allowed(noisy_file, tmp_path, capsys)
     out = tmp_path / "u.txt"
     assert main(["clean", str(noisy_file), "-o", str(out), "--max-iterations", "1"]) == 1
     err = capsys.readouterr().err
-    assert "did not converge" in err and "nothing written" in err
+    assert "did not converge" in err and "no motion written" in err
     assert not out.exists() and not out.with_name(out.name + ".clean.json").exists()
     assert main(["clean", str(noisy_file), "-o", str(out), "--max-iterations", "1", "--allow-unconverged"]) == 0
     assert "did not converge" in capsys.readouterr().out

@@ -121,8 +121,9 @@ def run(args) -> int:
 
         write_report(motion, result.motion, report, result=result, json_path=report.with_suffix(".metrics.json"))
     if result.status != "converged" and not args.allow_unconverged:
-        raise SolveError(f"the solve did not converge ({line}); nothing written (use --allow-unconverged to write "
-                         "it anyway)", status=result.status, result=result)
+        written = "no motion written" + (f" (the report {report} says why)" if report is not None else "")
+        raise SolveError(f"the solve did not converge ({line}); {written}; use --allow-unconverged to write it "
+                         "anyway", status=result.status, result=result)
     summary = result.summary()
     summary.update({"input": str(args.input), "output": str(out), "frames": motion.n_frames, "fps": motion.fps,
                     "written_unconverged": result.status != "converged"})
