@@ -32,6 +32,7 @@ from . import derivatives
 from . import rotations as rot
 from .conventions import GRAVITY, G
 from .motion import Motion
+from .arrays import read_only as _ro
 
 __all__ = ["Centroidal", "DynamicsResidual", "centroidal", "required_wrench", "dynamics_residual",
            "friction_pyramid", "DEFAULT_MU", "TORQUE_LENGTH_SCALE"]
@@ -40,12 +41,6 @@ __all__ = ["Centroidal", "DynamicsResidual", "centroidal", "required_wrench", "d
 DEFAULT_MU: float = 0.8
 #: Length (m) that converts residual torque to force units in the least-squares weighting (``W`` above).
 TORQUE_LENGTH_SCALE: float = 1.0
-
-
-def _ro(a) -> np.ndarray:
-    a = np.asarray(a, float)
-    a.setflags(write=False)
-    return a
 
 
 @dataclass(frozen=True, eq=False)

@@ -15,16 +15,11 @@ import numpy as np
 from . import rotations as rot
 from .conventions import QUATERNION_NORM_TOLERANCE
 from .skeleton import Skeleton
+from .arrays import read_only as _frozen
 
 __all__ = ["Motion", "Observations", "Camera", "LoopMode"]
 
 LoopMode = Literal["none", "wrap"]
-
-
-def _frozen(a, dtype=float) -> np.ndarray:
-    a = np.array(a, dtype=dtype, copy=True)
-    a.setflags(write=False)
-    return a
 
 
 def _freeze_meta(v):

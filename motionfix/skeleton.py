@@ -17,6 +17,7 @@ import numpy as np
 from . import rotations as rot
 from .conventions import HUMANOID_URDF_SCALE
 from .errors import FormatError
+from .arrays import read_only as _ro
 
 __all__ = ["Skeleton", "Joint", "CollisionShape", "FootPoint", "humanoid_urdf_path", "JointKind"]
 
@@ -25,12 +26,6 @@ ShapeKind = Literal["sphere", "capsule", "box"]
 
 #: Bullet pads a capsule's bounding box by this margin (metres) when it derives inertia from it.
 _BULLET_CAPSULE_INERTIA_MARGIN = 1e-3
-
-
-def _ro(a) -> np.ndarray:
-    a = np.array(a, dtype=float)
-    a.setflags(write=False)
-    return a
 
 
 @dataclass(frozen=True)

@@ -15,14 +15,9 @@ import numpy as np
 import motionfix.derivatives as deriv
 from motionfix import Motion
 from motionfix.resample import interpolate_frames, tile
+from motionfix.arrays import read_only as _ro
 
 __all__ = ["Reference", "build_reference", "check_reference_motion"]
-
-
-def _ro(a: np.ndarray) -> np.ndarray:
-    a = np.ascontiguousarray(a, dtype=float)
-    a.setflags(write=False)
-    return a
 
 
 @dataclass(frozen=True, eq=False)

@@ -57,6 +57,7 @@ from motionfix.conventions import GRAVITY, G, UP_AXIS
 from motionfix.contacts import ContactSchedule, true_runs
 from motionfix.ground import Ground
 from motionfix.motion import Motion
+from motionfix.arrays import read_only as _ro
 
 __all__ = ["DynamicsConfig", "DynamicsResult", "FlightPhase", "CentroidalProblem", "CentroidalSolution", "RefitInfo",
            "solve_dynamics", "apply_to_clean", "config_from_clean", "rescore", "transcribe", "solve_centroidal",
@@ -186,12 +187,6 @@ class DynamicsConfig:
             raise ValueError(f"DynamicsConfig.max_flight_share must lie in (0, 1], got {self.max_flight_share!r}")
         if self.solver not in QP_SOLVERS:
             raise ValueError(f"DynamicsConfig.solver must be one of {', '.join(QP_SOLVERS)}, got {self.solver!r}")
-
-
-def _ro(a, dtype=float) -> np.ndarray:
-    a = np.array(a, dtype=dtype, copy=True)
-    a.setflags(write=False)
-    return a
 
 
 # ---- the derivative stencil as a matrix ---------------------------------------------------------------------------

@@ -31,6 +31,7 @@ import numpy as np
 
 from motionfix import rotations as rot
 from motionfix.skeleton import Skeleton
+from motionfix.arrays import read_only as _ro
 
 __all__ = ["Stage", "VariableLayout", "FeatureLayout", "stage_function", "evaluate_stages",
            "evaluate_stages_buffered", "GLOBALS_SIZE",
@@ -40,12 +41,6 @@ __all__ = ["Stage", "VariableLayout", "FeatureLayout", "stage_function", "evalua
 GLOBALS_SIZE = 19
 #: added under the square root of |d|^2 so that exp(d) has finite derivatives at d = 0 (rad^2)
 _ROTVEC_EPS = 1e-30
-
-
-def _ro(a, dtype=float):
-    a = np.array(a, dtype=dtype)
-    a.setflags(write=False)
-    return a
 
 
 @dataclass(frozen=True)
