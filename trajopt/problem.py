@@ -147,6 +147,17 @@ def _per_frame(values: np.ndarray, k: int) -> np.ndarray:
     return np.repeat(np.asarray(values, float)[:, None], k, axis=1)
 
 
+def _observed_targets(values, confidences, names, n_frames: int) -> tuple[np.ndarray, np.ndarray]:
+    """Observed positions of ``names`` side by side, (T, D * len(names)), and their per-component confidence weights
+    (1 where none is given); missing (non-finite) observations get target 0 and weight 0."""
+    target = np.concatenate([np.asarray(values[n], float) for n in names], axis=1)
+    dim = target.shape[1] // len(names)
+    c = np.concatenate([np.repeat(np.asarray(confidences.get(n, np.ones(n_frames)), float)[:, None], dim, 1)
+                        for n in names], axis=1)
+    bad = ~np.isfinite(target)
+    return np.where(bad, 0.0, target), np.where(bad, 0.0, c)
+
+
 def build_problem(motion: Motion, config: CleanConfig, contacts, ground, *, com_target: np.ndarray | None = None,
                   com_sigma: float = 0.01, anchor: tuple[np.ndarray, np.ndarray] | None = None,
                   joint_confidence: dict | None = None, reference: Motion | None = None,
@@ -221,22 +232,12 @@ def build_problem(motion: Motion, config: CleanConfig, contacts, ground, *, com_
     if obs.points3d:
         names = sorted(obs.points3d)
         rows = fl.rows([point_key(n) for n in names])
-        target = np.concatenate([np.asarray(obs.points3d[n], float) for n in names], axis=1)
-        c = np.concatenate([np.repeat(np.asarray(obs.points3d_confidence.get(n, np.ones(t)), float)[:, None], 3, 1)
-                            for n in names], axis=1)
-        bad = ~np.isfinite(target)
-        c = np.where(bad, 0.0, c)
-        target = np.where(bad, 0.0, target)
+        target, c = _observed_targets(obs.points3d, obs.points3d_confidence, names, t)
         terms.append(Term("points3d", "cost", rows, (1.0,), target, c / config.point_sigma ** 2, config.huber, 3, "m"))
     if camera:
         names = sorted(obs.keypoints2d)
         rows = fl.rows([f"uv:{n}" for n in names])
-        target = np.concatenate([np.asarray(obs.keypoints2d[n], float) for n in names], axis=1)
-        c = np.concatenate([np.repeat(np.asarray(obs.keypoints2d_confidence.get(n, np.ones(t)), float)[:, None], 2, 1)
-                            for n in names], axis=1)
-        bad = ~np.isfinite(target)
-        c = np.where(bad, 0.0, c)
-        target = np.where(bad, 0.0, target)
+        target, c = _observed_targets(obs.keypoints2d, obs.keypoints2d_confidence, names, t)
         terms.append(Term("keypoints2d", "cost", rows, (1.0,), target, c / config.keypoint_sigma ** 2, config.huber, 2,
                           "px"))
 
