@@ -282,6 +282,21 @@ def _new_notes(before: Motion, after: Motion) -> tuple[str, ...]:
     return tuple(a for a in after.metadata.get("assumptions", ()) if a not in old)
 
 
+def _run(name: str, cleaner: Cleaner, clip: str, seed: int | None, motion: Motion, **score) -> RunRecord:
+    """Clean ``motion`` with one cleaner and score it (``score`` goes to :func:`_score`); a failure is recorded in
+    the returned record, never scored."""
+    rec = RunRecord(name, clip, seed, False, frames=motion.n_frames)
+    try:
+        out, rec.seconds, rec.peak_mb = run_cleaner(cleaner, motion)
+        rec.notes = _new_notes(motion, out)
+        rec.metrics = _score(out, **score)
+        rec.ok = True
+    except CleanerFailure as e:
+        rec.error = str(e)
+        rec.seconds = rec.seconds or e.seconds
+    return rec
+
+
 def _score(out: Motion, **kwargs) -> dict[str, float]:
     """:func:`evaluate` of a cleaner's output; a scoring error or a non-finite value is the cleaner's failure."""
     try:
@@ -376,16 +391,8 @@ def bench(cleaners: Sequence[str] | Mapping[str, Cleaner] | None = None, clips=N
             for seed in range(seeds):
                 noisy = corrupt(gt, seed=seed, level=level)
                 for name, cleaner in table.items():
-                    rec = RunRecord(name, clip_name, seed, False, frames=gt.n_frames)
-                    try:
-                        out, rec.seconds, rec.peak_mb = run_cleaner(cleaner, noisy)
-                        rec.notes = _new_notes(noisy, out)
-                        rec.metrics = _score(out, ground_truth=gt, contacts=contacts, ground=ground)
-                        rec.ok = True
-                    except CleanerFailure as e:
-                        rec.error = str(e)
-                        rec.seconds = rec.seconds or e.seconds
-                    runs[name].append(rec)
+                    runs[name].append(_run(name, cleaner, clip_name, seed, noisy,
+                                           ground_truth=gt, contacts=contacts, ground=ground))
                     bar.advance(1, info=f"{clip_name} {name}")
     rows = ([_aggregate(REFERENCE_ROW, ref_runs)] if reference else []) + [_aggregate(n, r) for n, r in runs.items()]
     all_runs = ref_runs + [r for rs in runs.values() for r in rs]
@@ -419,16 +426,7 @@ def bench_estimates(files: Sequence[str | Path], cleaners: Sequence[str] | Mappi
             names.append(name)
             ground, _ = estimate_ground(motion)
             for cname, cleaner in table.items():
-                rec = RunRecord(cname, name, None, False, frames=motion.n_frames)
-                try:
-                    out, rec.seconds, rec.peak_mb = run_cleaner(cleaner, motion)
-                    rec.notes = _new_notes(motion, out)
-                    rec.metrics = _score(out, ground=ground)
-                    rec.ok = True
-                except CleanerFailure as e:
-                    rec.error = str(e)
-                    rec.seconds = rec.seconds or e.seconds
-                runs[cname].append(rec)
+                runs[cname].append(_run(cname, cleaner, name, None, motion, ground=ground))
                 bar.advance(1, info=f"{name} {cname}")
     rows = [_aggregate(n, r) for n, r in runs.items()]
     return BenchResult("estimates", rows, [r for rs in runs.values() for r in rs], names, 0, 0.0, None,
