@@ -265,6 +265,24 @@ def test_flight_clips(name):
         assert r.status == "infeasible" and r.warnings
 
 
+def test_quality_gate_scales_a_correction_that_would_move_the_pose_too_much():
+    """On the noisy run the full CoM correction would change the accelerations by more than the gate allows
+    (measured 5.5 m/s^2): inside ``trajopt.clean`` it is scaled down to the bounds, and says so."""
+    import trajopt
+    from motionfix.noise import corrupt
+    from motionfix.resample import resample
+
+    noisy = corrupt(resample(mf.load("example:run"), 30.0), seed=0)
+    kin = trajopt.clean(noisy, trajopt.CleanConfig(dynamics=False))
+    full = trajopt.clean(noisy)
+    ungated = solve_dynamics(kin.motion, kin.contacts, kin.ground)
+    assert pose_change(ungated.motion, kin.motion)[1] > CLEAN_MAX_ACCEL_CHANGE
+    moved, accel = pose_change(full.motion, kin.motion)
+    assert 0 < moved <= CLEAN_MAX_POSE_CHANGE and 0 < accel <= CLEAN_MAX_ACCEL_CHANGE
+    assert any("scaled to" in w for w in full.dynamics.warnings)
+    assert ungated.mean_residual_share < full.dynamics.mean_residual_share
+
+
 def test_clean_runs_the_stage_by_default_and_keeps_kinematic_guarantees():
     import trajopt
     from motionfix.noise import corrupt
@@ -285,14 +303,10 @@ def test_clean_runs_the_stage_by_default_and_keeps_kinematic_guarantees():
     assert after == pytest.approx(d.mean_residual_share, abs=1e-9)
     assert after < 0.8 * before
     assert d.flight_error < 0.02
-    # the quality gate: the pose and its accelerations stay within the stated bounds of the kinematic result
-    # (measured: without it the correction moves the pose 15 mm and its accelerations 3.2 m/s^2; scaled down here)
+    # the pose and its accelerations stay within the quality gate's bounds of the kinematic result (here the full
+    # correction fits inside them: measured 6 mm and 1.4 m/s^2)
     moved, accel = pose_change(full.motion, kin.motion)
     assert 0 < moved <= CLEAN_MAX_POSE_CHANGE and 0 < accel <= CLEAN_MAX_ACCEL_CHANGE
-    assert any("scaled to" in w for w in d.warnings)
-    ungated = solve_dynamics(kin.motion, kin.contacts, kin.ground)
-    assert pose_change(ungated.motion, kin.motion)[1] > CLEAN_MAX_ACCEL_CHANGE
-    assert ungated.mean_residual_share < after
     # the kinematic guarantees still hold: nothing below the ground, stance points keep still, knees within limits
     assert np.asarray(full.motion.kinematics.lowest_points).min() > -full.config.inequality_tolerance
     feet = np.asarray(full.motion.kinematics.foot_points)

@@ -144,9 +144,28 @@ def test_banded_normal_equations_match_dense_jacobian(walk30):
     grad32, blocks32 = S._assemble(pb, S._Structure(pb), feats, jac, lin, [], np.float32)
     np.testing.assert_array_equal(grad32, grad)
     for b64, b32 in zip(blocks, blocks32):
-        assert b32.dtype == np.float64
+        assert b32.dtype == np.float32
         np.testing.assert_allclose(b32, b64, rtol=0, atol=1e-6 * np.abs(b64).max())
         assert np.abs(b32 - b64).max() > 0  # really computed in single precision
+    # the banded product used by the single-precision factorisation's refinement is the dense one
+    v = np.random.default_rng(2).normal(size=(t, n))
+    np.testing.assert_allclose(S._band_matvec(blocks, v).reshape(-1), dense @ v.reshape(-1), rtol=1e-10,
+                               atol=1e-10 * np.abs(dense).max())
+
+
+def test_fast_solver_paths_reach_the_plain_solution(noisy_walk):
+    """Chord steps, backtracking and the single-precision factorisation change the path, not the answer: the
+    cleaned motion matches that of plain double-precision Levenberg-Marquardt to well under the noise."""
+    from trajopt.solver import SolverOptions
+
+    clip = noisy_walk.slice(0, 90)
+    fast = trajopt.clean(clip, K())
+    plain = trajopt.clean(clip, K(), options=SolverOptions(max_iterations=K().max_iterations, reuse=0, backtrack=(),
+                                                           float32_factorization=False, float32_products=False))
+    assert fast.status == plain.status == "converged"
+    gap = np.linalg.norm(fast.motion.kinematics.positions - plain.motion.kinematics.positions, axis=-1)
+    assert gap.mean() < 2e-3, gap.mean()
+    assert gap.max() < 1e-2, gap.max()
 
 
 # ---- cleaning guarantees -------------------------------------------------------------------------------------------
@@ -172,6 +191,46 @@ def test_noise_free_uniform_flight_changes_less_than_1mm(skeleton, walk30):
     assert any("no foot contact" in w for w in r.warnings)
 
 
+def _sole_heights_in_contact(r) -> np.ndarray:
+    """Lowest heights of each foot's collision box over the frames where one of its foot points is in contact."""
+    sk = r.motion.skeleton
+    low = np.asarray(r.motion.kinematics.lowest_points)
+    out = []
+    for side in ("left", "right"):
+        cols = [r.contacts.index(fp.name) for fp in sk.foot_points if fp.side == side]
+        foot = sk.joint(next(fp.joint for fp in sk.foot_points if fp.side == side)).index
+        out.append(low[r.contacts.mask[:, cols].any(axis=1), foot])
+    return np.concatenate(out)
+
+
+def test_sole_keeps_its_reference_tilt_in_contact(walk30):
+    """A foot in contact rests on the lower corner of its sole edge, with the sideways tilt of the (noise-free)
+    input: the contact point (the edge's centre) sits half that tilt above the ground, and the pose is unchanged."""
+    from trajopt.problem import _edge_corner_keys, build_problem
+
+    m = walk30.slice(0, 30)
+    config = K(ground_height=0.0, place_on_floor=False, reference_cutoff_hz=0.0)  # the input is its own reference
+    r = trajopt.clean(m, config)
+    assert r.status == "converged"
+    pb = build_problem(m, config, r.contacts, PlaneGround.flat(0.0))
+    fc, gc = pb.term("flat_contact"), pb.term("ground_contact")
+    on = gc.weight > 0
+    assert on.any()
+    # the targets: lower corner at 0, the other at the tilt, the centre at half of it
+    corners = fc.target.reshape(fc.target.shape[0], -1, 2)
+    assert np.all(corners.min(axis=-1)[on] == 0.0)
+    np.testing.assert_allclose(gc.target[on], 0.5 * corners.max(axis=-1)[on], atol=1e-12)
+    # and they hold at the solution
+    fl = pb.features
+    from trajopt.symbolic import evaluate_stages
+
+    x = np.zeros((m.n_frames, pb.variables.size))
+    cleaned = evaluate_stages(pb.stage, x, r.motion.to_array(), pb.globals, jacobian=False)
+    np.testing.assert_allclose(cleaned[:, fc.rows][np.repeat(on, 2, axis=1)],
+                               fc.target[np.repeat(on, 2, axis=1)], atol=1e-4)
+    assert set(_edge_corner_keys(m.skeleton, m.skeleton.foot_points[0])) <= set(fl.keys("shape_low:"))
+
+
 def test_lowered_motion_comes_back_onto_the_ground(walk30):
     lowered = walk30.translated([0.0, -0.05, 0.0])
     assert lowered.kinematics.lowest_points.min() < -0.04
@@ -180,8 +239,8 @@ def test_lowered_motion_comes_back_onto_the_ground(walk30):
         assert r.status == "converged"
         fk = r.motion.kinematics
         assert fk.lowest_points.min() > -1e-3
-        stance = np.asarray(fk.foot_points)[..., 1][r.contacts.mask]
-        assert stance.size and np.abs(stance).max() < 1e-3
+        soles = _sole_heights_in_contact(r)
+        assert soles.size and np.abs(soles).max() < 1e-3
         # it came back up, not merely re-fitted
         assert np.median(r.motion.root_position[:, 1] - lowered.root_position[:, 1]) > 0.03
 
@@ -196,9 +255,10 @@ def test_stance_points_locked_within_contact_intervals(noisy_result):
         for a, b in r.contacts.intervals(name):
             drift = np.linalg.norm(pts[a:b, j] - pts[a, j], axis=1).max()
             assert drift < 1e-4, (name, a, b, drift)
-            assert np.abs(pts[a:b, j, 1] - r.ground.level_height).max() < 1e-4
             checked += 1
     assert checked >= 4
+    # the sole rests on the ground: the foot's lowest point is on it whenever one of its points is in contact
+    assert np.abs(_sole_heights_in_contact(r) - r.ground.level_height).max() < 1e-4
 
 
 def test_clean_improves_noisy_input_and_respects_constraints(walk30, noisy_walk, noisy_result):

@@ -336,6 +336,7 @@ def clean(motion: Motion, config: CleanConfig = CleanConfig(), contacts=None, gr
     likelihood = _contact_likelihood(reference, ground, config)
     x_start = _initial_corrections(motion, reference, VariableLayout.of(motion.skeleton))
 
+    tilt = _contact_tilt(reference, contacts, ground, config)
     poses = motion.to_array()
     size = max(config.window, 2 * config.overlap + 4)
     spans = _windows(n, size, config.overlap)
@@ -364,7 +365,8 @@ def clean(motion: Motion, config: CleanConfig = CleanConfig(), contacts=None, gr
                                 anchor=anchor, joint_confidence={k: v[a:b] for k, v in outliers.items()},
                                 reference=reference.slice(a, b) if config.reference_acceleration and
                                 reference is not motion else None,
-                                contact_likelihood=None if likelihood is None else likelihood[a:b])
+                                contact_likelihood=None if likelihood is None else likelihood[a:b],
+                                contact_tilt=None if tilt is None else tilt[a:b])
         x0 = x_start[a:b].copy()
         if anchor is not None:
             x0[:n_anchor] = anchor[1][:n_anchor]
@@ -425,6 +427,23 @@ def clean(motion: Motion, config: CleanConfig = CleanConfig(), contacts=None, gr
 
         result = apply_to_clean(result)
     return result
+
+
+def _contact_tilt(reference: Motion, contacts, ground, config: CleanConfig):
+    """(T, P) sole-edge tilts the ``flat_contact`` constraint keeps, from the low-pass reference over the whole clip
+    (``None`` when the constraint is off or nothing is in contact)."""
+    from .problem import contact_tilt_of, ground_plane
+
+    if not (config.ground_contact and config.flat_contact) or contacts is None:
+        return None
+    sk = reference.skeleton
+    mask = np.zeros((reference.n_frames, len(sk.foot_points)), bool)
+    for j, fp in enumerate(sk.foot_points):
+        if fp.name in contacts.points:
+            mask[:, j] = contacts.mask[:, contacts.index(fp.name)]
+    if not mask.any():
+        return None
+    return contact_tilt_of(reference, mask, ground_plane(ground)[0])
 
 
 def _single_threaded_blas():

@@ -36,6 +36,9 @@ class CleanConfig:
     Constraints (augmented Lagrangian; satisfied to ``constraint_tolerance``):
         stance: stance points stay fixed in the world during each contact interval.
         ground_contact: stance points lie on the ground during contact.
+        flat_contact: with ``ground_contact``, the two sole corners at a stance point's heel or toe edge are
+            constrained too: the edge keeps the sideways tilt it has in the low-pass reference, its lower corner on
+            the ground (a foot in contact rests on its sole edge, not on a corner pushed into the floor).
         penetration: no collision shape goes below the ground (by more than ``penetration_margin``, m).
         joint_limits: hinge angles within their URDF limits.
         constraint_tolerance: largest allowed violation of the stance and ground-contact equalities, m.
@@ -84,6 +87,7 @@ class CleanConfig:
     hinge_accel_sigma: float = 400.0
     stance: bool = True
     ground_contact: bool = True
+    flat_contact: bool = True
     penetration: bool = True
     joint_limits: bool = True
     constraint_tolerance: float = 5e-6

@@ -20,7 +20,9 @@ Term catalogue (name: residual, unit):
 * ``soft_stance``: horizontal motion of a foot point between consecutive frames, weighted by how likely it is in
   contact there (low and slow in the low-pass reference) while no stance constraint holds it, m per frame.
 * constraints ``stance`` (a stance point's motion between consecutive contact frames, m), ``ground_contact`` (stance
-  point height above the ground, m), ``penetration`` (lowest point of every collision shape above the ground, m,
+  point height above the ground, m), ``flat_contact`` (heights of the two sole corners at a stance point's heel or toe
+  edge, m: the edge keeps the tilt it has in the reference, its lower corner on the ground; the stance point's
+  ``ground_contact`` height is then half that tilt), ``penetration`` (lowest point of every collision shape above the ground, m,
   inequality), ``joint_limits`` (hinge angles inside their limits, rad, inequality).
 """
 from __future__ import annotations
@@ -33,16 +35,17 @@ import numpy as np
 from motionfix.motion import Motion
 
 from .config import CleanConfig
-from .symbolic import Stage, pack_globals, stage_function
+from .symbolic import Stage, evaluate_stages, pack_globals, stage_function
 
-__all__ = ["Term", "Problem", "build_problem", "ground_plane"]
+__all__ = ["Term", "Problem", "build_problem", "contact_tilt_of", "ground_plane"]
 
 TermKind = Literal["cost", "equality", "inequality"]
 
 #: constraint penalty weights (1/unit^2) the augmented Lagrangian starts from, relative to the stiffest cost weight
 _PENALTY_RELATIVE = 300.0
 #: inequality penalty weights relative to the equality penalty (no multipliers: their stiffness alone keeps them)
-_INEQUALITY_RELATIVE = 1.0
+_INEQUALITY_RELATIVE = 10.0
+_SOFTNESS = 1e-3
 
 
 @dataclass(frozen=True, eq=False)
@@ -143,6 +146,51 @@ def ground_plane(ground) -> tuple[np.ndarray, float]:
     return n, float(n @ p)
 
 
+def _edge_corner_keys(skeleton, foot_point) -> list[str]:
+    """Feature keys of the two bottom corners of a foot box along the edge through ``foot_point`` (its heel or toe
+    edge), ``[]`` if the foot has no box."""
+    from .symbolic import _support_candidates
+
+    joint = skeleton.joint(foot_point.joint)
+    for k, shape in enumerate(joint.shapes):
+        if shape.kind != "box":
+            continue
+        corners = np.array([p for p, _ in _support_candidates(shape)])
+        dist = np.linalg.norm(corners - np.asarray(foot_point.offset, float), axis=1)
+        nearest = np.argsort(dist)[:2]
+        return [f"shape_low:{joint.name}:{k}:{i}" for i in sorted(nearest)]
+    return []
+
+
+def contact_tilt_of(motion: Motion, mask: np.ndarray, normal=(0.0, 1.0, 0.0)) -> np.ndarray:
+    """(T, P) sideways tilt of each foot point's sole edge (height of its first edge corner above its second along
+    the ground normal, m), held constant over each contact episode of its foot (the frames where any of the foot's
+    points is in contact, ``mask`` (T, P) over ``skeleton.foot_points``): the median over the episode of the foot's
+    mean edge tilt. A stance point is locked in place for its whole interval, so its height, half the tilt, must not
+    vary; computed once for a whole clip, so that windows agree."""
+    from motionfix.contacts import true_runs
+
+    sk = motion.skeleton
+    edges = [_edge_corner_keys(sk, fp) for fp in sk.foot_points]
+    t = motion.n_frames
+    if not all(edges):
+        return np.zeros((t, len(edges)))
+    stage = stage_function(sk)
+    rows = stage.features.rows([k for e in edges for k in e])
+    feats = evaluate_stages(stage, np.zeros((t, stage.variables.size)), motion.to_array(), pack_globals(normal),
+                            jacobian=False)
+    h = feats[:, rows].reshape(t, len(edges), 2)
+    tilt = h[..., 0] - h[..., 1]
+    out = np.array(tilt, float, copy=True)
+    sides = [fp.side for fp in sk.foot_points]
+    for side in dict.fromkeys(sides):
+        cols = [j for j, s_ in enumerate(sides) if s_ == side]
+        foot = tilt[:, cols].mean(axis=1)
+        for a, b in true_runs(np.asarray(mask, bool)[:, cols].any(axis=1)):
+            out[a:b, cols] = np.median(foot[a:b])
+    return out
+
+
 def _per_frame(values: np.ndarray, k: int) -> np.ndarray:
     return np.repeat(np.asarray(values, float)[:, None], k, axis=1)
 
@@ -161,7 +209,8 @@ def _observed_targets(values, confidences, names, n_frames: int) -> tuple[np.nda
 def build_problem(motion: Motion, config: CleanConfig, contacts, ground, *, com_target: np.ndarray | None = None,
                   com_sigma: float = 0.01, anchor: tuple[np.ndarray, np.ndarray] | None = None,
                   joint_confidence: dict | None = None, reference: Motion | None = None,
-                  contact_likelihood: np.ndarray | None = None) -> Problem:
+                  contact_likelihood: np.ndarray | None = None,
+                  contact_tilt: np.ndarray | None = None) -> Problem:
     """Specify the cleaning problem of ``motion``.
 
     Args:
@@ -181,6 +230,8 @@ def build_problem(motion: Motion, config: CleanConfig, contacts, ground, *, com_
             point is in contact; with ``config.soft_stance_sigma > 0`` the horizontal motion of a point between two
             frames not joined by a stance constraint costs ``(speed / soft_stance_sigma)^2`` times the smaller of the
             two likelihoods (a soft lock where the contact labels are uncertain).
+        contact_tilt: optional (T, P) sideways tilt (m) of each foot point's sole edge that the ``flat_contact``
+            constraint keeps, from :func:`contact_tilt_of` (default: that of ``motion`` itself).
     """
     obs = motion.observations
     camera = bool(obs.keypoints2d) and obs.camera is not None
@@ -312,14 +363,30 @@ def build_problem(motion: Motion, config: CleanConfig, contacts, ground, *, com_
             w = np.repeat(pair, len(axes), axis=1) * (fps ** 2 / config.soft_stance_sigma ** 2)
             terms.append(Term("soft_stance", "cost", rows, (-1.0, 1.0), np.zeros_like(w), w, None, 1, "m"))
     if config.ground_contact and mask.any():
+        edges = [_edge_corner_keys(sk, fp) for fp in sk.foot_points]
+        flat = config.flat_contact and all(edges)
+        centre = np.full(mask.shape, offset)
+        if flat:
+            # the contact edge keeps the tilt it has in the (low-pass) reference, its lower corner on the ground:
+            # a sole tilted by ``d`` across the edge has its corners at 0 and |d| and the stance point at |d| / 2
+            tilt = contact_tilt_of(motion, mask, normal) if contact_tilt is None else np.asarray(contact_tilt, float)
+            if tilt.shape != mask.shape:
+                raise ValueError(f"contact_tilt must have shape {mask.shape}, got {tilt.shape}")
+            corner_rows = fl.rows([k for e in edges for k in e])
+            corners = offset + np.stack([np.maximum(tilt, 0.0), np.maximum(-tilt, 0.0)], axis=-1)
+            centre = offset + 0.5 * np.abs(tilt)
         rows = fl.rows([f"foot_height:{n}" for n in fp_names])
         w = np.where(mask, penalty, 0.0)
-        terms.append(Term("ground_contact", "equality", rows, (1.0,), np.full(w.shape, offset), w, None, 1, "m"))
+        terms.append(Term("ground_contact", "equality", rows, (1.0,), centre, w, None, 1, "m"))
+        if flat:
+            w = np.repeat(np.where(mask, penalty, 0.0), 2, axis=1)
+            terms.append(Term("flat_contact", "equality", corner_rows, (1.0,), corners.reshape(t, -1), w, None, 1,
+                              "m"))
     if config.penetration:
         rows = fl.rows(fl.keys("shape_low:"))
         w = np.full((t, len(rows)), _INEQUALITY_RELATIVE * penalty)
         target = np.full(w.shape, offset + config.penetration_margin)
-        terms.append(Term("penetration", "inequality", rows, (1.0,), target, w, None, 1, "m", softness=1e-3))
+        terms.append(Term("penetration", "inequality", rows, (1.0,), target, w, None, 1, "m", softness=_SOFTNESS))
     if config.joint_limits:
         lim = [(n, sk.joint(n).limits) for n in sk.revolute if sk.joint(n).limits is not None]
         if lim:
@@ -330,9 +397,9 @@ def build_problem(motion: Motion, config: CleanConfig, contacts, ground, *, com_
             # the penalty admits violations up to the tolerance: aim that far inside, so that none remains
             margin = config.inequality_tolerance
             terms.append(Term("joint_limits", "inequality", rows, (1.0,), np.repeat(lo[None] + margin, t, 0), w, None,
-                              1, "rad", softness=1e-3))
+                              1, "rad", softness=_SOFTNESS))
             terms.append(Term("joint_limits", "inequality", rows, (-1.0,), np.repeat(-hi[None] + margin, t, 0),
-                              w.copy(), None, 1, "rad", softness=1e-3))
+                              w.copy(), None, 1, "rad", softness=_SOFTNESS))
     poses = motion.to_array()
     return Problem(stage, poses, pack_globals(normal, obs.camera if camera else None), tuple(terms),
                    config.constraint_tolerance, offset, config.inequality_tolerance)

@@ -18,6 +18,11 @@ tolerance. Inequalities (no penetration, joint limits) are stiff one-sided penal
 Huber-smoothed hinge (zero where satisfied, so satisfied constraints exert no force); their violations must end below
 the problem's ``inequality_tolerance``. Robust (Huber) terms are
 re-weighted at every iteration (IRLS).
+
+Iterations are cheap where the matrix hardly changes: near a solution, and after a multiplier update, a *chord step*
+reuses the last factorisation with the new gradient (kept only when it buys a fair share of its first-order promise);
+a rejected step is first shortened along its direction before the damping grows; the factorisation runs in single
+precision with one double-precision refinement. Only fresh steps may end the solve.
 """
 from __future__ import annotations
 
@@ -38,20 +43,32 @@ class SolverOptions:
     """Levenberg-Marquardt / augmented-Lagrangian settings.
 
     Attributes:
-        max_iterations: Gauss-Newton iterations in total (each one a banded factorisation).
+        max_iterations: Gauss-Newton iterations in total (fresh factorisations and chord steps).
         tolerance: relative decrease of the objective below which the problem counts as solved.
         multiplier_tolerance: relative decrease below which the multipliers are updated.
         step_tolerance: largest scaled step (step / variable scale) below which it counts as solved.
         damping: initial Levenberg-Marquardt damping (relative to the diagonal of H).
         damping_decrease: smallest factor on the damping after a step that did as well as its model predicted
             (Nielsen's rule ``max(damping_decrease, 1 - (2 gain - 1)^3)``).
+        min_damping: the damping never falls below this after a good step (a too-confident Gauss-Newton step on
+            a nonlinear problem is rejected, and every rejection costs a factorisation).
         damping_reset: the damping is capped to this after a multiplier update or a penalty stiffening: the problem
             changed, and a damping that grew on the nearly solved previous one would only slow the next steps.
         float32_products: form the Gauss-Newton matrix's products ``F^T diag(q) F`` in single precision (about
             twice as fast; entries within ~1e-7 of the largest). The matrix only shapes the step: the gradient, the
-            merit that accepts or rejects a step, the factorisation and the convergence tests stay in double precision.
+            merit that accepts or rejects a step and the convergence tests stay in double precision.
+        float32_factorization: factorise ``H + D`` in single precision (about twice as fast as double) and refine
+            each solution once with a double-precision residual.
         penalty_growth: factor on a constraint's penalty weight when its violation did not shrink enough.
         max_penalty_growths: cap on how often a penalty may grow.
+        inequality_multipliers: give the inequalities (penetration, joint limits) multipliers too, instead of stiff
+            one-sided penalties.
+        backtrack: step lengths tried along a rejected Levenberg-Marquardt direction before the damping grows and
+            the matrix is factorised again (each costs one evaluation, not a factorisation).
+        reuse: how many consecutive steps may reuse the last factorisation with a fresh gradient (chord steps:
+            near a solution, and after a multiplier update, the matrix hardly changes).
+        reuse_below: chord steps are tried only once the last relative decrease of the merit is below this.
+        reuse_gain: a chord step is kept when it buys at least this share of its first-order promise ``-g.dx``.
         verbose: print one line per iteration (objective, relative decrease, step, damping) and multiplier updates.
     """
 
@@ -62,9 +79,16 @@ class SolverOptions:
     damping: float = 1e-6
     damping_decrease: float = 0.1
     damping_reset: float = 1e-3
+    min_damping: float = 1e-6
     float32_products: bool = True
+    float32_factorization: bool = True
     penalty_growth: float = 10.0
     max_penalty_growths: int = 4
+    inequality_multipliers: bool = False
+    backtrack: tuple[float, ...] = (0.5, 0.2)
+    reuse: int = 8
+    reuse_below: float = 0.05
+    reuse_gain: float = 0.25
     verbose: bool = False
 
 
@@ -81,6 +105,8 @@ class SolveReport:
             constraints, the squared violation times the penalty weight).
         violations: constraint term name -> largest violation (in the term's units, m or rad).
         message: a short explanation of the status.
+        factorizations: banded Cholesky factorizations (the other iterations reused the previous one).
+        evaluations: evaluations of the stage Jacobians (trial points are evaluated without them).
     """
 
     x: np.ndarray
@@ -90,6 +116,8 @@ class SolveReport:
     objective: dict = field(default_factory=dict)
     violations: dict = field(default_factory=dict)
     message: str = ""
+    factorizations: int = 0
+    evaluations: int = 0
 
 
 def _term_values(term: Term, feats: np.ndarray) -> np.ndarray:
@@ -206,14 +234,12 @@ class _Structure:
         self.coupled = _row_span(np.unique(np.concatenate(coupled))) if coupled else slice(0, 0)
 
 
-def _assemble(problem: Problem, structure: _Structure, feats, jac, costs, constraints, dt=np.float64):
-    """Gradient (T, n) and banded Gauss-Newton blocks H_d (T - d, n, n), d < K (float64; the products
-    ``F^T diag(q) F`` are formed in ``dt``)."""
-    t, m = feats.shape
-    n = jac.shape[2]
+def _accumulate(problem: Problem, t: int, m: int, costs, constraints, with_weights: bool = True):
+    """Per feature row: ``h`` (T, m), the sum of ``c_a W e`` over the residuals that touch it, and (if
+    ``with_weights``) the stencil-combined weights ``q`` (K, T, m) of the Gauss-Newton products."""
     kmax = problem.bandwidth
-    q = np.zeros((kmax, t, m))
-    h = np.zeros((t, m))  # per feature row: sum of c_a W e over the residuals that touch it
+    q = np.zeros((kmax, t, m)) if with_weights else None
+    h = np.zeros((t, m))
     for term, (w, e) in list(costs) + list(constraints):
         st = term.stencil
         n_out = w.shape[0]
@@ -222,53 +248,81 @@ def _assemble(problem: Problem, structure: _Structure, feats, jac, costs, constr
             if ca_ == 0.0:
                 continue
             h[a:a + n_out, term.rows] += ca_ * we
+            if not with_weights:
+                continue
             for b in range(a, len(st)):
                 cb = st[b]
                 if cb == 0.0:
                     continue
                 q[b - a][a:a + n_out, term.rows] += ca_ * cb * w
-    grad = np.matmul(h[:, None, :], jac)[:, 0, :]
+    return h, q
+
+
+def _gradient(h: np.ndarray, jac: np.ndarray) -> np.ndarray:
+    """(T, n) half-gradient of the merit, ``sum_rows h J``."""
+    return np.matmul(h[:, None, :], jac)[:, 0, :]
+
+
+def _assemble(problem: Problem, structure: _Structure, feats, jac, costs, constraints, dt=np.float64):
+    """Gradient (T, n) and banded Gauss-Newton blocks H_d (T - d, n, n), d < K, in ``dt`` (the products
+    ``F^T diag(q) F`` are formed in it)."""
+    t, m = feats.shape
+    n = jac.shape[2]
+    kmax = problem.bandwidth
+    h, q = _accumulate(problem, t, m, costs, constraints)
+    grad = _gradient(h, jac)
     blocks = []
     sx, so, sc = structure.x, structure.other, structure.coupled
     # band 0: the variables' own rows are identity rows of the Jacobian; the rest through F^T diag(q) F
-    j0 = jac[:, so].astype(dt, copy=False)
-    h0 = np.matmul((j0 * q[0][:, so, None].astype(dt)).transpose(0, 2, 1), j0).astype(np.float64)
+    j0 = jac[:, so].astype(dt)
+    h0 = np.matmul((j0 * q[0][:, so, None].astype(dt)).transpose(0, 2, 1), j0)
     diag_idx = np.arange(n)
     h0[:, diag_idx, diag_idx] += q[0][:, sx]
     blocks.append(h0)
-    jc = jac[:, sc].astype(dt, copy=False)
-    for d in range(1, kmax):
-        qd = q[d, :t - d, sc].astype(dt, copy=False)
-        blocks.append(np.matmul((jc[:t - d] * qd[:, :, None]).transpose(0, 2, 1), jc[d:]).astype(np.float64))
+    if kmax > 1:
+        inside = so.start <= sc.start and sc.stop <= so.stop
+        jc = j0[:, sc.start - so.start:sc.stop - so.start] if inside else jac[:, sc].astype(dt)
+        for d in range(1, kmax):
+            qd = q[d, :t - d, sc].astype(dt)
+            blocks.append(np.matmul((jc[:t - d] * qd[:, :, None]).transpose(0, 2, 1), jc[d:]))
     return grad, blocks
 
 
 class _Banded:
-    """Upper banded storage of the block-banded symmetric H (frame-major variables)."""
+    """Upper banded LAPACK storage of the block-banded symmetric H (frame-major variables).
+
+    In the column-major ``(u + 1, T n)`` array ``ab[u + i - j, j] = H[i, j]``, so entry ``(a, b)`` of block
+    ``H[s, s + d]`` lies at flat offset ``u + d n u + s n (u + 1) + a + b u``: each band of blocks is one strided view,
+    written without index arrays. The lower triangle of a diagonal block lands in the band's zero padding (or on
+    entries that the later bands overwrite), so it is written as zeros.
+    """
 
     def __init__(self, t: int, n: int, kmax: int):
         self.t, self.n, self.k = t, n, kmax
         self.u = kmax * n - 1
         self.size = t * n
-        a = np.arange(n)[:, None]
-        b = np.arange(n)[None, :]
-        self.index = []  # per band: flat indices into the (u + 1, size) storage, and the block entries they take
-        for d in range(kmax):
-            rows = self.u + a - b - d * n  # (n, n)
-            s = np.arange(t - d)[:, None, None]
-            cols = (s + d) * n + b  # (t - d, 1, n)
-            flat = (rows[None] * self.size + cols).reshape(t - d, n * n)
-            take = np.flatnonzero((a <= b).ravel()) if d == 0 else None
-            self.index.append((flat[:, take].ravel() if take is not None else flat.ravel(), take))
 
-    def matrix(self, blocks) -> np.ndarray:
-        ab = np.zeros((self.u + 1, self.size))
-        flat_ab = ab.reshape(-1)
+    def matrix(self, blocks, dtype=np.float64) -> np.ndarray:
+        from numpy.lib.stride_tricks import as_strided
+
+        u, n = self.u, self.n
+        ab = np.zeros((u + 1, self.size), dtype, order="F")
+        flat = ab.reshape(-1, order="F")
+        es = flat.itemsize
         for d, hd in enumerate(blocks):
-            flat, take = self.index[d]
-            vals = hd.reshape(hd.shape[0], -1)
-            flat_ab[flat] = (vals[:, take] if take is not None else vals).ravel()
+            view = as_strided(flat[u + d * n * u:], shape=(hd.shape[0], n, n), strides=(n * (u + 1) * es, es, u * es))
+            view[...] = np.triu(hd) if d == 0 else hd
         return ab
+
+
+def _band_matvec(blocks, v: np.ndarray) -> np.ndarray:
+    """``H v`` for the symmetric block-banded ``H`` given by its blocks H_d (T - d, n, n) and ``v`` (T, n)."""
+    y = np.matmul(blocks[0].astype(v.dtype), v[:, :, None])[:, :, 0]
+    for d, hd in enumerate(blocks[1:], 1):
+        hd = hd.astype(v.dtype)
+        y[:-d] += np.matmul(hd, v[d:, :, None])[:, :, 0]
+        y[d:] += np.matmul(hd.transpose(0, 2, 1), v[:-d, :, None])[:, :, 0]
+    return y
 
 
 def _inequality_violation(term: Term, v: np.ndarray) -> float:
@@ -289,29 +343,28 @@ def solve(problem: Problem, options: SolverOptions = SolverOptions(), x0: np.nda
     start = time.perf_counter()
     t, n = problem.n_frames, problem.variables.size
     x = np.zeros((t, n)) if x0 is None else np.array(x0, float, copy=True)
-    cost_terms = [tm for tm in problem.terms if tm.kind != "equality"]
-    cons = [_Constraint(tm) for tm in problem.terms if tm.kind == "equality"]
+    with_multipliers = ("equality", "inequality") if options.inequality_multipliers else ("equality",)
+    cost_terms = [tm for tm in problem.terms if tm.kind not in with_multipliers]
+    cons = [_Constraint(tm) for tm in problem.terms if tm.kind in with_multipliers]
     banded = _Banded(t, n, problem.bandwidth)
     structure = _Structure(problem)
     scales = np.tile(problem.variables.scales, t)
     evaluator = evaluate_stages_buffered(problem.stage, t)
     product_dtype = np.float32 if options.float32_products else np.float64
+    factor_dtype = np.float32 if options.float32_factorization else np.float64
+
+    evaluations = 0
 
     def evaluate(xv, jacobian=True):
+        nonlocal evaluations
+        evaluations += jacobian
         return evaluator(xv, problem.poses, problem.globals, jacobian)
 
     def merit(feats) -> float:
         total = sum(_term_cost(tm, _term_values(tm, feats)) for tm in cost_terms)
         return total + sum(2.0 * c.value(_term_values(c.term, feats)) for c in cons)
 
-    feats, jt = evaluate(x)
-    cur = merit(feats)
-    damping, nu = options.damping, 2.0
-    ineq_growths = 0
-    status, message = "iteration_limit", f"no convergence within {options.max_iterations} iterations"
-    it = 0
-    while it < options.max_iterations:
-        it += 1
+    def linearize(feats):
         costs = []
         for tm in cost_terms:
             v = _term_values(tm, feats)
@@ -319,44 +372,103 @@ def solve(problem: Problem, options: SolverOptions = SolverOptions(), x0: np.nda
                 costs.append((tm, _inequality_linearization(tm, v)))
             else:
                 costs.append((tm, (_robust_weights(tm, v, tm.weight), v)))
-        lin = [(c.term, c.linearization(_term_values(c.term, feats))) for c in cons]
-        grad, blocks = _assemble(problem, structure, feats, jt, costs, lin, product_dtype)
-        ab = banded.matrix(blocks)
-        diag = ab[banded.u].copy()
+        return costs, [(c.term, c.linearization(_term_values(c.term, feats))) for c in cons]
+
+    feats, jt = evaluate(x)
+    cur = merit(feats)
+    damping, nu = options.damping, 2.0
+    ineq_growths = 0
+    factor = None  # the last banded Cholesky factor of H + D, reused while its steps keep paying off
+    factor_age = 0
+    factorizations = 0
+    last_rel = np.inf
+    status, message = "iteration_limit", f"no convergence within {options.max_iterations} iterations"
+    it = 0
+    while it < options.max_iterations:
+        it += 1
+        costs, lin = linearize(feats)
+        fresh = True
         accepted = False
-        for _ in range(12):
-            dvec = diag * damping + 1e-9 * damping / scales ** 2
-            ab[banded.u] = diag + dvec
-            try:
-                c = cholesky_banded(ab, lower=False, check_finite=False)
-            except LinAlgError:
-                damping, nu = damping * nu, nu * 2.0
-                continue
-            g = grad.reshape(-1)
-            dxv = -cho_solve_banded((c, False), g, check_finite=False)
-            # merit = sum W e^2: its Gauss-Newton model decreases by -g.dx + dx^T D dx (see the module docstring)
-            predicted = float(-g @ dxv + dxv @ (dvec * dxv))
-            dx = dxv.reshape(t, n)
-            x_new = x + dx
-            f_new, jt_new = evaluate(x_new)
-            new = merit(f_new)
-            gain = (cur - new) / predicted if predicted > 0 else -1.0
-            if np.isfinite(new) and (gain > 0 or new <= cur):
-                accepted = True
-                damping *= max(options.damping_decrease, 1.0 - (2.0 * min(gain, 1.0) - 1.0) ** 3)
-                nu = 2.0
-                break
-            damping, nu = max(damping, 1e-9) * nu, nu * 2.0
+        if factor is not None and factor_age < options.reuse and last_rel < options.reuse_below:
+            # a step with the previous factorization (a chord step): only the gradient is new. It is taken when it
+            # buys a fair share of what its first-order model promises; otherwise a fresh factorization follows.
+            h, _ = _accumulate(problem, t, feats.shape[1], costs, lin, with_weights=False)
+            g = _gradient(h, jt).reshape(-1)
+            dxv = -cho_solve_banded((factor, False), g.astype(factor_dtype), check_finite=False).astype(np.float64)
+            promised = float(-g @ dxv)
+            if promised > 0:
+                x_new = x + dxv.reshape(t, n)
+                f_new, jt_new = evaluate(x_new, jacobian=False), None
+                new = merit(f_new)
+                if np.isfinite(new) and cur - new >= options.reuse_gain * promised:
+                    accepted, fresh = True, False
+                    factor_age += 1
+                    dx = dxv.reshape(t, n)
+        if not accepted:
+            grad, blocks = _assemble(problem, structure, feats, jt, costs, lin, product_dtype)
+            ab = banded.matrix(blocks, factor_dtype)
+            diag = np.einsum("tii->ti", blocks[0]).reshape(-1).astype(np.float64)
+            for _ in range(12):
+                dvec = diag * damping + 1e-9 * damping / scales ** 2
+                ab[banded.u] = diag + dvec
+                try:
+                    c = cholesky_banded(ab, lower=False, check_finite=False)
+                except LinAlgError:
+                    damping, nu = damping * nu, nu * 2.0
+                    continue
+                factorizations += 1
+                g = grad.reshape(-1)
+                dxv = -cho_solve_banded((c, False), g.astype(factor_dtype), check_finite=False).astype(np.float64)
+                if factor_dtype != np.float64:
+                    # one step of iterative refinement in double precision
+                    r = -g - _band_matvec(blocks, dxv.reshape(t, n)).reshape(-1) - dvec * dxv
+                    dxv += cho_solve_banded((c, False), r.astype(factor_dtype), check_finite=False)
+                # merit = sum W e^2: its Gauss-Newton model decreases by -g.dx + dx^T D dx (see the module
+                # docstring)
+                predicted = float(-g @ dxv + dxv @ (dvec * dxv))
+                dx = dxv.reshape(t, n)
+                x_new = x + dx
+                f_new, jt_new = evaluate(x_new, jacobian=False), None
+                new = merit(f_new)
+                gain = (cur - new) / predicted if predicted > 0 else -1.0
+                if np.isfinite(new) and (gain > 0 or new <= cur):
+                    accepted = True
+                    damping = max(options.min_damping,
+                                  damping * max(options.damping_decrease, 1.0 - (2.0 * min(gain, 1.0) - 1.0) ** 3))
+                    nu = 2.0
+                    factor, factor_age = c, 0
+                    break
+                # rejected: shorter steps along the same direction cost evaluations only, not factorizations
+                for alpha in options.backtrack:
+                    x_try = x + alpha * dx
+                    f_try, jt_try = evaluate(x_try, jacobian=False), None
+                    m_try = merit(f_try)
+                    if np.isfinite(m_try) and cur - m_try >= 0.25 * alpha * predicted:
+                        accepted = True
+                        x_new, f_new, jt_new, new, dx = x_try, f_try, jt_try, m_try, alpha * dx
+                        break
+                damping, nu = max(damping, 1e-9) * nu, nu * 2.0
+                if accepted:
+                    factor, factor_age = c, 0
+                    break
         if not accepted:
             status, message = "failed", "Levenberg-Marquardt could not find a descent step"
             break
+        if jt_new is None:  # trial points are evaluated without Jacobians: only the accepted one needs them
+            f_new, jt_new = evaluate(x_new)
         rel = (cur - new) / max(abs(cur), 1e-300)
+        last_rel = rel
+        if not fresh and rel < options.tolerance:
+            factor_age = options.reuse  # nearly no progress: the next step is a fresh one, which may end the solve
         x = x_new
         feats, jt, cur = f_new, jt_new, new
         step = float(np.max(np.abs(dx.reshape(-1)) / scales)) if dx.size else 0.0
         if options.verbose:
-            print(f"it {it} merit {cur:.6g} rel {rel:.3g} step {step:.3g} damping {damping:.3g}")
-        small = rel < options.tolerance or step < options.step_tolerance
+            print(f"it {it} {'fresh' if fresh else 'chord'} [{factorizations}] merit {cur:.6g} rel {rel:.3g} step {step:.3g} "
+                  f"damping {damping:.3g}")
+        # a chord step that gained little says nothing about convergence: only fresh steps may end the solve
+        small = fresh and (rel < options.tolerance or step < options.step_tolerance)
+        progress = rel < options.multiplier_tolerance or step < options.step_tolerance
         if small and not _inequality_ok(problem, feats) and ineq_growths < options.max_penalty_growths:
             # an inner solution that still violates an inequality beyond tolerance: stiffen those penalties
             cost_terms = [replace(tm, weight=tm.weight * options.penalty_growth)
@@ -365,8 +477,10 @@ def solve(problem: Problem, options: SolverOptions = SolverOptions(), x0: np.nda
             ineq_growths += 1
             cur = merit(feats)
             damping = min(damping, options.damping_reset)
+            factor = None
             if options.verbose:
-                print("  inequality penalties stiffened")
+                print("  inequality penalties stiffened:", [f"{tm.name}:{_inequality_violation(tm, _term_values(tm, feats)):.2g}"
+                                                            for tm in problem.terms if tm.kind == "inequality"])
             continue
         if not cons:
             if small and _inequality_ok(problem, feats):
@@ -374,12 +488,17 @@ def solve(problem: Problem, options: SolverOptions = SolverOptions(), x0: np.nda
                 break
             continue
         values = [_term_values(c.term, feats) for c in cons]
-        worst = max((float(c.violation(v).max()) if v.size else 0.0 for c, v in zip(cons, values)), default=0.0)
+        worst = max((float(c.violation(v).max()) if v.size else 0.0 for c, v in zip(cons, values)
+                     if c.term.kind == "equality"), default=0.0)
         if small and worst <= problem.tolerance and _inequality_ok(problem, feats):
             status, message = "converged", f"converged in {it} iterations"
             break
-        if rel < options.multiplier_tolerance or step < options.step_tolerance:
-            viols = [c.update(v, problem.tolerance, options) for c, v in zip(cons, values)]
+        if progress:
+            mus = [c.mu for c in cons]
+            viols = [c.update(v, problem.tolerance if c.term.kind == "equality" else problem.inequality_tolerance,
+                              options) for c, v in zip(cons, values)]
+            if any(c.mu is not m for c, m in zip(cons, mus)):
+                factor = None  # a penalty grew: the old factorization no longer models the problem
             if options.verbose:
                 print("  multipliers updated; violations", [f"{c.term.name}:{v:.2g}" for c, v in zip(cons, viols)])
             cur = merit(feats)
@@ -396,4 +515,4 @@ def solve(problem: Problem, options: SolverOptions = SolverOptions(), x0: np.nda
         v = _term_values(c.term, feats)
         violations[c.term.name] = max(violations.get(c.term.name, 0.0), float(c.violation(v).max()) if v.size else 0.0)
     return SolveReport(x=x, status=status, iterations=it, seconds=seconds, objective=objective,
-                       violations=violations, message=message)
+                       violations=violations, message=message, factorizations=factorizations, evaluations=evaluations)
