@@ -85,7 +85,7 @@ class SolverOptions:
     penalty_growth: float = 10.0
     max_penalty_growths: int = 4
     inequality_multipliers: bool = False
-    backtrack: tuple[float, ...] = (0.5, 0.2)
+    backtrack: tuple[float, ...] = (0.5, 0.25, 0.1, 0.03, 0.01)
     reuse: int = 8
     reuse_below: float = 0.05
     reuse_gain: float = 0.25
