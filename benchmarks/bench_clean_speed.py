@@ -63,7 +63,7 @@ def kinematic():
     return trajopt.CleanConfig(dynamics=False)
 
 
-def throughput(tmp: Path, n_frames: int = 300, repeats: int = 3, config=None) -> dict:
+def throughput(tmp: Path, n_frames: int = 300, repeats: int = 5, config=None) -> dict:
     path = _input_file(tmp, n_frames)
     load_clean_save(path, tmp / "warmup.txt", config)  # imports, CasADi stage build / compiled-library load
     times, statuses, iters = [], [], []
@@ -206,13 +206,14 @@ def window_sizes(tmp: Path, n_frames: int = 3000, sizes=(150, 300, 600, 1200)) -
 
 def render(res: dict) -> str:
     lines = ["# trajopt.clean speed (this 2-core machine, one run; see bench_clean_speed.py)", ""]
-    for key, label in (("throughput", "kinematic stage (`dynamics=False`)"),
-                       ("throughput_with_dynamics", "default config (kinematic + dynamics stage)")):
+    for key, label, target in (("throughput", "kinematic stage (`dynamics=False`)", "500 (issue 5)"),
+                               ("throughput_with_dynamics", "default config (kinematic + dynamics stage)",
+                                "200 (issue 6)")):
         tp = res[key]
         lines += [f"Throughput, {label}, {tp['frames']}-frame clip, load -> clean -> save in-process (median of "
                   f"{len(tp['seconds'])}, after a warm-up): **{tp['frames_per_s']:.0f} frames/s** "
                   f"({tp['seconds_median']:.3f} s; status {', '.join(tp['status'])}; iterations {tp['iterations']}). "
-                  "Target: >= 500 frames/s.", ""]
+                  f"Target: >= {target} frames/s.", ""]
     lines += ["Scaling, peak memory, solver comparison and window sizes below: kinematic stage.", ""]
     sc = res["scaling"]
     lines += ["| frames | seconds | frames/s | windows | iterations | status |", "|---|---|---|---|---|---|"]

@@ -375,6 +375,23 @@ def test_cli_help_and_errors(tmp_path, capsys):
     assert "--engine ray" in capsys.readouterr().err
 
 
+def test_config_digest_follows_the_contents_of_files_the_config_names(tmp_path):
+    """Editing a contact-override file (same name) makes earlier outputs out of date; so does creating it."""
+    from trajopt import CleanConfig
+
+    from motionfix.batch.tasks import config_digest
+
+    f = tmp_path / "contacts.json"
+    cfg = CleanConfig(contacts_file=str(f))
+    missing = config_digest(cfg)
+    f.write_text('{"left_heel": {"add": [[0, 5]]}}')
+    first = config_digest(cfg)
+    assert first != missing and config_digest(cfg) == first
+    f.write_text('{"left_heel": {"add": [[0, 6]]}}')
+    assert config_digest(cfg) != first
+    assert config_digest(CleanConfig()) != first
+
+
 def test_cli_batch_with_reports(tmp_path, capsys):
     from motionfix.cli import main
 

@@ -110,7 +110,7 @@ class CleanConfig:
     reference_acceleration: bool = True
     outlier_rad: float = 0.6
     max_iterations: int = 200
-    window: int = 600
+    window: int = 300
     overlap: int = 30
 
     def __post_init__(self):

@@ -144,8 +144,24 @@ def config_digest(config, cleaner: str = DEFAULT_CLEANER, report: bool = False) 
     from motionfix import __version__
 
     doc = {"cleaner": cleaner, "config": _jsonable(config), "config_type": type(config).__qualname__,
-           "report": bool(report), "motionfix": __version__}
+           "report": bool(report), "motionfix": __version__, "files": _config_file_digests(config)}
     return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
+
+
+#: config fields that name files whose *contents* decide the outputs (contact overrides, a terrain mesh)
+_CONFIG_FILE_FIELDS = ("contacts_file", "terrain")
+
+
+def _config_file_digests(config) -> dict[str, str | None]:
+    """Field -> SHA-256 of the file a config field names (``None`` if it names none or the file is missing), so that
+    editing a contacts file or a terrain mesh makes earlier outputs out of date, not only renaming it."""
+    out: dict[str, str | None] = {}
+    for name in _CONFIG_FILE_FIELDS:
+        value = getattr(config, name, None)
+        if value:
+            p = Path(value)
+            out[name] = file_digest(p) if p.is_file() else None
+    return out
 
 
 def _resolve(spec: str):
