@@ -22,8 +22,8 @@ Term catalogue (name: residual, unit):
 * constraints ``stance`` (a stance point's motion between consecutive contact frames, m), ``ground_contact`` (stance
   point height above the ground, m), ``flat_contact`` (heights of the two sole corners at a stance point's heel or toe
   edge, m: the edge keeps the tilt it has in the reference, its lower corner on the ground; the stance point's
-  ``ground_contact`` height is then half that tilt), ``penetration`` (lowest point of every collision shape above the ground, m,
-  inequality), ``joint_limits`` (hinge angles inside their limits, rad, inequality).
+  ``ground_contact`` height is then half that tilt), ``penetration`` (lowest point of every collision shape above
+  the ground, m, inequality), ``joint_limits`` (hinge angles inside their limits, rad, inequality).
 """
 from __future__ import annotations
 

@@ -61,8 +61,6 @@ class SolverOptions:
             each solution once with a double-precision residual.
         penalty_growth: factor on a constraint's penalty weight when its violation did not shrink enough.
         max_penalty_growths: cap on how often a penalty may grow.
-        inequality_multipliers: give the inequalities (penetration, joint limits) multipliers too, instead of stiff
-            one-sided penalties.
         backtrack: step lengths tried along a rejected Levenberg-Marquardt direction before the damping grows and
             the matrix is factorised again (each costs one evaluation, not a factorisation).
         reuse: how many consecutive steps may reuse the last factorisation with a fresh gradient (chord steps:
@@ -84,7 +82,6 @@ class SolverOptions:
     float32_factorization: bool = True
     penalty_growth: float = 10.0
     max_penalty_growths: int = 4
-    inequality_multipliers: bool = False
     backtrack: tuple[float, ...] = (0.5, 0.25, 0.1, 0.03, 0.01)
     reuse: int = 8
     reuse_below: float = 0.05
@@ -343,9 +340,8 @@ def solve(problem: Problem, options: SolverOptions = SolverOptions(), x0: np.nda
     start = time.perf_counter()
     t, n = problem.n_frames, problem.variables.size
     x = np.zeros((t, n)) if x0 is None else np.array(x0, float, copy=True)
-    with_multipliers = ("equality", "inequality") if options.inequality_multipliers else ("equality",)
-    cost_terms = [tm for tm in problem.terms if tm.kind not in with_multipliers]
-    cons = [_Constraint(tm) for tm in problem.terms if tm.kind in with_multipliers]
+    cost_terms = [tm for tm in problem.terms if tm.kind != "equality"]
+    cons = [_Constraint(tm) for tm in problem.terms if tm.kind == "equality"]
     banded = _Banded(t, n, problem.bandwidth)
     structure = _Structure(problem)
     scales = np.tile(problem.variables.scales, t)
@@ -464,8 +460,8 @@ def solve(problem: Problem, options: SolverOptions = SolverOptions(), x0: np.nda
         feats, jt, cur = f_new, jt_new, new
         step = float(np.max(np.abs(dx.reshape(-1)) / scales)) if dx.size else 0.0
         if options.verbose:
-            print(f"it {it} {'fresh' if fresh else 'chord'} [{factorizations}] merit {cur:.6g} rel {rel:.3g} step {step:.3g} "
-                  f"damping {damping:.3g}")
+            print(f"it {it} {'fresh' if fresh else 'chord'} ({factorizations} factorisations) merit {cur:.6g} "
+                  f"rel {rel:.3g} step {step:.3g} damping {damping:.3g}")
         # a chord step that gained little says nothing about convergence: only fresh steps may end the solve
         small = fresh and (rel < options.tolerance or step < options.step_tolerance)
         progress = rel < options.multiplier_tolerance or step < options.step_tolerance
@@ -479,8 +475,9 @@ def solve(problem: Problem, options: SolverOptions = SolverOptions(), x0: np.nda
             damping = min(damping, options.damping_reset)
             factor = None
             if options.verbose:
-                print("  inequality penalties stiffened:", [f"{tm.name}:{_inequality_violation(tm, _term_values(tm, feats)):.2g}"
-                                                            for tm in problem.terms if tm.kind == "inequality"])
+                worst_ineq = [f"{tm.name}:{_inequality_violation(tm, _term_values(tm, feats)):.2g}"
+                              for tm in problem.terms if tm.kind == "inequality"]
+                print("  inequality penalties stiffened:", worst_ineq)
             continue
         if not cons:
             if small and _inequality_ok(problem, feats):
@@ -488,15 +485,13 @@ def solve(problem: Problem, options: SolverOptions = SolverOptions(), x0: np.nda
                 break
             continue
         values = [_term_values(c.term, feats) for c in cons]
-        worst = max((float(c.violation(v).max()) if v.size else 0.0 for c, v in zip(cons, values)
-                     if c.term.kind == "equality"), default=0.0)
+        worst = max((float(c.violation(v).max()) if v.size else 0.0 for c, v in zip(cons, values)), default=0.0)
         if small and worst <= problem.tolerance and _inequality_ok(problem, feats):
             status, message = "converged", f"converged in {it} iterations"
             break
         if progress:
             mus = [c.mu for c in cons]
-            viols = [c.update(v, problem.tolerance if c.term.kind == "equality" else problem.inequality_tolerance,
-                              options) for c, v in zip(cons, values)]
+            viols = [c.update(v, problem.tolerance, options) for c, v in zip(cons, values)]
             if any(c.mu is not m for c, m in zip(cons, mus)):
                 factor = None  # a penalty grew: the old factorization no longer models the problem
             if options.verbose:
