@@ -375,6 +375,31 @@ def test_cli_help_and_errors(tmp_path, capsys):
     assert "--engine ray" in capsys.readouterr().err
 
 
+def test_unconverged_clip_gets_a_diagnostic_report_but_no_motion(tmp_path):
+    """With reports asked for, a clip whose solve stops at the iteration limit is recorded as failed, no motion or
+    metrics file is written, and its report says why; the next successful run replaces that stale report."""
+    from trajopt import CleanConfig
+
+    inp = tmp_path / "in"
+    make_clips(inp, ("walk",))
+    out = tmp_path / "out"
+    res = clean_many(inp, out, CleanConfig(max_iterations=1), engine="serial", report=True, show_progress=False,
+                     time_limit=None)
+    (r,) = res.records
+    assert r["status"] == "failed" and r["reason"] == "unconverged"
+    assert r["clean_status"] in ("iteration_limit", "infeasible")
+    assert r["files"] == {"report": "walk.report.html"} and "report says why" in r["error"]
+    assert not (out / "walk.txt").exists() and not (out / "walk.metrics.json").exists()
+    page = (out / "walk.report.html").read_text()
+    assert r["clean_status"] in page
+    assert "href='walk.report.html'" in (out / "index.html").read_text()
+    # converged now: the motion, metrics and a fresh report replace the diagnostic one
+    res = clean_many(inp, out, engine="serial", report=True, show_progress=False, retry_failed=True)
+    (r,) = res.records
+    assert r["status"] == "ok" and (out / "walk.txt").exists()
+    assert (out / "walk.report.html").read_text() != page
+
+
 def test_config_digest_follows_the_contents_of_files_the_config_names(tmp_path):
     """Editing a contact-override file (same name) makes earlier outputs out of date; so does creating it."""
     from trajopt import CleanConfig

@@ -363,14 +363,22 @@ class _Writer:
                                               seconds=outcome.seconds, cpu_seconds=outcome.cpu_seconds,
                                               frames=outcome.frames,
                                               attempts=outcome.attempts)
+        written = dict(names) if outcome.ok else {}
         if not outcome.ok:
             digests = {}
             if outcome.reason not in ("output_not_writable",):
                 self._remove_outputs(task)
+                # a solve that did not converge may bring its diagnostic report (why no motion was written)
+                data = (outcome.files or {}).get("report")
+                if data is not None and "report" in names:
+                    with contextlib.suppress(OSError, ValueError):
+                        atomic_write(self.out_dir / names["report"], data, inputs=[task.input])
+                        written = {"report": names["report"]}
+                        digests = {"report": hashlib.sha256(data).hexdigest()}
         fp = self.fingerprints.get(task.index, {})
         record = {
             "input": task.input, "output": names["motion"] if outcome.ok else None,
-            "files": names if outcome.ok else {}, "outputs_sha256": digests,
+            "files": written, "outputs_sha256": digests,
             "status": outcome.status, "reason": outcome.reason, "error": outcome.error,
             "clean_status": outcome.clean_status, "metrics": outcome.metrics if outcome.ok else {},
             "seconds": round(outcome.seconds, 4), "cpu_seconds": round(outcome.cpu_seconds, 4),

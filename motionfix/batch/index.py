@@ -207,7 +207,9 @@ def render_index(result) -> str:
                        f"<td>{r.get('seconds', 0):.2f}</td>{cells}<td class='l'>{links}</td></tr>")
         else:
             cells = "<td></td>" * len(cols)
-            out.append(f"<tr class='failed'><td class='l'>{e(name)}</td><td class='l'>{e(str(r.get('reason')))}"
+            diag = files.get("report")
+            clip = f"<a href='{e(diag)}'>{e(name)}</a>" if diag else e(name)
+            out.append(f"<tr class='failed'><td class='l'>{clip}</td><td class='l'>{e(str(r.get('reason')))}"
                        f"</td><td>{r.get('frames') or ''}</td><td>{r.get('seconds', 0):.2f}</td>{cells}"
                        f"<td class='l'>{e(str(r.get('error')))}</td></tr>")
     out.append("</table></body></html>\n")

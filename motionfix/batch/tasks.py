@@ -82,7 +82,8 @@ class ClipOutcome:
         error: one-line description of the failure (names the file), ``None`` when ok.
         clean_status: the cleaner's own status (``"converged"``, ``"iteration_limit"``, ...), if it ran.
         metrics: ``{"before": {name: value}, "after": {name: value}}`` (``motionfix.metrics`` names and units).
-        files: output kind -> file content (bytes), written by the parent; empty for failures.
+        files: output kind -> file content (bytes), written by the parent; for failures empty, except the report of
+            a solve that did not converge when reports were asked for (it says why no motion was written).
         seconds: wall time of the clip in its worker, s.
         cpu_seconds: CPU time of the worker process on the clip, s (less than ``seconds`` when the CPU was shared).
         frames: number of frames of the input (0 if it could not be read).
@@ -212,7 +213,8 @@ def _clean_clip(task: ClipTask, t0: float) -> ClipOutcome:
         result = clean(motion, config=task.config) if task.config is not None else clean(motion)
     except SolveError as e:
         return ClipOutcome.failure("unconverged" if e.status != "failed" else "solve_error",
-                                   f"{task.input}: {e}", clean_status=e.status, seconds=elapsed(), frames=frames)
+                                   f"{task.input}: {e}", clean_status=e.status, seconds=elapsed(), frames=frames,
+                                   files=_diagnostic_report(task, motion, e.result))
     except (ValueError, RuntimeError, ArithmeticError) as e:
         return ClipOutcome.failure("solve_error", f"{task.input}: {type(e).__name__}: {e}", seconds=elapsed(),
                                    frames=frames)
@@ -223,9 +225,10 @@ def _clean_clip(task: ClipTask, t0: float) -> ClipOutcome:
         contacts, ground = getattr(result, "contacts", None), getattr(result, "ground", None)
         warnings = tuple(getattr(result, "warnings", ()))
     if status != "converged":
-        return ClipOutcome.failure("unconverged", f"{task.input}: cleaner stopped with status {status!r}; "
-                                   "nothing written", clean_status=status, seconds=elapsed(), frames=frames,
-                                   warnings=warnings)
+        files = _diagnostic_report(task, motion, result)
+        return ClipOutcome.failure("unconverged", f"{task.input}: cleaner stopped with status {status!r}; no motion "
+                                   "written" + (" (the report says why)" if files else ""), clean_status=status,
+                                   seconds=elapsed(), frames=frames, warnings=warnings, files=files)
 
     from motionfix.metrics import evaluate
 
@@ -251,6 +254,22 @@ def _clean_clip(task: ClipTask, t0: float) -> ClipOutcome:
     files["metrics"] = _dumps(doc)
     return ClipOutcome(status="ok", clean_status=status, metrics=metrics, files=files, seconds=elapsed(),
                        frames=frames, warnings=warnings)
+
+
+def _diagnostic_report(task: ClipTask, motion, result) -> dict[str, bytes]:
+    """``{"report": bytes}``: with ``--report``, the report of a solve that did not converge (status, solver
+    diagnostics, warnings: why no motion was written), as ``motionfix clean --report`` writes it; else ``{}``."""
+    if not task.report or result is None or not hasattr(result, "status"):
+        return {}
+    from motionfix import report
+
+    try:
+        with tempfile.TemporaryDirectory(prefix="motionfix-batch-") as tmp:
+            rp = Path(tmp) / task.file_names()["report"]
+            report.write(motion, None, rp, result=result)
+            return {"report": rp.read_bytes()}
+    except Exception:  # noqa: BLE001 - a diagnostic page must never turn a recorded failure into a crash
+        return {}
 
 
 def _render_files(task: ClipTask, motion, cleaned, result) -> dict[str, bytes]:
