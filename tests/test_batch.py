@@ -148,11 +148,11 @@ def test_rerun_skips_done_reruns_changed_and_retries_only_failures(tmp_path):
 def test_hung_clip_is_killed_and_recorded_others_go_on(tmp_path):
     inp = tmp_path / "in"
     make_clips(inp, ("walk",))
-    # a long clip (about 9000 frames) that the real optimiser cannot finish within the limit: about 45 s at today's
-    # ~200 frames/s, still 18 s at the 500 frames/s target (an 1800-frame clip became too fast once it sped up)
+    # a long clip (about 18000 frames) that the real optimiser cannot finish within the limit: about 50 s at the
+    # ~350 frames/s measured for kinematic + dynamics (a 9000-frame clip came within 10 s of the limit)
     from motionfix.resample import resample
 
-    long = resample(corrupt(mf.load(mf.example_path("getup_faceup")), seed=3), 2400.0)
+    long = resample(corrupt(mf.load(mf.example_path("getup_faceup")), seed=3), 4800.0)
     mf.save(long, inp / "long.txt")
     fast_dir = tmp_path / "fast"
     make_clips(fast_dir, ("run",))

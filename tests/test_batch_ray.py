@@ -62,7 +62,8 @@ def test_ray_killed_worker_is_rerun_and_hung_clip_cancelled(tmp_path):
 
     inp = tmp_path / "in"
     make_clips(inp, [(f"walk{k}", "walk", k) for k in (1, 2, 4, 5)] + [("run", "run", 0)])
-    mf.save(resample(corrupt(mf.load(mf.example_path("getup_faceup")), seed=3), 480.0), inp / "long.txt")
+    # about 18000 frames: some 50 s of real optimisation (kinematic + dynamics at ~350 frames/s), far past the limit
+    mf.save(resample(corrupt(mf.load(mf.example_path("getup_faceup")), seed=3), 4800.0), inp / "long.txt")
     out = tmp_path / "out"
     box = {}
 
