@@ -340,8 +340,10 @@ def test_real_full_disk(tmp_path):
 def test_ctrl_c_leaves_no_partial_files_and_the_rerun_finishes(tmp_path):
     inp = tmp_path / "in"
     make_clips(inp, ("walk", "run"))
-    for k in range(8):
-        mf.save(corrupt(mf.load(mf.example_path("walk")), seed=20 + k), inp / f"walk{k}.txt")
+    n = 40  # enough clips that the run cannot end between the first manifest line and the signal
+    walk = mf.load(mf.example_path("walk"))
+    for k in range(n - 2):
+        mf.save(corrupt(walk, seed=20 + k), inp / f"walk{k}.txt")
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "motionfix", "batch", str(inp), "-o", str(out), "--workers", "2", "--cleaner", FAST]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
@@ -355,11 +357,11 @@ def test_ctrl_c_leaves_no_partial_files_and_the_rerun_finishes(tmp_path):
     assert b"interrupted" in err
     assert temp_files(out) == []
     done = read_records(manifest)
-    assert 1 <= len(done) < 10 and all(r["status"] == "ok" for r in done)
+    assert 1 <= len(done) < n and all(r["status"] == "ok" for r in done)
     for r in done:
         mf.load(out / r["output"])  # every recorded output is whole
     res = clean_many(inp, out, engine="serial", cleaner=FAST, show_progress=False)
-    assert len(res.skipped) == len(done) and len(res.ran) == 10 - len(done) and len(res.ok) == 10
+    assert len(res.skipped) == len(done) and len(res.ran) == n - len(done) and len(res.ok) == n
 
 
 def test_cli_help_and_errors(tmp_path, capsys):

@@ -187,7 +187,9 @@ class LocalEngine(Engine):
                             task = isolate.popleft()
                             inflight[executor.submit(_run_in_worker, task)] = task
                     else:
-                        while pending and len(inflight) < self.workers:
+                        # one clip queued behind each running one: a worker starts its next clip at once instead of
+                        # waiting while the parent writes the last one's outputs (time limits start with the clip)
+                        while pending and len(inflight) < 2 * self.workers:
                             task = pending.popleft()
                             inflight[executor.submit(_run_in_worker, task)] = task
                     done, _ = wait(list(inflight), timeout=POLL_S, return_when=FIRST_COMPLETED)
