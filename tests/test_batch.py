@@ -402,6 +402,19 @@ def test_unconverged_clip_gets_a_diagnostic_report_but_no_motion(tmp_path):
     assert (out / "walk.report.html").read_text() != page
 
 
+def test_script_without_main_guard_gets_a_clear_error_not_an_endless_respawn(tmp_path):
+    """Spawned workers import the main module: a script that calls clean_many at top level makes every worker die
+    while starting. The run stops after a few such pools with an error that says what to do."""
+    make_clips(tmp_path / "in", ("walk",))
+    script = tmp_path / "unguarded.py"
+    script.write_text("from motionfix.batch import clean_many\n"
+                      f"clean_many({str(tmp_path / 'in')!r}, {str(tmp_path / 'out')!r}, engine='local', workers=2, "
+                      f"show_progress=False, cleaner={FAST!r})\n")
+    proc = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120)
+    assert proc.returncode != 0
+    assert "WorkerStartError" in proc.stderr and "__main__" in proc.stderr
+
+
 def test_config_digest_follows_the_contents_of_files_the_config_names(tmp_path):
     """Editing a contact-override file (same name) makes earlier outputs out of date; so does creating it."""
     from trajopt import CleanConfig

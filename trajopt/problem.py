@@ -45,6 +45,8 @@ TermKind = Literal["cost", "equality", "inequality"]
 _PENALTY_RELATIVE = 300.0
 #: inequality penalty weights relative to the equality penalty (no multipliers: their stiffness alone keeps them)
 _INEQUALITY_RELATIVE = 10.0
+#: width (m or rad) of the quadratic start of the inequalities' smoothed hinge (a sharp hinge, measured, costs many
+#: rejected steps as shapes enter and leave the active set)
 _SOFTNESS = 1e-3
 
 

@@ -27,9 +27,11 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from typing import Callable, Sequence
 
+from motionfix.errors import MotionfixError
+
 from .tasks import ClipOutcome, ClipTask, clean_clip
 
-__all__ = ["Engine", "LocalEngine", "RayEngine", "SerialEngine", "make_engine", "THREAD_ENV", "ENGINES"]
+__all__ = ["Engine", "LocalEngine", "RayEngine", "SerialEngine", "WorkerStartError", "make_engine", "THREAD_ENV", "ENGINES"]
 
 #: Environment of worker processes: one thread for OpenMP/BLAS (one clip per core is faster than threaded solves).
 THREAD_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
@@ -39,6 +41,13 @@ Commit = Callable[[ClipTask, ClipOutcome], None]
 
 #: Seconds between checks of running clips' time limits.
 POLL_S = 0.25
+#: Process pools in a row that may break before any clip starts in them before the run gives up (a spawn that
+#: fails every time, e.g. a script without a ``__main__`` guard, would otherwise respawn workers forever).
+MAX_IDLE_POOLS = 3
+
+
+class WorkerStartError(MotionfixError, RuntimeError):
+    """The local engine's worker processes cannot start (nothing was cleaned by them)."""
 
 
 def _default_workers() -> int:
@@ -165,12 +174,15 @@ class LocalEngine(Engine):
         attempts: dict[int, int] = {}  # task index -> times started
         killed: dict[int, float] = {}  # task index -> seconds it had run when its worker was killed
         executor = None
+        idle_pools = 0  # pools in a row that broke before any clip started in them
 
         def drain():
+            nonlocal idle_pools
             while not queue.empty():
                 index, pid = queue.get()
                 running[index] = _Running(pid, time.monotonic())
                 attempts[index] = attempts.get(index, 0) + 1
+                idle_pools = 0
 
         def finish(task: ClipTask, outcome: ClipOutcome):
             running.pop(task.index, None)
@@ -215,6 +227,15 @@ class LocalEngine(Engine):
                         executor.shutdown(wait=True)
                         executor = None
                         drain()
+                        if not any(t.index in running for t in broken):
+                            idle_pools += 1
+                            if idle_pools >= MAX_IDLE_POOLS:
+                                raise WorkerStartError(
+                                    f"{self.workers} worker processes died {idle_pools} times in a row before "
+                                    "starting any clip. A script that calls motionfix.batch.clean_many must guard "
+                                    "its entry point with `if __name__ == \"__main__\":` (worker processes are "
+                                    "spawned and import the main module); otherwise the workers cannot start here "
+                                    "(memory, process limits)")
                         self._recover(broken, running, attempts, killed, pending, isolate, finish)
                     else:
                         self._enforce_time_limit(inflight, running, killed)
