@@ -346,7 +346,9 @@ def test_ctrl_c_leaves_no_partial_files_and_the_rerun_finishes(tmp_path):
         mf.save(corrupt(walk, seed=20 + k), inp / f"walk{k}.txt")
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "motionfix", "batch", str(inp), "-o", str(out), "--workers", "2", "--cleaner", FAST]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    # a shell starts background jobs with SIGINT ignored, and the child would inherit that: give it the default
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     manifest = out / "manifest.jsonl"
     deadline = time.time() + 120
     while time.time() < deadline and proc.poll() is None and not (manifest.exists() and read_records(manifest)):
