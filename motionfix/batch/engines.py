@@ -31,7 +31,8 @@ from motionfix.errors import MotionfixError
 
 from .tasks import ClipOutcome, ClipTask, clean_clip
 
-__all__ = ["Engine", "LocalEngine", "RayEngine", "SerialEngine", "WorkerStartError", "make_engine", "THREAD_ENV", "ENGINES"]
+__all__ = ["Engine", "LocalEngine", "RayEngine", "SerialEngine", "WorkerStartError", "make_engine", "THREAD_ENV",
+           "ENGINES"]
 
 #: Environment of worker processes: one thread for OpenMP/BLAS (one clip per core is faster than threaded solves).
 THREAD_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
