@@ -99,6 +99,15 @@ class ContactSchedule:
         except ValueError:
             raise KeyError(f"unknown foot point {name!r}; points are {', '.join(self.points)}") from None
 
+    def mask_of(self, names) -> np.ndarray:
+        """(T, len(names)) contact mask in the order of ``names``; a point the schedule does not hold is never in
+        contact."""
+        out = np.zeros((self.n_frames, len(names)), bool)
+        for j, name in enumerate(names):
+            if name in self.points:
+                out[:, j] = self.mask[:, self.index(name)]
+        return out
+
     def intervals(self, name: str) -> list[tuple[int, int]]:
         """Contact intervals of one point as ``(start, stop)`` frame ranges (stop exclusive)."""
         return true_runs(self.mask[:, self.index(name)])

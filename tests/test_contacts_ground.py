@@ -115,3 +115,11 @@ def test_schedule_round_trips_through_intervals(walk):
     d = s.to_dict()
     back = ContactSchedule.from_intervals(d["points"], d["n_frames"], d["intervals"])
     np.testing.assert_array_equal(back.mask, s.mask)
+
+
+def test_mask_of_follows_the_requested_order_and_leaves_unknown_points_out():
+    mask = np.array([[True, False], [False, True], [True, True]])
+    s = ContactSchedule(("left_heel", "right_toe"), mask)
+    got = s.mask_of(["right_toe", "left_toe", "left_heel"])
+    np.testing.assert_array_equal(got, np.stack([mask[:, 1], np.zeros(3, bool), mask[:, 0]], axis=1))
+    assert s.mask_of([]).shape == (3, 0)

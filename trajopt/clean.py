@@ -436,11 +436,7 @@ def _contact_tilt(reference: Motion, contacts, ground, config: CleanConfig):
 
     if not (config.ground_contact and config.flat_contact) or contacts is None:
         return None
-    sk = reference.skeleton
-    mask = np.zeros((reference.n_frames, len(sk.foot_points)), bool)
-    for j, fp in enumerate(sk.foot_points):
-        if fp.name in contacts.points:
-            mask[:, j] = contacts.mask[:, contacts.index(fp.name)]
+    mask = contacts.mask_of([fp.name for fp in reference.skeleton.foot_points])
     if not mask.any():
         return None
     return contact_tilt_of(reference, mask, ground_plane(ground)[0])

@@ -342,11 +342,7 @@ def build_problem(motion: Motion, config: CleanConfig, contacts, ground, *, com_
                 if tm.kind == "cost" and tm.weight.size and tm.name not in ("anchor", "regularization"))
     penalty = _PENALTY_RELATIVE * stiff
     fp_names = [fp.name for fp in sk.foot_points]
-    mask = np.zeros((t, len(fp_names)), bool)
-    if contacts is not None:
-        for j, name in enumerate(fp_names):
-            if name in contacts.points:
-                mask[:, j] = contacts.mask[:, contacts.index(name)]
+    mask = contacts.mask_of(fp_names) if contacts is not None else np.zeros((t, len(fp_names)), bool)
     if config.stance and t >= 2 and mask.any():
         both = mask[1:] & mask[:-1]  # consecutive frames of the same interval
         w = np.repeat(np.where(both, penalty, 0.0), 3, axis=1)

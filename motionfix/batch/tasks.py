@@ -261,15 +261,21 @@ def _diagnostic_report(task: ClipTask, motion, result) -> dict[str, bytes]:
     diagnostics, warnings: why no motion was written), as ``motionfix clean --report`` writes it; else ``{}``."""
     if not task.report or result is None or not hasattr(result, "status"):
         return {}
-    from motionfix import report
-
     try:
         with tempfile.TemporaryDirectory(prefix="motionfix-batch-") as tmp:
-            rp = Path(tmp) / task.file_names()["report"]
-            report.write(motion, None, rp, result=result)
-            return {"report": rp.read_bytes()}
+            return {"report": _report_bytes(Path(tmp), task, motion, None, result)}
     except Exception:  # noqa: BLE001 - a diagnostic page must never turn a recorded failure into a crash
         return {}
+
+
+def _report_bytes(tmp: Path, task: ClipTask, motion, cleaned, result) -> bytes:
+    """The clip's HTML report (``cleaned`` ``None``: the report of a failed result), made in ``tmp``."""
+    import motionfix as mf
+    from motionfix import report
+
+    rp = tmp / task.file_names()["report"]
+    report.write(motion, cleaned, rp, result=None if isinstance(result, mf.Motion) else result)
+    return rp.read_bytes()
 
 
 def _render_files(task: ClipTask, motion, cleaned, result) -> dict[str, bytes]:
@@ -283,9 +289,5 @@ def _render_files(task: ClipTask, motion, cleaned, result) -> dict[str, bytes]:
         mf.save(cleaned, out)
         files["motion"] = out.read_bytes()
         if task.report:
-            from motionfix import report
-
-            rp = Path(tmp) / names["report"]
-            report.write(motion, cleaned, rp, result=None if isinstance(result, mf.Motion) else result)
-            files["report"] = rp.read_bytes()
+            files["report"] = _report_bytes(Path(tmp), task, motion, cleaned, result)
     return files
