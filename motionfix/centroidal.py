@@ -9,7 +9,9 @@ mass in the link frame). From a motion's forward kinematics this module computes
   from :func:`motionfix.derivatives.angular_velocity`;
 * the **required external wrench** about the CoM, ``F = m (c'' - g)`` (N) and ``tau = dL/dt`` (N m): what the
   environment must push with for the motion to happen;
-* the **dynamics residual**: the part of that wrench the contacts cannot supply. Every foot point in contact may push
+* the **dynamics residual**: the part of that wrench the contacts cannot supply. Every foot point in contact, and the
+  lowest point of every other link touching the ground (``body_contacts``, from
+  :func:`motionfix.contacts.detect_body_contacts`: hands, knees, back), may push
   with any non-negative combination of the four edges ``n +- mu t1``, ``n +- mu t2`` of a friction pyramid (inscribed
   in the friction cone of coefficient ``mu``, default 0.8) around the ground normal ``n``. Per frame the best contact
   forces solve the non-negative least-squares problem ``min_{lambda >= 0} |W (A lambda - w_req)|`` (SciPy's
@@ -35,7 +37,7 @@ from .motion import Motion
 from .arrays import read_only as _ro
 
 __all__ = ["Centroidal", "DynamicsResidual", "centroidal", "required_wrench", "dynamics_residual",
-           "friction_pyramid", "DEFAULT_MU", "TORQUE_LENGTH_SCALE"]
+           "contact_points", "friction_pyramid", "friction_pyramids", "DEFAULT_MU", "TORQUE_LENGTH_SCALE"]
 
 #: Default friction coefficient of the contact pyramid.
 DEFAULT_MU: float = 0.8
@@ -101,29 +103,37 @@ def required_wrench(motion: Motion, method: str = derivatives.DEFAULT_METHOD,
     return np.concatenate([force, s.angular_momentum_rate], axis=1)
 
 
-def friction_pyramid(normal: np.ndarray, mu: float = DEFAULT_MU) -> np.ndarray:
-    """(4, 3) edge directions ``n +- mu t1``, ``n +- mu t2`` of the friction pyramid around unit ``normal`` (3,)."""
-    n = np.asarray(normal, float)
-    n = n / np.linalg.norm(n)
-    helper = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 0.0, 1.0])
+def friction_pyramids(normals: np.ndarray, mu: float = DEFAULT_MU) -> np.ndarray:
+    """(..., 4, 3) edge directions ``n +- mu t1``, ``n +- mu t2`` of the friction pyramids around normals (..., 3)
+    (normalised here); the tangent ``t1`` is ``n x e_x`` (``n x e_z`` where ``n`` is close to ``e_x``), ``t2 = n x t1``."""
+    n = np.asarray(normals, float)
+    n = n / np.linalg.norm(n, axis=-1, keepdims=True)
+    helper = np.where((np.abs(n[..., 0]) < 0.9)[..., None], np.array([1.0, 0.0, 0.0]), np.array([0.0, 0.0, 1.0]))
     t1 = np.cross(n, helper)
-    t1 /= np.linalg.norm(t1)
+    t1 /= np.linalg.norm(t1, axis=-1, keepdims=True)
     t2 = np.cross(n, t1)
-    return np.stack([n + mu * t1, n - mu * t1, n + mu * t2, n - mu * t2])
+    return np.stack([n + mu * t1, n - mu * t1, n + mu * t2, n - mu * t2], axis=-2)
+
+
+def friction_pyramid(normal: np.ndarray, mu: float = DEFAULT_MU) -> np.ndarray:
+    """(4, 3) edge directions of the friction pyramid around one ``normal`` (3,) (:func:`friction_pyramids`)."""
+    return friction_pyramids(np.asarray(normal, float)[None], mu)[0]
 
 
 @dataclass(frozen=True, eq=False)
 class DynamicsResidual:
-    """Inverse-dynamics residual of a motion (read-only arrays; ``T`` frames, ``P`` foot points).
+    """Inverse-dynamics residual of a motion (read-only arrays; ``T`` frames, ``P`` foot points, ``L`` body links).
 
     Attributes:
         required: (T, 6) required external wrench about the CoM: force (N), torque (N m).
         supplied: (T, 6) the part the contacts supply (best non-negative pyramid forces).
         residual: (T, 6) ``required - supplied``: force (N), torque (N m).
-        contact_forces: (T, P, 3) the contact forces found, N (zero for points not in contact).
-        contact_mask: (T, P) bool, the contacts used.
+        contact_forces: (T, P, 3) the foot contact forces found, N (zero for points not in contact).
+        contact_mask: (T, P) bool, the foot contacts used.
         body_weight: ``m |g|``, N.
         mu: friction coefficient used.
+        body_forces: (T, L, 3) forces at the lowest points of :attr:`Skeleton.body_contact_links`, N.
+        body_mask: (T, L) bool, the body contacts used (all False without ``body_contacts``).
     """
 
     required: np.ndarray
@@ -133,6 +143,15 @@ class DynamicsResidual:
     contact_mask: np.ndarray
     body_weight: float
     mu: float
+    body_forces: np.ndarray = None  # type: ignore[assignment]
+    body_mask: np.ndarray = None  # type: ignore[assignment]
+
+    def __post_init__(self):
+        n = self.required.shape[0]
+        if self.body_mask is None:
+            object.__setattr__(self, "body_mask", _ro(np.zeros((n, 0), bool)))
+        if self.body_forces is None:
+            object.__setattr__(self, "body_forces", _ro(np.zeros(self.body_mask.shape + (3,))))
 
     @property
     def force_n(self) -> np.ndarray:
@@ -163,58 +182,70 @@ class DynamicsResidual:
         return float(self.torque_nm.mean())
 
 
-def _contact_mask(motion: Motion, contacts) -> np.ndarray:
-    n, p = motion.n_frames, len(motion.skeleton.foot_points)
+def _mask(contacts, shape: tuple[int, int], what: str) -> np.ndarray:
     if contacts is None:
-        return np.zeros((n, p), bool)
+        return np.zeros(shape, bool)
     mask = np.asarray(getattr(contacts, "mask", contacts), dtype=bool)
-    if mask.shape != (n, p):
-        raise ValueError(f"contact mask must have shape ({n}, {p}) (frames, foot points), got {mask.shape}")
+    if mask.shape != shape:
+        raise ValueError(f"{what} contact mask must have shape {shape} (frames, {what} points), got {mask.shape}")
     return mask
 
 
-def dynamics_residual(motion: Motion, contacts=None, ground=None, *, mu: float = DEFAULT_MU,
-                      method: str = derivatives.DEFAULT_METHOD) -> DynamicsResidual:
+def contact_points(motion: Motion, contacts=None, body_contacts=None) -> tuple[np.ndarray, np.ndarray, int]:
+    """Where contact forces may act: ``(points (T, P + L, 3) m, mask (T, P + L) bool, P)``, the foot points then the
+    lowest points of :attr:`Skeleton.body_contact_links`; ``contacts`` / ``body_contacts`` are schedules or bool
+    masks over those (``None``: none in contact)."""
+    sk = motion.skeleton
+    fk = motion.kinematics
+    n, p = motion.n_frames, len(sk.foot_points)
+    links = sk.body_contact_links
+    if body_contacts is not None and getattr(body_contacts, "points", links) != links:
+        raise ValueError(f"body contacts are over {body_contacts.points}; the skeleton's body contact links are "
+                         f"{links}")
+    foot = _mask(contacts, (n, p), "foot")
+    body = _mask(body_contacts, (n, len(links)), "body")
+    idx = [sk.index(name) for name in links]
+    pts = np.concatenate([np.asarray(fk.foot_points), np.asarray(fk.lowest_point_positions)[:, idx]], axis=1)
+    return pts, np.concatenate([foot, body], axis=1), p
+
+
+def dynamics_residual(motion: Motion, contacts=None, ground=None, *, body_contacts=None, mu: float = DEFAULT_MU,
+                      method: str = derivatives.DEFAULT_METHOD, state: Centroidal | None = None) -> DynamicsResidual:
     """The external wrench ``motion`` needs beyond what unilateral friction-pyramid contacts can supply.
 
     Args:
         motion: the motion.
         contacts: a :class:`~motionfix.contacts.ContactSchedule` or a (T, P) bool mask over
-            :attr:`Skeleton.foot_points`; ``None`` means no contacts (everything is residual).
+            :attr:`Skeleton.foot_points`; ``None`` means no foot contacts.
         ground: a :class:`~motionfix.ground.Ground` for the contact normals (default: level floor, normal +y).
+        body_contacts: a schedule from :func:`motionfix.contacts.detect_body_contacts` or a (T, L) bool mask over
+            :attr:`Skeleton.body_contact_links`; ``None``: only the feet push (without any contact, everything is
+            residual).
         mu: friction coefficient (>= 0).
         method: derivative method (:mod:`motionfix.derivatives`).
+        state: the motion's :func:`centroidal` state, if already computed (with ``method``).
     """
     from scipy.optimize import nnls
 
     if not (mu >= 0 and np.isfinite(mu)):
         raise ValueError(f"friction coefficient mu must be finite and >= 0, got {mu}")
-    mask = _contact_mask(motion, contacts)
-    state = centroidal(motion, method)
+    pts, mask, n_feet = contact_points(motion, contacts, body_contacts)
+    state = centroidal(motion, method) if state is None else state
     req = required_wrench(motion, method, state)
-    n_frames, n_points = mask.shape
-    pts = np.asarray(motion.kinematics.foot_points)  # (T, P, 3)
-    if ground is None:
-        normals = np.broadcast_to(np.array([0.0, 1.0, 0.0]), pts.shape)
-    else:
-        normals = np.asarray(ground.normal(pts[..., [0, 2]]))
+    normals = (np.broadcast_to(np.array([0.0, 1.0, 0.0]), pts.shape) if ground is None
+               else np.asarray(ground.normal(pts[..., [0, 2]]), float))
+    edges = friction_pyramids(normals, mu)  # (T, P, 4, 3)
+    lever = pts - np.asarray(state.com)[:, None]
+    cols = np.concatenate([edges, np.cross(lever[:, :, None, :], edges)], axis=-1)  # (T, P, 4, 6) wrench per edge
     weight = np.array([1.0] * 3 + [1.0 / TORQUE_LENGTH_SCALE] * 3)
     supplied = np.zeros_like(req)
-    forces = np.zeros((n_frames, n_points, 3))
-    for t in range(n_frames):
+    forces = np.zeros(pts.shape)
+    for t in np.flatnonzero(mask.any(axis=1)):
         active = np.flatnonzero(mask[t])
-        if active.size == 0:
-            continue
-        cols, owners = [], []
-        for k in active:
-            lever = pts[t, k] - state.com[t]
-            for e in friction_pyramid(normals[t, k], mu):
-                cols.append(np.concatenate([e, np.cross(lever, e)]))
-                owners.append((k, e))
-        a = np.stack(cols, axis=1)  # (6, 4 * active)
+        a = cols[t, active].reshape(-1, 6).T  # (6, 4 * active)
         lam, _ = nnls(weight[:, None] * a, weight * req[t])
         supplied[t] = a @ lam
-        for (k, e), l in zip(owners, lam):
-            forces[t, k] += l * e
-    return DynamicsResidual(_ro(req), _ro(supplied), _ro(req - supplied), _ro(forces), _ro(mask),
-                            float(state.mass * G), float(mu))
+        forces[t, active] = np.einsum("pe,pei->pi", lam.reshape(-1, 4), edges[t, active])
+    return DynamicsResidual(_ro(req), _ro(supplied), _ro(req - supplied), _ro(forces[:, :n_feet]),
+                            _ro(mask[:, :n_feet]), float(state.mass * G), float(mu), _ro(forces[:, n_feet:]),
+                            _ro(mask[:, n_feet:]))

@@ -6,6 +6,11 @@ the schedule from chattering on noisy input. Speeds come from :mod:`motionfix.de
 robust to jitter). When no ground is given it is estimated: a first pass finds candidate stance frames relative to the
 motion's own lowest foot heights, :func:`motionfix.ground.fit_ground` fits a plane to them, and a second pass detects
 contacts against that plane.
+
+Hands, knees, elbows, the back and the head touch the ground too (a crawl, a roll, getting up).
+:func:`detect_body_contacts` marks, per frame, every other link whose collision geometry's lowest point
+(:attr:`Kinematics.lowest_point_positions`) is near the ground and slow; the dynamics residual and the dynamics stage
+let such a point push like a foot point.
 """
 from __future__ import annotations
 
@@ -20,7 +25,7 @@ from . import derivatives
 from .ground import Ground, PlaneGround, fit_ground
 from .motion import Motion
 
-__all__ = ["ContactConfig", "ContactSchedule", "detect_contacts", "estimate_ground", "apply_overrides",
+__all__ = ["ContactConfig", "ContactSchedule", "detect_contacts", "detect_body_contacts", "estimate_ground", "apply_overrides",
            "load_overrides", "true_runs"]
 
 
@@ -38,6 +43,11 @@ class ContactConfig:
         derivative_method: method of :func:`motionfix.derivatives.velocity` for point speeds.
         fit_tilt: let an estimated ground tilt (for camera-space input whose up axis is uncertain); the default
             fits a level floor, since a tilt fitted to stance points of level-floor motion is mostly noise.
+        body_height: a body link (:attr:`Skeleton.body_contact_links`) touches the ground where the lowest point of
+            its geometry is below this height above it, m (below the height of a shin's lower end over a standing
+            foot, about 5 cm on the humanoid) ...
+        body_speed: ... and that point moves slower than this, m/s (looser than the feet's: a rolling back or a
+            hand planted in a cartwheel moves its lowest point along the body).
     """
 
     height_on: float = 0.035
@@ -48,9 +58,11 @@ class ContactConfig:
     min_gap: float = 0.05
     derivative_method: str = "smoothed"
     fit_tilt: bool = False
+    body_height: float = 0.03
+    body_speed: float = 1.5
 
     def __post_init__(self):
-        for name in ("height_on", "height_off", "speed_on", "speed_off"):
+        for name in ("height_on", "height_off", "speed_on", "speed_off", "body_height", "body_speed"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"ContactConfig.{name} must be positive, got {getattr(self, name)}")
         if self.height_off < self.height_on or self.speed_off < self.speed_on:
@@ -237,6 +249,25 @@ def detect_contacts(motion: Motion, ground: Ground | None = None, config: Contac
     if not mask.any():
         notes.append("no foot contact detected (flight, swimming or the feet far from the ground)")
     return ContactSchedule(tuple(p.name for p in motion.skeleton.foot_points), mask, conf, "detected", tuple(notes))
+
+
+def detect_body_contacts(motion: Motion, ground: Ground | None = None, config: ContactConfig = ContactConfig()
+                         ) -> ContactSchedule:
+    """Where links other than the feet touch the ground (module docstring): a :class:`ContactSchedule` whose points
+    are :attr:`Skeleton.body_contact_links` (link names), ``mask`` (T, L). ``ground`` defaults to the estimated one."""
+    if ground is None:
+        ground, _ = estimate_ground(motion, config)
+    links = motion.skeleton.body_contact_links
+    idx = [motion.skeleton.index(n) for n in links]
+    pts = np.asarray(motion.kinematics.lowest_point_positions)[:, idx]  # (T, L, 3)
+    h = ground.signed_distance(pts)
+    if motion.n_frames >= 2:
+        speed = np.linalg.norm(derivatives.velocity(pts, motion.dt, method=config.derivative_method), axis=-1)
+    else:
+        speed = np.zeros(h.shape)
+    mask = (h < config.body_height) & (speed < config.body_speed)
+    conf = np.clip(1.0 - np.maximum(h, 0.0) / config.body_height, 0.0, 1.0) * motion.confidence[:, None]
+    return ContactSchedule(links, mask, np.where(mask, conf, 1.0 - conf), "detected-body")
 
 
 def load_overrides(path: str | Path) -> dict:

@@ -125,21 +125,37 @@ class Kinematics:
         return out
 
     @cached_property
-    def lowest_points(self) -> np.ndarray:
-        """(T, J) lowest height (y) reached by each link's collision geometry, metres (+inf for links without)."""
-        out = np.full((self.n_frames, len(self.skeleton.joints)), np.inf)
+    def lowest_point_positions(self) -> np.ndarray:
+        """(T, J, 3) world position of the lowest point of each link's collision geometry, metres (NaN for links
+        without geometry). Sphere: the point under its centre; capsule: under its lower cap's centre; box: its
+        lowest corner (on an edge or face centre where the box lies exactly level)."""
+        out = np.full((self.n_frames, len(self.skeleton.joints), 3), np.nan)
+        up = np.zeros(3)
+        up[UP_AXIS] = 1.0
         for j in self.skeleton.joints:
             for s in j.shapes:
                 r_link = self.rotations[:, j.index]  # (T, 3, 3)
-                centre_y = self.positions[:, j.index, UP_AXIS] + r_link[:, UP_AXIS, :] @ s.origin
-                r_shape = r_link @ rot.to_matrix(s.rotation)  # (T, 3, 3)
-                up_row = r_shape[:, UP_AXIS, :]  # y components of the shape's axes, (T, 3)
+                centre = self.positions[:, j.index] + r_link @ s.origin  # (T, 3)
+                r_shape = r_link @ rot.to_matrix(s.rotation)  # (T, 3, 3), columns: the shape's axes in the world
+                up_row = r_shape[:, UP_AXIS, :]  # height change along each shape axis, (T, 3)
                 if s.kind == "sphere":
-                    low = centre_y - s.radius
-                elif s.kind == "capsule":
-                    low = centre_y - 0.5 * s.length * np.abs(up_row[:, 2]) - s.radius
+                    low = centre - s.radius * up
+                elif s.kind == "capsule":  # axis along the shape's z, cap centres at +-length/2
+                    low = centre - (0.5 * s.length * np.sign(up_row[:, 2]))[:, None] * r_shape[:, :, 2] \
+                        - s.radius * up
                 else:
-                    low = centre_y - np.abs(up_row) @ (0.5 * np.asarray(s.size))
-                out[:, j.index] = np.minimum(out[:, j.index], low)
+                    half = 0.5 * np.asarray(s.size)
+                    low = centre - np.einsum("tij,tj->ti", r_shape, np.sign(up_row) * half)
+                current = out[:, j.index]
+                lower = ~(current[:, UP_AXIS] <= low[:, UP_AXIS])  # NaN (no shape yet) or higher
+                out[lower, j.index] = low[lower]
+        out.setflags(write=False)
+        return out
+
+    @cached_property
+    def lowest_points(self) -> np.ndarray:
+        """(T, J) lowest height (y) reached by each link's collision geometry, metres (+inf for links without)."""
+        h = self.lowest_point_positions[..., UP_AXIS]
+        out = np.where(np.isnan(h), np.inf, h)
         out.setflags(write=False)
         return out

@@ -32,7 +32,9 @@ Without ground truth:
   :func:`angular_velocity_histograms`, the comparison drawn in Fig. 10 of the seed paper).
 * ``dynamics_residual_bw``: mean over frames of the external force the motion needs beyond what its contacts can
   supply (inverse centroidal dynamics, :func:`motionfix.centroidal.dynamics_residual`), as a share of body weight;
-  ``dynamics_residual_force_n`` (N) and ``dynamics_residual_torque_nm`` (N m) per frame on average.
+  ``dynamics_residual_force_n`` (N) and ``dynamics_residual_torque_nm`` (N m) per frame on average. The contacts are
+  the foot points and the links touching the ground (:func:`motionfix.contacts.detect_body_contacts`: hands, knees,
+  back); ``dynamics_residual_feet_bw`` is the same with the feet alone (a crawl or a getup is impossible there).
 * ``contact_share``: share of frames with at least one foot point in contact (context for the above).
 
 :func:`evaluate` detects contacts with :func:`motionfix.contacts.detect_contacts` on the ground truth when it is given
@@ -101,6 +103,8 @@ METRICS: dict[str, MetricInfo] = {
                                        "external force beyond contact forces, share of body weight"),
     "dynamics_residual_force_n": MetricInfo("Res. force", "N", True, "mean residual external force"),
     "dynamics_residual_torque_nm": MetricInfo("Res. torque", "N m", True, "mean residual external torque"),
+    "dynamics_residual_feet_bw": MetricInfo("Dyn. res. feet", "body weight", True,
+                                            "the residual with contacts at the feet only"),
     "contact_share": MetricInfo("Contact", "share", False, "share of frames with a foot point in contact"),
 }
 
@@ -531,7 +535,7 @@ def evaluate(motion: Motion, ground_truth: Motion | None = None, *, contacts=Non
         ValueError: ground truth of a different length, fps or skeleton.
     """
     from .centroidal import dynamics_residual
-    from .contacts import detect_contacts
+    from .contacts import detect_body_contacts, detect_contacts
     from .ground import PlaneGround
 
     if ground is None:
@@ -565,9 +569,11 @@ def evaluate(motion: Motion, ground_truth: Motion | None = None, *, contacts=Non
     speeds = angular_speeds(motion) if motion.n_frames >= 2 else {}
     out["angular_velocity_p95_rad_per_s"] = (float(np.percentile(np.concatenate(list(speeds.values())), 95))
                                              if speeds else 0.0)
-    dyn = dynamics_residual(motion, mask, ground)
+    body = detect_body_contacts(ground_truth if ground_truth is not None else motion, ground)
+    dyn = dynamics_residual(motion, mask, ground, body_contacts=body)
     out["dynamics_residual_bw"] = dyn.mean_force_share
     out["dynamics_residual_force_n"] = dyn.mean_force_n
     out["dynamics_residual_torque_nm"] = dyn.mean_torque_nm
+    out["dynamics_residual_feet_bw"] = dynamics_residual(motion, mask, ground).mean_force_share
     out["contact_share"] = float(mask.any(axis=1).mean())
     return out

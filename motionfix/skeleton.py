@@ -356,6 +356,13 @@ class Skeleton:
         return float(sum(j.mass for j in self.joints))
 
     @property
+    def body_contact_links(self) -> tuple[str, ...]:
+        """Links other than the feet that carry collision geometry, in skeleton order: where hands, knees, back or
+        head may touch the ground (the feet touch it at :attr:`foot_points`)."""
+        feet = set(self.feet.values())
+        return tuple(j.name for j in self.joints if j.shapes and j.name not in feet)
+
+    @property
     def masses(self) -> np.ndarray:
         """(J,) link masses in skeleton order, kg."""
         return _ro([j.mass for j in self.joints])

@@ -123,3 +123,36 @@ def test_mask_of_follows_the_requested_order_and_leaves_unknown_points_out():
     got = s.mask_of(["right_toe", "left_toe", "left_heel"])
     np.testing.assert_array_equal(got, np.stack([mask[:, 1], np.zeros(3, bool), mask[:, 0]], axis=1))
     assert s.mask_of([]).shape == (3, 0)
+
+
+def _lying(skeleton, n, lift=0.0, speed=0.0, fps=30.0):
+    """The zero pose turned 90 degrees about x (lying on its back or front), its lowest point ``lift`` above the
+    floor, sliding along x at ``speed`` m/s."""
+    from motionfix import rotations as rot
+
+    joints = {j.name: (rot.identity((n,)) if j.kind == "spherical" else np.zeros(n)) for j in skeleton.movable}
+    q = np.tile(rot.from_axis_angle(np.array([1.0, 0, 0]), np.array([np.pi / 2]))[0], (n, 1))
+    probe = mf.Motion(skeleton, fps, np.zeros((n, 3)), q, joints)
+    root = np.zeros((n, 3))
+    root[:, 1] = lift - probe.kinematics.lowest_points[0].min()
+    root[:, 0] = speed * np.arange(n) / fps
+    return mf.Motion(skeleton, fps, root, q, joints)
+
+
+def test_body_contacts_of_a_body_lying_on_the_floor(skeleton):
+    from motionfix.contacts import detect_body_contacts
+
+    flat = PlaneGround.flat(0.0)
+    lying = detect_body_contacts(_lying(skeleton, 10), flat)
+    assert lying.points == skeleton.body_contact_links and lying.source == "detected-body"
+    assert "left_ankle" not in lying.points and "root" in lying.points  # feet push at their foot points instead
+    low = _lying(skeleton, 10).kinematics.lowest_points[0]
+    touching = {n for n in skeleton.body_contact_links if low[skeleton.index(n)] < 0.03}
+    assert touching and {n for i, n in enumerate(lying.points) if lying.mask[:, i].all()} == touching
+    assert not lying.mask[:, [i for i, n in enumerate(lying.points) if n not in touching]].any()
+    # 5 cm above the floor, or sliding at 3 m/s: nothing touches
+    assert not detect_body_contacts(_lying(skeleton, 10, lift=0.05), flat).mask.any()
+    assert not detect_body_contacts(_lying(skeleton, 10, speed=3.0), flat).mask.any()
+    # a walk touches with its feet only
+    walk = mf.load("example:walk")
+    assert not detect_body_contacts(walk).mask.any()

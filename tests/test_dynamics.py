@@ -46,25 +46,74 @@ def test_difference_operator_rejects_nonlocal_method():
         difference_operator(10, 0.1, 2, method="spectral")
 
 
-def test_pyramids_are_the_metric_pyramids():
+def test_pyramid_edges_lie_on_the_friction_cone():
+    from motionfix.centroidal import friction_pyramids
+
     rng = np.random.default_rng(1)
     normals = rng.normal(size=(20, 3))
     normals[:, 1] = np.abs(normals[:, 1]) + 0.2
     normals[0] = [0.95, 0.3, 0.0]  # the helper-axis switch
     normals /= np.linalg.norm(normals, axis=1, keepdims=True)
-    ours = dyn._pyramids(normals, 0.7)
-    for n, e in zip(normals, ours):
+    edges = friction_pyramids(normals, 0.7)  # (20, 4, 3)
+    for n, e in zip(normals, edges):
         np.testing.assert_allclose(e, friction_pyramid(n, 0.7), atol=1e-12)
+        # each edge: unit normal part, tangential part of length mu; opposite edges cancel tangentially
+        np.testing.assert_allclose(e @ n, 1.0, atol=1e-12)
+        np.testing.assert_allclose(np.linalg.norm(e - n[None], axis=1), 0.7, atol=1e-12)
+        np.testing.assert_allclose(e[0] + e[1], 2 * n, atol=1e-12)
+        np.testing.assert_allclose(e[2] + e[3], 2 * n, atol=1e-12)
+        assert abs((e[0] - n) @ (e[2] - n)) < 1e-12  # the two tangents are orthogonal
 
 
-def test_fast_residual_equals_the_metric(walk):
+def _loop_residual(motion, foot_mask, body_mask, ground, mu):
+    """A plain oracle of the residual metric: every frame, every point in contact, one NNLS over its pyramid edges."""
+    from scipy.optimize import nnls
+
+    from motionfix.centroidal import centroidal, required_wrench
+
+    sk = motion.skeleton
+    state = centroidal(motion)
+    req = required_wrench(motion, state=state)
+    feet = np.asarray(motion.kinematics.foot_points)
+    low = np.asarray(motion.kinematics.lowest_point_positions)[:, [sk.index(n) for n in sk.body_contact_links]]
+    out = np.zeros_like(req)
+    for t in range(motion.n_frames):
+        cols = []
+        for p, on in [(feet[t, k], foot_mask[t, k]) for k in range(feet.shape[1])] + \
+                     [(low[t, k], body_mask[t, k]) for k in range(low.shape[1])]:
+            if on:
+                n = ground.normal(p[[0, 2]][None])[0]
+                cols += [np.concatenate([e, np.cross(p - state.com[t], e)]) for e in friction_pyramid(n, mu)]
+        if cols:
+            a = np.stack(cols, axis=1)
+            lam, _ = nnls(a, req[t])
+            out[t] = req[t] - a @ lam
+        else:
+            out[t] = req[t]
+    return out
+
+
+def test_residual_metric_equals_a_plain_loop_with_body_contacts():
+    from motionfix.contacts import detect_body_contacts
+
+    crawl = mf.load("example:crawl").slice(0, 40)
     ground = PlaneGround((0.0, 0.01, 0.0), (0.05, 1.0, -0.03))
-    contacts = detect_contacts(walk)
-    ours = dyn.residual(walk, contacts, ground, mu=0.6)
-    metric = dynamics_residual(walk, contacts, ground, mu=0.6)
-    np.testing.assert_allclose(ours.residual, metric.residual, atol=1e-8)
-    np.testing.assert_allclose(ours.contact_forces, metric.contact_forces, atol=1e-8)
-    assert ours.mean_force_share == pytest.approx(metric.mean_force_share, abs=1e-12)
+    contacts = detect_contacts(crawl, ground)
+    body = detect_body_contacts(crawl, ground)
+    assert body.mask.any() and body.points == crawl.skeleton.body_contact_links  # hands and knees do touch
+    res = dynamics_residual(crawl, contacts, ground, body_contacts=body, mu=0.6)
+    np.testing.assert_allclose(res.residual, _loop_residual(crawl, contacts.mask, body.mask, ground, 0.6), atol=1e-7)
+    assert np.array_equal(res.body_mask, body.mask) and np.array_equal(res.contact_mask, contacts.mask)
+    # the forces found add up to the supplied force, and each pushes into the ground
+    f = np.concatenate([res.contact_forces, res.body_forces], axis=1)
+    np.testing.assert_allclose(f.sum(axis=1), res.supplied[:, :3], atol=1e-7)
+    assert np.all(np.einsum("tpi,i->tp", f, ground.normal(np.zeros((1, 2)))[0]) >= -1e-9)
+    # the stage's entry point is the metric
+    ours = dyn.residual(crawl, contacts, ground, mu=0.6, body_contacts=body)
+    np.testing.assert_allclose(ours.residual, res.residual, atol=1e-12)
+    # with the hands and knees pushing, a crawl needs far less help than with the feet alone
+    feet_only = dynamics_residual(crawl, contacts, ground, mu=0.6)
+    assert res.mean_force_share < 0.5 * feet_only.mean_force_share
 
 
 def test_box_qp_matches_scipy_bounded_least_squares():
@@ -106,6 +155,39 @@ def test_refit_reaches_com_target_and_keeps_feet(walk):
         refit_com(walk, target[:-1])
 
 
+def test_refit_holds_a_weighted_body_point_and_frees_an_unweighted_one(walk):
+    """A hand's lowest point (a per-frame offset, as the stage pins touching body links) is held where its weight is
+    1 and left free where it is 0, while the CoM moves and the feet stay."""
+    walk = walk.slice(0, 12)
+    feet = tuple((fp.joint, np.asarray(fp.offset)) for fp in walk.skeleton.foot_points)
+    points = feet + dyn._body_points(walk, ["right_wrist"])
+    hand0 = dyn._points_world(walk, points)[:, -1]
+    np.testing.assert_allclose(hand0, walk.kinematics.lowest_point_positions[:, walk.skeleton.index("right_wrist")],
+                               atol=1e-12)
+    target = np.asarray(walk.kinematics.com) + [0.015, -0.01, 0.0]
+    weights = np.ones((walk.n_frames, len(points)))
+    held, info = refit_com(walk, target, points=points, point_weights=weights)
+    assert info.com_error < 1e-5 and info.point_error < 1e-4
+    np.testing.assert_allclose(dyn._points_world(held, points)[:, -1], hand0, atol=1e-4)
+    weights[:, -1] = 0.0
+    free, info = refit_com(walk, target, points=points, point_weights=weights)
+    assert info.com_error < 1e-5 and info.point_error < 1e-4  # the free hand's error is not counted
+    assert np.abs(dyn._points_world(free, points)[:, -1] - hand0).max() > 2e-3
+    np.testing.assert_allclose(free.kinematics.foot_points, walk.kinematics.foot_points, atol=1e-4)
+    with pytest.raises(ValueError, match="point_weights"):
+        refit_com(walk, target, points=points, point_weights=weights[:, :-1])
+
+
+def test_refit_toward_an_unreachable_com_stays_bounded(walk):
+    """A CoM target a metre off: the feet cannot let it get there; each Gauss-Newton step is capped, so the pose moves
+    at most iterations x max_step per degree of freedom and stays finite."""
+    walk = walk.slice(0, 6)
+    target = np.asarray(walk.kinematics.com) + [1.0, 0.5, 0.0]
+    out, info = refit_com(walk, target, iterations=4, max_step=0.1)
+    assert np.all(np.isfinite(out.to_array())) and info.com_error > 0.1
+    assert np.abs(out.root_position - walk.root_position).max() <= 4 * 0.1 + 1e-9
+
+
 def test_refit_analytic_root_translation(skeleton):
     # feet moved with the CoM and root translation (nearly) free: the cheapest exact answer is a pure translation
     walk = mf.load("example:walk").slice(0, 8)
@@ -139,7 +221,7 @@ def test_jump_becomes_consistent_and_ballistic(jump, jump_result):
     assert r.mean_input_residual_share > 0.1  # the mocap clip itself is not consistent
     assert r.mean_residual_share < 0.02
     # the metric agrees, on the motion the stage returned
-    metric = dynamics_residual(r.motion, r.contacts, mu=0.8)
+    metric = dynamics_residual(r.motion, r.contacts, mu=0.8, body_contacts=r.body_contacts)
     assert metric.mean_force_share == pytest.approx(r.mean_residual_share, abs=1e-9)
     # flight: a free quadratic fit to the CoM height falls with gravity, and the ballistic fit is within 1 cm
     assert len(r.flight) == 1 and r.flight_error < 0.01
@@ -298,8 +380,8 @@ def test_clean_runs_the_stage_by_default_and_keeps_kinematic_guarantees():
     assert full.motion.metadata["dynamics"]["status"] == d.status
     assert full.summary()["dynamics"]["residual_bw"] == pytest.approx(d.mean_residual_share)
     # physics: the residual drops (measured by the metric, with the stage's contacts) and flight is ballistic
-    before = dynamics_residual(kin.motion, d.contacts, kin.ground).mean_force_share
-    after = dynamics_residual(full.motion, d.contacts, full.ground).mean_force_share
+    before = dynamics_residual(kin.motion, d.contacts, kin.ground, body_contacts=d.body_contacts).mean_force_share
+    after = dynamics_residual(full.motion, d.contacts, full.ground, body_contacts=d.body_contacts).mean_force_share
     assert after == pytest.approx(d.mean_residual_share, abs=1e-9)
     assert after < 0.8 * before
     assert d.flight_error < 0.02

@@ -81,3 +81,45 @@ def test_lowest_points_of_a_tilted_box_and_capsule(skeleton):
     # body rotated so the thigh (capsule along link -y) lies horizontal: lowest point is centre height minus radius
     centre = fk.positions[0, hip.index] + fk.rotations[0, hip.index] @ cap.origin
     assert fk.lowest_points[0, hip.index] == pytest.approx(centre[1] - cap.radius, abs=1e-12)
+
+
+def _surface_samples(shape):
+    """Dense surface points (N, 3) of a collision primitive in its own frame, from trimesh's meshes."""
+    import trimesh
+
+    if shape.kind == "sphere":
+        mesh = trimesh.creation.icosphere(subdivisions=5, radius=shape.radius)
+    elif shape.kind == "capsule":  # axis along z, cap centres length apart (as URDF and trimesh both have it)
+        mesh = trimesh.creation.capsule(height=shape.length, radius=shape.radius, count=[64, 64])
+    else:
+        mesh = trimesh.creation.box(extents=shape.size)
+        return np.concatenate([mesh.vertices, trimesh.sample.sample_surface_even(mesh, 4000, seed=0)[0]])
+    return np.asarray(mesh.vertices)
+
+
+def test_lowest_point_positions_match_the_lowest_surface_point(skeleton):
+    """Oracle: the lowest of many surface points of each link's shape (trimesh meshes placed by FK) on a roll, where
+    links take every orientation; the box corners are mesh vertices, so they match exactly."""
+    roll = mf.load("example:roll")
+    fk = roll.kinematics
+    ours = fk.lowest_point_positions
+    assert ours.shape == (roll.n_frames, len(skeleton.joints), 3)
+    for t in range(0, roll.n_frames, 10):
+        for j in skeleton.joints:
+            if not j.shapes:
+                assert np.isnan(ours[t, j.index]).all()
+                continue
+            (s,) = j.shapes
+            local = s.origin + _surface_samples(s) @ rot.to_matrix(s.rotation).T
+            world = fk.positions[t, j.index] + local @ fk.rotations[t, j.index].T
+            low = world[np.argmin(world[:, 1])]
+            tol = 2e-3 if s.kind != "box" else 1e-9
+            assert ours[t, j.index, 1] == pytest.approx(low[1], abs=tol), (t, j.name)
+            assert ours[t, j.index, 1] <= low[1] + 1e-9  # never above the lowest sample
+            # horizontally the lowest point is unique unless a face or an edge (box) or the axis (capsule) lies
+            # level: compare where the relevant axes tilt by more than ~3 degrees
+            up = (fk.rotations[t, j.index] @ rot.to_matrix(s.rotation))[1]  # height change along the shape's axes
+            tilted = {"sphere": True, "capsule": abs(up[2]) > 0.05, "box": np.abs(up).min() > 0.05}[s.kind]
+            if tilted:
+                np.testing.assert_allclose(ours[t, j.index], low, atol=3e-3 if s.kind != "box" else 1e-9)
+    np.testing.assert_allclose(fk.lowest_points, np.where(np.isnan(ours[..., 1]), np.inf, ours[..., 1]))

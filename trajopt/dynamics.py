@@ -102,6 +102,9 @@ class DynamicsConfig:
         timing_price: price of force at candidate frames, per bw (forces appear there only to remove residual).
         relabel_height: any frame where a point is within this height of the ground is a (priced) contact candidate
             too, wherever the schedule is: a missed contact must not become a flight phase, m (0 disables).
+        body_contacts: links other than the feet push where they touch the ground (hands, knees, back:
+            :func:`motionfix.contacts.detect_body_contacts` on the input), at their geometry's lowest point, in the
+            QP and in the residual; off, only the feet push.
         swing_ramp: foot points farther than this from their contacts (s) move with the CoM correction instead of
             staying put (a ramp in between), so flight corrections translate the whole body.
         iterations: outer iterations (QP, then pose re-fit).
@@ -143,6 +146,7 @@ class DynamicsConfig:
     timing_height: float = 0.06
     timing_price: float = 0.02
     relabel_height: float = 0.03
+    body_contacts: bool = True
     swing_ramp: float = 0.15
     iterations: int = 2
     sqp_iterations: int = 1
@@ -302,46 +306,14 @@ def _skew(v: np.ndarray) -> np.ndarray:
     return np.stack([np.stack([z, -w, y], -1), np.stack([w, z, -x], -1), np.stack([-y, x, z], -1)], -2)
 
 
-def _pyramids(normals: np.ndarray, mu: float) -> np.ndarray:
-    """(..., 4, 3) friction-pyramid edges of unit normals (..., 3): :func:`motionfix.centroidal.friction_pyramid`,
-    vectorised (same tangent construction, so the same edges)."""
-    n = np.asarray(normals, float)
-    n = n / np.linalg.norm(n, axis=-1, keepdims=True)
-    helper = np.where((np.abs(n[..., 0]) < 0.9)[..., None], np.array([1.0, 0.0, 0.0]), np.array([0.0, 0.0, 1.0]))
-    t1 = np.cross(n, helper)
-    t1 /= np.linalg.norm(t1, axis=-1, keepdims=True)
-    t2 = np.cross(n, t1)
-    return np.stack([n + mu * t1, n - mu * t1, n + mu * t2, n - mu * t2], axis=-2)
+def residual(motion: Motion, contacts, ground: Ground | None = None, mu: float = 0.8, state=None,
+             body_contacts=None):
+    """:func:`motionfix.centroidal.dynamics_residual` of ``motion`` (the metric itself, so a zero residual here is a
+    zero residual there) with the stage's argument order. ``contacts``: schedule or (T, P) bool mask;
+    ``body_contacts``: schedule or (T, L) mask over :attr:`Skeleton.body_contact_links`."""
+    from motionfix.centroidal import dynamics_residual
 
-
-def residual(motion: Motion, contacts, ground: Ground | None = None, mu: float = 0.8, state=None):
-    """:func:`motionfix.centroidal.dynamics_residual` of ``motion``, vectorised (same wrench, pyramids, weighting
-    and per-frame NNLS, so the same numbers; tested against it) -- the metric's loop is too slow to call inside a
-    solver loop. ``contacts``: schedule or (T, P) bool mask. Returns the metric's ``DynamicsResidual``."""
-    from scipy.optimize import nnls
-
-    from motionfix.centroidal import TORQUE_LENGTH_SCALE, DynamicsResidual, centroidal, required_wrench
-
-    mask = np.asarray(getattr(contacts, "mask", contacts), bool)
-    state = centroidal(motion) if state is None else state
-    req = required_wrench(motion, state=state)
-    pts = np.asarray(motion.kinematics.foot_points)
-    normals = (np.broadcast_to(np.array([0.0, 1.0, 0.0]), pts.shape) if ground is None
-               else np.asarray(ground.normal(pts[..., [0, 2]]), float))
-    edges = _pyramids(normals, mu)  # (T, P, 4, 3)
-    lever = pts - np.asarray(state.com)[:, None]
-    cols = np.concatenate([edges, np.cross(lever[:, :, None, :], edges)], axis=-1)  # (T, P, 4, 6)
-    weight = np.array([1.0] * 3 + [1.0 / TORQUE_LENGTH_SCALE] * 3)
-    supplied = np.zeros_like(req)
-    forces = np.zeros(pts.shape)
-    for t in np.flatnonzero(mask.any(axis=1)):
-        active = np.flatnonzero(mask[t])
-        a = cols[t, active].reshape(-1, 6).T  # (6, 4 * active), point-major like the metric
-        lam, _ = nnls(weight[:, None] * a, weight * req[t])
-        supplied[t] = a @ lam
-        forces[t, active] = np.einsum("pe,pei->pi", lam.reshape(-1, 4), edges[t, active])
-    return DynamicsResidual(_ro(req), _ro(supplied), _ro(req - supplied), _ro(forces), _ro(mask),
-                            float(state.mass * G), float(mu))
+    return dynamics_residual(motion, contacts, ground, body_contacts=body_contacts, mu=mu, state=state)
 
 
 def transcribe(problem: CentroidalProblem, config: DynamicsConfig = DynamicsConfig()) -> _QP:
@@ -352,13 +324,13 @@ def transcribe(problem: CentroidalProblem, config: DynamicsConfig = DynamicsConf
     """
     import scipy.sparse as sp
 
-    from motionfix.centroidal import TORQUE_LENGTH_SCALE
+    from motionfix.centroidal import TORQUE_LENGTH_SCALE, friction_pyramids
 
     T = problem.n_frames
     pairs = np.argwhere(problem.allowed)  # (A, 2) frame-major
     n_pairs = len(pairs)
     n_c, n_l = 3 * T, 4 * n_pairs
-    edges = _pyramids(problem.normals[pairs[:, 0], pairs[:, 1]], problem.mu) if n_pairs else np.zeros((0, 4, 3))
+    edges = friction_pyramids(problem.normals[pairs[:, 0], pairs[:, 1]], problem.mu) if n_pairs else np.zeros((0, 4, 3))
     weight = problem.weight
     ell = TORQUE_LENGTH_SCALE
     lam_cols = n_c + np.arange(n_l).reshape(n_pairs, 4)  # (A, 4)
@@ -769,9 +741,33 @@ def sole_points(skeleton) -> tuple[tuple[str, np.ndarray], ...]:
 
 
 def _points_world(motion: Motion, points) -> np.ndarray:
-    """(T, len(points), 3) world positions of ``(joint, offset)`` points."""
+    """(T, len(points), 3) world positions of ``(joint, offset)`` points; an offset is (3,) in the link frame, or
+    (T, 3), one per frame (a body link's lowest point, which wanders over its surface)."""
     fk = motion.kinematics
-    return np.stack([fk.transform_points(j, off[None])[:, 0] for j, off in points], axis=1)
+    out = []
+    for j, off in points:
+        off = np.asarray(off, float)
+        if off.ndim == 1:
+            out.append(fk.transform_points(j, off[None])[:, 0])
+        else:
+            i = motion.skeleton.index(j)
+            out.append(fk.positions[:, i] + np.einsum("tij,tj->ti", fk.rotations[:, i], off))
+    return np.stack(out, axis=1)
+
+
+#: Weight of a touching body link's lowest point in the pose re-fit, relative to a foot point's.
+_BODY_POINT_WEIGHT = 1e-4
+
+
+def _body_points(motion: Motion, links) -> tuple[tuple[str, np.ndarray], ...]:
+    """``(link, (T, 3) offset)`` of each link's lowest point in ``motion``, in the link frame (for :func:`refit_com`)."""
+    fk = motion.kinematics
+    out = []
+    for name in links:
+        i = motion.skeleton.index(name)
+        rel = np.asarray(fk.lowest_point_positions)[:, i] - fk.positions[:, i]
+        out.append((name, np.einsum("tji,tj->ti", fk.rotations[:, i], rel)))
+    return tuple(out)
 
 
 def _refit_jacobian(motion: Motion, layout: list[_Dof], subtree: np.ndarray, points=None):
@@ -856,7 +852,8 @@ class RefitInfo:
 
 def refit_com(motion: Motion, com_target: np.ndarray, point_targets: np.ndarray | None = None, *,
               iterations: int = 6, tolerance: float = 1e-7, com_sigma: float = 1e-4, point_sigma: float = 1e-5,
-              translation_sigma: float = 0.1, rotation_sigma: float = 0.3, points=None) -> tuple[Motion, RefitInfo]:
+              translation_sigma: float = 0.1, rotation_sigma: float = 0.3, points=None,
+              point_weights: np.ndarray | None = None, max_step: float = 0.25) -> tuple[Motion, RefitInfo]:
     """Move root and joints so the CoM follows ``com_target`` while the foot points stay at ``point_targets``.
 
     Per frame, damped Gauss-Newton on ``|c(q) - c*|/com_sigma`` and ``|p(q) - p*|/point_sigma`` plus the total change
@@ -869,8 +866,13 @@ def refit_com(motion: Motion, com_target: np.ndarray, point_targets: np.ndarray 
         motion: the pose trajectory to adjust.
         com_target: (T, 3) CoM to reach, m.
         point_targets: (T, P, 3) foot point positions to keep, m (default: the input's own).
-        points: the ``P`` pinned points as ``(joint name, (3,) offset)`` pairs (default: the skeleton's foot points;
-            :func:`sole_points` adds a sole corner per foot).
+        points: the ``P`` pinned points as ``(joint name, (3,) or (T, 3) offset)`` pairs (default: the skeleton's
+            foot points; :func:`sole_points` adds a sole corner per foot).
+        point_weights: (T, P) in [0, 1], how much each point's target counts per frame (default all 1): a body
+            link is held only near the frames where it touches the ground. The reported point error counts the
+            points with weight 1 only.
+        max_step: largest change of any DoF in one Gauss-Newton step (m or rad); a longer step is shortened (where
+            the targets are out of reach, full steps overshoot and the iteration can run away).
     """
     sk = motion.skeleton
     target = np.asarray(com_target, float)
@@ -886,7 +888,12 @@ def refit_com(motion: Motion, com_target: np.ndarray, point_targets: np.ndarray 
     for d in layout:
         reg[d.columns] = 1.0 / (translation_sigma if d.kind == "translation" else rotation_sigma) ** 2
     P = pts_target.shape[1]
-    w = np.concatenate([np.full(3, 1.0 / com_sigma ** 2), np.full(3 * P, 1.0 / point_sigma ** 2)])
+    pw = np.ones((motion.n_frames, P)) if point_weights is None else np.asarray(point_weights, float)
+    if pw.shape != (motion.n_frames, P):
+        raise ValueError(f"point_weights must have shape ({motion.n_frames}, {P}), got {pw.shape}")
+    held = np.repeat(pw >= 1.0, 3, axis=1)  # (T, 3P) rows whose error is reported
+    w = np.concatenate([np.full((motion.n_frames, 3), 1.0 / com_sigma ** 2),
+                        np.repeat(pw, 3, axis=1) / point_sigma ** 2], axis=1)  # (T, 3 + 3P)
     total = np.zeros((motion.n_frames, n_dof))
     current = motion
     com_err = point_err = np.inf
@@ -895,21 +902,22 @@ def refit_com(motion: Motion, com_target: np.ndarray, point_targets: np.ndarray 
         com, feet, jac = _refit_jacobian(current, layout, subtree, points)
         err = np.concatenate([target - com, (pts_target - feet).reshape(len(com), -1)], axis=1)  # (T, 3 + 3P)
         com_err = float(np.abs(err[:, :3]).max())
-        point_err = float(np.abs(err[:, 3:]).max()) if P else 0.0
+        point_err = float(np.abs(np.where(held, err[:, 3:], 0.0)).max()) if P else 0.0
         if com_err < tolerance and point_err < 10 * tolerance:
             done -= 1
             break
-        jw = jac * w[None, :, None]
+        jw = jac * w[:, :, None]
         jwt = np.swapaxes(jw, 1, 2)
         lhs = jwt @ jac + np.diag(reg)[None]
         rhs = (jwt @ err[..., None])[..., 0] - reg[None] * total
         step = np.linalg.solve(lhs, rhs[..., None])[..., 0]
+        step *= np.minimum(1.0, max_step / np.maximum(np.abs(step).max(axis=1, keepdims=True), 1e-300))
         total += step
         current = _apply_step(current, layout, step)
     else:
         com, feet, _ = _refit_jacobian(current, layout, subtree, points)
         com_err = float(np.abs(target - com).max())
-        point_err = float(np.abs(pts_target - feet).max()) if P else 0.0
+        point_err = float(np.abs(np.where(held, (pts_target - feet).reshape(len(com), -1), 0.0)).max()) if P else 0.0
     return current, RefitInfo(com_err, point_err, done)
 
 
@@ -969,10 +977,14 @@ class DynamicsResult:
         input_residual_share: (T,) the same for the input motion.
         body_weight: N.
         contacts: contact schedule after timing shifts.
-        flight: flight phases of ``motion`` with their parabola errors.
+        flight: flight phases of ``motion`` with their parabola errors (frames where neither a foot point nor a
+            body link touches the ground).
         iterations: outer iterations done.
         seconds: wall time, s.
         warnings: human-readable notes.
+        body_contacts: where links other than the feet touch the ground (a schedule over
+            :attr:`Skeleton.body_contact_links`), ``None`` without body contacts.
+        body_forces: (T, L, 3) the forces at those links' lowest points, N (``None`` without body contacts).
     """
 
     motion: Motion
@@ -990,6 +1002,13 @@ class DynamicsResult:
     iterations: int = 0
     seconds: float = 0.0
     warnings: tuple[str, ...] = field(default=())
+    body_contacts: ContactSchedule | None = None
+    body_forces: np.ndarray | None = None
+
+    @property
+    def flight_mask(self) -> np.ndarray:
+        """(T,) bool, frames without any contact (feet or body)."""
+        return _flight_mask(self.contacts, self.body_contacts)
 
     @property
     def converged(self) -> bool:
@@ -1027,6 +1046,11 @@ class DynamicsResult:
                 "flight_phases": len(self.flight), "flight_parabola_error_m": self.flight_error,
                 "com_shift_max_m": float(np.abs(self.com - self.com_input).max()),
                 "iterations": self.iterations, "seconds": self.seconds, "warnings": list(self.warnings)}
+
+
+def _flight_mask(contacts: ContactSchedule, body: ContactSchedule | None) -> np.ndarray:
+    """(T,) frames where neither a foot point nor (with ``body``) a body link is in contact."""
+    return contacts.flight if body is None else contacts.flight & ~body.mask.any(axis=1)
 
 
 def _timing_candidates(schedule: ContactSchedule, heights: np.ndarray, shift: int, max_height: float):
@@ -1122,8 +1146,8 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
     Raises:
         ValueError: a contact schedule that does not match the motion.
     """
-    from motionfix.centroidal import centroidal
-    from motionfix.contacts import detect_contacts, estimate_ground
+    from motionfix.centroidal import centroidal, contact_points
+    from motionfix.contacts import detect_body_contacts, detect_contacts, estimate_ground
 
     t_start = time.perf_counter()
     deadline = t_start + config.time_limit
@@ -1160,19 +1184,28 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
         heights = _heights(ground, feet0)
     except ValueError as e:
         terrain_error = str(e)
-    input_residual = residual(motion, contacts, None if terrain_error else ground, mu=config.mu)
+    body = None
+    if config.body_contacts and terrain_error is None:
+        try:
+            body = detect_body_contacts(motion, ground)
+        except ValueError as e:  # a link over no terrain face
+            warnings.append(f"body contacts not detected ({e}): only the feet push")
+    n_feet = len(names)
+    input_residual = residual(motion, contacts, None if terrain_error else ground, mu=config.mu, body_contacts=body)
 
     def result(out_motion, status, schedule, planned, iters, extra=(), res_given=None):
         res = res_given
         if res is None:
-            res = input_residual if out_motion is motion else residual(out_motion, schedule, ground, mu=config.mu)
-        phases = tuple(flight_phases(out_motion.kinematics.com, schedule.flight, motion.dt))
+            res = input_residual if out_motion is motion else residual(out_motion, schedule, ground, mu=config.mu,
+                                                                       body_contacts=body)
+        phases = tuple(flight_phases(out_motion.kinematics.com, _flight_mask(schedule, body), motion.dt))
         return DynamicsResult(
             motion=out_motion, status=status, com=_ro(out_motion.kinematics.com), com_input=_ro(com_ref),
             contact_forces=_ro(res.contact_forces), planned_forces=_ro(planned), residual=_ro(res.residual),
             residual_share=_ro(res.force_share), input_residual_share=_ro(input_residual.force_share),
             body_weight=weight, contacts=schedule, flight=phases, iterations=iters,
-            seconds=time.perf_counter() - t_start, warnings=tuple(warnings) + tuple(extra))
+            seconds=time.perf_counter() - t_start, warnings=tuple(warnings) + tuple(extra), body_contacts=body,
+            body_forces=None if body is None else _ro(res.body_forces))
 
     zero_forces = np.zeros(feet0.shape)
     if terrain_error is not None:
@@ -1184,7 +1217,11 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
         low = (heights <= config.relabel_height) & ~allowed
         optional = optional | low
         allowed = allowed | low
-    flight_share = float((~allowed.any(axis=1)).mean())
+    # the body links that touch the ground somewhere in the clip (only these enter the QP and the re-fit)
+    touching = [n for k, n in enumerate(body.points) if body.mask[:, k].any()] if body is not None else []
+    body_allowed = body.mask_of(touching) if touching else np.zeros((motion.n_frames, 0), bool)
+    touching_index = [motion.skeleton.body_contact_links.index(n) for n in touching]
+    flight_share = float((~allowed.any(axis=1) & ~body_allowed.any(axis=1)).mean())
     if not allowed.any() or flight_share > config.max_flight_share:
         return result(motion, "infeasible", contacts, zero_forces, 0, (
             f"{flight_share:.0%} of frames have no contact to push with (limit {config.max_flight_share:.0%}); "
@@ -1198,26 +1235,39 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
     pinned_follow = np.concatenate([follow, follow[:, [heel_of[j] for j, _ in pinned[len(names):]]]], axis=1)
     pinned_foot = (np.unique([j for j, _ in pinned], return_inverse=True)[1] if config.rigid_feet
                    else np.arange(len(pinned)))
+    pinned_weight = np.ones(pinned_follow.shape)
+    if touching:  # a body link that pushes stays where it is while it does (fading out away from its contacts)
+        body_follow = _swing_follow(body_allowed, max(1, int(round(config.swing_ramp * motion.fps))))
+        pinned = tuple(pinned) + _body_points(motion, touching)
+        pinned0 = np.concatenate([pinned0, _points_world(motion, pinned[-len(touching):])], axis=1)
+        pinned_follow = np.concatenate([pinned_follow, body_follow], axis=1)
+        # held softly (1 mm where the feet have 0.01 mm): many hard points at once conflict and the re-fit diverges
+        pinned_weight = np.concatenate([pinned_weight, _BODY_POINT_WEIGHT * (1.0 - body_follow)], axis=1)
+        pinned_foot = np.concatenate([pinned_foot, pinned_foot.max() + 1 + np.arange(len(touching))])
     lifted = dict(groups=pinned_foot, deep=config.keep_depth, low=0.03 if config.rigid_feet else 0.0)
 
     current = motion
     best = (input_residual.mean_force_share, motion, np.zeros(feet0.shape), contacts, input_residual, com_ref)
     status: DynamicsStatus = "converged"
-    force0 = np.where(allowed.any(axis=1)[:, None], -mass * GRAVITY[None], 0.0)
+    # the QP's points: foot points, then the lowest points of the body links (never priced, no timing shifts)
+    qp_allowed = np.concatenate([allowed, body_allowed], axis=1)
+    qp_optional = np.concatenate([optional, np.zeros(body_allowed.shape, bool)], axis=1)
+    force0 = np.where(qp_allowed.any(axis=1)[:, None], -mass * GRAVITY[None], 0.0)
     com0 = com_ref
     iters = 0
     solution = None
     for it in range(int(config.iterations)):
         state = centroidal(current)
-        feet = np.asarray(current.kinematics.foot_points)
-        normals = np.asarray(ground.normal(feet[..., [0, 2]]), float)
+        points = contact_points(current)[0]
+        points = np.concatenate([points[:, :n_feet], points[:, n_feet:][:, touching_index]], axis=1)
+        normals = np.asarray(ground.normal(points[..., [0, 2]]), float)
         for _ in range(int(config.sqp_iterations)):
             left = deadline - time.perf_counter()
             if left <= 0:
                 status = "time_limit"
                 break
-            problem = CentroidalProblem(mass, motion.dt, com_ref, state.angular_momentum_rate, feet, normals,
-                                        allowed, optional, com0, force0, config.mu)
+            problem = CentroidalProblem(mass, motion.dt, com_ref, state.angular_momentum_rate, points, normals,
+                                        qp_allowed, qp_optional, com0, force0, config.mu)
             try:
                 solution = solve_centroidal(problem, config, time_limit=left)
             except RuntimeError as e:  # CasADi plugin errors
@@ -1236,20 +1286,20 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
         point_targets = _point_targets(pinned0, pinned_follow, np.asarray(solution.com) - com_ref, ground,
                                        **lifted)
         current, info = refit_com(motion, solution.com, point_targets, iterations=int(config.refit_iterations),
-                                  points=pinned)
+                                  points=pinned, point_weights=pinned_weight)
         iters = it + 1
         if info.com_error > 1e-4:
             warnings.append(f"pose re-fit left a CoM error of {info.com_error * 1000:.2f} mm")
-        used = optional & (np.linalg.norm(solution.forces, axis=-1) > 1e-3 * weight)
+        used = optional & (np.linalg.norm(solution.forces[:, :n_feet], axis=-1) > 1e-3 * weight)
         shifted = used ^ (contacts.mask & optional)
         schedule = ContactSchedule(contacts.points, (contacts.mask & ~optional) | used,
                                    np.where(optional, 0.5, contacts.confidence),
                                    contacts.source + "+timing" if shifted.any() else contacts.source,
                                    contacts.notes + (_shift_note(contacts.mask, used, optional),)
                                    if shifted.any() else contacts.notes)
-        res_now = residual(current, schedule, ground, mu=config.mu)
+        res_now = residual(current, schedule, ground, mu=config.mu, body_contacts=body)
         if res_now.mean_force_share < best[0]:
-            best = (res_now.mean_force_share, current, np.asarray(solution.forces), schedule, res_now,
+            best = (res_now.mean_force_share, current, np.asarray(solution.forces)[:, :n_feet], schedule, res_now,
                     np.asarray(solution.com))
         if status == "time_limit":
             break
@@ -1261,7 +1311,7 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
         def refit_scaled(scale):
             shift = scale * (com_target - com_ref)
             return refit_com(motion, com_ref + shift, _point_targets(pinned0, pinned_follow, shift, ground, **lifted),
-                             iterations=int(config.refit_iterations), points=pinned)[0]
+                             iterations=int(config.refit_iterations), points=pinned, point_weights=pinned_weight)[0]
 
         out, scale, note = keep_quality(motion, out, refit_scaled, config)
         if note:
@@ -1269,7 +1319,7 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
         if out is motion:
             planned, schedule, res_best = zero_forces, contacts, input_residual
         elif scale < 1:
-            res_scaled = residual(out, schedule, ground, mu=config.mu)
+            res_scaled = residual(out, schedule, ground, mu=config.mu, body_contacts=body)
             if res_scaled.mean_force_share < input_residual.mean_force_share:
                 planned, res_best = planned * scale, res_scaled
             else:
@@ -1359,10 +1409,11 @@ def rescore(dyn: DynamicsResult, motion: Motion, ground: Ground | None, config: 
     forces, CoM, flight phases and status measured on ``motion`` with ``dyn``'s contact schedule."""
     import dataclasses
 
-    res = residual(motion, dyn.contacts, ground, mu=config.mu)
-    phases = tuple(flight_phases(motion.kinematics.com, dyn.contacts.flight, motion.dt))
+    res = residual(motion, dyn.contacts, ground, mu=config.mu, body_contacts=dyn.body_contacts)
+    phases = tuple(flight_phases(motion.kinematics.com, dyn.flight_mask, motion.dt))
     out = dataclasses.replace(dyn, motion=motion, com=_ro(motion.kinematics.com),
                               contact_forces=_ro(res.contact_forces), residual=_ro(res.residual),
+                              body_forces=None if dyn.body_contacts is None else _ro(res.body_forces),
                               residual_share=_ro(res.force_share), flight=phases, seconds=dyn.seconds + seconds,
                               warnings=dyn.warnings + ((note,) if note else ()))
     if out.status in ("converged", "infeasible"):

@@ -393,9 +393,13 @@ def _dynamics_plots(c: ReportContent) -> list[str]:
     if forces is not None:
         f = np.asarray(forces, float)
         fy = f[..., 1].sum(axis=1) if f.ndim == 3 else f[:, 1]
-        out.append(plots.line_plot("grf-vertical", [Series(t[: len(fy)], fy, "vertical GRF", "s-after"),
-                                                    Series(t, np.full(len(t), weight), "body weight", "s-ground",
-                                                           True)],
+        grf = [Series(t[: len(fy)], fy, "vertical GRF (feet)", "s-after"),
+               Series(t, np.full(len(t), weight), "body weight", "s-ground", True)]
+        body = _first_attr(dyn, ("body_forces",))
+        if body is not None and np.asarray(body).size and np.any(np.asarray(body, float)[..., 1] != 0):
+            by = np.asarray(body, float)[..., 1].sum(axis=1)  # hands, knees, back where they touch
+            grf.insert(1, Series(t[: len(by)], by, "vertical GRF (hands, knees, back)", "s-a"))
+        out.append(plots.line_plot("grf-vertical", grf,
                                    title="Vertical ground reaction force (sum over contacts)", xlabel="time (s)",
                                    ylabel="force (N)", time_cursor=True))
     else:
