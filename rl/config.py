@@ -148,7 +148,11 @@ class PPOConfig:
         workers: 0 = one subprocess per environment when ``num_envs > 1``; 1 = all in this process.
         rollout_steps: steps per environment per update (batch = ``num_envs * rollout_steps``).
         epochs: optimisation passes over each batch; minibatches: minibatches per pass.
-        learning_rate: Adam step size; anneal_lr: decay it linearly to 0.
+        learning_rate: Adam step size; anneal_lr: decay it linearly to 0 (ignored with ``desired_kl``).
+        desired_kl: adapt the step size to keep each epoch's mean approximate KL near this value (divide it by 1.5
+            above twice the value, multiply by 1.5 below half of it, within ``learning_rate`` x [1e-3, 10]); ``None``:
+            the fixed or annealed step size. A small action noise makes the KL of a given change of the mean large
+            (it grows with 1/std^2), which a fixed step size ignores.
         gamma, gae_lambda: discount and GAE parameter (DeepMimic: 0.95 and 0.95).
         clip_coef: PPO ratio clip; clip_vloss: clip the value loss as well.
         ent_coef, vf_coef: entropy bonus and value loss weights; max_grad_norm: gradient clip.
@@ -177,6 +181,7 @@ class PPOConfig:
     vf_coef: float = 0.5
     max_grad_norm: float = 0.5
     target_kl: float | None = None
+    desired_kl: float | None = None
     hidden: tuple[int, ...] = (256, 256)
     init_log_std: float = -1.0
     normalize_obs: bool = True
@@ -193,6 +198,10 @@ class PPOConfig:
         if (self.num_envs * self.rollout_steps) % self.minibatches:
             raise ValueError(f"PPOConfig: batch {self.num_envs * self.rollout_steps} is not divisible by "
                              f"{self.minibatches} minibatches")
+        for name in ("target_kl", "desired_kl"):
+            v = getattr(self, name)
+            if v is not None and not (isinstance(v, (int, float)) and v > 0):
+                raise ValueError(f"PPOConfig.{name} must be positive or None, got {v!r}")
         if not (0 < self.gamma <= 1 and 0 <= self.gae_lambda <= 1):
             raise ValueError(f"PPOConfig: gamma must be in (0, 1] and gae_lambda in [0, 1], got {self.gamma} and {self.gae_lambda}")
 

@@ -29,8 +29,8 @@ from motionfix.fileio import atomic_write
 
 from .config import PPOConfig, to_dict
 
-__all__ = ["Agent", "RunningMeanStd", "compute_gae", "ppo_loss", "train", "TrainResult", "save_checkpoint",
-           "load_checkpoint", "CHECKPOINT_FORMAT", "LOG_FIELDS", "plot_learning_curve"]
+__all__ = ["Agent", "RunningMeanStd", "compute_gae", "ppo_loss", "train", "TrainResult", "adapt_learning_rate",
+           "save_checkpoint", "load_checkpoint", "CHECKPOINT_FORMAT", "LOG_FIELDS", "plot_learning_curve"]
 
 CHECKPOINT_FORMAT = "motionfix-rl-checkpoint-1"
 #: Reward terms averaged per update when the environment reports them in ``info``.
@@ -178,6 +178,16 @@ def ppo_loss(new_log_prob: torch.Tensor, old_log_prob: torch.Tensor, advantages:
 
 
 # ---- checkpoints ---------------------------------------------------------------------------------------------------
+def adapt_learning_rate(lr: float, kl: float, desired_kl: float, base_lr: float) -> float:
+    """The KL-adaptive step size (:attr:`PPOConfig.desired_kl`): ``lr / 1.5`` if ``kl > 2 desired_kl``, ``lr * 1.5`` if
+    ``kl < desired_kl / 2``, else ``lr``; kept within ``base_lr`` x [1e-3, 10]."""
+    if kl > 2.0 * desired_kl:
+        lr = lr / 1.5
+    elif kl < 0.5 * desired_kl:
+        lr = lr * 1.5
+    return float(min(max(lr, 1e-3 * base_lr), 10.0 * base_lr))
+
+
 def save_checkpoint(path: str | Path, agent: Agent, optimizer: torch.optim.Optimizer | None, *, update: int,
                     global_step: int, config: PPOConfig, identity: dict) -> Path:
     """Write a checkpoint atomically. ``identity`` says what the policy controls (e.g. skeleton joint names and the
@@ -336,7 +346,7 @@ def train(env_fns: Sequence[Callable[[], gym.Env]], config: PPOConfig, out_dir: 
         ep_return, ep_length = np.zeros(N), np.zeros(N, dtype=int)
         t0 = time.perf_counter()
         for update in range(start_update + 1, config.num_updates + 1):
-            if config.anneal_lr:
+            if config.anneal_lr and config.desired_kl is None:  # (with desired_kl: adapted after every epoch)
                 optimizer.param_groups[0]["lr"] = config.learning_rate * (1.0 - (update - 1) / config.num_updates)
             finished_returns, finished_lengths, falls = [], [], 0
             term_sums: dict[str, float] = {}
@@ -397,8 +407,11 @@ def train(env_fns: Sequence[Callable[[], gym.Env]], config: PPOConfig, out_dir: 
                     optimizer.step()
                     for k, v in stats.items():
                         stats_acc.setdefault(k, []).append(v)
-                if config.target_kl is not None and np.mean(stats_acc["approx_kl"][-config.minibatches:]) \
-                        > config.target_kl:
+                epoch_kl = float(np.mean(stats_acc["approx_kl"][-config.minibatches:]))
+                if config.desired_kl is not None:
+                    optimizer.param_groups[0]["lr"] = adapt_learning_rate(
+                        optimizer.param_groups[0]["lr"], epoch_kl, config.desired_kl, config.learning_rate)
+                if config.target_kl is not None and epoch_kl > config.target_kl:
                     break
             # 3. fold this rollout into the observation statistics (used from the next rollout on)
             if config.normalize_obs:

@@ -11,7 +11,8 @@ import torch
 
 from motionfix.errors import FormatError
 from rl.config import PPOConfig, RunConfig
-from rl.ppo import Agent, RunningMeanStd, compute_gae, load_checkpoint, ppo_loss, save_checkpoint, train
+from rl.ppo import (Agent, RunningMeanStd, adapt_learning_rate, compute_gae, load_checkpoint, ppo_loss,
+                    save_checkpoint, train)
 
 
 # ---- an easy task: match the action to a linear function of the observation --------------------------------------
@@ -144,6 +145,26 @@ def test_ppo_config_is_checked():
         PPOConfig(num_envs=3, rollout_steps=10, minibatches=4)
     with pytest.raises(ValueError, match="rollout_steps"):
         PPOConfig(rollout_steps=0)
+    with pytest.raises(ValueError, match="desired_kl"):
+        PPOConfig(desired_kl=0.0)
+
+
+def test_adaptive_learning_rate_steps_and_bounds():
+    assert adapt_learning_rate(1e-3, 0.05, 0.01, 1e-3) == pytest.approx(1e-3 / 1.5)  # KL too large: smaller
+    assert adapt_learning_rate(1e-3, 0.001, 0.01, 1e-3) == pytest.approx(1.5e-3)  # too small: larger
+    assert adapt_learning_rate(1e-3, 0.01, 0.01, 1e-3) == 1e-3  # within [desired / 2, 2 desired]: kept
+    assert adapt_learning_rate(1e-6, 1.0, 0.01, 1e-3) == pytest.approx(1e-6)  # floor: base x 1e-3
+    assert adapt_learning_rate(1e-2, 0.0, 0.01, 1e-3) == pytest.approx(1e-2)  # ceiling: base x 10
+
+
+def test_adaptive_learning_rate_holds_the_kl_near_its_target(tmp_path):
+    """With a step size far too large for the task, the KL-adaptive rule brings each update's KL down toward the
+    target and lowers the step size; the fixed step size leaves the KL far above it."""
+    big = {**SMALL, "learning_rate": 3e-2, "anneal_lr": False}
+    fixed = train([MatchEnv] * 2, PPOConfig(total_steps=2048, **big), tmp_path / "fixed").rows
+    adapt = train([MatchEnv] * 2, PPOConfig(total_steps=2048, desired_kl=0.01, **big), tmp_path / "adapt").rows
+    assert adapt[-1]["learning_rate"] < 3e-2 / 10
+    assert np.mean([r["approx_kl"] for r in adapt[-3:]]) < 0.3 * np.mean([r["approx_kl"] for r in fixed[-3:]])
 
 
 # ---- training ------------------------------------------------------------------------------------------------------
