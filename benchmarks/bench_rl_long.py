@@ -1,0 +1,125 @@
+"""Learning benchmark, long run: how far does PPO get on the cleaned 10 s walk in about two hours on this machine?
+
+Issue 8's learning target: a policy that completes 10 s episodes of the cleaned walk without falling within 2 hours
+on the 2-core machine. One run of ``rl.imitate`` on ``bench_rl_learning.references()["cleaned"]`` with the settings in
+:data:`LONG_PPO` (2 environments in subprocesses, the learner in this process). The script trains (or, with
+``--resume``, continues an interrupted run folder; with ``--reuse``, only re-evaluates a finished one), then writes
+``rl_long.{md,json,csv,png}`` beside itself: the learning curve, the training time summed over the updates (so a
+resumed run counts only the time it trained), the first step at which the running mean episode length passed 2, 5
+and 10 s, and deterministic evaluations from frame 0 and from random phases.
+
+Run: ``OMP_NUM_THREADS=1 python benchmarks/bench_rl_long.py --steps 3500000``.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent))
+sys.path.insert(0, str(HERE))
+
+import motionfix as mf  # noqa: E402
+from motionfix.fileio import atomic_write  # noqa: E402
+from rl.config import EnvConfig, PPOConfig, to_dict  # noqa: E402
+from rl.imitate import evaluate, imitate  # noqa: E402
+from rl.ppo import LOG_FIELDS, plot_learning_curve  # noqa: E402
+
+#: The learner of the long run (everything else is :class:`PPOConfig`'s default): 4096 samples per update in 16
+#: minibatches, a longer horizon than DeepMimic's 0.95 and a smaller initial action noise than the default.
+LONG_PPO = dict(num_envs=2, rollout_steps=2048, minibatches=16, epochs=10, gamma=0.99, gae_lambda=0.95,
+                init_log_std=-1.6, seed=0, checkpoint_every=10)
+#: Running-mean window (updates) for the milestones.
+WINDOW = 5
+
+
+def milestones(rows: list[dict], levels=(2.0, 5.0, 10.0)) -> dict[str, dict | None]:
+    """First update at which the running mean (over :data:`WINDOW` updates) of the mean episode length reached each
+    level (s): ``{level: {"step", "train_s"} or None}``."""
+    lengths = np.array([r["mean_length_s"] if r["mean_length_s"] is not None else np.nan for r in rows], float)
+    secs = np.cumsum([r["global_step_delta"] / r["steps_per_s"] for r in rows])
+    out = {}
+    for level in levels:
+        hit = None
+        for i in range(len(rows)):
+            if np.nanmean(lengths[max(0, i - WINDOW + 1): i + 1]) >= level:
+                hit = {"step": int(rows[i]["global_step"]), "train_s": float(secs[i])}
+                break
+        out[f"{level:g}s"] = hit
+    return out
+
+
+def main(argv=None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--steps", type=int, default=3_500_000)
+    ap.add_argument("--work", default="/tmp/motionfix_rl_long", help="the run folder (not committed)")
+    ap.add_argument("--resume", action="store_true", help="continue the run folder up to --steps")
+    ap.add_argument("--reuse", action="store_true", help="only evaluate the run folder as it is")
+    args = ap.parse_args(argv)
+    run = Path(args.work)
+    env_cfg = EnvConfig(episode_seconds=10.0)
+    ppo_cfg = PPOConfig(total_steps=args.steps, **LONG_PPO)
+    t0 = time.perf_counter()
+    if not args.reuse:
+        if args.resume:
+            imitate(mf.load(run / "reference.txt"), run, env_cfg, ppo_cfg, resume=True)
+        else:
+            from bench_rl_learning import references
+
+            imitate(references()["cleaned"], run, env_cfg, ppo_cfg)
+    wall = time.perf_counter() - t0
+    rows = json.loads((run / "log.json").read_text())["rows"]
+    prev = 0
+    for r in rows:
+        r["global_step_delta"], prev = r["global_step"] - prev, r["global_step"]
+    train_s = float(sum(r["global_step_delta"] / r["steps_per_s"] for r in rows))
+    marks = milestones(rows)
+    ev0 = evaluate(run, episodes=3, deterministic=True)
+    evr = evaluate(run, episodes=10, deterministic=True, random_start=True)
+    last = [r for r in rows[-WINDOW:] if r["mean_length_s"] is not None]
+    out = {"steps": rows[-1]["global_step"], "updates": len(rows), "train_seconds": train_s,
+           "this_invocation_wall_seconds": wall, "machine": f"{os.cpu_count()} cores",
+           "ppo": to_dict(ppo_cfg), "env": to_dict(env_cfg), "milestones": marks,
+           "final_mean_episode_s": float(np.mean([r["mean_length_s"] for r in last])),
+           "final_mean_return": float(np.mean([r["mean_return"] for r in last])),
+           "best_running_episode_s": float(max(np.nanmean([r["mean_length_s"] for r in rows[max(0, i - WINDOW + 1):
+                                                                                           i + 1]])
+                                               for i in range(len(rows)))),
+           "eval_frame0": ev0.as_dict(), "eval_random_start": evr.as_dict()}
+    atomic_write(HERE / "rl_long.json", json.dumps(out, indent=2, default=float) + "\n")
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=LOG_FIELDS, extrasaction="ignore")
+    w.writeheader()
+    w.writerows(rows)
+    atomic_write(HERE / "rl_long.csv", buf.getvalue())
+    plot_learning_curve(rows, HERE / "rl_long.png", title=f"PPO on the cleaned 10 s walk, {out['steps']} steps, "
+                        f"{train_s / 3600:.2f} h of training")
+
+    def mark(k):
+        m = marks[k]
+        return "not reached" if m is None else f"step {m['step']} ({m['train_s'] / 60:.0f} min)"
+    md = ["# Learning, long run: the cleaned 10 s walk", "",
+          f"`OMP_NUM_THREADS=1 python benchmarks/bench_rl_long.py --steps {args.steps}` (2 environments in "
+          f"subprocesses and the learner on {os.cpu_count()} cores; `PPOConfig(**LONG_PPO)`, see the script). "
+          "Curve: `rl_long.png`, rows: `rl_long.csv`.", "",
+          "| steps | training time | episode s (last 5 updates) | best running episode s | reached 2 s | 5 s | 10 s |",
+          "|---:|---:|---:|---:|---|---|---|",
+          f"| {out['steps']} | {train_s / 3600:.2f} h | {out['final_mean_episode_s']:.2f} | "
+          f"{out['best_running_episode_s']:.2f} | {mark('2s')} | {mark('5s')} | {mark('10s')} |", "",
+          f"Deterministic policy: from frame 0, {ev0.mean_episode_seconds:.2f} s mean over 3 episodes "
+          f"({ev0.falls} falls); from 10 random phases, {evr.mean_episode_seconds:.2f} s ({evr.falls} falls).", ""]
+    atomic_write(HERE / "rl_long.md", "\n".join(md))
+    print("\n".join(md))
+    return out
+
+
+if __name__ == "__main__":
+    main()
