@@ -105,7 +105,8 @@ def required_wrench(motion: Motion, method: str = derivatives.DEFAULT_METHOD,
 
 def friction_pyramids(normals: np.ndarray, mu: float = DEFAULT_MU) -> np.ndarray:
     """(..., 4, 3) edge directions ``n +- mu t1``, ``n +- mu t2`` of the friction pyramids around normals (..., 3)
-    (normalised here); the tangent ``t1`` is ``n x e_x`` (``n x e_z`` where ``n`` is close to ``e_x``), ``t2 = n x t1``."""
+    (normalised here); the tangent ``t1`` is ``n x e_x`` (``n x e_z`` where ``n`` is close to ``e_x``), and
+    ``t2 = n x t1``."""
     n = np.asarray(normals, float)
     n = n / np.linalg.norm(n, axis=-1, keepdims=True)
     helper = np.where((np.abs(n[..., 0]) < 0.9)[..., None], np.array([1.0, 0.0, 0.0]), np.array([0.0, 0.0, 1.0]))

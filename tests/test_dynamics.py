@@ -513,3 +513,28 @@ def test_ik_refit_check_catches_penetration_sliding_and_limits():
     assert dyn._penetration(hooked.motion, kin.ground) <= kin.config.inequality_tolerance
     with pytest.raises(ValueError, match="refit"):
         dyn.apply_to_clean(kin, refit="none")
+
+
+def test_a_body_lying_still_is_held_up_by_its_body_contacts(skeleton):
+    """No foot touches the ground, so with the feet alone the whole weight is residual; the back, arms and legs on the
+    floor carry it: converged, no residual, the body forces sum to the weight, nothing is a flight phase."""
+    from motionfix import rotations as rot
+
+    n = 20
+    joints = {j.name: (rot.identity((n,)) if j.kind == "spherical" else np.zeros(n)) for j in skeleton.movable}
+    q = np.tile(rot.from_axis_angle(np.array([1.0, 0, 0]), np.array([np.pi / 2]))[0], (n, 1))
+    probe = mf.Motion(skeleton, 30.0, np.zeros((n, 3)), q, joints)
+    root = np.zeros((n, 3))
+    root[:, 1] = -probe.kinematics.lowest_points[0].min()
+    lying = mf.Motion(skeleton, 30.0, root, q, joints)
+    flat = PlaneGround.flat(0.0)
+    feet = ContactSchedule(tuple(p.name for p in skeleton.foot_points), np.zeros((n, 4), bool))
+    r = dyn.solve_dynamics(lying, feet, flat)
+    assert r.status == "converged", r.warnings
+    assert r.mean_residual_share < 1e-3 and r.mean_input_residual_share < 0.01  # (single-point supports)
+    assert r.body_contacts is not None and r.body_contacts.mask.any(axis=1).all()
+    np.testing.assert_allclose(np.asarray(r.body_forces)[..., 1].sum(axis=1), r.body_weight, rtol=0.03)
+    assert not np.asarray(r.contact_forces).any()  # the feet carry nothing
+    assert not r.flight and not r.flight_mask.any()
+    off = dyn.solve_dynamics(lying, feet, flat, DynamicsConfig(body_contacts=False))
+    assert off.status == "infeasible" and off.motion is lying  # nothing to push with

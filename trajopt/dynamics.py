@@ -5,10 +5,12 @@ jump that hangs in the air). This stage moves the body so that its centroidal dy
 
 1. **Problem** (:class:`CentroidalProblem`): the kinematic CoM ``c_ref`` (T, 3), the angular-momentum rate ``dL/dt``
    (T, 3) of the current pose (link masses *and* inertias, time-varying with pose, from
-   :func:`motionfix.centroidal.centroidal`), the foot points ``p`` (T, P, 3), the terrain normals under them, and where
-   a contact force may act: the contact schedule, plus priced candidates (up to ``timing_shift`` s outside each
-   interval and its end frames, so contact timing can shift where that removes residual, and any frame where a point
-   is within ``relabel_height`` of the ground, so a missed contact does not become an impossible flight phase).
+   :func:`motionfix.centroidal.centroidal`), the foot points ``p`` (T, P, 3) and the lowest points of the other links
+   that touch the ground somewhere in the clip (hands, knees, back: :func:`motionfix.contacts.detect_body_contacts`,
+   ``body_contacts``), the terrain normals under them, and where a contact force may act: the contact schedule and
+   the body contacts, plus priced candidates for the feet (up to ``timing_shift`` s outside each interval and its end
+   frames, so contact timing can shift where that removes residual, and any frame where a point is within
+   ``relabel_height`` of the ground, so a missed contact does not become an impossible flight phase).
 2. **Transcription** (:func:`transcribe`) into a sparse convex QP over named variables, in body-weight units:
    ``com`` (T, 3) m and ``lambda`` (A, 4) >= 0, the non-negative weights of the friction-pyramid edges
    ``n +- mu t1, n +- mu t2`` (:func:`motionfix.centroidal.friction_pyramid`) of every allowed (frame, point) pair.
@@ -25,7 +27,8 @@ jump that hangs in the air). This stage moves the body so that its centroidal dy
    constraints are bounds), with an iteration and time limit; CasADi's OSQP and PIQP plugins are options.
 3. **Re-fit** (:func:`refit_com`): a damped Gauss-Newton IK on every frame moves root and joints so the pose's CoM
    hits the optimised CoM (to micrometres) while stance foot points stay where the kinematic stage put them (lifted
-   out of the terrain where they are deeper than ``keep_depth``) and swing feet move with the correction; with
+   out of the terrain where they are deeper than ``keep_depth``), touching body links are held softly near their
+   contacts (:func:`refit_com`'s ``point_weights``) and swing feet move with the correction; with
    ``rigid_feet`` (on inside ``trajopt.clean``) a sole corner is pinned too (:func:`sole_points`: each foot's
    position *and* orientation) and swing feet translate rigidly, never lower than they were near the floor. The
    pose changes, so ``dL/dt`` changes: steps 1-3 repeat ``iterations`` times.
@@ -330,7 +333,8 @@ def transcribe(problem: CentroidalProblem, config: DynamicsConfig = DynamicsConf
     pairs = np.argwhere(problem.allowed)  # (A, 2) frame-major
     n_pairs = len(pairs)
     n_c, n_l = 3 * T, 4 * n_pairs
-    edges = friction_pyramids(problem.normals[pairs[:, 0], pairs[:, 1]], problem.mu) if n_pairs else np.zeros((0, 4, 3))
+    edges = (friction_pyramids(problem.normals[pairs[:, 0], pairs[:, 1]], problem.mu) if n_pairs
+             else np.zeros((0, 4, 3)))
     weight = problem.weight
     ell = TORQUE_LENGTH_SCALE
     lam_cols = n_c + np.arange(n_l).reshape(n_pairs, 4)  # (A, 4)
@@ -760,7 +764,8 @@ _BODY_POINT_WEIGHT = 1e-4
 
 
 def _body_points(motion: Motion, links) -> tuple[tuple[str, np.ndarray], ...]:
-    """``(link, (T, 3) offset)`` of each link's lowest point in ``motion``, in the link frame (for :func:`refit_com`)."""
+    """``(link, (T, 3) offset)`` of each link's lowest point in ``motion``, in the link frame (for
+    :func:`refit_com`)."""
     fk = motion.kinematics
     out = []
     for name in links:
@@ -1222,7 +1227,7 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
     body_allowed = body.mask_of(touching) if touching else np.zeros((motion.n_frames, 0), bool)
     touching_index = [motion.skeleton.body_contact_links.index(n) for n in touching]
     flight_share = float((~allowed.any(axis=1) & ~body_allowed.any(axis=1)).mean())
-    if not allowed.any() or flight_share > config.max_flight_share:
+    if not (allowed.any() or body_allowed.any()) or flight_share > config.max_flight_share:
         return result(motion, "infeasible", contacts, zero_forces, 0, (
             f"{flight_share:.0%} of frames have no contact to push with (limit {config.max_flight_share:.0%}); "
             "a ballistic CoM would change the motion beyond recognition: kinematic result kept",))
