@@ -33,6 +33,9 @@ __all__ = ["Agent", "RunningMeanStd", "compute_gae", "ppo_loss", "train", "Train
            "save_checkpoint", "load_checkpoint", "CHECKPOINT_FORMAT", "LOG_FIELDS", "plot_learning_curve"]
 
 CHECKPOINT_FORMAT = "motionfix-rl-checkpoint-1"
+#: Identity entries that describe a run (a plot title) and are not checked when a checkpoint is loaded: a run resumed
+#: from its folder's ``reference.txt`` must not be refused for the file's other name.
+DESCRIPTIVE_IDENTITY_KEYS = ("title",)
 #: Reward terms averaged per update when the environment reports them in ``info``.
 TERM_KEYS = ("reward_pose", "reward_velocity", "reward_end_effector", "reward_com")
 
@@ -225,6 +228,8 @@ def load_checkpoint(path: str | Path, identity: dict | None = None) -> dict:
     if identity is not None:
         have = doc["identity"]
         for k, v in identity.items():
+            if k in DESCRIPTIVE_IDENTITY_KEYS:
+                continue
             if _plain(have.get(k)) != _plain(v):
                 raise FormatError(p, f"checkpoint was made for {k} = {_short(have.get(k))}, this environment has "
                                      f"{_short(v)}", field=f"identity.{k}")

@@ -207,6 +207,13 @@ def test_resume_continues_from_the_checkpoint(tmp_path):
     second = train([MatchEnv] * 2, PPOConfig(total_steps=1024, **SMALL), run, resume=True)
     assert second.global_step == 1024 and [r["update"] for r in second.rows] == [1, 2, 3, 4]
     assert load_checkpoint(run / "checkpoint.pt")["global_step"] == 1024
+    # a title is descriptive: a run resumed under another one (its folder's reference.txt) is not refused ...
+    third = train([MatchEnv] * 2, PPOConfig(total_steps=1536, **SMALL), run, resume=True,
+                  identity={"title": "imitating reference.txt"})
+    assert third.global_step == 1536
+    # ... while what the policy controls is checked
+    with pytest.raises(FormatError, match="skeleton"):
+        train([MatchEnv] * 2, PPOConfig(total_steps=2048, **SMALL), run, resume=True, identity={"skeleton": "other"})
 
 
 def test_subprocess_workers_run(tmp_path):
