@@ -63,9 +63,13 @@ def main(argv=None) -> dict:
     ap.add_argument("--work", default="/tmp/motionfix_rl_long", help="the run folder (not committed)")
     ap.add_argument("--resume", action="store_true", help="continue the run folder up to --steps")
     ap.add_argument("--reuse", action="store_true", help="only evaluate the run folder as it is")
+    ap.add_argument("--velocity-targets", action="store_true",
+                    help="EnvConfig(velocity_targets=True): reference joint velocities as the PD's target velocities")
+    ap.add_argument("--baseline", default=None,
+                    help="another run folder (same learner, the other PD setting) drawn beside it in the plot")
     args = ap.parse_args(argv)
     run = Path(args.work)
-    env_cfg = EnvConfig(episode_seconds=10.0)
+    env_cfg = EnvConfig(episode_seconds=10.0, velocity_targets=args.velocity_targets)
     ppo_cfg = PPOConfig(total_steps=args.steps, **LONG_PPO)
     t0 = time.perf_counter()
     if not args.reuse:
@@ -100,14 +104,26 @@ def main(argv=None) -> dict:
     w.writeheader()
     w.writerows(rows)
     atomic_write(HERE / "rl_long.csv", buf.getvalue())
-    plot_learning_curve(rows, HERE / "rl_long.png", title=f"PPO on the cleaned 10 s walk, {out['steps']} steps, "
-                        f"{train_s / 3600:.2f} h of training")
+    label = "PD target velocities from the reference" if args.velocity_targets else "PD target velocities 0"
+    curves = {label: rows}
+    if args.baseline:
+        base_rows = json.loads((Path(args.baseline) / "log.json").read_text())["rows"]
+        base_env = json.loads((Path(args.baseline) / "config.json").read_text())["env"]
+        curves[("PD target velocities from the reference" if base_env.get("velocity_targets")
+                else "PD target velocities 0") + " (baseline run)"] = base_rows
+        out["baseline"] = {"run": str(args.baseline), "steps": base_rows[-1]["global_step"],
+                           "final_mean_episode_s": float(np.mean([r["mean_length_s"] for r in base_rows[-WINDOW:]])),
+                           "velocity_targets": bool(base_env.get("velocity_targets", False))}
+        atomic_write(HERE / "rl_long.json", json.dumps(out, indent=2, default=float) + "\n")
+    plot_learning_curve([], HERE / "rl_long.png", title=f"PPO on the cleaned 10 s walk, {out['steps']} steps, "
+                        f"{train_s / 3600:.2f} h of training", labels=curves)
 
     def mark(k):
         m = marks[k]
         return "not reached" if m is None else f"step {m['step']} ({m['train_s'] / 60:.0f} min)"
     md = ["# Learning, long run: the cleaned 10 s walk", "",
-          f"`OMP_NUM_THREADS=1 python benchmarks/bench_rl_long.py --steps {args.steps}` (2 environments in "
+          f"`OMP_NUM_THREADS=1 python benchmarks/bench_rl_long.py --steps {args.steps}"
+          f"{' --velocity-targets' if args.velocity_targets else ''}` (2 environments in "
           f"subprocesses and the learner on {os.cpu_count()} cores; `PPOConfig(**LONG_PPO)`, see the script). "
           "Curve: `rl_long.png`, rows: `rl_long.csv`.", "",
           "| steps | training time | episode s (last 5 updates) | best running episode s | reached 2 s | 5 s | 10 s |",
@@ -116,6 +132,10 @@ def main(argv=None) -> dict:
           f"{out['best_running_episode_s']:.2f} | {mark('2s')} | {mark('5s')} | {mark('10s')} |", "",
           f"Deterministic policy: from frame 0, {ev0.mean_episode_seconds:.2f} s mean over 3 episodes "
           f"({ev0.falls} falls); from 10 random phases, {evr.mean_episode_seconds:.2f} s ({evr.falls} falls).", ""]
+    if "baseline" in out:
+        b = out["baseline"]
+        md += [f"Baseline run in the plot (same learner, velocity_targets={b['velocity_targets']}): {b['steps']} steps, "
+               f"episode {b['final_mean_episode_s']:.2f} s over its last {WINDOW} updates.", ""]
     atomic_write(HERE / "rl_long.md", "\n".join(md))
     print("\n".join(md))
     return out

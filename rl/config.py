@@ -53,6 +53,9 @@ class EnvConfig:
         episode_seconds: time limit of an episode, s (an episode also ends where a non-looping reference ends).
         random_start: reference state initialisation at a random phase (else every episode starts at frame 0).
         residual_actions: actions are offsets on the reference pose (else absolute PD targets).
+        velocity_targets: the PD's target velocities are the reference's joint velocities at the next control step
+            (feed-forward); else 0, DeepMimic's choice, whose damping ``kd = kp / 10`` then pulls every joint toward
+            rest and makes it lag the reference by about ``kd / kp = 0.1 s`` unless the policy leads it.
         action_scale: rotation (rad) that an action of 1 means: rotation-vector length for spherical joints, angle
             for revolute joints.
         gains: joint name -> :class:`JointGains`; joints not listed get :func:`default_gains`.
@@ -68,6 +71,7 @@ class EnvConfig:
     episode_seconds: float = 10.0
     random_start: bool = True
     residual_actions: bool = True
+    velocity_targets: bool = False
     action_scale: float = 0.5
     gains: Mapping[str, JointGains] = field(default_factory=dict)
     self_collision: bool = True

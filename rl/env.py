@@ -197,7 +197,10 @@ class ImitationEnv(gym.Env):
     def step(self, action):
         k = self._k + 1
         q, r = self.pd_targets(action, k)
-        self.sim.set_targets(q, r)
+        if self.config.velocity_targets:
+            self.sim.set_targets(q, r, self._ref_sph_vel[k], self._ref_rev_vel[k])
+        else:
+            self.sim.set_targets(q, r)
         self.sim.step(self.config.substeps)
         self._k = k
         self._t += 1

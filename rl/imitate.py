@@ -38,7 +38,9 @@ class EnvFactory:
 
 def policy_identity(skeleton: Skeleton, config: EnvConfig) -> dict:
     """What a checkpoint must match to drive an environment: skeleton, joints and the action convention."""
-    return {"skeleton": skeleton.name, "joints": list(skeleton.names), "residual_actions": config.residual_actions,
+    extra = {"velocity_targets": True} if config.velocity_targets else {}  # (absent: checkpoints from before)
+    return {**extra, "skeleton": skeleton.name, "joints": list(skeleton.names),
+            "residual_actions": config.residual_actions,
             "policy_hz": config.policy_hz}
 
 

@@ -227,12 +227,12 @@ def load_checkpoint(path: str | Path, identity: dict | None = None) -> dict:
             raise FormatError(p, "missing field", field=k)
     if identity is not None:
         have = doc["identity"]
-        for k, v in identity.items():
+        for k in dict.fromkeys([*identity, *have]):  # both ways: a key only one side has differs too
             if k in DESCRIPTIVE_IDENTITY_KEYS:
                 continue
-            if _plain(have.get(k)) != _plain(v):
+            if _plain(have.get(k)) != _plain(identity.get(k)):
                 raise FormatError(p, f"checkpoint was made for {k} = {_short(have.get(k))}, this environment has "
-                                     f"{_short(v)}", field=f"identity.{k}")
+                                     f"{_short(identity.get(k))}", field=f"identity.{k}")
     return doc
 
 

@@ -257,6 +257,44 @@ def test_absolute_actions_hold_the_reference_pose_when_given_it(walk, skeleton):
     res.close()
 
 
+def test_velocity_targets_make_the_pd_follow_the_reference_closer(walk):
+    """With the reference joint velocities as PD target velocities, the damping no longer pulls the joints toward
+    rest: zero-residual tracking from the same 10 starts stays closer to the reference (pose term, summed over the
+    first 6 steps), and the joint velocities follow the reference's."""
+    def track(cfg):
+        e = ImitationEnv(walk, cfg)
+        pose, vel = 0.0, 0.0
+        for k0 in range(0, 30, 3):
+            e.reset(options={"start": k0})
+            for _ in range(6):
+                _, _, term, trunc, info = e.step(np.zeros(e.action_space.shape))
+                pose += info["reward_pose"]
+                vel += info["error_velocity"]
+                if term or trunc:
+                    break
+        e.close()
+        return pose, vel
+    plain_pose, plain_vel = track(EnvConfig(early_termination=False))
+    ff_pose, ff_vel = track(EnvConfig(early_termination=False, velocity_targets=True))
+    assert ff_pose > 1.1 * plain_pose and ff_vel < plain_vel
+
+
+def test_policy_identity_tells_velocity_targets_apart(skeleton, tmp_path):
+    from motionfix.errors import FormatError
+    from rl.imitate import policy_identity
+    from rl.ppo import Agent, load_checkpoint, save_checkpoint
+    from rl.config import PPOConfig
+
+    ff = policy_identity(skeleton, EnvConfig(velocity_targets=True))
+    plain = policy_identity(skeleton, EnvConfig())
+    assert "velocity_targets" not in plain  # the identity of runs made before the option is unchanged
+    path = save_checkpoint(tmp_path / "c.pt", Agent(3, 2, (8,)), None, update=1, global_step=1, config=PPOConfig(),
+                           identity=ff)
+    assert load_checkpoint(path, ff)["update"] == 1
+    with pytest.raises(FormatError, match="velocity_targets"):
+        load_checkpoint(path, plain)
+
+
 def test_passes_gymnasium_env_checker(walk):
     """Gymnasium's own checker: spaces, reset/step signatures, seeding determinism, dtypes."""
     import warnings

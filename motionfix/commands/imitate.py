@@ -19,6 +19,8 @@ def add_parser(sub) -> None:
     p.add_argument("--episode-seconds", type=float, default=10.0, help="episode time limit, s (default 10)")
     p.add_argument("--absolute-actions", action="store_true",
                    help="actions are absolute PD targets (default: residuals on the reference pose)")
+    p.add_argument("--velocity-targets", action="store_true",
+                   help="PD target velocities from the reference (feed-forward) instead of 0 (DeepMimic's)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
     p.set_defaults(func=run)
 
@@ -36,7 +38,8 @@ def run(args) -> int:
     envs = args.envs or max(1, os.cpu_count() or 1)
     ppo = PPOConfig(total_steps=args.steps, num_envs=envs, rollout_steps=args.rollout, seed=args.seed,
                     minibatches=_minibatches(envs * args.rollout))
-    env = EnvConfig(episode_seconds=args.episode_seconds, residual_actions=not args.absolute_actions)
+    env = EnvConfig(episode_seconds=args.episode_seconds, residual_actions=not args.absolute_actions,
+                    velocity_targets=args.velocity_targets)
     motion = load(args.motion)
     with Progress(ppo.num_updates * ppo.batch_size, "imitating") as bar:
         def show(row):
