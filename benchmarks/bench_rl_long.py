@@ -65,12 +65,14 @@ def main(argv=None) -> dict:
     ap.add_argument("--reuse", action="store_true", help="only evaluate the run folder as it is")
     ap.add_argument("--velocity-targets", action="store_true",
                     help="EnvConfig(velocity_targets=True): reference joint velocities as the PD's target velocities")
+    ap.add_argument("--desired-kl", type=float, default=None,
+                    help="PPOConfig(desired_kl=...): the KL-adaptive step size (default: LONG_PPO's fixed one)")
     ap.add_argument("--baseline", default=None,
                     help="another run folder (same learner, the other PD setting) drawn beside it in the plot")
     args = ap.parse_args(argv)
     run = Path(args.work)
     env_cfg = EnvConfig(episode_seconds=10.0, velocity_targets=args.velocity_targets)
-    ppo_cfg = PPOConfig(total_steps=args.steps, **LONG_PPO)
+    ppo_cfg = PPOConfig(total_steps=args.steps, **LONG_PPO, desired_kl=args.desired_kl)
     t0 = time.perf_counter()
     if not args.reuse:
         if args.resume:
@@ -104,13 +106,17 @@ def main(argv=None) -> dict:
     w.writeheader()
     w.writerows(rows)
     atomic_write(HERE / "rl_long.csv", buf.getvalue())
-    label = "PD target velocities from the reference" if args.velocity_targets else "PD target velocities 0"
+    label = ("PD target velocities from the reference" if args.velocity_targets else "PD target velocities 0") + (
+        f", KL-adaptive step (KL {args.desired_kl:g})" if args.desired_kl else "")
     curves = {label: rows}
     if args.baseline:
         base_rows = json.loads((Path(args.baseline) / "log.json").read_text())["rows"]
         base_env = json.loads((Path(args.baseline) / "config.json").read_text())["env"]
+        base_ppo = json.loads((Path(args.baseline) / "config.json").read_text())["ppo"]
         curves[("PD target velocities from the reference" if base_env.get("velocity_targets")
-                else "PD target velocities 0") + " (baseline run)"] = base_rows
+                else "PD target velocities 0") + (f", KL-adaptive step (KL {base_ppo['desired_kl']:g})"
+                                                  if base_ppo.get("desired_kl") else ", fixed step")
+               + " (baseline run)"] = base_rows
         out["baseline"] = {"run": str(args.baseline), "steps": base_rows[-1]["global_step"],
                            "final_mean_episode_s": float(np.mean([r["mean_length_s"] for r in base_rows[-WINDOW:]])),
                            "velocity_targets": bool(base_env.get("velocity_targets", False))}
@@ -123,7 +129,8 @@ def main(argv=None) -> dict:
         return "not reached" if m is None else f"step {m['step']} ({m['train_s'] / 60:.0f} min)"
     md = ["# Learning, long run: the cleaned 10 s walk", "",
           f"`OMP_NUM_THREADS=1 python benchmarks/bench_rl_long.py --steps {args.steps}"
-          f"{' --velocity-targets' if args.velocity_targets else ''}` (2 environments in "
+          f"{' --velocity-targets' if args.velocity_targets else ''}"
+          f"{f' --desired-kl {args.desired_kl:g}' if args.desired_kl else ''}` (2 environments in "
           f"subprocesses and the learner on {os.cpu_count()} cores; `PPOConfig(**LONG_PPO)`, see the script). "
           "Curve: `rl_long.png`, rows: `rl_long.csv`.", "",
           "| steps | training time | episode s (last 5 updates) | best running episode s | reached 2 s | 5 s | 10 s |",

@@ -149,3 +149,13 @@ def test_imitation_learning_improves_return_on_the_walk(walk, tmp_path):
     last = np.mean([r["mean_return"] for r in rows[-3:]])
     assert last > first + 0.5
     assert np.mean([r["mean_length_s"] for r in rows[-3:]]) > np.mean([r["mean_length_s"] for r in rows[:3]])
+
+
+def test_imitate_options_reach_the_run_config(tmp_path):
+    from rl.config import RunConfig
+
+    run = tmp_path / "ff"
+    assert main(["imitate", "example:walk", "--steps", "128", "--envs", "1", "--rollout", "128", "--out", str(run),
+                 "--velocity-targets", "--desired-kl", "0.03"]) == 0
+    cfg = RunConfig.load(run / "config.json")
+    assert cfg.env.velocity_targets and cfg.ppo.desired_kl == 0.03

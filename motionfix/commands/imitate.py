@@ -21,6 +21,8 @@ def add_parser(sub) -> None:
                    help="actions are absolute PD targets (default: residuals on the reference pose)")
     p.add_argument("--velocity-targets", action="store_true",
                    help="PD target velocities from the reference (feed-forward) instead of 0 (DeepMimic's)")
+    p.add_argument("--desired-kl", type=float, default=None,
+                   help="adapt PPO's step size to keep each update's KL near this value (e.g. 0.03)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
     p.set_defaults(func=run)
 
@@ -37,7 +39,7 @@ def run(args) -> int:
         raise ValueError(f"--steps must be >= 1, got {args.steps}")
     envs = args.envs or max(1, os.cpu_count() or 1)
     ppo = PPOConfig(total_steps=args.steps, num_envs=envs, rollout_steps=args.rollout, seed=args.seed,
-                    minibatches=_minibatches(envs * args.rollout))
+                    minibatches=_minibatches(envs * args.rollout), desired_kl=args.desired_kl)
     env = EnvConfig(episode_seconds=args.episode_seconds, residual_actions=not args.absolute_actions,
                     velocity_targets=args.velocity_targets)
     motion = load(args.motion)
