@@ -57,6 +57,18 @@ def milestones(rows: list[dict], levels=(2.0, 5.0, 10.0)) -> dict[str, dict | No
     return out
 
 
+def _run_config(run: Path) -> dict:
+    return json.loads((run / "config.json").read_text())
+
+
+def _label(run: Path) -> str:
+    """Plot label of a run folder: its PD velocity targets and PPO step size."""
+    cfg = _run_config(run)
+    kl = cfg["ppo"].get("desired_kl")
+    return (("PD target velocities from the reference" if cfg["env"].get("velocity_targets")
+             else "PD target velocities 0") + (f", KL-adaptive step (KL {kl:g})" if kl else ", fixed step"))
+
+
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=3_500_000)
@@ -100,27 +112,20 @@ def main(argv=None) -> dict:
                                                                                            i + 1]])
                                                for i in range(len(rows)))),
            "eval_frame0": ev0.as_dict(), "eval_random_start": evr.as_dict()}
+    curves = {_label(run): rows}
+    if args.baseline:
+        base = Path(args.baseline)
+        base_rows = json.loads((base / "log.json").read_text())["rows"]
+        curves[_label(base) + " (baseline run)"] = base_rows
+        out["baseline"] = {"run": str(base), "steps": base_rows[-1]["global_step"],
+                           "final_mean_episode_s": float(np.mean([r["mean_length_s"] for r in base_rows[-WINDOW:]])),
+                           "velocity_targets": bool(_run_config(base)["env"].get("velocity_targets", False))}
     atomic_write(HERE / "rl_long.json", json.dumps(out, indent=2, default=float) + "\n")
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=LOG_FIELDS, extrasaction="ignore")
     w.writeheader()
     w.writerows(rows)
     atomic_write(HERE / "rl_long.csv", buf.getvalue())
-    label = ("PD target velocities from the reference" if args.velocity_targets else "PD target velocities 0") + (
-        f", KL-adaptive step (KL {args.desired_kl:g})" if args.desired_kl else "")
-    curves = {label: rows}
-    if args.baseline:
-        base_rows = json.loads((Path(args.baseline) / "log.json").read_text())["rows"]
-        base_env = json.loads((Path(args.baseline) / "config.json").read_text())["env"]
-        base_ppo = json.loads((Path(args.baseline) / "config.json").read_text())["ppo"]
-        curves[("PD target velocities from the reference" if base_env.get("velocity_targets")
-                else "PD target velocities 0") + (f", KL-adaptive step (KL {base_ppo['desired_kl']:g})"
-                                                  if base_ppo.get("desired_kl") else ", fixed step")
-               + " (baseline run)"] = base_rows
-        out["baseline"] = {"run": str(args.baseline), "steps": base_rows[-1]["global_step"],
-                           "final_mean_episode_s": float(np.mean([r["mean_length_s"] for r in base_rows[-WINDOW:]])),
-                           "velocity_targets": bool(base_env.get("velocity_targets", False))}
-        atomic_write(HERE / "rl_long.json", json.dumps(out, indent=2, default=float) + "\n")
     plot_learning_curve([], HERE / "rl_long.png", title=f"PPO on the cleaned 10 s walk, {out['steps']} steps, "
                         f"{train_s / 3600:.2f} h of training", labels=curves)
 

@@ -185,8 +185,9 @@ def _clean_runs(col: np.ndarray, min_len: int, min_gap: int) -> np.ndarray:
     return col
 
 
-def _point_heights_speeds(motion: Motion, ground: Ground, method: str):
-    pts = np.asarray(motion.kinematics.foot_points)  # (T, P, 3)
+def _point_heights_speeds(motion: Motion, ground: Ground, method: str, points: np.ndarray | None = None):
+    """``(points (T, P, 3), heights above ground (T, P), speeds (T, P))`` of the foot points, or of ``points``."""
+    pts = np.asarray(motion.kinematics.foot_points if points is None else points)  # (T, P, 3)
     h = ground.signed_distance(pts)
     if motion.n_frames >= 2:
         v = derivatives.velocity(pts, motion.dt, method=method)
@@ -259,12 +260,8 @@ def detect_body_contacts(motion: Motion, ground: Ground | None = None, config: C
         ground, _ = estimate_ground(motion, config)
     links = motion.skeleton.body_contact_links
     idx = [motion.skeleton.index(n) for n in links]
-    pts = np.asarray(motion.kinematics.lowest_point_positions)[:, idx]  # (T, L, 3)
-    h = ground.signed_distance(pts)
-    if motion.n_frames >= 2:
-        speed = np.linalg.norm(derivatives.velocity(pts, motion.dt, method=config.derivative_method), axis=-1)
-    else:
-        speed = np.zeros(h.shape)
+    _, h, speed = _point_heights_speeds(motion, ground, config.derivative_method,
+                                        np.asarray(motion.kinematics.lowest_point_positions)[:, idx])
     mask = (h < config.body_height) & (speed < config.body_speed)
     conf = np.clip(1.0 - np.maximum(h, 0.0) / config.body_height, 0.0, 1.0) * motion.confidence[:, None]
     return ContactSchedule(links, mask, np.where(mask, conf, 1.0 - conf), "detected-body")

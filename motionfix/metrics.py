@@ -534,7 +534,7 @@ def evaluate(motion: Motion, ground_truth: Motion | None = None, *, contacts=Non
     Raises:
         ValueError: ground truth of a different length, fps or skeleton.
     """
-    from .centroidal import dynamics_residual
+    from .centroidal import centroidal, dynamics_residual
     from .contacts import detect_body_contacts, detect_contacts
     from .ground import PlaneGround
 
@@ -570,10 +570,11 @@ def evaluate(motion: Motion, ground_truth: Motion | None = None, *, contacts=Non
     out["angular_velocity_p95_rad_per_s"] = (float(np.percentile(np.concatenate(list(speeds.values())), 95))
                                              if speeds else 0.0)
     body = detect_body_contacts(ground_truth if ground_truth is not None else motion, ground)
-    dyn = dynamics_residual(motion, mask, ground, body_contacts=body)
+    state = centroidal(motion)  # shared by both residuals
+    dyn = dynamics_residual(motion, mask, ground, body_contacts=body, state=state)
     out["dynamics_residual_bw"] = dyn.mean_force_share
     out["dynamics_residual_force_n"] = dyn.mean_force_n
     out["dynamics_residual_torque_nm"] = dyn.mean_torque_nm
-    out["dynamics_residual_feet_bw"] = dynamics_residual(motion, mask, ground).mean_force_share
+    out["dynamics_residual_feet_bw"] = dynamics_residual(motion, mask, ground, state=state).mean_force_share
     out["contact_share"] = float(mask.any(axis=1).mean())
     return out

@@ -1151,7 +1151,7 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
     Raises:
         ValueError: a contact schedule that does not match the motion.
     """
-    from motionfix.centroidal import centroidal, contact_points
+    from motionfix.centroidal import centroidal
     from motionfix.contacts import detect_body_contacts, detect_contacts, estimate_ground
 
     t_start = time.perf_counter()
@@ -1225,7 +1225,6 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
     # the body links that touch the ground somewhere in the clip (only these enter the QP and the re-fit)
     touching = [n for k, n in enumerate(body.points) if body.mask[:, k].any()] if body is not None else []
     body_allowed = body.mask_of(touching) if touching else np.zeros((motion.n_frames, 0), bool)
-    touching_index = [motion.skeleton.body_contact_links.index(n) for n in touching]
     flight_share = float((~allowed.any(axis=1) & ~body_allowed.any(axis=1)).mean())
     if not (allowed.any() or body_allowed.any()) or flight_share > config.max_flight_share:
         return result(motion, "infeasible", contacts, zero_forces, 0, (
@@ -1263,8 +1262,8 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
     solution = None
     for it in range(int(config.iterations)):
         state = centroidal(current)
-        points = contact_points(current)[0]
-        points = np.concatenate([points[:, :n_feet], points[:, n_feet:][:, touching_index]], axis=1)
+        points = np.concatenate([current.kinematics.foot_points,
+                                 current.kinematics.lowest_point_positions[:, sk.indices(touching)]], axis=1)
         normals = np.asarray(ground.normal(points[..., [0, 2]]), float)
         for _ in range(int(config.sqp_iterations)):
             left = deadline - time.perf_counter()
