@@ -11,6 +11,11 @@ Hands, knees, elbows, the back and the head touch the ground too (a crawl, a rol
 :func:`detect_body_contacts` marks, per frame, every other link whose collision geometry's lowest point
 (:attr:`Kinematics.lowest_point_positions`) is near the ground and slow; the dynamics residual and the dynamics stage
 let such a point push like a foot point.
+
+A foot pushes without being locked, too: it pivots in a spin, slides in a dance, lands fast at the start of a stance.
+:func:`detect_support` adds to a contact schedule every foot point that is as near the ground and as slow as a body
+link must be to count (``body_height``, ``body_speed``); the dynamics residual uses that wider set, the foot locks and
+the skating metric the schedule itself.
 """
 from __future__ import annotations
 
@@ -25,8 +30,8 @@ from . import derivatives
 from .ground import Ground, PlaneGround, fit_ground
 from .motion import Motion
 
-__all__ = ["ContactConfig", "ContactSchedule", "detect_contacts", "detect_body_contacts", "estimate_ground", "apply_overrides",
-           "load_overrides", "true_runs"]
+__all__ = ["ContactConfig", "ContactSchedule", "detect_contacts", "detect_body_contacts", "detect_support",
+           "estimate_ground", "apply_overrides", "load_overrides", "true_runs"]
 
 
 @dataclass(frozen=True)
@@ -45,9 +50,10 @@ class ContactConfig:
             fits a level floor, since a tilt fitted to stance points of level-floor motion is mostly noise.
         body_height: a body link (:attr:`Skeleton.body_contact_links`) touches the ground where the lowest point of
             its geometry is below this height above it, m (below the height of a shin's lower end over a standing
-            foot, about 5 cm on the humanoid) ...
+            foot, about 5 cm on the humanoid); a foot point outside the stance schedule supports the body
+            (:func:`detect_support`) below it ...
         body_speed: ... and that point moves slower than this, m/s (looser than the feet's: a rolling back or a
-            hand planted in a cartwheel moves its lowest point along the body).
+            hand planted in a cartwheel moves its lowest point along the body; a pivoting heel moves too).
     """
 
     height_on: float = 0.035
@@ -265,6 +271,26 @@ def detect_body_contacts(motion: Motion, ground: Ground | None = None, config: C
     mask = (h < config.body_height) & (speed < config.body_speed)
     conf = np.clip(1.0 - np.maximum(h, 0.0) / config.body_height, 0.0, 1.0) * motion.confidence[:, None]
     return ContactSchedule(links, mask, np.where(mask, conf, 1.0 - conf), "detected-body")
+
+
+def detect_support(motion: Motion, ground: Ground | None = None, config: ContactConfig = ContactConfig(),
+                   contacts=None) -> ContactSchedule:
+    """The foot points that may push the ground (module docstring): ``contacts`` (a :class:`ContactSchedule` or
+    (T, P) mask over :attr:`Skeleton.foot_points`; detected on ``motion`` when ``None``) plus every point below
+    ``config.body_height`` above ``ground`` (estimated when ``None``) and slower than ``config.body_speed``.
+    Source ``"support"``; the added point-frames have confidence 0.5."""
+    if ground is None:
+        ground, _ = estimate_ground(motion, config)
+    if contacts is None:
+        contacts = detect_contacts(motion, ground, config)
+    names = tuple(p.name for p in motion.skeleton.foot_points)
+    stance = np.asarray(getattr(contacts, "mask", contacts), dtype=bool)
+    if stance.shape != (motion.n_frames, len(names)):
+        raise ValueError(f"contact mask must have shape {(motion.n_frames, len(names))} (frames, foot points), "
+                         f"got {stance.shape}")
+    _, h, speed = _point_heights_speeds(motion, ground, config.derivative_method)
+    near = (h < config.body_height) & (speed < config.body_speed)
+    return ContactSchedule(names, stance | near, np.where(stance, 1.0, np.where(near, 0.5, 0.0)), "support")
 
 
 def load_overrides(path: str | Path) -> dict:

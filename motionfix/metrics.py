@@ -33,8 +33,10 @@ Without ground truth:
 * ``dynamics_residual_bw``: mean over frames of the external force the motion needs beyond what its contacts can
   supply (inverse centroidal dynamics, :func:`motionfix.centroidal.dynamics_residual`), as a share of body weight;
   ``dynamics_residual_force_n`` (N) and ``dynamics_residual_torque_nm`` (N m) per frame on average. The contacts are
-  the foot points and the links touching the ground (:func:`motionfix.contacts.detect_body_contacts`: hands, knees,
-  back); ``dynamics_residual_feet_bw`` is the same with the feet alone (a crawl or a getup is impossible there).
+  the foot points of the contact schedule, plus any foot point near the ground and not fast (a pivoting or sliding
+  foot pushes though it is not locked: :func:`motionfix.contacts.detect_support`), and the links touching the ground
+  (:func:`motionfix.contacts.detect_body_contacts`: hands, knees, back); ``dynamics_residual_feet_bw`` is the same
+  with the feet alone (a crawl or a getup is impossible there).
 * ``contact_share``: share of frames with at least one foot point in contact (context for the above).
 
 :func:`evaluate` detects contacts with :func:`motionfix.contacts.detect_contacts` on the ground truth when it is given
@@ -535,7 +537,7 @@ def evaluate(motion: Motion, ground_truth: Motion | None = None, *, contacts=Non
         ValueError: ground truth of a different length, fps or skeleton.
     """
     from .centroidal import centroidal, dynamics_residual
-    from .contacts import detect_body_contacts, detect_contacts
+    from .contacts import detect_body_contacts, detect_contacts, detect_support
     from .ground import PlaneGround
 
     if ground is None:
@@ -569,12 +571,14 @@ def evaluate(motion: Motion, ground_truth: Motion | None = None, *, contacts=Non
     speeds = angular_speeds(motion) if motion.n_frames >= 2 else {}
     out["angular_velocity_p95_rad_per_s"] = (float(np.percentile(np.concatenate(list(speeds.values())), 95))
                                              if speeds else 0.0)
-    body = detect_body_contacts(ground_truth if ground_truth is not None else motion, ground)
+    labelled = ground_truth if ground_truth is not None else motion
+    body = detect_body_contacts(labelled, ground)
+    support = detect_support(labelled, ground, contacts=mask).mask
     state = centroidal(motion)  # shared by both residuals
-    dyn = dynamics_residual(motion, mask, ground, body_contacts=body, state=state)
+    dyn = dynamics_residual(motion, support, ground, body_contacts=body, state=state)
     out["dynamics_residual_bw"] = dyn.mean_force_share
     out["dynamics_residual_force_n"] = dyn.mean_force_n
     out["dynamics_residual_torque_nm"] = dyn.mean_torque_nm
-    out["dynamics_residual_feet_bw"] = dynamics_residual(motion, mask, ground, state=state).mean_force_share
+    out["dynamics_residual_feet_bw"] = dynamics_residual(motion, support, ground, state=state).mean_force_share
     out["contact_share"] = float(mask.any(axis=1).mean())
     return out

@@ -218,10 +218,10 @@ def test_flight_phase_fit_is_exact_for_a_parabola():
 def test_jump_becomes_consistent_and_ballistic(jump, jump_result):
     r = jump_result
     assert r.status == "converged", r.warnings
-    assert r.mean_input_residual_share > 0.1  # the mocap clip itself is not consistent
+    assert r.mean_input_residual_share > 0.05  # the mocap clip itself is not consistent
     assert r.mean_residual_share < 0.02
-    # the metric agrees, on the motion the stage returned
-    metric = dynamics_residual(r.motion, r.contacts, mu=0.8, body_contacts=r.body_contacts)
+    # the metric agrees, on the motion the stage returned (its schedule's and the supporting foot points)
+    metric = dynamics_residual(r.motion, r.pushing, mu=0.8, body_contacts=r.body_contacts)
     assert metric.mean_force_share == pytest.approx(r.mean_residual_share, abs=1e-9)
     # flight: a free quadratic fit to the CoM height falls with gravity, and the ballistic fit is within 1 cm
     assert len(r.flight) == 1 and r.flight_error < 0.01
@@ -230,7 +230,7 @@ def test_jump_becomes_consistent_and_ballistic(jump, jump_result):
     curvature = np.polyfit(t, r.com[f.start:f.stop, 1], 2)[0]
     assert curvature == pytest.approx(-G / 2, rel=0.01)
     # no force in flight, unilateral forces in stance, the motion stays close (CoM within the configured bound)
-    assert np.all(r.contact_forces[r.contacts.flight] == 0)
+    assert np.all(r.contact_forces[r.flight_mask] == 0)
     assert np.all(r.contact_forces[..., 1] >= -1e-9)
     assert np.abs(r.com - r.com_input).max() <= DynamicsConfig().max_com_shift + 1e-6
     assert r.motion.n_frames == jump.n_frames and r.motion.fps == jump.fps
@@ -283,8 +283,8 @@ def test_contact_timing_shifts_when_landing_is_labelled_late(jump):
     landing = np.flatnonzero(~mask.any(axis=1)).max() + 1
     mask[landing:landing + 2] = False  # the landing labelled two frames late
     late = ContactSchedule(contacts.points, mask)
-    fixed = solve_dynamics(jump, late, ground, DynamicsConfig(timing_shift=0.0, relabel_height=0.0))
-    shifted = solve_dynamics(jump, late, ground, DynamicsConfig(relabel_height=0.0))
+    fixed = solve_dynamics(jump, late, ground, DynamicsConfig(timing_shift=0.0, relabel_height=0.0, support=False))
+    shifted = solve_dynamics(jump, late, ground, DynamicsConfig(relabel_height=0.0, support=False))
     assert shifted.contacts.mask.sum() > late.mask.sum()
     assert "timing" in shifted.contacts.source
     assert shifted.mean_residual_share < fixed.mean_residual_share
@@ -380,8 +380,8 @@ def test_clean_runs_the_stage_by_default_and_keeps_kinematic_guarantees():
     assert full.motion.metadata["dynamics"]["status"] == d.status
     assert full.summary()["dynamics"]["residual_bw"] == pytest.approx(d.mean_residual_share)
     # physics: the residual drops (measured by the metric, with the stage's contacts) and flight is ballistic
-    before = dynamics_residual(kin.motion, d.contacts, kin.ground, body_contacts=d.body_contacts).mean_force_share
-    after = dynamics_residual(full.motion, d.contacts, full.ground, body_contacts=d.body_contacts).mean_force_share
+    before = dynamics_residual(kin.motion, d.pushing, kin.ground, body_contacts=d.body_contacts).mean_force_share
+    after = dynamics_residual(full.motion, d.pushing, full.ground, body_contacts=d.body_contacts).mean_force_share
     assert after == pytest.approx(d.mean_residual_share, abs=1e-9)
     assert after < 0.8 * before
     assert d.flight_error < 0.02
@@ -415,8 +415,8 @@ def test_missed_contacts_in_the_middle_of_a_stance_are_relabelled(walk):
     mask = np.array(contacts.mask)
     mask[10:20] = False  # ten frames of stance missed: without relabelling they would be a (long, impossible) flight
     holed = ContactSchedule(contacts.points, mask)
-    off = solve_dynamics(walk, holed, ground, DynamicsConfig(relabel_height=0.0, timing_shift=0.0))
-    on = solve_dynamics(walk, holed, ground)
+    off = solve_dynamics(walk, holed, ground, DynamicsConfig(relabel_height=0.0, timing_shift=0.0, support=False))
+    on = solve_dynamics(walk, holed, ground, DynamicsConfig(support=False))
     assert on.status == "converged" and on.mean_residual_share < 0.02
     assert off.mean_residual_share > 5 * on.mean_residual_share
     assert on.contacts.mask[10:20].any() and not on.contacts.flight[10:20].all()
@@ -538,3 +538,19 @@ def test_a_body_lying_still_is_held_up_by_its_body_contacts(skeleton):
     assert not r.flight and not r.flight_mask.any()
     off = dyn.solve_dynamics(lying, feet, flat, DynamicsConfig(body_contacts=False))
     assert off.status == "infeasible" and off.motion is lying  # nothing to push with
+
+
+def test_a_gliding_body_is_carried_by_its_sliding_feet_in_the_stage(skeleton):
+    """Standing and gliding at 1 m/s: no foot lock (too fast), but the soles on the floor support it
+    (DynamicsResult.support), so the stage converges with no residual, no flight phase and the motion unchanged."""
+    from test_metrics import standing
+
+    flat = PlaneGround.flat(0.0)
+    glide = standing(skeleton, 20, root_velocity=(1.0 / 30.0, 0.0, 0.0))
+    r = dyn.solve_dynamics(glide, detect_contacts(glide, flat), flat)
+    assert not r.contacts.mask.any() and r.support.all() and r.pushing.all()
+    assert r.status == "converged", r.warnings
+    assert r.mean_input_residual_share < 1e-6 and r.mean_residual_share < 1e-6
+    assert not r.flight and not r.flight_mask.any()
+    np.testing.assert_allclose(np.asarray(r.contact_forces)[..., 1].sum(axis=1), r.body_weight, rtol=1e-3)
+    np.testing.assert_allclose(r.com, r.com_input, atol=1e-4)  # (tens of micrometres: the QP's regularisation)

@@ -204,3 +204,28 @@ def test_accel_error_and_pa_mpjpe_match_reference_implementations(walk):
         scale = s / np.sum(a0 ** 2)
         errs.append(np.linalg.norm(scale * a0 @ r - b0, axis=1).mean() * 1000)
     assert metrics.pa_mpjpe(pred, gt).mean_mm == pytest.approx(np.mean(errs), rel=1e-9)
+
+
+def test_a_gliding_body_is_carried_by_its_sliding_feet(skeleton):
+    """Standing still on the floor and gliding at 1 m/s: too fast for a foot lock, yet the soles carry the weight
+    (no acceleration, so no residual) -- the support points (contacts.detect_support) push, the lock schedule has
+    none. Lifted 5 cm, or gliding at 2 m/s, the feet do not count and the whole weight is residual."""
+    from motionfix.centroidal import dynamics_residual
+    from motionfix.contacts import detect_contacts, detect_support
+
+    flat = PlaneGround.flat(0.0)
+    glide = standing(skeleton, 20, root_velocity=(1.0 / 30.0, 0.0, 0.0))
+    lock = detect_contacts(glide, flat)
+    support = detect_support(glide, flat)
+    assert not lock.mask.any() and support.mask.all() and support.source == "support"
+    assert np.all(support.confidence == 0.5)
+    assert evaluate(glide, ground=flat)["dynamics_residual_bw"] == pytest.approx(0.0, abs=1e-6)
+    assert dynamics_residual(glide, lock, flat).mean_force_share == pytest.approx(1.0, abs=1e-6)
+    for motion in (standing(skeleton, 20, root_velocity=(2.0 / 30.0, 0.0, 0.0)), standing(skeleton, 20, height=0.05)):
+        assert not detect_support(motion, flat).mask.any()
+        assert evaluate(motion, ground=flat)["dynamics_residual_bw"] == pytest.approx(1.0, abs=1e-6)
+    # a stance schedule is kept as it is, with its frames at full confidence
+    still = standing(skeleton, 20)
+    assert detect_support(still, flat, contacts=detect_contacts(still, flat)).confidence.max() == 1.0
+    with pytest.raises(ValueError, match="contact mask must have shape"):
+        detect_support(glide, flat, contacts=np.zeros((3, 4), bool))

@@ -105,6 +105,9 @@ class DynamicsConfig:
         timing_price: price of force at candidate frames, per bw (forces appear there only to remove residual).
         relabel_height: any frame where a point is within this height of the ground is a (priced) contact candidate
             too, wherever the schedule is: a missed contact must not become a flight phase, m (0 disables).
+        support: foot points outside the contact schedule push too where they are near the ground and not fast
+            (a pivoting or sliding foot: :func:`motionfix.contacts.detect_support` on the input, as the residual
+            metric has them), unpriced; off, only the schedule and the priced candidates push.
         body_contacts: links other than the feet push where they touch the ground (hands, knees, back:
             :func:`motionfix.contacts.detect_body_contacts` on the input), at their geometry's lowest point, in the
             QP and in the residual; off, only the feet push.
@@ -149,6 +152,7 @@ class DynamicsConfig:
     timing_height: float = 0.06
     timing_price: float = 0.02
     relabel_height: float = 0.03
+    support: bool = True
     body_contacts: bool = True
     swing_ramp: float = 0.15
     iterations: int = 2
@@ -990,6 +994,8 @@ class DynamicsResult:
         body_contacts: where links other than the feet touch the ground (a schedule over
             :attr:`Skeleton.body_contact_links`), ``None`` without body contacts.
         body_forces: (T, L, 3) the forces at those links' lowest points, N (``None`` without body contacts).
+        support: (T, P) bool, foot points outside ``contacts`` that push too, being near the ground and not fast
+            (:func:`motionfix.contacts.detect_support` on the input; a pivoting or sliding foot), ``None``: none.
     """
 
     motion: Motion
@@ -1009,11 +1015,18 @@ class DynamicsResult:
     warnings: tuple[str, ...] = field(default=())
     body_contacts: ContactSchedule | None = None
     body_forces: np.ndarray | None = None
+    support: np.ndarray | None = None
 
     @property
     def flight_mask(self) -> np.ndarray:
-        """(T,) bool, frames without any contact (feet or body)."""
-        return _flight_mask(self.contacts, self.body_contacts)
+        """(T,) bool, frames without any contact (feet, supporting feet or body)."""
+        return _flight_mask(self.contacts, self.body_contacts, self.support)
+
+    @property
+    def pushing(self) -> np.ndarray:
+        """(T, P) bool, foot points that may push: the schedule's and the supporting ones."""
+        mask = np.asarray(self.contacts.mask, bool)
+        return mask if self.support is None else mask | self.support
 
     @property
     def converged(self) -> bool:
@@ -1053,9 +1066,12 @@ class DynamicsResult:
                 "iterations": self.iterations, "seconds": self.seconds, "warnings": list(self.warnings)}
 
 
-def _flight_mask(contacts: ContactSchedule, body: ContactSchedule | None) -> np.ndarray:
-    """(T,) frames where neither a foot point nor (with ``body``) a body link is in contact."""
-    return contacts.flight if body is None else contacts.flight & ~body.mask.any(axis=1)
+def _flight_mask(contacts: ContactSchedule, body: ContactSchedule | None, near: np.ndarray | None = None
+                 ) -> np.ndarray:
+    """(T,) frames where neither a foot point (of the schedule or supporting, ``near`` (T, P)) nor (with ``body``)
+    a body link is in contact."""
+    flight = contacts.flight if near is None else contacts.flight & ~np.asarray(near, bool).any(axis=1)
+    return flight if body is None else flight & ~body.mask.any(axis=1)
 
 
 def _timing_candidates(schedule: ContactSchedule, heights: np.ndarray, shift: int, max_height: float):
@@ -1152,7 +1168,7 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
         ValueError: a contact schedule that does not match the motion.
     """
     from motionfix.centroidal import centroidal
-    from motionfix.contacts import detect_body_contacts, detect_contacts, estimate_ground
+    from motionfix.contacts import detect_body_contacts, detect_contacts, detect_support, estimate_ground
 
     t_start = time.perf_counter()
     deadline = t_start + config.time_limit
@@ -1196,21 +1212,29 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
         except ValueError as e:  # a link over no terrain face
             warnings.append(f"body contacts not detected ({e}): only the feet push")
     n_feet = len(names)
-    input_residual = residual(motion, contacts, None if terrain_error else ground, mu=config.mu, body_contacts=body)
+    # foot points that push without a lock (pivoting, sliding: motionfix.contacts.detect_support), as the metric has
+    near = (np.zeros(contacts.mask.shape, bool) if terrain_error is not None or not config.support else
+            detect_support(motion, ground, contacts=np.zeros(contacts.mask.shape, bool)).mask & ~contacts.mask)
+
+    def pushing(schedule: ContactSchedule) -> np.ndarray:
+        return np.asarray(schedule.mask, bool) | near
+
+    input_residual = residual(motion, pushing(contacts), None if terrain_error else ground, mu=config.mu,
+                              body_contacts=body)
 
     def result(out_motion, status, schedule, planned, iters, extra=(), res_given=None):
         res = res_given
         if res is None:
-            res = input_residual if out_motion is motion else residual(out_motion, schedule, ground, mu=config.mu,
-                                                                       body_contacts=body)
-        phases = tuple(flight_phases(out_motion.kinematics.com, _flight_mask(schedule, body), motion.dt))
+            res = input_residual if out_motion is motion else residual(out_motion, pushing(schedule), ground,
+                                                                       mu=config.mu, body_contacts=body)
+        phases = tuple(flight_phases(out_motion.kinematics.com, _flight_mask(schedule, body, near), motion.dt))
         return DynamicsResult(
             motion=out_motion, status=status, com=_ro(out_motion.kinematics.com), com_input=_ro(com_ref),
             contact_forces=_ro(res.contact_forces), planned_forces=_ro(planned), residual=_ro(res.residual),
             residual_share=_ro(res.force_share), input_residual_share=_ro(input_residual.force_share),
             body_weight=weight, contacts=schedule, flight=phases, iterations=iters,
             seconds=time.perf_counter() - t_start, warnings=tuple(warnings) + tuple(extra), body_contacts=body,
-            body_forces=None if body is None else _ro(res.body_forces))
+            body_forces=None if body is None else _ro(res.body_forces), support=_ro(near, bool))
 
     zero_forces = np.zeros(feet0.shape)
     if terrain_error is not None:
@@ -1222,6 +1246,7 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
         low = (heights <= config.relabel_height) & ~allowed
         optional = optional | low
         allowed = allowed | low
+    allowed, optional = allowed | near, optional & ~near  # supporting points push without a price
     # the body links that touch the ground somewhere in the clip (only these enter the QP and the re-fit)
     touching = [n for k, n in enumerate(body.points) if body.mask[:, k].any()] if body is not None else []
     body_allowed = body.mask_of(touching) if touching else np.zeros((motion.n_frames, 0), bool)
@@ -1301,7 +1326,7 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
                                    contacts.source + "+timing" if shifted.any() else contacts.source,
                                    contacts.notes + (_shift_note(contacts.mask, used, optional),)
                                    if shifted.any() else contacts.notes)
-        res_now = residual(current, schedule, ground, mu=config.mu, body_contacts=body)
+        res_now = residual(current, pushing(schedule), ground, mu=config.mu, body_contacts=body)
         if res_now.mean_force_share < best[0]:
             best = (res_now.mean_force_share, current, np.asarray(solution.forces)[:, :n_feet], schedule, res_now,
                     np.asarray(solution.com))
@@ -1323,7 +1348,7 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
         if out is motion:
             planned, schedule, res_best = zero_forces, contacts, input_residual
         elif scale < 1:
-            res_scaled = residual(out, schedule, ground, mu=config.mu, body_contacts=body)
+            res_scaled = residual(out, pushing(schedule), ground, mu=config.mu, body_contacts=body)
             if res_scaled.mean_force_share < input_residual.mean_force_share:
                 planned, res_best = planned * scale, res_scaled
             else:
@@ -1413,7 +1438,7 @@ def rescore(dyn: DynamicsResult, motion: Motion, ground: Ground | None, config: 
     forces, CoM, flight phases and status measured on ``motion`` with ``dyn``'s contact schedule."""
     import dataclasses
 
-    res = residual(motion, dyn.contacts, ground, mu=config.mu, body_contacts=dyn.body_contacts)
+    res = residual(motion, dyn.pushing, ground, mu=config.mu, body_contacts=dyn.body_contacts)
     phases = tuple(flight_phases(motion.kinematics.com, dyn.flight_mask, motion.dt))
     out = dataclasses.replace(dyn, motion=motion, com=_ro(motion.kinematics.com),
                               contact_forces=_ro(res.contact_forces), residual=_ro(res.residual),
