@@ -14,6 +14,10 @@ and ``bench_dynamics.json`` beside this file; ``--quick`` uses four clips and sk
    dynamics (target >= 200 frames/s at 300 frames; linear growth).
 5. **PyBullet** (``rl.track.track``: stable-PD tracking plus a root helper wrench): mean helper force as a share of
    body weight on ground truth, noisy input, kinematic and kinematic + dynamics references.
+6. **The quality gate's trade-off** (the scoreboard of 1. again with the gate of ``trajopt.clean``'s dynamics stage at
+   its default, at twice its limits and off, beside the best filter, Butterworth): how much residual the gate keeps,
+   and what removing it costs in MPJPE and acceleration error against the ground truth (issue 5's kinematic target:
+   beat every baseline on both at once).
 """
 from __future__ import annotations
 
@@ -22,6 +26,8 @@ import json
 import platform
 import time
 from pathlib import Path
+
+import numpy as np
 
 
 HERE = Path(__file__).resolve().parent
@@ -138,6 +144,45 @@ def track_table(names):
     return rows
 
 
+#: Gate settings of section 6: (label, max_pose_change m, max_accel_change m/s^2); ``None``: the stage's default.
+GATES = (("default gate (15 mm, 1.8 m/s^2)", None, None), ("gate x2 (30 mm, 3.6 m/s^2)", 0.030, 3.6),
+         ("no gate", float("inf"), float("inf")))
+
+
+def gate_table(clips):
+    """Section 6: per gate setting, the bench's mean MPJPE, acceleration error and residual (ground-truth contacts)
+    and the stage's own residual (its schedule), with the Butterworth filter's row for the kinematic target."""
+    import dataclasses
+
+    import trajopt
+    from motionfix.bench import bench, get_cleaner
+    from trajopt.dynamics import apply_to_clean, config_from_clean
+
+    own: dict[str, list] = {}
+
+    def cleaner(label, pose, accel):
+        def run(m):
+            kin = trajopt.clean(m, trajopt.CleanConfig(dynamics=False))
+            cfg = config_from_clean(kin.config)
+            if pose is not None:
+                cfg = dataclasses.replace(cfg, max_pose_change=pose, max_accel_change=accel)
+            out = apply_to_clean(kin, cfg)
+            own.setdefault(label, []).append(out.dynamics.mean_residual_share)
+            return out.motion
+        return run
+
+    table = {"butterworth": get_cleaner("butterworth")}
+    table.update({label: cleaner(label, pose, accel) for label, pose, accel in GATES})
+    board = bench(table, clips=clips, seeds=1, reference=False)
+    rows = []
+    for row in board.rows:
+        m = row.metrics
+        rows.append({"row": row.cleaner, "mpjpe_mm": m.get("mpjpe_mm"), "accel_mm": m.get("accel_error_mm_per_frame2"),
+                     "residual_bw": m.get("dynamics_residual_bw"),
+                     "own_residual_bw": float(np.mean(own[row.cleaner])) if row.cleaner in own else None})
+    return rows
+
+
 def _md_table(headers, rows):
     out = ["| " + " | ".join(headers) + " |", "|" + "---|" * len(headers)]
     out += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
@@ -154,6 +199,7 @@ def main(argv=None) -> int:
     flights = flight_table(FLIGHT_CLIPS[:3] if args.quick else FLIGHT_CLIPS)
     speed = speed_table((150, 300) if args.quick else (150, 300, 600))
     tracks = [] if args.quick else track_table(TRACK_CLIPS)
+    gates = gate_table(clips)
 
     lines = ["# Dynamics stage benchmark (issue 6)", "",
              f"Command: `OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 python benchmarks/bench_dynamics.py"
@@ -191,13 +237,20 @@ def main(argv=None) -> int:
                   _md_table(["clip", "reference", "helper force (bw)", "helper torque (bw m)", "root error (m)"],
                             [[r["clip"], r["reference"], f"{r['mean_force_bw']:.3f}", f"{r['mean_torque_bw_m']:.3f}",
                               f"{r['root_error_m']:.3f}"] for r in tracks]), ""]
+    def num(v, fmt):
+        return "-" if v is None else format(v, fmt)
+
+    lines += ["## 6. The quality gate's trade-off (the clips of 1., ground-truth contacts as there)", "",
+              _md_table(["row", "MPJPE [mm]", "accel err [mm/frame^2]", "residual [bw]", "stage's own residual [bw]"],
+                        [[r["row"], num(r["mpjpe_mm"], ".1f"), num(r["accel_mm"], ".2f"), num(r["residual_bw"], ".3f"),
+                          num(r["own_residual_bw"], ".3f")] for r in gates]), ""]
     text = "\n".join(lines) + "\n"
     print(text)
     from motionfix.fileio import atomic_write
 
     data = {"scoreboard": [{"cleaner": r.cleaner, "ok": r.ok, "metrics": r.metrics, "frames_per_s": r.frames_per_s}
                            for r in board.rows],
-            "per_clip": per_clip, "flight": flights, "speed": speed, "track": tracks}
+            "per_clip": per_clip, "flight": flights, "speed": speed, "track": tracks, "gates": gates}
     suffix = "_quick" if args.quick else ""
     atomic_write(HERE / f"bench_dynamics{suffix}.md", text)
     atomic_write(HERE / f"bench_dynamics{suffix}.json", json.dumps(data, indent=1, default=float) + "\n")

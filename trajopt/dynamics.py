@@ -7,8 +7,9 @@ jump that hangs in the air). This stage moves the body so that its centroidal dy
    (T, 3) of the current pose (link masses *and* inertias, time-varying with pose, from
    :func:`motionfix.centroidal.centroidal`), the foot points ``p`` (T, P, 3) and the lowest points of the other links
    that touch the ground somewhere in the clip (hands, knees, back: :func:`motionfix.contacts.detect_body_contacts`,
-   ``body_contacts``), the terrain normals under them, and where a contact force may act: the contact schedule and
-   the body contacts, plus priced candidates for the feet (up to ``timing_shift`` s outside each interval and its end
+   ``body_contacts``), the terrain normals under them, and where a contact force may act: the contact schedule, the
+   foot points near the ground and not fast outside it (``support``: a pivoting or sliding foot, as the residual
+   metric counts them) and the body contacts, plus priced candidates for the feet (up to ``timing_shift`` s outside each interval and its end
    frames, so contact timing can shift where that removes residual, and any frame where a point is within
    ``relabel_height`` of the ground, so a missed contact does not become an impossible flight phase).
 2. **Transcription** (:func:`transcribe`) into a sparse convex QP over named variables, in body-weight units:
@@ -1214,7 +1215,7 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
     n_feet = len(names)
     # foot points that push without a lock (pivoting, sliding: motionfix.contacts.detect_support), as the metric has
     near = (np.zeros(contacts.mask.shape, bool) if terrain_error is not None or not config.support else
-            detect_support(motion, ground, contacts=np.zeros(contacts.mask.shape, bool)).mask & ~contacts.mask)
+            detect_support(motion, ground, contacts=np.zeros(contacts.mask.shape, bool)).mask)
 
     def pushing(schedule: ContactSchedule) -> np.ndarray:
         return np.asarray(schedule.mask, bool) | near
@@ -1234,7 +1235,7 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
             residual_share=_ro(res.force_share), input_residual_share=_ro(input_residual.force_share),
             body_weight=weight, contacts=schedule, flight=phases, iterations=iters,
             seconds=time.perf_counter() - t_start, warnings=tuple(warnings) + tuple(extra), body_contacts=body,
-            body_forces=None if body is None else _ro(res.body_forces), support=_ro(near, bool))
+            body_forces=None if body is None else _ro(res.body_forces), support=_ro(near & ~schedule.mask, bool))
 
     zero_forces = np.zeros(feet0.shape)
     if terrain_error is not None:
