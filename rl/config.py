@@ -148,8 +148,10 @@ class PPOConfig:
 
     Attributes:
         total_steps: environment (control) steps to collect, summed over the workers.
-        num_envs: parallel environments; ``workers`` > 1 runs them in subprocesses.
-        workers: 0 = one subprocess per environment when ``num_envs > 1``; 1 = all in this process.
+        num_envs: parallel environments, split over the ``workers``.
+        workers: rollout worker processes, each stepping its environments with a copy of the policy
+            (:class:`rl.rollout.CollectorPool`): 0 = one per core (at most one per environment); 1 = none, all in
+            this process; n = n (at most one per environment).
         rollout_steps: steps per environment per update (batch = ``num_envs * rollout_steps``).
         epochs: optimisation passes over each batch; minibatches: minibatches per pass.
         learning_rate: Adam step size; anneal_lr: decay it linearly to 0 (ignored with ``desired_kl``).
@@ -166,7 +168,8 @@ class PPOConfig:
         normalize_obs: running observation normalisation (its statistics are part of the checkpoint).
         seed: seeds torch, numpy and the environments.
         checkpoint_every: updates between checkpoints.
-        torch_threads: intra-op threads of torch in the learner (the simulation workers use the other cores).
+        torch_threads: intra-op threads of torch in the learner, 0 = one per core (the rollout workers, one thread
+            each, wait while it learns; an ``OMP_NUM_THREADS`` set in the environment caps it).
     """
 
     total_steps: int = 100_000
@@ -191,7 +194,7 @@ class PPOConfig:
     normalize_obs: bool = True
     seed: int = 0
     checkpoint_every: int = 10
-    torch_threads: int = 1
+    torch_threads: int = 0
 
     def __post_init__(self):
         object.__setattr__(self, "hidden", tuple(int(h) for h in self.hidden))
@@ -202,6 +205,10 @@ class PPOConfig:
         if (self.num_envs * self.rollout_steps) % self.minibatches:
             raise ValueError(f"PPOConfig: batch {self.num_envs * self.rollout_steps} is not divisible by "
                              f"{self.minibatches} minibatches")
+        for name in ("workers", "torch_threads"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and v >= 0):
+                raise ValueError(f"PPOConfig.{name} must be an integer >= 0 (0: one per core), got {v!r}")
         for name in ("target_kl", "desired_kl"):
             v = getattr(self, name)
             if v is not None and not (isinstance(v, (int, float)) and v > 0):

@@ -13,6 +13,7 @@ import csv
 import io
 import json
 import math
+import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,16 +29,15 @@ from motionfix.errors import FormatError
 from motionfix.fileio import atomic_write
 
 from .config import PPOConfig, to_dict
+from .rollout import TERM_KEYS, CollectorPool
 
 __all__ = ["Agent", "RunningMeanStd", "compute_gae", "ppo_loss", "train", "TrainResult", "adapt_learning_rate",
-           "save_checkpoint", "load_checkpoint", "CHECKPOINT_FORMAT", "LOG_FIELDS", "plot_learning_curve"]
+           "save_checkpoint", "load_checkpoint", "check_identity", "CHECKPOINT_FORMAT", "LOG_FIELDS", "plot_learning_curve"]
 
 CHECKPOINT_FORMAT = "motionfix-rl-checkpoint-1"
 #: Identity entries that describe a run (a plot title) and are not checked when a checkpoint is loaded: a run resumed
 #: from its folder's ``reference.txt`` must not be refused for the file's other name.
 DESCRIPTIVE_IDENTITY_KEYS = ("title",)
-#: Reward terms averaged per update when the environment reports them in ``info``.
-TERM_KEYS = ("reward_pose", "reward_velocity", "reward_end_effector", "reward_com")
 
 #: Columns of ``log.csv``.
 LOG_FIELDS = ("update", "global_step", "seconds", "steps_per_s", "episodes", "mean_return", "mean_length",
@@ -116,11 +116,14 @@ class Agent(nn.Module):
         mean = self.actor_mean(x)
         return Normal(mean, self.actor_logstd.expand_as(mean).exp())
 
-    def act(self, x: torch.Tensor, action: torch.Tensor | None = None, deterministic: bool = False):
-        """Sample (or score) actions: returns ``(action (B, A), log_prob (B,), entropy (B,), value (B,))``."""
+    def act(self, x: torch.Tensor, action: torch.Tensor | None = None, deterministic: bool = False,
+            generator: torch.Generator | None = None):
+        """Sample (or score) actions: returns ``(action (B, A), log_prob (B,), entropy (B,), value (B,))``; samples
+        are drawn with ``generator`` (default: torch's global one)."""
         dist = self.distribution(x)
         if action is None:
-            action = dist.mean if deterministic else dist.sample()
+            action = dist.mean if deterministic else (
+                dist.mean + dist.stddev * torch.randn(dist.mean.shape, generator=generator))
         return action, dist.log_prob(action).sum(-1), dist.entropy().sum(-1), self.value(x)
 
 
@@ -226,14 +229,20 @@ def load_checkpoint(path: str | Path, identity: dict | None = None) -> dict:
         if k not in doc:
             raise FormatError(p, "missing field", field=k)
     if identity is not None:
-        have = doc["identity"]
-        for k in dict.fromkeys([*identity, *have]):  # both ways: a key only one side has differs too
-            if k in DESCRIPTIVE_IDENTITY_KEYS:
-                continue
-            if _plain(have.get(k)) != _plain(identity.get(k)):
-                raise FormatError(p, f"checkpoint was made for {k} = {_short(have.get(k))}, this environment has "
-                                     f"{_short(identity.get(k))}", field=f"identity.{k}")
+        check_identity(doc, identity, p)
     return doc
+
+
+def check_identity(doc: dict, identity: dict, path: str | Path) -> None:
+    """Raise :class:`FormatError` (naming ``path`` and the field) where checkpoint ``doc`` was made for another
+    ``identity`` (every key either side has, except :data:`DESCRIPTIVE_IDENTITY_KEYS`)."""
+    have = doc["identity"]
+    for k in dict.fromkeys([*identity, *have]):  # both ways: a key only one side has differs too
+        if k in DESCRIPTIVE_IDENTITY_KEYS:
+            continue
+        if _plain(have.get(k)) != _plain(identity.get(k)):
+            raise FormatError(path, f"checkpoint was made for {k} = {_short(have.get(k))}, this environment has "
+                                    f"{_short(identity.get(k))}", field=f"identity.{k}")
 
 
 def _plain(v):
@@ -291,13 +300,6 @@ class TrainResult:
         return self.rows[-1] if self.rows else {}
 
 
-def _make_vector_env(env_fns: Sequence[Callable[[], gym.Env]], workers: int) -> gym.vector.VectorEnv:
-    mode = gym.vector.AutoresetMode.SAME_STEP
-    if workers == 1 or len(env_fns) == 1:
-        return gym.vector.SyncVectorEnv(env_fns, autoreset_mode=mode)
-    return gym.vector.AsyncVectorEnv(env_fns, autoreset_mode=mode, context="fork")
-
-
 def train(env_fns: Sequence[Callable[[], gym.Env]], config: PPOConfig, out_dir: str | Path, *,
           identity: dict | None = None, resume: bool = False, dt: float = 1.0,
           callback: Callable[[dict], None] | None = None) -> TrainResult:
@@ -317,86 +319,50 @@ def train(env_fns: Sequence[Callable[[], gym.Env]], config: PPOConfig, out_dir: 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     ckpt_path, csv_path, json_path = out / "checkpoint.pt", out / "log.csv", out / "log.json"
-    torch.set_num_threads(config.torch_threads)
+    torch.set_num_threads(config.torch_threads or os.cpu_count() or 1)
     torch.manual_seed(config.seed)
     np.random.seed(config.seed)
 
-    envs = _make_vector_env(env_fns, config.workers)
+    pool = None
     try:
-        obs_dim = int(np.prod(envs.single_observation_space.shape))
-        act_space = envs.single_action_space
-        act_dim = int(np.prod(act_space.shape))
+        doc = load_checkpoint(ckpt_path) if resume else None  # (its identity is checked below)
+        start_update, global_step = (int(doc["update"]), int(doc["global_step"])) if doc is not None else (0, 0)
+        # the collectors: environments and a policy copy, in this process or in worker processes
+        pool = CollectorPool(env_fns, config.workers, config.seed + 1000 * start_update,
+                             (config.hidden, config.init_log_std, config.normalize_obs))
+        obs_dim = int(np.prod(pool.observation_space.shape))
+        act_dim = int(np.prod(pool.action_space.shape))
         identity = {**(identity or {}), "obs_dim": obs_dim, "act_dim": act_dim}
         agent = Agent(obs_dim, act_dim, config.hidden, config.init_log_std, config.normalize_obs)
         optimizer = torch.optim.Adam(agent.parameters(), lr=config.learning_rate, eps=1e-5)
-        start_update, global_step, rows = 0, 0, []
-        if resume:
-            doc = load_checkpoint(ckpt_path, identity)
+        rows = []
+        if doc is not None:
+            check_identity(doc, identity, ckpt_path)
             agent.load_state_dict(doc["model"])
             if doc.get("optimizer") is not None:
                 optimizer.load_state_dict(doc["optimizer"])
-            start_update, global_step = int(doc["update"]), int(doc["global_step"])
             torch.set_rng_state(doc["torch_rng"])
             if json_path.exists():
                 rows = [r for r in json.loads(json_path.read_text())["rows"] if r["update"] <= start_update]
 
         T, N = config.rollout_steps, config.num_envs
-        obs_buf = torch.zeros((T, N, obs_dim))
-        act_buf = torch.zeros((T, N, act_dim))
-        logp_buf, rew_buf, done_buf, val_buf = (torch.zeros((T, N)) for _ in range(4))
-        raw_obs = np.zeros((T, N, obs_dim), dtype=np.float32)
-        low, high = act_space.low, act_space.high
-
-        next_obs, _ = envs.reset(seed=config.seed + 1000 * start_update)
-        ep_return, ep_length = np.zeros(N), np.zeros(N, dtype=int)
         t0 = time.perf_counter()
         for update in range(start_update + 1, config.num_updates + 1):
             if config.anneal_lr and config.desired_kl is None:  # (with desired_kl: adapted after every epoch)
                 optimizer.param_groups[0]["lr"] = config.learning_rate * (1.0 - (update - 1) / config.num_updates)
-            finished_returns, finished_lengths, falls = [], [], 0
-            term_sums: dict[str, float] = {}
-            term_counts: dict[str, int] = {}
             t_update = time.perf_counter()
             # 1. collect a rollout with the current policy (observation statistics frozen)
-            for t in range(T):
-                raw_obs[t] = next_obs
-                x = agent.prepare(next_obs)
-                with torch.no_grad():
-                    action, logp, _, value = agent.act(x)
-                obs_buf[t], act_buf[t], logp_buf[t], val_buf[t] = x, action, logp, value
-                next_obs, reward, terminated, truncated, info = envs.step(np.clip(action.numpy(), low, high))
-                reward = np.asarray(reward, dtype=np.float64)
-                done = np.logical_or(terminated, truncated)
-                ep_return += reward
-                ep_length += 1
-                # bootstrap the time limit: the episode would have gone on from the final observation
-                if np.any(truncated & ~terminated):
-                    idx = np.flatnonzero(truncated & ~terminated)
-                    final = np.stack([info["final_obs"][i] for i in idx])
-                    with torch.no_grad():
-                        v_final = agent.value(agent.prepare(final)).numpy()
-                    reward[idx] += config.gamma * v_final
-                for key in TERM_KEYS:
-                    vals = _step_values(info, done, key)
-                    term_sums[key] = term_sums.get(key, 0.0) + float(np.nansum(vals))
-                    term_counts[key] = term_counts.get(key, 0) + int(np.sum(~np.isnan(vals)))
-                for i in np.flatnonzero(done):
-                    finished_returns.append(float(ep_return[i]))
-                    finished_lengths.append(int(ep_length[i]))
-                    falls += int(terminated[i])
-                    ep_return[i], ep_length[i] = 0.0, 0
-                rew_buf[t] = torch.as_tensor(reward, dtype=torch.float32)
-                done_buf[t] = torch.as_tensor(done, dtype=torch.float32)
+            ro = pool.collect(agent, T, config.gamma, config.seed, update)
             global_step += T * N
-            with torch.no_grad():
-                last_values = agent.value(agent.prepare(next_obs))
-            advantages, returns = compute_gae(rew_buf, val_buf, done_buf, last_values, config.gamma,
-                                              config.gae_lambda)
+            advantages, returns = compute_gae(torch.as_tensor(ro.rewards), torch.as_tensor(ro.values),
+                                              torch.as_tensor(ro.dones), torch.as_tensor(ro.last_values),
+                                              config.gamma, config.gae_lambda)
 
             # 2. optimise the clipped objective for a few epochs of minibatches
-            b_obs, b_act = obs_buf.reshape(T * N, obs_dim), act_buf.reshape(T * N, act_dim)
-            b_logp, b_adv = logp_buf.reshape(-1), advantages.reshape(-1)
-            b_ret, b_val = returns.reshape(-1), val_buf.reshape(-1)
+            b_obs = torch.as_tensor(ro.obs).reshape(T * N, obs_dim)
+            b_act = torch.as_tensor(ro.actions).reshape(T * N, act_dim)
+            b_logp, b_adv = torch.as_tensor(ro.log_probs).reshape(-1), advantages.reshape(-1)
+            b_ret, b_val = returns.reshape(-1), torch.as_tensor(ro.values).reshape(-1)
             stats_acc: dict[str, list[float]] = {}
             for _epoch in range(config.epochs):
                 perm = torch.randperm(T * N)
@@ -420,17 +386,19 @@ def train(env_fns: Sequence[Callable[[], gym.Env]], config: PPOConfig, out_dir: 
                     break
             # 3. fold this rollout into the observation statistics (used from the next rollout on)
             if config.normalize_obs:
-                agent.obs_rms.update(torch.as_tensor(raw_obs.reshape(T * N, obs_dim)))
+                agent.obs_rms.update(torch.as_tensor(ro.raw_obs.reshape(T * N, obs_dim)))
 
             elapsed = time.perf_counter() - t0
             row = {"update": update, "global_step": global_step, "seconds": round(elapsed, 3),
                    "steps_per_s": round(T * N / (time.perf_counter() - t_update), 1),
-                   "episodes": len(finished_returns),
-                   "mean_return": float(np.mean(finished_returns)) if finished_returns else float("nan"),
-                   "mean_length": float(np.mean(finished_lengths)) if finished_lengths else float("nan"),
-                   "mean_length_s": float(np.mean(finished_lengths)) * dt if finished_lengths else float("nan"),
-                   "falls": falls, "step_reward": float(rew_buf.mean()),
-                   **{k: term_sums[k] / term_counts[k] if term_counts.get(k) else float("nan") for k in TERM_KEYS},
+                   "episodes": len(ro.episode_returns),
+                   "mean_return": float(np.mean(ro.episode_returns)) if ro.episode_returns else float("nan"),
+                   "mean_length": float(np.mean(ro.episode_lengths)) if ro.episode_lengths else float("nan"),
+                   "mean_length_s": (float(np.mean(ro.episode_lengths)) * dt if ro.episode_lengths
+                                     else float("nan")),
+                   "falls": ro.falls, "step_reward": float(ro.rewards.mean()),
+                   **{k: ro.term_sums[k] / ro.term_counts[k] if ro.term_counts.get(k) else float("nan")
+                      for k in TERM_KEYS},
                    **{k: float(np.mean(v)) for k, v in stats_acc.items()},
                    "learning_rate": optimizer.param_groups[0]["lr"]}
             rows.append(row)
@@ -445,18 +413,8 @@ def train(env_fns: Sequence[Callable[[], gym.Env]], config: PPOConfig, out_dir: 
             plot_learning_curve(rows, out / "learning_curve.png", title=str(identity.get("title", "")))
         return TrainResult(out, global_step, len(rows), time.perf_counter() - t0, tuple(rows))
     finally:
-        envs.close()
-
-
-def _step_values(info: dict, done: np.ndarray, key: str) -> np.ndarray:
-    """(N,) values of step-info ``key`` for every sub-environment (NaN where absent); for the environments whose
-    episode ended, Gymnasium's same-step autoreset moved the step's info to ``final_info``."""
-    vals = np.full(done.shape, np.nan)
-    for src in (info, info.get("final_info") if done.any() else None):
-        if src and key in src:
-            mask = np.asarray(src.get("_" + key, np.ones(done.shape, bool)), bool)
-            vals[mask] = np.asarray(src[key], dtype=float)[mask]
-    return vals
+        if pool is not None:
+            pool.close()
 
 
 def _write_logs(rows: list[dict], csv_path: Path, json_path: Path) -> None:

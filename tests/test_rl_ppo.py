@@ -185,8 +185,9 @@ def test_short_run_improves_return_on_an_easy_task(tmp_path):
         assert (tmp_path / "run" / name).stat().st_size > 0
 
 
-def test_training_is_deterministic_under_a_seed(tmp_path):
-    cfg = PPOConfig(total_steps=512, **SMALL)
+@pytest.mark.parametrize("workers", [1, 2])
+def test_training_is_deterministic_under_a_seed(tmp_path, workers):
+    cfg = PPOConfig(total_steps=512, **{**SMALL, "workers": workers})
     a = train([MatchEnv] * 2, cfg, tmp_path / "a").rows
     b = train([MatchEnv] * 2, cfg, tmp_path / "b").rows
     drop = {"seconds", "steps_per_s"}
@@ -219,6 +220,58 @@ def test_resume_continues_from_the_checkpoint(tmp_path):
 def test_subprocess_workers_run(tmp_path):
     cfg = PPOConfig(total_steps=256, **{**SMALL, "workers": 0})
     assert train([MatchEnv] * 2, cfg, tmp_path / "run").global_step == 256
+
+
+class BrokenEnv(MatchEnv):
+    """MatchEnv whose third step raises."""
+
+    def step(self, action):
+        if self._t == 2:
+            raise RuntimeError("the simulator broke")
+        return super().step(action)
+
+
+def test_a_worker_collects_what_the_same_collector_collects_in_process():
+    """Oracle: each worker process of a CollectorPool returns exactly the rollout that a Collector over its share of
+    the environments, seeded alike, collects in this process (policy sent once per update, actions drawn from the
+    per-collector generator), and the pool concatenates them in environment order."""
+    from rl.rollout import Collector, CollectorPool, rollout_seed
+
+    torch.manual_seed(0)
+    agent = Agent(3, 2, (16,), -0.5)
+    pool = CollectorPool([MatchEnv] * 3, workers=2, seed=11, agent_args=((16,), -0.5, True))
+    try:
+        assert pool.workers == 2
+        got = [pool.collect(agent, 20, 0.9, seed=5, update=u) for u in (1, 2)]
+    finally:
+        pool.close()
+    shares = [Collector([MatchEnv] * 2, 11), Collector([MatchEnv], 13)]  # environments 0-1 and 2
+    for u, ro in zip((1, 2), got):
+        parts = [c.collect(agent, 20, 0.9, torch.Generator().manual_seed(rollout_seed(5, u, k)))
+                 for k, c in enumerate(shares)]
+        for name in ("obs", "raw_obs", "actions", "log_probs", "values", "rewards", "dones", "last_values"):
+            np.testing.assert_array_equal(getattr(ro, name), np.concatenate([getattr(p, name) for p in parts],
+                                                                            axis=0 if name == "last_values" else 1))
+    # 8-step episodes go on across updates: the time limit cuts them after steps 8 and 16, then 24, 32 and 40
+    assert got[0].obs.shape == (20, 3, 3) and got[0].dones[[7, 15]].all() and got[0].dones.sum() == 2 * 3
+    assert got[1].dones[[3, 11, 19]].all() and got[1].dones.sum() == 3 * 3
+    assert got[0].episode_lengths == [8] * 6 and got[1].episode_lengths == [8] * 9
+    assert got[0].falls == got[1].falls == 0
+
+
+def test_a_failing_worker_is_reported_with_its_traceback(tmp_path):
+    cfg = PPOConfig(total_steps=256, **{**SMALL, "workers": 2})
+    with pytest.raises(RuntimeError, match="(?s)rollout worker 0 failed.*the simulator broke"):
+        train([BrokenEnv] * 2, cfg, tmp_path / "run")
+
+
+def test_worker_counts():
+    from rl.rollout import resolve_workers
+
+    assert resolve_workers(1, 4) == 1 and resolve_workers(3, 2) == 2 and resolve_workers(2, 4) == 2
+    assert 1 <= resolve_workers(0, 4) <= 4
+    with pytest.raises(ValueError, match="workers"):
+        PPOConfig(workers=-1)
 
 
 # ---- checkpoints: bad input ----------------------------------------------------------------------------------------
