@@ -8,7 +8,7 @@ on the 2-core machine. One run of ``rl.imitate`` on ``bench_rl_learning.referenc
 resumed run counts only the time it trained), the first step at which the running mean episode length passed 2, 5
 and 10 s, and deterministic evaluations from frame 0 and from random phases.
 
-Run: ``OMP_NUM_THREADS=1 python benchmarks/bench_rl_long.py --steps 3500000``.
+Run: ``python benchmarks/bench_rl_long.py --steps 3500000`` (the learner uses every core while the rollout workers wait).
 """
 from __future__ import annotations
 
@@ -57,6 +57,19 @@ def milestones(rows: list[dict], levels=(2.0, 5.0, 10.0)) -> dict[str, dict | No
     return out
 
 
+#: Issue 8's training-time budget, s.
+BUDGET_S = 2 * 3600.0
+
+
+def at_budget(rows: list[dict], budget_s: float = BUDGET_S) -> dict:
+    """Where the run stood when its summed training time reached ``budget_s`` (or at its end, if earlier):
+    ``{"step", "train_s", "episode_s"}`` with the running mean (over :data:`WINDOW` updates) of the episode length."""
+    secs = np.cumsum([r["global_step_delta"] / r["steps_per_s"] for r in rows])
+    i = max(int(np.searchsorted(secs, budget_s, side="right")) - 1, 0)
+    lengths = [r["mean_length_s"] for r in rows[max(0, i - WINDOW + 1): i + 1] if r["mean_length_s"] is not None]
+    return {"step": int(rows[i]["global_step"]), "train_s": float(secs[i]), "episode_s": float(np.mean(lengths))}
+
+
 def _run_config(run: Path) -> dict:
     return json.loads((run / "config.json").read_text())
 
@@ -100,12 +113,13 @@ def main(argv=None) -> dict:
         r["global_step_delta"], prev = r["global_step"] - prev, r["global_step"]
     train_s = float(sum(r["global_step_delta"] / r["steps_per_s"] for r in rows))
     marks = milestones(rows)
+    budget = at_budget(rows)
     ev0 = evaluate(run, episodes=3, deterministic=True)
     evr = evaluate(run, episodes=10, deterministic=True, random_start=True)
     last = [r for r in rows[-WINDOW:] if r["mean_length_s"] is not None]
     out = {"steps": rows[-1]["global_step"], "updates": len(rows), "train_seconds": train_s,
            "this_invocation_wall_seconds": wall, "machine": f"{os.cpu_count()} cores",
-           "ppo": to_dict(ppo_cfg), "env": to_dict(env_cfg), "milestones": marks,
+           "ppo": to_dict(ppo_cfg), "env": to_dict(env_cfg), "milestones": marks, "at_2h": budget,
            "final_mean_episode_s": float(np.mean([r["mean_length_s"] for r in last])),
            "final_mean_return": float(np.mean([r["mean_return"] for r in last])),
            "best_running_episode_s": float(max(np.nanmean([r["mean_length_s"] for r in rows[max(0, i - WINDOW + 1):
@@ -133,15 +147,17 @@ def main(argv=None) -> dict:
         m = marks[k]
         return "not reached" if m is None else f"step {m['step']} ({m['train_s'] / 60:.0f} min)"
     md = ["# Learning, long run: the cleaned 10 s walk", "",
-          f"`OMP_NUM_THREADS=1 python benchmarks/bench_rl_long.py --steps {args.steps}"
+          f"`python benchmarks/bench_rl_long.py --steps {args.steps}"
           f"{' --velocity-targets' if args.velocity_targets else ''}"
           f"{f' --desired-kl {args.desired_kl:g}' if args.desired_kl else ''}` (2 environments in "
-          f"subprocesses and the learner on {os.cpu_count()} cores; `PPOConfig(**LONG_PPO)`, see the script). "
+          f"worker processes and the learner on {os.cpu_count()} cores; `PPOConfig(**LONG_PPO)`, see the script). "
           "Curve: `rl_long.png`, rows: `rl_long.csv`.", "",
-          "| steps | training time | episode s (last 5 updates) | best running episode s | reached 2 s | 5 s | 10 s |",
-          "|---:|---:|---:|---:|---|---|---|",
+          "| steps | training time | episode s (last 5 updates) | best running episode s | at 2 h of training "
+          "| reached 2 s | 5 s | 10 s |",
+          "|---:|---:|---:|---:|---|---|---|---|",
           f"| {out['steps']} | {train_s / 3600:.2f} h | {out['final_mean_episode_s']:.2f} | "
-          f"{out['best_running_episode_s']:.2f} | {mark('2s')} | {mark('5s')} | {mark('10s')} |", "",
+          f"{out['best_running_episode_s']:.2f} | {budget['episode_s']:.2f} s at step {budget['step']} | "
+          f"{mark('2s')} | {mark('5s')} | {mark('10s')} |", "",
           f"Deterministic policy: from frame 0, {ev0.mean_episode_seconds:.2f} s mean over 3 episodes "
           f"({ev0.falls} falls); from 10 random phases, {evr.mean_episode_seconds:.2f} s ({evr.falls} falls).", ""]
     if "baseline" in out:
