@@ -222,6 +222,39 @@ def test_killed_worker_clip_is_redone_nothing_lost_or_duplicated(tmp_path):
     assert temp_files(out) == []
 
 
+def test_a_pool_that_breaks_between_clips_is_rebuilt(tmp_path, monkeypatch):
+    """A worker that dies after its clip finished fails no future; the pool's next submit raises BrokenProcessPool
+    instead. The engine must rebuild the pool and queue the clip again (it had raised out of the run, measured under
+    load: the killed-worker test above hit it). Here the first pool's third submit raises."""
+    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures.process import BrokenProcessPool
+
+    from motionfix.batch import engines
+
+    pools = []
+
+    class BreaksOnce(ProcessPoolExecutor):
+        def __init__(self, *a, **k):
+            super().__init__(*a, **k)
+            self.submits = 0
+            pools.append(self)
+
+        def submit(self, *a, **k):
+            self.submits += 1
+            if len(pools) == 1 and self.submits == 3:
+                raise BrokenProcessPool("a worker died between clips")
+            return super().submit(*a, **k)
+
+    monkeypatch.setattr(engines, "ProcessPoolExecutor", BreaksOnce)
+    inp = tmp_path / "in"
+    make_clips(inp, ("walk", "run", "jump", "kick", "punch"))
+    res = clean_many(inp, tmp_path / "out", engine="local", workers=1, cleaner=FAST, show_progress=False)
+    assert len(pools) == 2  # rebuilt once
+    names = [Path(r["input"]).name for r in res.records]
+    assert sorted(names) == sorted(p.name for p in inp.iterdir())  # each clip exactly once
+    assert all(r["status"] == "ok" for r in res.records), [r["error"] for r in res.failed]
+
+
 def test_bad_inputs_are_recorded_per_clip(tmp_path):
     a, b = tmp_path / "a", tmp_path / "b"
     make_clips(a, ("walk",))

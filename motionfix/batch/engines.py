@@ -189,23 +189,33 @@ class LocalEngine(Engine):
             running.pop(task.index, None)
             commit(task, dataclasses.replace(outcome, attempts=attempts.get(task.index, 1)))
 
+        def submit(task: ClipTask, queue_of: deque) -> bool:
+            """Queue ``task`` in the pool; ``False`` (and the task back at the front of ``queue_of``) if the pool
+            broke meanwhile (a worker died after its last clip finished: no future fails, the next submit does)."""
+            try:
+                inflight[executor.submit(_run_in_worker, task)] = task
+                return True
+            except BrokenProcessPool:
+                queue_of.appendleft(task)
+                return False
+
         try:
             with _environment(THREAD_ENV):
                 while pending or isolate or inflight:
                     if executor is None:
                         executor = ProcessPoolExecutor(self.workers, mp_context=ctx, initializer=_init_worker,
                                                        initargs=(queue, _modules_of(tasks)))
+                    pool_broken = False
                     if isolate:
                         if not inflight:
-                            task = isolate.popleft()
-                            inflight[executor.submit(_run_in_worker, task)] = task
+                            pool_broken = not submit(isolate.popleft(), isolate)
                     else:
                         # one clip queued behind each running one: a worker starts its next clip at once instead of
                         # waiting while the parent writes the last one's outputs (time limits start with the clip)
-                        while pending and len(inflight) < 2 * self.workers:
-                            task = pending.popleft()
-                            inflight[executor.submit(_run_in_worker, task)] = task
-                    done, _ = wait(list(inflight), timeout=POLL_S, return_when=FIRST_COMPLETED)
+                        while pending and len(inflight) < 2 * self.workers and not pool_broken:
+                            pool_broken = not submit(pending.popleft(), pending)
+                    done, _ = wait(list(inflight), timeout=0 if pool_broken else POLL_S,
+                                   return_when=FIRST_COMPLETED)
                     drain()
                     broken: list[ClipTask] = []
                     for fut in done:
@@ -215,7 +225,7 @@ class LocalEngine(Engine):
                             broken.append(task)
                         else:
                             finish(task, outcome)
-                    if broken:
+                    if broken or pool_broken:
                         # The pool is dead: its other futures fail too. Collect them, rebuild, rerun what was lost.
                         rest, _ = wait(list(inflight), timeout=60)
                         for fut in list(inflight):
@@ -228,7 +238,7 @@ class LocalEngine(Engine):
                         executor.shutdown(wait=True)
                         executor = None
                         drain()
-                        if not any(t.index in running for t in broken):
+                        if broken and not any(t.index in running for t in broken):
                             idle_pools += 1
                             if idle_pools >= MAX_IDLE_POOLS:
                                 raise WorkerStartError(
