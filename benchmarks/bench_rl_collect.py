@@ -120,7 +120,8 @@ def main() -> dict:
     base = rows[0]["train_steps_per_s"]
     out = {"rows": rows, "samples_per_layout": samples, "rounds": ROUNDS, "num_envs": NUM_ENVS,
            "learner_s": {str(k): v for k, v in learn.items()},
-           "machine": f"{platform.machine()}, {cores} cores, OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')}"}
+           "machine": f"{platform.machine()}, {cores} cores, "
+                      f"OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')}"}
     atomic_write(HERE / "rl_collect.json", json.dumps(out, indent=1) + "\n")
     md = ["# Training throughput by rollout layout (issue 8)", "",
           f"`python benchmarks/bench_rl_collect.py`: the cleaned walk, velocity targets, {NUM_ENVS} environments, "

@@ -8,7 +8,8 @@ on the 2-core machine. One run of ``rl.imitate`` on ``bench_rl_learning.referenc
 resumed run counts only the time it trained), the first step at which the running mean episode length passed 2, 5
 and 10 s, and deterministic evaluations from frame 0 and from random phases.
 
-Run: ``python benchmarks/bench_rl_long.py --steps 3500000`` (the learner uses every core while the rollout workers wait).
+Run: ``python benchmarks/bench_rl_long.py --steps 3500000`` (the learner uses every core while the rollout
+workers wait).
 """
 from __future__ import annotations
 

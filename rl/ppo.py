@@ -1,5 +1,6 @@
 """Proximal policy optimisation, readable top to bottom (the cleanrl ``ppo_continuous_action`` recipe), importable and
-tested: :func:`compute_gae`, :func:`ppo_loss`, :class:`Agent`, and :func:`train`, the loop.
+tested: :func:`compute_gae`, :func:`ppo_loss`, :class:`Agent`, and :func:`train`, the loop. Rollouts come from
+:mod:`rl.rollout` (environments stepped beside a copy of the policy, in this process or in worker processes).
 
 Episode ends are typed: on ``terminated`` (a fall) the value after the step is 0; on ``truncated`` (time limit) the
 reward is bootstrapped with ``gamma * V(final observation)``, then the episode boundary cuts the GAE recursion.
@@ -32,7 +33,8 @@ from .config import PPOConfig, to_dict
 from .rollout import TERM_KEYS, CollectorPool
 
 __all__ = ["Agent", "RunningMeanStd", "compute_gae", "ppo_loss", "train", "TrainResult", "adapt_learning_rate",
-           "save_checkpoint", "load_checkpoint", "check_identity", "CHECKPOINT_FORMAT", "LOG_FIELDS", "plot_learning_curve"]
+           "save_checkpoint", "load_checkpoint", "check_identity", "CHECKPOINT_FORMAT", "LOG_FIELDS",
+           "plot_learning_curve"]
 
 CHECKPOINT_FORMAT = "motionfix-rl-checkpoint-1"
 #: Identity entries that describe a run (a plot title) and are not checked when a checkpoint is loaded: a run resumed

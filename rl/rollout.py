@@ -247,7 +247,9 @@ class CollectorPool:
         try:
             kind, payload = self._conns[k].recv()
         except EOFError:
-            raise RuntimeError(f"rollout worker {k} exited (exit code {self._procs[k].exitcode})") from None
+            raise RuntimeError(f"rollout worker {k} exited (exit code {self._procs[k].exitcode}); workers are spawned "
+                               "and import the main module, so a script that trains with workers must guard its "
+                               "entry point with `if __name__ == \"__main__\":`") from None
         if kind == "error":
             raise RuntimeError(f"rollout worker {k} failed:\n{payload}")
         if kind != expect:

@@ -9,9 +9,9 @@ jump that hangs in the air). This stage moves the body so that its centroidal dy
    that touch the ground somewhere in the clip (hands, knees, back: :func:`motionfix.contacts.detect_body_contacts`,
    ``body_contacts``), the terrain normals under them, and where a contact force may act: the contact schedule, the
    foot points near the ground and not fast outside it (``support``: a pivoting or sliding foot, as the residual
-   metric counts them) and the body contacts, plus priced candidates for the feet (up to ``timing_shift`` s outside each interval and its end
-   frames, so contact timing can shift where that removes residual, and any frame where a point is within
-   ``relabel_height`` of the ground, so a missed contact does not become an impossible flight phase).
+   metric counts them) and the body contacts, plus priced candidates for the feet (up to ``timing_shift`` s outside
+   each interval and its end frames, so contact timing can shift where that removes residual, and any frame where a
+   point is within ``relabel_height`` of the ground, so a missed contact does not become an impossible flight phase).
 2. **Transcription** (:func:`transcribe`) into a sparse convex QP over named variables, in body-weight units:
    ``com`` (T, 3) m and ``lambda`` (A, 4) >= 0, the non-negative weights of the friction-pyramid edges
    ``n +- mu t1, n +- mu t2`` (:func:`motionfix.centroidal.friction_pyramid`) of every allowed (frame, point) pair.
