@@ -151,11 +151,16 @@ def test_imitation_learning_improves_return_on_the_walk(walk, tmp_path):
     assert np.mean([r["mean_length_s"] for r in rows[-3:]]) > np.mean([r["mean_length_s"] for r in rows[:3]])
 
 
-def test_imitate_options_reach_the_run_config(tmp_path):
+def test_imitate_options_reach_the_run_config(tmp_path, capsys):
     from rl.config import RunConfig
 
-    run = tmp_path / "ff"
-    assert main(["imitate", "example:walk", "--steps", "128", "--envs", "1", "--rollout", "128", "--out", str(run),
-                 "--velocity-targets", "--desired-kl", "0.03"]) == 0
-    cfg = RunConfig.load(run / "config.json")
-    assert cfg.env.velocity_targets and cfg.ppo.desired_kl == 0.03
+    common = ["imitate", "example:walk", "--steps", "128", "--envs", "1", "--rollout", "128", "--out"]
+    assert main(common + [str(tmp_path / "default")]) == 0
+    cfg = RunConfig.load(tmp_path / "default" / "config.json")
+    assert cfg.env.velocity_targets and cfg.ppo.desired_kl == 0.03  # the long benchmark's recipe
+    assert main(common + [str(tmp_path / "deepmimic"), "--no-velocity-targets", "--desired-kl", "0"]) == 0
+    cfg = RunConfig.load(tmp_path / "deepmimic" / "config.json")
+    assert not cfg.env.velocity_targets and cfg.ppo.desired_kl is None
+    capsys.readouterr()
+    assert main(common + [str(tmp_path / "bad"), "--desired-kl", "-1"]) == 1
+    assert "--desired-kl must be >= 0" in capsys.readouterr().err and not (tmp_path / "bad").exists()
