@@ -123,6 +123,7 @@ def main(argv=None) -> dict:
            "ppo": to_dict(ppo_cfg), "env": to_dict(env_cfg), "milestones": marks, "at_2h": budget,
            "final_mean_episode_s": float(np.mean([r["mean_length_s"] for r in last])),
            "final_mean_return": float(np.mean([r["mean_return"] for r in last])),
+           "final_fall_share": float(sum(r["falls"] for r in last) / max(1, sum(r["episodes"] for r in last))),
            "best_running_episode_s": float(max(np.nanmean([r["mean_length_s"] for r in rows[max(0, i - WINDOW + 1):
                                                                                            i + 1]])
                                                for i in range(len(rows)))),
@@ -159,8 +160,13 @@ def main(argv=None) -> dict:
           f"| {out['steps']} | {train_s / 3600:.2f} h | {out['final_mean_episode_s']:.2f} | "
           f"{out['best_running_episode_s']:.2f} | {budget['episode_s']:.2f} s at step {budget['step']} | "
           f"{mark('2s')} | {mark('5s')} | {mark('10s')} |", "",
+          "Training episodes start at random phases of the (non-looping) 10 s reference and end at its end, so "
+          "their mean length stays below 10 s without any fall; over the last "
+          f"{WINDOW} updates {out['final_fall_share']:.0%} of them ended in a fall. The target is measured from "
+          "frame 0:", "",
           f"Deterministic policy: from frame 0, {ev0.mean_episode_seconds:.2f} s mean over 3 episodes "
-          f"({ev0.falls} falls); from 10 random phases, {evr.mean_episode_seconds:.2f} s ({evr.falls} falls).", ""]
+          f"({ev0.falls} falls); from 10 random phases, {evr.mean_episode_seconds:.2f} s ({evr.falls} falls; the "
+          "others ran to the reference's end).", ""]
     if "baseline" in out:
         b = out["baseline"]
         md += [f"Baseline run in the plot (same learner, velocity_targets={b['velocity_targets']}): {b['steps']} steps, "
