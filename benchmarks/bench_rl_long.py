@@ -71,6 +71,32 @@ def at_budget(rows: list[dict], budget_s: float = BUDGET_S) -> dict:
     return {"step": int(rows[i]["global_step"]), "train_s": float(secs[i]), "episode_s": float(np.mean(lengths))}
 
 
+class CheckpointEvals:
+    """``--eval-every N``: every N updates (a multiple of ``checkpoint_every``), the checkpoint just written is run
+    deterministically from frame 0 for 3 episodes; results go to ``RUN/evals.json`` (kept across resumes). Called as
+    ``imitate``'s per-update callback, after the row's rate was measured, so evaluation time is not training time."""
+
+    def __init__(self, run: Path, every: int):
+        self.run, self.every = run, every
+        self.path = run / "evals.json"
+        self.rows = json.loads(self.path.read_text()) if self.path.exists() else []
+
+    def __call__(self, row: dict) -> None:
+        done = row["update"] - 1  # the checkpoint on disk was written after update `done`
+        if done < 1 or done % self.every or any(e["update"] == done for e in self.rows):
+            return
+        import shutil
+        import tempfile
+
+        with tempfile.TemporaryDirectory() as tmp:
+            for name in ("checkpoint.pt", "config.json", "reference.txt"):
+                shutil.copy(self.run / name, Path(tmp) / name)
+            ev = evaluate(tmp, episodes=3, deterministic=True)
+        self.rows.append({"update": done, "frame0_s": ev.mean_episode_seconds, "falls": ev.falls,
+                          "episodes": len(ev.episode_seconds)})
+        atomic_write(self.path, json.dumps(self.rows, indent=1) + "\n")
+
+
 def _run_config(run: Path) -> dict:
     return json.loads((run / "config.json").read_text())
 
@@ -93,20 +119,25 @@ def main(argv=None) -> dict:
                     help="EnvConfig(velocity_targets=True): reference joint velocities as the PD's target velocities")
     ap.add_argument("--desired-kl", type=float, default=None,
                     help="PPOConfig(desired_kl=...): the KL-adaptive step size (default: LONG_PPO's fixed one)")
+    ap.add_argument("--eval-every", type=int, default=0,
+                    help="evaluate the checkpoint from frame 0 every N updates (multiple of 10; 0: only at the end)")
     ap.add_argument("--baseline", default=None,
                     help="another run folder (same learner, the other PD setting) drawn beside it in the plot")
     args = ap.parse_args(argv)
     run = Path(args.work)
     env_cfg = EnvConfig(episode_seconds=10.0, velocity_targets=args.velocity_targets)
     ppo_cfg = PPOConfig(total_steps=args.steps, **LONG_PPO, desired_kl=args.desired_kl)
+    if args.eval_every < 0 or args.eval_every % ppo_cfg.checkpoint_every:
+        raise ValueError(f"--eval-every must be a multiple of {ppo_cfg.checkpoint_every}, got {args.eval_every}")
+    evals = CheckpointEvals(run, args.eval_every) if args.eval_every else None
     t0 = time.perf_counter()
     if not args.reuse:
         if args.resume:
-            imitate(mf.load(run / "reference.txt"), run, env_cfg, ppo_cfg, resume=True)
+            imitate(mf.load(run / "reference.txt"), run, env_cfg, ppo_cfg, resume=True, callback=evals)
         else:
             from bench_rl_learning import references
 
-            imitate(references()["cleaned"], run, env_cfg, ppo_cfg)
+            imitate(references()["cleaned"], run, env_cfg, ppo_cfg, callback=evals)
     wall = time.perf_counter() - t0
     rows = json.loads((run / "log.json").read_text())["rows"]
     prev = 0
@@ -115,12 +146,19 @@ def main(argv=None) -> dict:
     train_s = float(sum(r["global_step_delta"] / r["steps_per_s"] for r in rows))
     marks = milestones(rows)
     budget = at_budget(rows)
+    secs = dict(zip([r["update"] for r in rows], np.cumsum([r["global_step_delta"] / r["steps_per_s"] for r in rows])))
+    steps = {r["update"]: r["global_step"] for r in rows}
+    checkpoint_evals = [{**e, "step": steps.get(e["update"]), "train_s": float(secs.get(e["update"], np.nan))}
+                        for e in (json.loads((run / "evals.json").read_text()) if (run / "evals.json").exists()
+                                  else [])]
+    first_10s = next((e for e in checkpoint_evals if e["falls"] == 0 and e["frame0_s"] >= 9.99), None)
     ev0 = evaluate(run, episodes=3, deterministic=True)
     evr = evaluate(run, episodes=10, deterministic=True, random_start=True)
     last = [r for r in rows[-WINDOW:] if r["mean_length_s"] is not None]
     out = {"steps": rows[-1]["global_step"], "updates": len(rows), "train_seconds": train_s,
            "this_invocation_wall_seconds": wall, "machine": f"{os.cpu_count()} cores",
            "ppo": to_dict(ppo_cfg), "env": to_dict(env_cfg), "milestones": marks, "at_2h": budget,
+           "checkpoint_evals": checkpoint_evals, "first_checkpoint_10s_from_frame0": first_10s,
            "final_mean_episode_s": float(np.mean([r["mean_length_s"] for r in last])),
            "final_mean_return": float(np.mean([r["mean_return"] for r in last])),
            "final_fall_share": float(sum(r["falls"] for r in last) / max(1, sum(r["episodes"] for r in last))),
@@ -167,6 +205,13 @@ def main(argv=None) -> dict:
           f"Deterministic policy: from frame 0, {ev0.mean_episode_seconds:.2f} s mean over 3 episodes "
           f"({ev0.falls} falls); from 10 random phases, {evr.mean_episode_seconds:.2f} s ({evr.falls} falls; the "
           "others ran to the reference's end).", ""]
+    if checkpoint_evals:
+        md += [f"Checkpoints run from frame 0 (deterministic, 3 episodes) every {args.eval_every or '?'} updates: "
+               + ("the first to complete 10 s in all 3 without a fall: "
+                  f"update {first_10s['update']}, step {first_10s['step']}, {first_10s['train_s'] / 3600:.2f} h of "
+                  "training." if first_10s else "none completed 10 s in all 3 without a fall.")
+               + " Per checkpoint: " + ", ".join(f"{e['update']}: {e['frame0_s']:.1f} s" for e in checkpoint_evals)
+               + ".", ""]
     if "baseline" in out:
         b = out["baseline"]
         md += [f"Baseline run in the plot (same learner, velocity_targets={b['velocity_targets']}): {b['steps']} steps, "
