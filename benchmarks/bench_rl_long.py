@@ -42,11 +42,16 @@ LONG_PPO = dict(num_envs=2, rollout_steps=2048, minibatches=16, epochs=10, gamma
 WINDOW = 5
 
 
+def train_seconds(rows: list[dict]) -> np.ndarray:
+    """(updates,) training time summed over the updates up to each row, s (rows carry ``global_step_delta``)."""
+    return np.cumsum([r["global_step_delta"] / r["steps_per_s"] for r in rows])
+
+
 def milestones(rows: list[dict], levels=(2.0, 5.0, 10.0)) -> dict[str, dict | None]:
     """First update at which the running mean (over :data:`WINDOW` updates) of the mean episode length reached each
     level (s): ``{level: {"step", "train_s"} or None}``."""
     lengths = np.array([r["mean_length_s"] if r["mean_length_s"] is not None else np.nan for r in rows], float)
-    secs = np.cumsum([r["global_step_delta"] / r["steps_per_s"] for r in rows])
+    secs = train_seconds(rows)
     out = {}
     for level in levels:
         hit = None
@@ -65,7 +70,7 @@ BUDGET_S = 2 * 3600.0
 def at_budget(rows: list[dict], budget_s: float = BUDGET_S) -> dict:
     """Where the run stood when its summed training time reached ``budget_s`` (or at its end, if earlier):
     ``{"step", "train_s", "episode_s"}`` with the running mean (over :data:`WINDOW` updates) of the episode length."""
-    secs = np.cumsum([r["global_step_delta"] / r["steps_per_s"] for r in rows])
+    secs = train_seconds(rows)
     i = max(int(np.searchsorted(secs, budget_s, side="right")) - 1, 0)
     lengths = [r["mean_length_s"] for r in rows[max(0, i - WINDOW + 1): i + 1] if r["mean_length_s"] is not None]
     return {"step": int(rows[i]["global_step"]), "train_s": float(secs[i]), "episode_s": float(np.mean(lengths))}
@@ -85,13 +90,7 @@ class CheckpointEvals:
         done = row["update"] - 1  # the checkpoint on disk was written after update `done`
         if done < 1 or done % self.every or any(e["update"] == done for e in self.rows):
             return
-        import shutil
-        import tempfile
-
-        with tempfile.TemporaryDirectory() as tmp:
-            for name in ("checkpoint.pt", "config.json", "reference.txt"):
-                shutil.copy(self.run / name, Path(tmp) / name)
-            ev = evaluate(tmp, episodes=3, deterministic=True)
+        ev = evaluate(self.run, episodes=3, deterministic=True)  # (between updates: nothing writes the checkpoint)
         self.rows.append({"update": done, "frame0_s": ev.mean_episode_seconds, "falls": ev.falls,
                           "episodes": len(ev.episode_seconds)})
         atomic_write(self.path, json.dumps(self.rows, indent=1) + "\n")
@@ -143,10 +142,11 @@ def main(argv=None) -> dict:
     prev = 0
     for r in rows:
         r["global_step_delta"], prev = r["global_step"] - prev, r["global_step"]
-    train_s = float(sum(r["global_step_delta"] / r["steps_per_s"] for r in rows))
+    cum_s = train_seconds(rows)
+    train_s = float(cum_s[-1])
     marks = milestones(rows)
     budget = at_budget(rows)
-    secs = dict(zip([r["update"] for r in rows], np.cumsum([r["global_step_delta"] / r["steps_per_s"] for r in rows])))
+    secs = dict(zip([r["update"] for r in rows], cum_s))
     steps = {r["update"]: r["global_step"] for r in rows}
     checkpoint_evals = [{**e, "step": steps.get(e["update"]), "train_s": float(secs.get(e["update"], np.nan))}
                         for e in (json.loads((run / "evals.json").read_text()) if (run / "evals.json").exists()

@@ -246,6 +246,12 @@ def estimate_ground(motion: Motion, config: ContactConfig = ContactConfig()) -> 
     return g, notes
 
 
+def _pushes(h: np.ndarray, speed: np.ndarray, config: ContactConfig) -> np.ndarray:
+    """Where a point (a body link's lowest point, or a foot point outside the stance schedule) may push the ground:
+    below ``config.body_height`` above it and slower than ``config.body_speed``."""
+    return (h < config.body_height) & (speed < config.body_speed)
+
+
 def detect_contacts(motion: Motion, ground: Ground | None = None, config: ContactConfig = ContactConfig()
                     ) -> ContactSchedule:
     """Detect the contact schedule of ``motion``'s foot points against ``ground`` (estimated if ``None``)."""
@@ -268,7 +274,7 @@ def detect_body_contacts(motion: Motion, ground: Ground | None = None, config: C
     idx = [motion.skeleton.index(n) for n in links]
     _, h, speed = _point_heights_speeds(motion, ground, config.derivative_method,
                                         np.asarray(motion.kinematics.lowest_point_positions)[:, idx])
-    mask = (h < config.body_height) & (speed < config.body_speed)
+    mask = _pushes(h, speed, config)
     conf = np.clip(1.0 - np.maximum(h, 0.0) / config.body_height, 0.0, 1.0) * motion.confidence[:, None]
     return ContactSchedule(links, mask, np.where(mask, conf, 1.0 - conf), "detected-body")
 
@@ -289,7 +295,7 @@ def detect_support(motion: Motion, ground: Ground | None = None, config: Contact
         raise ValueError(f"contact mask must have shape {(motion.n_frames, len(names))} (frames, foot points), "
                          f"got {stance.shape}")
     _, h, speed = _point_heights_speeds(motion, ground, config.derivative_method)
-    near = (h < config.body_height) & (speed < config.body_speed)
+    near = _pushes(h, speed, config)
     return ContactSchedule(names, stance | near, np.where(stance, 1.0, np.where(near, 0.5, 0.0)), "support")
 
 

@@ -167,26 +167,23 @@ def _step_values(info: dict, done: np.ndarray, key: str) -> np.ndarray:
     return vals
 
 
-def _worker(conn, env_fns, seed: int, agent_args: tuple, torch_threads: int) -> None:
-    """A worker process: one :class:`Collector`; answers ``("collect", state, steps, gamma, rng_seed)`` with
-    ``("ok", rollout)`` until ``("close",)``; any error is sent back as ``("error", traceback)``."""
+def _worker(conn, env_fns, seed: int, agent_args: tuple) -> None:
+    """A worker process (one torch thread): one :class:`Collector`; answers ``("collect", state, steps, gamma,
+    rng_seed)`` with ``("ok", rollout)`` until ``("close",)``; any error is sent back as ``("error", traceback)``."""
     collector = None
     try:
         from .ppo import Agent
 
-        torch.set_num_threads(torch_threads)
+        torch.set_num_threads(1)
         collector = Collector(env_fns, seed)
-        obs_dim = int(np.prod(collector.observation_space.shape))
-        act_dim = int(np.prod(collector.action_space.shape))
+        agent = Agent(int(np.prod(collector.observation_space.shape)), int(np.prod(collector.action_space.shape)),
+                      *agent_args)
         conn.send(("ready", (collector.observation_space, collector.action_space)))
-        agent = None
         while True:
             msg = conn.recv()
             if msg[0] == "close":
                 break
             _, state, steps, gamma, rng_seed = msg
-            if agent is None:
-                agent = Agent(obs_dim, act_dim, *agent_args)
             agent.load_state_dict(state)
             conn.send(("ok", collector.collect(agent, steps, gamma, torch.Generator().manual_seed(rng_seed))))
     except (EOFError, KeyboardInterrupt):
@@ -211,11 +208,9 @@ class CollectorPool:
         workers: :attr:`PPOConfig.workers <rl.config.PPOConfig.workers>`.
         seed: the first environment's reset seed (environment ``i`` gets ``seed + i``).
         agent_args: ``(hidden, init_log_std, normalize_obs)`` of the :class:`rl.ppo.Agent` the workers rebuild.
-        torch_threads: torch intra-op threads per worker.
     """
 
-    def __init__(self, env_fns: Sequence[Callable[[], gym.Env]], workers: int, seed: int, agent_args: tuple,
-                 torch_threads: int = 1):
+    def __init__(self, env_fns: Sequence[Callable[[], gym.Env]], workers: int, seed: int, agent_args: tuple):
         self.num_envs = len(env_fns)
         self.workers = resolve_workers(workers, self.num_envs)
         self._local: Collector | None = None
@@ -231,8 +226,7 @@ class CollectorPool:
             for part in np.array_split(np.arange(self.num_envs), self.workers):
                 parent, child = ctx.Pipe()
                 proc = ctx.Process(target=_worker, daemon=True,
-                                   args=(child, [env_fns[i] for i in part], seed + int(part[0]), tuple(agent_args),
-                                         torch_threads))
+                                   args=(child, [env_fns[i] for i in part], seed + int(part[0]), tuple(agent_args)))
                 proc.start()
                 child.close()
                 self._conns.append(parent)

@@ -1021,7 +1021,7 @@ class DynamicsResult:
     @property
     def flight_mask(self) -> np.ndarray:
         """(T,) bool, frames without any contact (feet, supporting feet or body)."""
-        return _flight_mask(self.contacts, self.body_contacts, self.support)
+        return _flight_mask(self.pushing, self.body_contacts)
 
     @property
     def pushing(self) -> np.ndarray:
@@ -1067,11 +1067,9 @@ class DynamicsResult:
                 "iterations": self.iterations, "seconds": self.seconds, "warnings": list(self.warnings)}
 
 
-def _flight_mask(contacts: ContactSchedule, body: ContactSchedule | None, near: np.ndarray | None = None
-                 ) -> np.ndarray:
-    """(T,) frames where neither a foot point (of the schedule or supporting, ``near`` (T, P)) nor (with ``body``)
-    a body link is in contact."""
-    flight = contacts.flight if near is None else contacts.flight & ~np.asarray(near, bool).any(axis=1)
+def _flight_mask(pushing: np.ndarray, body: ContactSchedule | None) -> np.ndarray:
+    """(T,) frames where no foot point of ``pushing`` (T, P) bool and (with ``body``) no body link is in contact."""
+    flight = ~np.asarray(pushing, bool).any(axis=1)
     return flight if body is None else flight & ~body.mask.any(axis=1)
 
 
@@ -1228,7 +1226,7 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
         if res is None:
             res = input_residual if out_motion is motion else residual(out_motion, pushing(schedule), ground,
                                                                        mu=config.mu, body_contacts=body)
-        phases = tuple(flight_phases(out_motion.kinematics.com, _flight_mask(schedule, body, near), motion.dt))
+        phases = tuple(flight_phases(out_motion.kinematics.com, _flight_mask(pushing(schedule), body), motion.dt))
         return DynamicsResult(
             motion=out_motion, status=status, com=_ro(out_motion.kinematics.com), com_input=_ro(com_ref),
             contact_forces=_ro(res.contact_forces), planned_forces=_ro(planned), residual=_ro(res.residual),
