@@ -7,11 +7,12 @@ Three 10 s walk references on the DeepMimic humanoid, built in this script from 
   first frame is not below the ground (the environment rejects references that start more than 5 cm under it);
 * ``cleaned``: ``trajopt.clean(noisy).motion``.
 
-Each is imitated by PPO (``rl.imitate``) with the same environment and learner settings and the same sample budget;
+Each is imitated by PPO (``rl.imitate``) with the same environment and learner settings (``motionfix imitate``'s
+defaults: :meth:`rl.config.PPOConfig.imitation`, reference joint velocities as PD targets) and the same sample budget;
 the learning curves (mean episode return and length per update), a deterministic evaluation from frame 0 and the
 helper force that ``rl.track`` needs are written beside this script as ``rl_learning.{md,json,csv,png}``.
 
-Run: ``OMP_NUM_THREADS=1 python benchmarks/bench_rl_learning.py --steps 100000 --variants noisy,cleaned,mocap``.
+Run: ``python benchmarks/bench_rl_learning.py --steps 250000 --variants cleaned,noisy,mocap``.
 """
 from __future__ import annotations
 
@@ -31,7 +32,7 @@ sys.path.insert(0, str(HERE.parent))
 
 import motionfix as mf  # noqa: E402
 from motionfix.fileio import atomic_write  # noqa: E402
-from rl.config import EnvConfig, PPOConfig, TrackConfig  # noqa: E402
+from rl.config import EnvConfig, PPOConfig, TrackConfig, to_dict  # noqa: E402
 from rl.imitate import evaluate, imitate  # noqa: E402
 from rl.ppo import LOG_FIELDS, TrainResult, plot_learning_curve  # noqa: E402
 from rl.reference import _tile_cycles  # noqa: E402
@@ -56,6 +57,28 @@ def references(seconds: float = 10.0) -> dict[str, mf.Motion]:
     return {"mocap": mocap, "noisy": noisy, "cleaned": result.motion}
 
 
+def running_mean(rows: list[dict], key: str, window: int = 5) -> np.ndarray:
+    """(updates,) mean of ``key`` over the last ``window`` updates up to each one (updates without episodes skipped)."""
+    v = np.array([np.nan if r[key] is None else r[key] for r in rows], dtype=float)
+    return np.array([np.nanmean(v[max(0, i - window + 1):i + 1]) if np.isfinite(v[max(0, i - window + 1):i + 1]).any()
+                     else np.nan for i in range(len(v))])
+
+
+def compare(cleaned_rows: list[dict], noisy_rows: list[dict], cleaned: dict, noisy: dict) -> str:
+    """The equal-budget reading, computed: cleaned vs noisy return and episode length, at the end and along the way."""
+    n = min(len(cleaned_rows), len(noisy_rows))
+    parts = []
+    for key, unit, label in (("mean_return", "", "return"), ("mean_length_s", " s", "episode length")):
+        c, z = running_mean(cleaned_rows[:n], key), running_mean(noisy_rows[:n], key)
+        ok = np.isfinite(c) & np.isfinite(z)
+        share = float(np.mean(c[ok] > z[ok])) if ok.any() else float("nan")
+        parts.append(f"{label} {c[-1]:.2f}{unit} vs {z[-1]:.2f}{unit} over the last 5 updates, and the cleaned "
+                     f"run's 5-update running mean above the noisy run's at {share:.0%} of the {n} updates")
+    force = (f"`rl.track` needs {cleaned['track_mean_force_bw']:.2f} x body weight of helper force on the cleaned "
+             f"reference, {noisy['track_mean_force_bw']:.2f} on the noisy one")
+    return "Cleaned vs noisy at the same sample budget: " + "; ".join(parts) + "; " + force + "."
+
+
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=100_000, help="environment steps per reference")
@@ -70,9 +93,9 @@ def main(argv=None) -> dict:
     names = [v for v in args.variants.split(",") if v]
     refs = references() if not args.reuse or any(
         not (Path(args.work) / n / "reference.txt").exists() for n in names) else {}
-    env_cfg = EnvConfig(episode_seconds=10.0)
-    ppo_cfg = PPOConfig(total_steps=args.steps, num_envs=args.envs, rollout_steps=1024, minibatches=8,
-                        seed=args.seed, checkpoint_every=5)
+    env_cfg = EnvConfig(episode_seconds=10.0, velocity_targets=True)
+    ppo_cfg = PPOConfig.imitation(total_steps=args.steps, num_envs=args.envs, seed=args.seed, checkpoint_every=5,
+                                  minibatches=args.envs * 8)
     work = Path(args.work)
     results, curves = {}, {}
     for name in names:
@@ -102,7 +125,7 @@ def main(argv=None) -> dict:
         curves[name] = list(res.rows)
         print(name, json.dumps(results[name]), flush=True)
     out = {"steps_per_reference": args.steps, "envs": args.envs, "seed": args.seed,
-           "env": "EnvConfig(episode_seconds=10)", "ppo": "PPOConfig(rollout_steps=1024, minibatches=8)",
+           "env": to_dict(env_cfg), "ppo": to_dict(ppo_cfg),
            "machine": f"{os.cpu_count()} cores shared with other engineers' jobs", "results": results}
     atomic_write(HERE / "rl_learning.json", json.dumps(out, indent=2) + "\n")
     buf = io.StringIO()
@@ -115,8 +138,9 @@ def main(argv=None) -> dict:
     plot_learning_curve([], HERE / "rl_learning.png", title=f"PPO on the 10 s walk, {args.steps} steps each",
                         labels=curves)
     md = ["# Learning: cleaned vs noisy reference (equal sample budgets)", "",
-          f"`OMP_NUM_THREADS=1 python benchmarks/bench_rl_learning.py --steps {args.steps} --variants "
-          f"{args.variants}` ({args.envs} environments in subprocesses, 2 cores shared with other jobs; "
+          f"`python benchmarks/bench_rl_learning.py --steps {args.steps} --variants "
+          f"{args.variants}` ({args.envs} environments in rollout worker processes, {os.cpu_count()} cores; "
+          "`PPOConfig.imitation()`, reference velocities as PD targets; "
           "`--reuse` re-evaluates finished runs without training again). "
           "Curves: `rl_learning.png`, rows: `rl_learning.csv`.", "",
           "| reference | steps | train s | return (last 5 updates) | episode s (last 5) | eval episode s (frame 0, "
@@ -135,13 +159,11 @@ def main(argv=None) -> dict:
         f"{n} {first[n]:.2f} -> {r['final_mean_return_last5']:.2f}" for n, r in results.items()
         if r["final_mean_return_last5"] is not None) + ".")
     md.append("")
-    md.append("Reading: the 10 s target (a walk episode without a fall) is far from reached at this budget: "
-              "DeepMimic reports about 60M samples per skill, these runs have under 0.1M each (about 10 minutes "
-              "on the shared 2-core machine), and episodes still end in a fall after about a second. What the "
-              "equal-budget comparison does show is the ordering: the cleaned reference is learned faster than the "
-              "noisy estimate it came from (higher return and longer episodes throughout), with episode lengths close "
-              "to those on the original motion capture and returns below it; and `rl.track` needs less helper force "
-              "on the cleaned reference than on the noisy one (table).")
+    if "cleaned" in results and "noisy" in results:
+        md.append(compare(curves["cleaned"], curves["noisy"], results["cleaned"], results["noisy"]))
+        md.append("")
+    md.append("The 10 s target itself (a policy that walks the whole reference from frame 0 without a fall) needs "
+              "millions of samples; it is the long benchmark's (`rl_long.md`).")
     md.append("")
     atomic_write(HERE / "rl_learning.md", "\n".join(md))
     print("\n".join(md))

@@ -2,14 +2,16 @@
 
 Issue 8's learning target: a policy that completes 10 s episodes of the cleaned walk without falling within 2 hours
 on the 2-core machine. One run of ``rl.imitate`` on ``bench_rl_learning.references()["cleaned"]`` with the settings in
-:data:`LONG_PPO` (2 environments in subprocesses, the learner in this process). The script trains (or, with
+:data:`LONG_PPO` (2 environments in rollout worker processes, the learner in this process) and the reference's joint
+velocities as PD target velocities (``motionfix imitate``'s defaults). The script trains (or, with
 ``--resume``, continues an interrupted run folder; with ``--reuse``, only re-evaluates a finished one), then writes
 ``rl_long.{md,json,csv,png}`` beside itself: the learning curve, the training time summed over the updates (so a
 resumed run counts only the time it trained), the first step at which the running mean episode length passed 2, 5
-and 10 s, and deterministic evaluations from frame 0 and from random phases.
+and 10 s, deterministic evaluations from frame 0 and from random phases, and (``--eval-every``) the first
+checkpoint that ran the 10 s from frame 0 without a fall.
 
-Run: ``python benchmarks/bench_rl_long.py --steps 3500000`` (the learner uses every core while the rollout
-workers wait).
+Run: ``python benchmarks/bench_rl_long.py --steps 6500000 --eval-every 20`` (about 2 hours here; the learner uses
+every core while the rollout workers wait).
 """
 from __future__ import annotations
 
@@ -34,10 +36,9 @@ from rl.config import EnvConfig, PPOConfig, to_dict  # noqa: E402
 from rl.imitate import evaluate, imitate  # noqa: E402
 from rl.ppo import LOG_FIELDS, plot_learning_curve  # noqa: E402
 
-#: The learner of the long run (everything else is :class:`PPOConfig`'s default): 4096 samples per update in 16
-#: minibatches, a longer horizon than DeepMimic's 0.95 and a smaller initial action noise than the default.
-LONG_PPO = dict(num_envs=2, rollout_steps=2048, minibatches=16, epochs=10, gamma=0.99, gae_lambda=0.95,
-                init_log_std=-1.6, seed=0, checkpoint_every=10)
+#: The learner of the long run: :meth:`PPOConfig.imitation` (2048 steps per environment per update, gamma 0.99, a
+#: smaller initial action noise, a KL-adaptive step) with 2 environments, 4096 samples per update in 16 minibatches.
+LONG_PPO = dict(num_envs=2, minibatches=16, seed=0, checkpoint_every=10)
 #: Running-mean window (updates) for the milestones.
 WINDOW = 5
 
@@ -114,10 +115,12 @@ def main(argv=None) -> dict:
     ap.add_argument("--work", default="/tmp/motionfix_rl_long", help="the run folder (not committed)")
     ap.add_argument("--resume", action="store_true", help="continue the run folder up to --steps")
     ap.add_argument("--reuse", action="store_true", help="only evaluate the run folder as it is")
-    ap.add_argument("--velocity-targets", action="store_true",
-                    help="EnvConfig(velocity_targets=True): reference joint velocities as the PD's target velocities")
-    ap.add_argument("--desired-kl", type=float, default=None,
-                    help="PPOConfig(desired_kl=...): the KL-adaptive step size (default: LONG_PPO's fixed one)")
+    ap.add_argument("--velocity-targets", action=argparse.BooleanOptionalAction, default=True,
+                    help="EnvConfig(velocity_targets=...): reference joint velocities as the PD's target velocities "
+                         "(default) or 0 (DeepMimic's)")
+    ap.add_argument("--desired-kl", type=float, default=PPOConfig.imitation().desired_kl,
+                    help="PPOConfig(desired_kl=...): the KL-adaptive step size (default: the recipe's; 0: a fixed "
+                         "step, linearly annealed)")
     ap.add_argument("--eval-every", type=int, default=0,
                     help="evaluate the checkpoint from frame 0 every N updates (multiple of 10; 0: only at the end)")
     ap.add_argument("--baseline", default=None,
@@ -125,7 +128,7 @@ def main(argv=None) -> dict:
     args = ap.parse_args(argv)
     run = Path(args.work)
     env_cfg = EnvConfig(episode_seconds=10.0, velocity_targets=args.velocity_targets)
-    ppo_cfg = PPOConfig(total_steps=args.steps, **LONG_PPO, desired_kl=args.desired_kl)
+    ppo_cfg = PPOConfig.imitation(total_steps=args.steps, **LONG_PPO, desired_kl=args.desired_kl or None)
     if args.eval_every < 0 or args.eval_every % ppo_cfg.checkpoint_every:
         raise ValueError(f"--eval-every must be a multiple of {ppo_cfg.checkpoint_every}, got {args.eval_every}")
     evals = CheckpointEvals(run, args.eval_every) if args.eval_every else None
@@ -188,9 +191,10 @@ def main(argv=None) -> dict:
         return "not reached" if m is None else f"step {m['step']} ({m['train_s'] / 60:.0f} min)"
     md = ["# Learning, long run: the cleaned 10 s walk", "",
           f"`python benchmarks/bench_rl_long.py --steps {args.steps}"
-          f"{' --velocity-targets' if args.velocity_targets else ''}"
-          f"{f' --desired-kl {args.desired_kl:g}' if args.desired_kl else ''}` (2 environments in "
-          f"worker processes and the learner on {os.cpu_count()} cores; `PPOConfig(**LONG_PPO)`, see the script). "
+          f"{'' if args.velocity_targets else ' --no-velocity-targets'}"
+          f"{'' if args.desired_kl == ap.get_default('desired_kl') else f' --desired-kl {args.desired_kl:g}'}"
+          f"{f' --eval-every {args.eval_every}' if args.eval_every else ''}` (2 environments in worker processes "
+          f"and the learner on {os.cpu_count()} cores; `PPOConfig.imitation(**LONG_PPO)`, see the script). "
           "Curve: `rl_long.png`, rows: `rl_long.csv`.", "",
           "| steps | training time | episode s (last 5 updates) | best running episode s | at 2 h of training "
           "| reached 2 s | 5 s | 10 s |",
@@ -214,7 +218,7 @@ def main(argv=None) -> dict:
                + ".", ""]
     if "baseline" in out:
         b = out["baseline"]
-        md += [f"Baseline run in the plot (same learner, velocity_targets={b['velocity_targets']}): {b['steps']} steps, "
+        md += [f"Baseline run in the plot ({_label(base)}): {b['steps']} steps, "
                f"episode {b['final_mean_episode_s']:.2f} s over its last {WINDOW} updates.", ""]
     atomic_write(HERE / "rl_long.md", "\n".join(md))
     print("\n".join(md))

@@ -216,6 +216,20 @@ class PPOConfig:
         if not (0 < self.gamma <= 1 and 0 <= self.gae_lambda <= 1):
             raise ValueError(f"PPOConfig: gamma must be in (0, 1] and gae_lambda in [0, 1], got {self.gamma} and {self.gae_lambda}")
 
+    @classmethod
+    def imitation(cls, **overrides) -> "PPOConfig":
+        """The learner with which the long learning benchmark learned the cleaned 10 s walk from frame 0
+        (``benchmarks/rl_long.md``), and ``motionfix imitate``'s defaults.
+
+        It differs from the class defaults (cleanrl's and DeepMimic's choices) in four fields: 2048 steps per
+        environment per update, a longer horizon (gamma 0.99), a smaller initial action noise (std exp(-1.6) = 0.2)
+        and the KL-adaptive step size (0.03); with a fixed step (and DeepMimic's zero PD target velocities) the long
+        run's episodes stayed at about 1 s. Pair it with ``EnvConfig(velocity_targets=True)``. ``overrides`` replace
+        any field, those four included.
+        """
+        recipe = {"rollout_steps": 2048, "gamma": 0.99, "init_log_std": -1.6, "desired_kl": 0.03}
+        return cls(**{**recipe, **overrides})
+
     @property
     def batch_size(self) -> int:
         return self.num_envs * self.rollout_steps

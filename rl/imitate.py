@@ -44,10 +44,13 @@ def policy_identity(skeleton: Skeleton, config: EnvConfig) -> dict:
             "policy_hz": config.policy_hz}
 
 
-def imitate(motion: Motion, out_dir: str | Path, env_config: EnvConfig = EnvConfig(),
-            ppo_config: PPOConfig = PPOConfig(), *, resume: bool = False,
+def imitate(motion: Motion, out_dir: str | Path, env_config: EnvConfig = EnvConfig(velocity_targets=True),
+            ppo_config: PPOConfig = PPOConfig.imitation(), *, resume: bool = False,
             callback: Callable[[dict], None] | None = None):
     """Train a policy that imitates ``motion`` with PPO; returns :class:`rl.ppo.TrainResult`.
+
+    The default configs are ``motionfix imitate``'s: the reference's joint velocities as PD target velocities and
+    :meth:`PPOConfig.imitation` (``total_steps`` 100000; the long benchmark's 10 s walk took millions).
 
     The motion is checked first (``ValueError`` if shorter than one policy step or below the ground), written to
     ``out_dir/reference.txt`` and the config to ``out_dir/config.json``. ``resume`` continues the run in ``out_dir``.

@@ -152,12 +152,14 @@ def test_imitation_learning_improves_return_on_the_walk(walk, tmp_path):
 
 
 def test_imitate_options_reach_the_run_config(tmp_path, capsys):
-    from rl.config import RunConfig
+    from rl.config import PPOConfig, RunConfig
 
     common = ["imitate", "example:walk", "--steps", "128", "--envs", "1", "--rollout", "128", "--out"]
     assert main(common + [str(tmp_path / "default")]) == 0
     cfg = RunConfig.load(tmp_path / "default" / "config.json")
     assert cfg.env.velocity_targets and cfg.ppo.desired_kl == 0.03  # the long benchmark's recipe
+    recipe = PPOConfig.imitation()
+    assert (cfg.ppo.gamma, cfg.ppo.init_log_std, cfg.ppo.rollout_steps) == (recipe.gamma, recipe.init_log_std, 128)
     assert main(common + [str(tmp_path / "deepmimic"), "--no-velocity-targets", "--desired-kl", "0"]) == 0
     cfg = RunConfig.load(tmp_path / "deepmimic" / "config.json")
     assert not cfg.env.velocity_targets and cfg.ppo.desired_kl is None

@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from motionfix.errors import FormatError
-from rl.config import PPOConfig, RunConfig
+from rl.config import PPOConfig, RunConfig, to_dict
 from rl.ppo import (Agent, RunningMeanStd, adapt_learning_rate, compute_gae, load_checkpoint, ppo_loss,
                     save_checkpoint, train)
 
@@ -147,6 +147,16 @@ def test_ppo_config_is_checked():
         PPOConfig(rollout_steps=0)
     with pytest.raises(ValueError, match="desired_kl"):
         PPOConfig(desired_kl=0.0)
+
+
+def test_imitation_recipe_differs_from_the_defaults_in_its_four_fields_and_takes_overrides():
+    plain, recipe = to_dict(PPOConfig()), to_dict(PPOConfig.imitation())
+    changed = {k: recipe[k] for k in plain if plain[k] != recipe[k]}
+    assert changed == {"rollout_steps": 2048, "gamma": 0.99, "init_log_std": -1.6, "desired_kl": 0.03}
+    tuned = PPOConfig.imitation(num_envs=4, desired_kl=None, gamma=0.9)
+    assert (tuned.num_envs, tuned.desired_kl, tuned.gamma, tuned.rollout_steps) == (4, None, 0.9, 2048)
+    with pytest.raises(ValueError, match="not divisible"):  # still checked
+        PPOConfig.imitation(num_envs=3, minibatches=5)
 
 
 def test_adaptive_learning_rate_steps_and_bounds():

@@ -4,8 +4,6 @@ from __future__ import annotations
 import argparse
 
 ORDER = 80
-#: ``--desired-kl`` default (the KL-adaptive step size of the long learning benchmark).
-DEFAULT_DESIRED_KL = 0.03
 
 
 def add_parser(sub) -> None:
@@ -18,19 +16,20 @@ def add_parser(sub) -> None:
     p.add_argument("--steps", type=int, default=100_000, help="environment steps to train for (default 100000)")
     p.add_argument("--out", required=True, help="run folder to create (or to continue with --resume)")
     p.add_argument("--envs", type=int, default=None, help="parallel environments (default: the number of cores)")
-    p.add_argument("--rollout", type=int, default=512, help="steps per environment per update (default 512)")
+    p.add_argument("--rollout", type=int, default=None,
+                   help="steps per environment per update (default: PPOConfig.imitation()'s, 2048)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--episode-seconds", type=float, default=10.0, help="episode time limit, s (default 10)")
     p.add_argument("--absolute-actions", action="store_true",
                    help="actions are absolute PD targets (default: residuals on the reference pose)")
-    # the defaults of the two options below are the long learning benchmark's recipe (benchmarks/rl_long.md): with
-    # DeepMimic's zero target velocities and a fixed step, episodes stayed at about 1 s; with both, 3.4 s at 2 h
+    # the defaults are the long learning benchmark's recipe (benchmarks/rl_long.md, PPOConfig.imitation): with
+    # DeepMimic's zero target velocities and a fixed step, episodes stayed at about 1 s
     p.add_argument("--velocity-targets", action=argparse.BooleanOptionalAction, default=True,
                    help="PD target velocities from the reference (feed-forward; default) or 0 (DeepMimic's, "
                         "--no-velocity-targets)")
-    p.add_argument("--desired-kl", type=float, default=DEFAULT_DESIRED_KL,
-                   help=f"adapt PPO's step size to keep each update's KL near this value (default "
-                        f"{DEFAULT_DESIRED_KL:g}; 0: a fixed step, linearly annealed)")
+    p.add_argument("--desired-kl", type=float, default=None,
+                   help="adapt PPO's step size to keep each update's KL near this value (default: "
+                        "PPOConfig.imitation()'s, 0.03; 0: a fixed step, linearly annealed)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
     p.set_defaults(func=run)
 
@@ -45,11 +44,14 @@ def run(args) -> int:
 
     if args.steps < 1:
         raise ValueError(f"--steps must be >= 1, got {args.steps}")
-    if not args.desired_kl >= 0:
+    if args.desired_kl is not None and not args.desired_kl >= 0:
         raise ValueError(f"--desired-kl must be >= 0 (0: a fixed step), got {args.desired_kl}")
     envs = args.envs or max(1, os.cpu_count() or 1)
-    ppo = PPOConfig(total_steps=args.steps, num_envs=envs, rollout_steps=args.rollout, seed=args.seed,
-                    minibatches=_minibatches(envs * args.rollout), desired_kl=args.desired_kl or None)
+    recipe = PPOConfig.imitation()
+    rollout = recipe.rollout_steps if args.rollout is None else args.rollout
+    desired_kl = recipe.desired_kl if args.desired_kl is None else (args.desired_kl or None)
+    ppo = PPOConfig.imitation(total_steps=args.steps, num_envs=envs, rollout_steps=rollout, seed=args.seed,
+                              minibatches=_minibatches(envs * rollout), desired_kl=desired_kl)
     env = EnvConfig(episode_seconds=args.episode_seconds, residual_actions=not args.absolute_actions,
                     velocity_targets=args.velocity_targets)
     motion = load(args.motion)
