@@ -109,6 +109,11 @@ def _label(run: Path) -> str:
              else "PD target velocities 0") + (f", KL-adaptive step (KL {kl:g})" if kl else ", fixed step"))
 
 
+def _completed(e: dict) -> bool:
+    """Whether a checkpoint evaluation ran the whole 10 s from frame 0 in every episode without a fall."""
+    return e["falls"] == 0 and e["frame0_s"] >= 9.99
+
+
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=3_500_000)
@@ -154,7 +159,7 @@ def main(argv=None) -> dict:
     checkpoint_evals = [{**e, "step": steps.get(e["update"]), "train_s": float(secs.get(e["update"], np.nan))}
                         for e in (json.loads((run / "evals.json").read_text()) if (run / "evals.json").exists()
                                   else [])]
-    first_10s = next((e for e in checkpoint_evals if e["falls"] == 0 and e["frame0_s"] >= 9.99), None)
+    first_10s = next((e for e in checkpoint_evals if _completed(e)), None)
     ev0 = evaluate(run, episodes=3, deterministic=True)
     evr = evaluate(run, episodes=10, deterministic=True, random_start=True)
     last = [r for r in rows[-WINDOW:] if r["mean_length_s"] is not None]
@@ -183,8 +188,11 @@ def main(argv=None) -> dict:
     w.writeheader()
     w.writerows(rows)
     atomic_write(HERE / "rl_long.csv", buf.getvalue())
+    points = {f"checkpoint from frame 0, {what}": [(e["step"], e["frame0_s"]) for e in checkpoint_evals
+                                                   if _completed(e) == ok and e["step"] is not None]
+              for what, ok in (("10 s without a fall", True), ("fell", False))}
     plot_learning_curve([], HERE / "rl_long.png", title=f"PPO on the cleaned 10 s walk, {out['steps']} steps, "
-                        f"{train_s / 3600:.2f} h of training", labels=curves)
+                        f"{train_s / 3600:.2f} h of training", labels=curves, length_points=points)
 
     def mark(k):
         m = marks[k]

@@ -256,9 +256,11 @@ def _short(v) -> str:
     return s if len(s) < 160 else s[:157] + "..."
 
 
-def plot_learning_curve(rows: list[dict], path: str | Path, title: str = "", labels: dict | None = None) -> Path:
+def plot_learning_curve(rows: list[dict], path: str | Path, title: str = "", labels: dict | None = None,
+                        length_points: dict[str, list[tuple[float, float]]] | None = None) -> Path:
     """A PNG of mean episode return and length against environment steps (one line per run in ``labels``:
-    ``{label: rows}``; else the single run ``rows``)."""
+    ``{label: rows}``; else the single run ``rows``). ``length_points``: ``{label: [(step, seconds), ...]}`` drawn as
+    markers on the length panel (e.g. evaluations of checkpoints)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -271,15 +273,19 @@ def plot_learning_curve(rows: list[dict], path: str | Path, title: str = "", lab
         x = [r["global_step"] for r in rs]
         axes[0].plot(x, [r["mean_return"] for r in rs], label=label)
         axes[1].plot(x, [r["mean_length_s"] for r in rs], label=label)
+    for (label, points), marker in zip((length_points or {}).items(), "ox^sv"):
+        if points:
+            axes[1].plot(*zip(*points), marker, ms=4, ls="none", label=label)
     axes[0].set(xlabel="environment steps", ylabel="mean episode return")
     axes[1].set(xlabel="environment steps", ylabel="mean episode length (s)")
     for ax in axes:
         ax.grid(alpha=0.3)
-    if len(runs) > 1:
-        axes[0].legend()
+    handles = dict(zip(*reversed(axes[1].get_legend_handles_labels())))  # {label: handle}, every run and marker
+    if len(handles) > 1:  # below the panels, where it hides no curve
+        fig.legend(handles.values(), handles.keys(), loc="lower center", ncol=2, fontsize=8, frameon=False)
     if title:
         fig.suptitle(title)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.06 * ((len(handles) + 1) // 2) if len(handles) > 1 else 0, 1, 1))
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=100)
     plt.close(fig)

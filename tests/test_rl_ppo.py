@@ -343,3 +343,22 @@ def test_run_config_round_trip(tmp_path):
     p.write_text('{"env": {"sim_hz": 240, "bogus": 1}, "ppo": {}}')
     with pytest.raises(FormatError, match="bogus"):
         RunConfig.load(p)
+
+
+def test_learning_curve_plot_draws_runs_and_evaluation_points(tmp_path):
+    import cv2
+
+    from rl.ppo import plot_learning_curve
+
+    rows = [{"global_step": 100 * i, "mean_return": float(i), "mean_length_s": 0.1 * i} for i in range(1, 6)]
+    one = cv2.imread(str(plot_learning_curve(rows, tmp_path / "one.png")))
+    both = cv2.imread(str(plot_learning_curve([], tmp_path / "both.png", labels={"a": rows, "b": rows[:3]},
+                                              length_points={"eval": [(200, 1.0), (400, 2.0)], "none": []})))
+    assert one is not None and both is not None and one.shape == both.shape  # same canvas, legend inside it
+
+    def has(img, bgr):  # pixels of a colour of matplotlib's cycle
+        return int((np.abs(img.astype(int) - bgr).sum(-1) < 30).sum())
+
+    orange, green = (14, 127, 255), (44, 160, 44)  # C1: the second run; C2: the evaluation points (BGR)
+    assert has(one, orange) == 0 and has(one, green) == 0
+    assert has(both, orange) > 50 and has(both, green) > 20
