@@ -116,7 +116,7 @@ def _completed(e: dict) -> bool:
 
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--steps", type=int, default=3_500_000)
+    ap.add_argument("--steps", type=int, default=6_500_000, help="environment steps (default: about 2 h here)")
     ap.add_argument("--work", default="/tmp/motionfix_rl_long", help="the run folder (not committed)")
     ap.add_argument("--resume", action="store_true", help="continue the run folder up to --steps")
     ap.add_argument("--reuse", action="store_true", help="only evaluate the run folder as it is")
