@@ -28,6 +28,25 @@ def test_imitate_writes_a_complete_run_folder(run_dir):
     assert mf.load(run_dir / "reference.txt").allclose(mf.load("example:walk"), atol=1e-9)
 
 
+def test_report_shows_the_imitation_runs_learning_curves(run_dir, tmp_path, capsys):
+    ref = str(run_dir / "reference.txt")
+    out = tmp_path / "report.html"
+    assert main(["report", ref, ref, "-o", str(out), "--imitation", str(run_dir)]) == 0
+    html = out.read_text()
+    assert html.count("<path") > 0 and all(f'data-plot="imitation-{k}"' in html for k in ("return", "length"))
+    rows = json.loads((run_dir / "log.json").read_text())["rows"]
+    assert f"{rows[-1]['global_step']} environment steps in {len(rows)} updates" in html
+    assert f"pose {np.mean([r['reward_pose'] for r in rows]):.3f}" in html  # the last (here: both) updates' mean
+    capsys.readouterr()
+    (tmp_path / "empty").mkdir()
+    for bad, message in ((tmp_path / "missing", "no such run folder"), (tmp_path / "empty", "no training log")):
+        assert main(["report", ref, ref, "-o", str(tmp_path / "bad.html"), "--imitation", str(bad)]) == 1
+        assert message in capsys.readouterr().err and not (tmp_path / "bad.html").exists()
+    (tmp_path / "empty" / "log.json").write_text('{"rows": [{"update": 1}]}')
+    assert main(["report", ref, ref, "-o", str(tmp_path / "bad.html"), "--imitation", str(tmp_path / "empty")]) == 1
+    assert "not a motionfix training log" in capsys.readouterr().err
+
+
 def test_resume_continues_the_run(run_dir, tmp_path):
     import shutil
 

@@ -24,6 +24,8 @@ def add_parser(sub) -> None:
                         "status, iterations, objective, warnings, and the contacts and ground to score with")
     p.add_argument("--no-clean-summary", action="store_true", help="ignore AFTER.clean.json even if it exists")
     p.add_argument("--title", help="page title")
+    p.add_argument("--imitation", metavar="RUN",
+                   help="a motionfix imitate run folder: show its learning curves and reward terms")
     p.set_defaults(func=run)
 
 
@@ -63,7 +65,7 @@ def run(args) -> int:
             summary = load_clean_summary(summary_file, motions["after"].n_frames)
         bar.update(info="metrics and page")
         write(motions["before"], motions["after"], out, result=summary, ground_truth=motions.get("ground truth"),
-              json_path=args.json, video=video, title=args.title)
+              json_path=args.json, video=video, title=args.title, imitation=args.imitation)
         bar.advance(1)
     print(f"wrote {out}" + (f", {args.json}" if args.json else "") + (f", {video}" if video else ""))
     return 0

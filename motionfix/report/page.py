@@ -17,6 +17,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from ..errors import FormatError
 from ..motion import Motion
 from . import plots
 from .plots import Band, Series
@@ -562,8 +563,51 @@ def _source_label(role: str, motion: Motion, default: str) -> str:
     return f'{escape(role)}: <span title="{escape(str(src))}">{escape(Path(str(src)).name)}</span>'
 
 
-def render_html(c: ReportContent, *, title: str | None = None, video: str | Path | None = None) -> str:
-    """The page as one HTML string."""
+def imitation_html(run_dir: str | Path) -> str:
+    """The imitation section: learning curves (mean episode return and length per update) and the last updates'
+    tracking reward terms of a ``motionfix imitate`` run folder (its ``log.json``; no torch needed).
+
+    Raises ``FileNotFoundError`` without the folder or its log, :class:`FormatError` for a log without rows."""
+    run = Path(run_dir)
+    log = run / "log.json"
+    if not run.is_dir():
+        raise FileNotFoundError(f"{run}: no such run folder (the imitation run to show in the report)")
+    if not log.is_file():
+        raise FileNotFoundError(f"{log}: no training log in the run folder (written by motionfix imitate)")
+    try:
+        rows = json.loads(log.read_text())["rows"]
+        steps = np.array([r["global_step"] for r in rows], float)
+        ret = np.array([np.nan if r["mean_return"] is None else r["mean_return"] for r in rows], float)
+        length = np.array([np.nan if r["mean_length_s"] is None else r["mean_length_s"] for r in rows], float)
+    except (ValueError, KeyError, TypeError) as e:
+        raise FormatError(log, f"not a motionfix training log ({type(e).__name__}: {e})", field="rows") from None
+    if not len(rows):
+        raise FormatError(log, "the training log has no rows", field="rows")
+    last = rows[-5:]
+
+    def mean(key):
+        v = [r[key] for r in last if r.get(key) is not None]
+        return float(np.mean(v)) if v else float("nan")
+    terms = ", ".join(f"{name} {mean('reward_' + key):.3f}" for key, name in
+                      (("pose", "pose"), ("velocity", "velocity"), ("end_effector", "end effectors"), ("com", "CoM")))
+    plot = [plots.line_plot("imitation-return", [Series(steps, ret, "mean episode return", "s-after")],
+                            title="Mean episode return per update", xlabel="environment steps", ylabel="return"),
+            plots.line_plot("imitation-length", [Series(steps, length, "mean episode length", "s-after")],
+                            title="Mean episode length per update", xlabel="environment steps",
+                            ylabel="episode length (s)")]
+    return (f'<h3>Imitation: <code>{escape(run.as_posix())}</code></h3><div class="row">{"".join(plot)}</div>'
+            f'<p class="legend-note">{int(steps[-1])} environment steps in {len(rows)} updates over '
+            f'{float(rows[-1].get("seconds") or 0.0) / 60:.1f} min; over the last {len(last)} updates: mean episode '
+            f'{mean("mean_length_s"):.2f} s, return {mean("mean_return"):.2f}, '
+            f'{int(sum(r["falls"] for r in last))} falls in {int(sum(r["episodes"] for r in last))} episodes; '
+            f'reward terms per step: {escape(terms)}. '
+            'Training episodes start at random phases of the reference; <code>motionfix play RUN</code> evaluates '
+            'the policy from frame 0.</p>')
+
+
+def render_html(c: ReportContent, *, title: str | None = None, video: str | Path | None = None,
+                imitation: str | Path | None = None) -> str:
+    """The page as one HTML string (``imitation``: a ``motionfix imitate`` run folder whose learning curves to show)."""
     from .. import __version__
 
     src = c.before.metadata.get("source") or "input"
@@ -587,7 +631,8 @@ def render_html(c: ReportContent, *, title: str | None = None, video: str | Path
         "title": escape(title), "subtitle": " &middot; ".join(subtitle), "version": escape(__version__),
         "generated": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
         "style": _template("style.css"), "player_js": _template("player.js"),
-        "summary": _summary_html(c), "metrics": _metrics_html(c), "plots": _plots_html(c),
+        "summary": _summary_html(c), "metrics": _metrics_html(c),
+        "plots": _plots_html(c) + (imitation_html(imitation) if imitation is not None else ""),
         "solver": _solver_html(c), "notes": _notes_html(c), "video": video_html, "player_note": note,
         "motion_data": _script_json(player_data(c)),
     }
