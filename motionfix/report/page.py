@@ -567,7 +567,8 @@ def imitation_html(run_dir: str | Path) -> str:
     """The imitation section: learning curves (mean episode return and length per update) and the last updates'
     tracking reward terms of a ``motionfix imitate`` run folder (its ``log.json``; no torch needed).
 
-    Raises ``FileNotFoundError`` without the folder or its log, :class:`FormatError` for a log without rows."""
+    Raises ``FileNotFoundError`` without the folder or its log, :class:`FormatError` for a log that is not a training
+    log (not JSON, no rows, rows without steps, return or episode length)."""
     run = Path(run_dir)
     log = run / "log.json"
     if not run.is_dir():
@@ -599,7 +600,8 @@ def imitation_html(run_dir: str | Path) -> str:
             f'<p class="legend-note">{int(steps[-1])} environment steps in {len(rows)} updates over '
             f'{float(rows[-1].get("seconds") or 0.0) / 60:.1f} min; over the last {len(last)} updates: mean episode '
             f'{mean("mean_length_s"):.2f} s, return {mean("mean_return"):.2f}, '
-            f'{int(sum(r["falls"] for r in last))} falls in {int(sum(r["episodes"] for r in last))} episodes; '
+            f'{int(sum(r.get("falls") or 0 for r in last))} falls in '
+            f'{int(sum(r.get("episodes") or 0 for r in last))} episodes; '
             f'reward terms per step: {escape(terms)}. '
             'Training episodes start at random phases of the reference; <code>motionfix play RUN</code> evaluates '
             'the policy from frame 0.</p>')
