@@ -43,8 +43,8 @@ DESCRIPTIVE_IDENTITY_KEYS = ("title",)
 
 #: Columns of ``log.csv``.
 LOG_FIELDS = ("update", "global_step", "seconds", "steps_per_s", "episodes", "mean_return", "mean_length",
-              "mean_length_s", "falls", "step_reward", "reward_pose", "reward_velocity", "reward_end_effector",
-              "reward_com", "pg_loss", "v_loss", "entropy", "approx_kl", "clipfrac", "learning_rate")
+              "mean_length_s", "falls", "step_reward", *TERM_KEYS, "pg_loss", "v_loss", "entropy", "approx_kl",
+              "clipfrac", "learning_rate")
 
 
 # ---- the network ---------------------------------------------------------------------------------------------------

@@ -24,10 +24,12 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from .reward import TERMS
+
 __all__ = ["Rollout", "Collector", "CollectorPool", "rollout_seed", "resolve_workers"]
 
-#: Reward terms averaged per update when the environment reports them in ``info``.
-TERM_KEYS = ("reward_pose", "reward_velocity", "reward_end_effector", "reward_com")
+#: Reward terms averaged per update when the environment reports them in ``info`` (``reward_<term>``).
+TERM_KEYS = tuple(f"reward_{t}" for t in TERMS)
 
 
 @dataclass
