@@ -15,9 +15,10 @@ and ``bench_dynamics.json`` beside this file; ``--quick`` uses four clips and sk
 5. **PyBullet** (``rl.track.track``: stable-PD tracking plus a root helper wrench): mean helper force as a share of
    body weight on ground truth, noisy input, kinematic and kinematic + dynamics references.
 6. **The quality gate's trade-off** (the scoreboard of 1. again with the gate of ``trajopt.clean``'s dynamics stage at
-   its default, at twice its limits and off, beside the best filter, Butterworth): how much residual the gate keeps,
-   and what removing it costs in MPJPE and acceleration error against the ground truth (issue 5's kinematic target:
-   beat every baseline on both at once).
+   its default, at twice its limits and off, and the default without the ballistic flight pass, beside the best
+   filter, Butterworth): how much residual the gate keeps, what removing it costs in MPJPE and acceleration error
+   against the ground truth (issue 5's kinematic target: beat every baseline on both at once), and what the pass
+   (root translation only in flight, which the gate's root-aligned measures do not see) adds.
 """
 from __future__ import annotations
 
@@ -144,9 +145,11 @@ def track_table(names):
     return rows
 
 
-#: Gate settings of section 6: (label, max_pose_change m, max_accel_change m/s^2); ``None``: the stage's default.
-GATES = (("default gate (15 mm, 1.8 m/s^2)", None, None), ("gate x2 (30 mm, 3.6 m/s^2)", 0.030, 3.6),
-         ("no gate", float("inf"), float("inf")))
+#: Gate settings of section 6: (label, max_pose_change m, max_accel_change m/s^2, ballistic flight pass);
+#: ``None``: the stage's default.
+GATES = (("default gate (15 mm, 1.8 m/s^2)", None, None, True),
+         ("default gate, no ballistic flight pass", None, None, False),
+         ("gate x2 (30 mm, 3.6 m/s^2)", 0.030, 3.6, True), ("no gate", float("inf"), float("inf"), True))
 
 
 def gate_table(clips):
@@ -160,10 +163,10 @@ def gate_table(clips):
 
     own: dict[str, list] = {}
 
-    def cleaner(label, pose, accel):
+    def cleaner(label, pose, accel, ballistic):
         def run(m):
             kin = trajopt.clean(m, trajopt.CleanConfig(dynamics=False))
-            cfg = config_from_clean(kin.config)
+            cfg = dataclasses.replace(config_from_clean(kin.config), ballistic=ballistic)
             if pose is not None:
                 cfg = dataclasses.replace(cfg, max_pose_change=pose, max_accel_change=accel)
             out = apply_to_clean(kin, cfg)
@@ -172,7 +175,7 @@ def gate_table(clips):
         return run
 
     table = {"butterworth": get_cleaner("butterworth")}
-    table.update({label: cleaner(label, pose, accel) for label, pose, accel in GATES})
+    table.update({gate[0]: cleaner(*gate) for gate in GATES})
     board = bench(table, clips=clips, seeds=1, reference=False)
     rows = []
     for row in board.rows:

@@ -213,6 +213,74 @@ def test_flight_phase_fit_is_exact_for_a_parabola():
     assert dyn.flight_phases(com, flight, dt)[0].error > 0.015
 
 
+def _airborne(motion, ground, clearance=0.03):
+    """(T,) frames where every link is higher than ``clearance`` above ``ground`` (a plane)."""
+    low = np.asarray(motion.kinematics.lowest_points).min(axis=1)
+    return low > ground.level_height + clearance
+
+
+def test_ballistic_flight_moves_only_the_root_and_falls_with_gravity(jump):
+    from motionfix.contacts import estimate_ground, true_runs
+    from motionfix.conventions import GRAVITY
+
+    ground, _ = estimate_ground(jump)
+    flight = _airborne(jump, ground)
+    (a, b), = [r for r in true_runs(flight) if r[1] - r[0] > 5]
+    com0 = np.asarray(jump.kinematics.com)
+    acc0 = derivatives.acceleration(com0, jump.dt)
+    assert np.abs(acc0[a:b] - GRAVITY).max() > 0.5  # the mocap flight is not exactly ballistic
+    moved, notes = dyn.ballistic_flight(jump, flight, ground)
+    assert notes == ()
+    # only the root translation changes, and only in flight frames
+    assert moved.joint_rotations.keys() == jump.joint_rotations.keys()
+    for k, v in jump.joint_rotations.items():
+        np.testing.assert_array_equal(moved.joint_rotations[k], v)
+    np.testing.assert_array_equal(moved.root_rotation, jump.root_rotation)
+    diff = np.abs(np.asarray(moved.root_position) - np.asarray(jump.root_position)).max(axis=1)
+    assert np.all(diff[~flight] == 0) and diff[a:b].max() > 1e-3
+    # so the root-aligned metrics (the quality gate's measures) do not move at all
+    assert pose_change(moved, jump) == pytest.approx((0.0, 0.0), abs=1e-9)
+    # every flight frame now accelerates with exactly g, so it needs no force: zero residual without contacts there
+    com = np.asarray(moved.kinematics.com)
+    falling = np.broadcast_to(GRAVITY, (int(flight.sum()), 3))
+    np.testing.assert_allclose(derivatives.acceleration(com, jump.dt)[flight], falling, atol=1e-6)
+    np.testing.assert_allclose(com[[a - 1, b]], com0[[a - 1, b]], atol=1e-12)  # take-off and landing stay
+    res = dynamics_residual(moved, np.repeat(~flight[:, None], 4, axis=1), ground)
+    assert res.force_share[flight].max() < 1e-6
+    assert dyn.flight_phases(com, flight, jump.dt)[0].error < 1e-9
+
+
+def test_ballistic_flight_at_a_clip_end_fits_the_velocity_from_its_one_anchor(jump):
+    from motionfix.contacts import estimate_ground, true_runs
+    from motionfix.conventions import GRAVITY
+
+    ground, _ = estimate_ground(jump)
+    (a, b), = [r for r in true_runs(_airborne(jump, ground)) if r[1] - r[0] > 5]
+    cut = jump.slice(0, (a + b) // 2)  # the clip ends in mid-air
+    flight = np.zeros(cut.n_frames, bool)
+    flight[a:] = True
+    moved, notes = dyn.ballistic_flight(cut, flight, ground)
+    assert notes == ()
+    com = np.asarray(moved.kinematics.com)
+    assert np.abs(derivatives.acceleration(com, cut.dt)[a:-1] - GRAVITY).max() < 1e-6
+    # the free velocity is the least-squares one: the CoM stays close to the mocap's (which is nearly ballistic)
+    assert np.abs(com - np.asarray(cut.kinematics.com)).max() < 0.01
+    np.testing.assert_allclose(com[a - 1], np.asarray(cut.kinematics.com)[a - 1], atol=1e-12)
+
+
+def test_ballistic_flight_never_pushes_the_body_into_the_ground(walk):
+    ground = PlaneGround.flat(0.0)
+    flight = np.zeros(walk.n_frames, bool)
+    flight[:12] = True  # a "flight" of 0.4 s while the feet are on the floor: the parabola drops 0.8 m
+    moved, notes = dyn.ballistic_flight(walk, flight, ground)
+    assert moved is walk
+    assert len(notes) == 1 and "frames 0-11" in notes[0] and "into the ground" in notes[0]
+    # no contact anywhere: nothing to anchor to, nothing moves; a mask of the wrong length is refused
+    assert dyn.ballistic_flight(walk, np.ones(walk.n_frames, bool), ground) == (walk, ())
+    with pytest.raises(ValueError, match="flight mask must have shape"):
+        dyn.ballistic_flight(walk, flight[:-1], ground)
+
+
 # ---- the stage on real clips --------------------------------------------------------------------------------------
 
 def test_jump_becomes_consistent_and_ballistic(jump, jump_result):
@@ -283,8 +351,10 @@ def test_contact_timing_shifts_when_landing_is_labelled_late(jump):
     landing = np.flatnonzero(~mask.any(axis=1)).max() + 1
     mask[landing:landing + 2] = False  # the landing labelled two frames late
     late = ContactSchedule(contacts.points, mask)
-    fixed = solve_dynamics(jump, late, ground, DynamicsConfig(timing_shift=0.0, relabel_height=0.0, support=False))
-    shifted = solve_dynamics(jump, late, ground, DynamicsConfig(relabel_height=0.0, support=False))
+    # (the timing shift alone: the ballistic flight pass would carry the body through the two frames either way)
+    only = dict(relabel_height=0.0, support=False, ballistic=False)
+    fixed = solve_dynamics(jump, late, ground, DynamicsConfig(timing_shift=0.0, **only))
+    shifted = solve_dynamics(jump, late, ground, DynamicsConfig(**only))
     assert shifted.contacts.mask.sum() > late.mask.sum()
     assert "timing" in shifted.contacts.source
     assert shifted.mean_residual_share < fixed.mean_residual_share
@@ -413,13 +483,15 @@ def test_missed_contacts_in_the_middle_of_a_stance_are_relabelled(walk):
     ground = PlaneGround.flat(0.0084)
     contacts = detect_contacts(walk, ground)
     mask = np.array(contacts.mask)
-    mask[10:20] = False  # ten frames of stance missed: without relabelling they would be a (long, impossible) flight
+    mask[10:20] = False  # ten frames of stance missed: without relabelling they are a flight of 0.33 s
     holed = ContactSchedule(contacts.points, mask)
     off = solve_dynamics(walk, holed, ground, DynamicsConfig(relabel_height=0.0, timing_shift=0.0, support=False))
     on = solve_dynamics(walk, holed, ground, DynamicsConfig(support=False))
     assert on.status == "converged" and on.mean_residual_share < 0.02
-    assert off.mean_residual_share > 5 * on.mean_residual_share
     assert on.contacts.mask[10:20].any() and not on.contacts.flight[10:20].all()
+    # relabelled, the walk goes on within a centimetre of its path; taken for a flight, the body must hop over it
+    assert np.abs(on.com - on.com_input).max() < 0.015
+    assert np.abs(off.com - off.com_input).max() > 0.05
 
 
 # ---- keeping the kinematic quality (quality gate, IK re-fit checks) -------------------------------------------------

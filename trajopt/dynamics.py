@@ -40,6 +40,12 @@ jump that hangs in the air). This stage moves the body so that its centroidal dy
    guarantees (penetration, stance locks, joint limits: :func:`_ik_violation`), else the kinematic result is kept;
    the older path through the kinematic solver with the optimised CoM as its target (the CoM hook) remains as
    ``refit="kinematic"``.
+5. **Ballistic flight** (:func:`ballistic_flight`, ``ballistic``, on by default): every detected flight run (no foot
+   contact, no supporting foot, no body contact) is finally translated as a whole onto the parabola through the CoM
+   at its take-off and landing frames, so its CoM accelerates with exactly ``g`` and needs no force. Only the root
+   moves, so root-aligned poses and accelerations, the gate's measures, are untouched: the gate's scaling of step 4
+   does not hold flight back (measured on the bench: mean residual 0.182 -> 0.116 bw at the same MPJPE and
+   acceleration error). A run the parabola would push into the ground is left as it is, with a note.
 
 The result (:class:`DynamicsResult`) reports the residual of the final motion as the metric computes it
 (:func:`motionfix.centroidal.dynamics_residual`: N and N m per frame, and share of body weight), the contact forces,
@@ -66,7 +72,8 @@ from motionfix.arrays import read_only as _ro
 __all__ = ["DynamicsConfig", "DynamicsResult", "FlightPhase", "CentroidalProblem", "CentroidalSolution", "RefitInfo",
            "solve_dynamics", "apply_to_clean", "config_from_clean", "rescore", "transcribe", "solve_centroidal",
            "box_qp", "residual", "refit_com", "flight_phases", "difference_operator", "DynamicsStatus", "QP_SOLVERS",
-           "MIN_FRAMES", "pose_change", "keep_quality", "CLEAN_MAX_POSE_CHANGE", "CLEAN_MAX_ACCEL_CHANGE"]
+           "MIN_FRAMES", "pose_change", "ballistic_flight", "keep_quality", "CLEAN_MAX_POSE_CHANGE",
+           "CLEAN_MAX_ACCEL_CHANGE"]
 
 DynamicsStatus = Literal["converged", "infeasible", "time_limit", "failed", "skipped"]
 
@@ -139,6 +146,9 @@ class DynamicsConfig:
             Both default to no gate; inside ``trajopt.clean`` (:func:`config_from_clean`) they are
             :data:`CLEAN_MAX_POSE_CHANGE` and :data:`CLEAN_MAX_ACCEL_CHANGE`.
         quality_tries: re-fits with a smaller CoM correction before the gate gives up and keeps the input.
+        ballistic: finally translate the whole body in every flight run so its CoM follows a parabola exactly
+            (:func:`ballistic_flight`: root translation only, so root-aligned poses and accelerations, and hence the
+            quality gate's measures, do not change; the frames the input's contact schedule locks never move).
     """
 
     mu: float = 0.8
@@ -170,6 +180,7 @@ class DynamicsConfig:
     max_pose_change: float = float("inf")
     max_accel_change: float = float("inf")
     quality_tries: int = 3
+    ballistic: bool = True
 
     def __post_init__(self):
         positive = ("com_sigma", "max_com_shift", "residual_sigma", "torque_sigma", "time_limit", "tolerance_bw",
@@ -966,6 +977,79 @@ def flight_phases(com: np.ndarray, flight: np.ndarray, dt: float, min_frames: in
     return out
 
 
+def ballistic_flight(motion: Motion, flight: np.ndarray, ground: Ground | None = None, *, keep_depth: float = 0.0
+                     ) -> tuple[Motion, tuple[str, ...]]:
+    """Translate the whole body in every flight run so that its CoM follows a ballistic parabola exactly.
+
+    In flight nothing pushes, so the CoM must fall freely; the pose does not matter. Each run of ``flight`` frames
+    ``a .. b-1`` between two frames with contact is moved rigidly (root translation only) onto the parabola
+    ``c(t) = c_{a-1} + v (t - t_{a-1}) + g (t - t_{a-1})^2 / 2`` through the CoM at the contact frames ``a-1`` and
+    ``b`` (gravity and both ends fixed, so ``v`` is determined); a run at the start or end of the clip has one such
+    frame and the velocity that fits its CoM best. With the three-point stencil of :mod:`motionfix.derivatives` every
+    flight frame then has a CoM acceleration of exactly ``g`` (zero residual force), and since only the root moves,
+    root-aligned joint positions and accelerations (MPJPE, acceleration error) do not change at all; the take-off and
+    landing frames take the velocity change, where contact forces act.
+
+    A run whose translation would put any link deeper into the ground than ``keep_depth`` (and deeper than before) is
+    left as it is, with a note. A clip with no contact at all is returned unchanged (nothing to anchor a parabola to).
+
+    Args:
+        motion: the motion.
+        flight: (T,) bool, frames where no contact force may act.
+        ground: the ground (default: level floor ``y = 0``).
+        keep_depth: allowed penetration, m.
+
+    Returns:
+        ``(motion, notes)``: the motion with its flight runs moved (``motion`` itself if none moved) and a note for
+        every run left as it was.
+    """
+    from motionfix.ground import PlaneGround
+
+    flight = np.asarray(flight, bool)
+    n = motion.n_frames
+    if flight.shape != (n,):
+        raise ValueError(f"flight mask must have shape ({n},) (frames), got {flight.shape}")
+    ground = PlaneGround.flat(0.0) if ground is None else ground
+    fk = motion.kinematics
+    com = np.asarray(fk.com)
+    links = np.asarray(fk.positions)  # (T, J, 3)
+    low = np.asarray(fk.lowest_points)  # (T, J), +inf without geometry
+    has = np.isfinite(low)
+    shift = np.zeros((n, 3))
+    notes = []
+    for a, b in true_runs(flight):
+        if a == 0 and b == n:
+            continue
+        if a > 0 and b < n:  # both ends anchored: the parabola is determined
+            s = (np.arange(a, b) - (a - 1)) * motion.dt
+            span = (b - (a - 1)) * motion.dt
+            start = com[a - 1]
+            v = (com[b] - start - 0.5 * GRAVITY * span ** 2) / span
+        else:  # one end: the best velocity from that anchor
+            anchor = a - 1 if a > 0 else b
+            s = (np.arange(a, b) - anchor) * motion.dt
+            start = com[anchor]
+            free = com[a:b] - start - 0.5 * GRAVITY[None] * s[:, None] ** 2
+            v = (s @ free) / float(s @ s)
+        d = start + s[:, None] * v + 0.5 * GRAVITY[None] * s[:, None] ** 2 - com[a:b]  # (b - a, 3)
+        try:
+            floor_before = np.asarray(ground.height(links[a:b][..., [0, 2]]), float)
+            floor_after = np.asarray(ground.height((links[a:b] + d[:, None])[..., [0, 2]]), float)
+        except ValueError as e:  # moved over no terrain face
+            notes.append(f"flight frames {a}-{b - 1} not made ballistic: {e}")
+            continue
+        before = np.max(np.where(has[a:b], floor_before - low[a:b], 0.0), initial=0.0)
+        after = np.max(np.where(has[a:b], floor_after - (low[a:b] + d[:, UP_AXIS, None]), 0.0), initial=0.0)
+        if after > max(keep_depth, before) + 1e-9:
+            notes.append(f"flight frames {a}-{b - 1} not made ballistic: the parabola would put the body "
+                         f"{after * 1000:.1f} mm into the ground")
+            continue
+        shift[a:b] = d
+    if not shift.any():
+        return motion, tuple(notes)
+    return motion.replace(root_position=np.asarray(motion.root_position) + shift), tuple(notes)
+
+
 # ---- the stage ------------------------------------------------------------------------------------------------------
 
 @dataclass(frozen=True, eq=False)
@@ -1104,6 +1188,16 @@ def _shift_note(mask: np.ndarray, used: np.ndarray, optional: np.ndarray) -> str
     return f"contact timing shifts: {added} point-frames added, {removed} removed"
 
 
+def _timed_schedule(contacts: ContactSchedule, used: np.ndarray, optional: np.ndarray) -> ContactSchedule:
+    """``contacts`` after timing shifts: its fixed frames plus the ``used`` ones of the ``optional`` candidates."""
+    shifted = used ^ (contacts.mask & optional)
+    return ContactSchedule(contacts.points, (contacts.mask & ~optional) | used,
+                           np.where(optional, 0.5, contacts.confidence),
+                           contacts.source + "+timing" if shifted.any() else contacts.source,
+                           contacts.notes + (_shift_note(contacts.mask, used, optional),)
+                           if shifted.any() else contacts.notes)
+
+
 def _swing_follow(allowed: np.ndarray, ramp: int) -> np.ndarray:
     """(T, P) in [0, 1]: 0 where a point may touch the ground, rising to 1 over ``ramp`` frames away from it (1 for a
     point that never touches)."""
@@ -1212,8 +1306,9 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
             warnings.append(f"body contacts not detected ({e}): only the feet push")
     n_feet = len(names)
     # foot points that push without a lock (pivoting, sliding: motionfix.contacts.detect_support), as the metric has
-    near = (np.zeros(contacts.mask.shape, bool) if terrain_error is not None or not config.support else
-            detect_support(motion, ground, contacts=np.zeros(contacts.mask.shape, bool)).mask)
+    settled = (np.zeros(contacts.mask.shape, bool) if terrain_error is not None else
+               detect_support(motion, ground, contacts=np.zeros(contacts.mask.shape, bool)).mask)
+    near = settled if config.support else np.zeros(contacts.mask.shape, bool)
 
     def pushing(schedule: ContactSchedule) -> np.ndarray:
         return np.asarray(schedule.mask, bool) | near
@@ -1319,12 +1414,7 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
         if info.com_error > 1e-4:
             warnings.append(f"pose re-fit left a CoM error of {info.com_error * 1000:.2f} mm")
         used = optional & (np.linalg.norm(solution.forces[:, :n_feet], axis=-1) > 1e-3 * weight)
-        shifted = used ^ (contacts.mask & optional)
-        schedule = ContactSchedule(contacts.points, (contacts.mask & ~optional) | used,
-                                   np.where(optional, 0.5, contacts.confidence),
-                                   contacts.source + "+timing" if shifted.any() else contacts.source,
-                                   contacts.notes + (_shift_note(contacts.mask, used, optional),)
-                                   if shifted.any() else contacts.notes)
+        schedule = _timed_schedule(contacts, used, optional)
         res_now = residual(current, pushing(schedule), ground, mu=config.mu, body_contacts=body)
         if res_now.mean_force_share < best[0]:
             best = (res_now.mean_force_share, current, np.asarray(solution.forces)[:, :n_feet], schedule, res_now,
@@ -1353,6 +1443,18 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
             else:
                 warnings.append("the scaled CoM correction did not lower the residual: input motion kept")
                 out, planned, schedule, res_best = motion, zero_forces, contacts, input_residual
+    if config.ballistic:
+        # flight as detected (no contact, no supporting foot, no body contact); a priced candidate the QP used counts
+        # only where its point rests near the ground (a swing foot skimming the floor does not carry the body). The
+        # pass never moves the detected contact frames, so an interval end the timing shift dropped pushes again.
+        flight = _flight_mask(pushing(contacts) | (np.asarray(schedule.mask, bool) & settled), body)
+        moved, notes = ballistic_flight(out, flight, ground, keep_depth=config.keep_depth)
+        warnings.extend(notes)
+        if (np.asarray(contacts.mask, bool) & ~np.asarray(schedule.mask, bool)).any():
+            schedule = _timed_schedule(contacts, (np.asarray(schedule.mask, bool) | contacts.mask) & optional,
+                                       optional)
+        if moved is not out or schedule is not best[3]:
+            out, res_best = moved, residual(moved, pushing(schedule), ground, mu=config.mu, body_contacts=body)
     res = result(out, status, schedule, planned, iters, res_given=res_best)
     if status == "converged" and (res.mean_residual_share > config.tolerance_bw
                                   or res.flight_error > config.flight_tolerance):
@@ -1509,8 +1611,14 @@ def apply_to_clean(result, config: DynamicsConfig | None = None, *,
     if refit == "auto" and dyn.motion is not result.motion:
         why = _ik_violation(dyn.motion, result)
         if why:  # the kinematic re-fit (CoM hook) fails the quality gate on every bench clip (measured): not tried
-            dyn = dataclasses.replace(rescore(dyn, result.motion, result.ground, cfg), warnings=dyn.warnings + (
-                f"{why}: the kinematic result is kept",))
+            kept, what = result.motion, "the kinematic result is kept"
+            if cfg.ballistic:  # its flight made ballistic still keeps every guarantee (checked all the same)
+                moved, _ = ballistic_flight(result.motion, dyn.flight_mask & ~result.contacts.mask.any(axis=1),
+                                            result.ground, keep_depth=cfg.keep_depth)
+                if moved is not result.motion and not _ik_violation(moved, result):
+                    kept, what = moved, "the kinematic result is kept, its flight made ballistic"
+            dyn = dataclasses.replace(rescore(dyn, kept, result.ground, cfg), warnings=dyn.warnings + (
+                f"{why}: {what}",))
     if refit == "kinematic" and dyn.motion is not result.motion and dyn.status in ("converged", "infeasible"):
         from .clean import clean
 
