@@ -275,6 +275,11 @@ def test_ballistic_flight_never_pushes_the_body_into_the_ground(walk):
     moved, notes = dyn.ballistic_flight(walk, flight, ground)
     assert moved is walk
     assert len(notes) == 1 and "frames 0-11" in notes[0] and "into the ground" in notes[0]
+    # a flight of 0.4 s in the air needs a 20 cm rise over the chord: beyond max_shift it is not a flight to trust
+    lifted = walk.translated([0.0, 0.5, 0.0])
+    moved, notes = dyn.ballistic_flight(lifted, flight, ground, max_shift=0.10)
+    assert moved is lifted and len(notes) == 1 and "limit 10.0 cm" in notes[0]
+    assert dyn.ballistic_flight(lifted, flight, ground)[0] is not lifted
     # no contact anywhere: nothing to anchor to, nothing moves; a mask of the wrong length is refused
     assert dyn.ballistic_flight(walk, np.ones(walk.n_frames, bool), ground) == (walk, ())
     with pytest.raises(ValueError, match="flight mask must have shape"):
@@ -455,6 +460,12 @@ def test_clean_runs_the_stage_by_default_and_keeps_kinematic_guarantees():
     assert after == pytest.approx(d.mean_residual_share, abs=1e-9)
     assert after < 0.8 * before
     assert d.flight_error < 0.02
+    # the detected flight frames were made ballistic (the take-off and landing frames take the velocity change)
+    from motionfix.conventions import GRAVITY
+
+    assert d.ballistic is not None and d.ballistic.sum() >= 5
+    acc = derivatives.acceleration(np.asarray(full.motion.kinematics.com), full.motion.dt)
+    np.testing.assert_allclose(acc[d.ballistic], np.broadcast_to(GRAVITY, (int(d.ballistic.sum()), 3)), atol=1e-6)
     # the pose and its accelerations stay within the quality gate's bounds of the kinematic result (here the full
     # correction fits inside them: measured 6 mm and 1.4 m/s^2)
     moved, accel = pose_change(full.motion, kin.motion)
@@ -472,6 +483,33 @@ def test_clean_runs_the_stage_by_default_and_keeps_kinematic_guarantees():
     # --no-dynamics / CleanConfig(dynamics=False) is the kinematic result itself
     np.testing.assert_array_equal(kin.motion.to_array(),
                                   trajopt.clean(noisy, trajopt.CleanConfig(dynamics=False)).motion.to_array())
+
+
+def test_a_refused_ik_refit_keeps_the_kinematic_result_with_its_flight_made_ballistic(monkeypatch):
+    import trajopt
+    from motionfix.conventions import GRAVITY
+    from motionfix.noise import corrupt
+    from motionfix.resample import resample
+
+    kin = trajopt.clean(corrupt(resample(mf.load("example:jump"), 30.0), seed=0), trajopt.CleanConfig(dynamics=False))
+    real, seen = dyn._ik_violation, []
+
+    def refuse_the_refit(motion, result):  # the IK re-fit is the first motion checked; the fallback is checked for real
+        seen.append(motion)
+        return "the IK re-fit (refused by this test)" if len(seen) == 1 else real(motion, result)
+
+    monkeypatch.setattr(dyn, "_ik_violation", refuse_the_refit)
+    d = dyn.apply_to_clean(kin).dynamics
+    assert len(seen) == 2 and "the kinematic result is kept, its flight made ballistic" in d.warnings[-1]
+    # the kinematic result, its root moved in the flight frames only
+    for k, v in kin.motion.joint_rotations.items():
+        np.testing.assert_array_equal(d.motion.joint_rotations[k], v)
+    moved = np.abs(np.asarray(d.motion.root_position) - np.asarray(kin.motion.root_position)).max(axis=1)
+    assert np.all(moved[~d.ballistic] == 0) and moved.max() > 1e-4
+    acc = derivatives.acceleration(np.asarray(d.motion.kinematics.com), kin.motion.dt)
+    np.testing.assert_allclose(acc[d.ballistic], np.broadcast_to(GRAVITY, (int(d.ballistic.sum()), 3)), atol=1e-6)
+    assert d.mean_residual_share == pytest.approx(
+        dynamics_residual(d.motion, d.pushing, kin.ground, body_contacts=d.body_contacts).mean_force_share)
 
 
 def test_short_clips_are_skipped(walk):

@@ -82,7 +82,7 @@ class CleanConfig:
     keypoint_sigma: float = 8.0
     huber: float = 2.0
     regularization: float = 1e-3
-    accel_sigma: float = 40.0
+    accel_sigma: float = 25.0
     jerk_sigma: float = 0.0
     hinge_accel_sigma: float = 400.0
     stance: bool = True
@@ -109,7 +109,7 @@ class CleanConfig:
     reference_cutoff_hz: float = 3.0
     reference_acceleration: bool = True
     outlier_rad: float = 0.6
-    max_iterations: int = 200
+    max_iterations: int = 400
     window: int = 300
     overlap: int = 30
 

@@ -44,8 +44,9 @@ jump that hangs in the air). This stage moves the body so that its centroidal dy
    contact, no supporting foot, no body contact) is finally translated as a whole onto the parabola through the CoM
    at its take-off and landing frames, so its CoM accelerates with exactly ``g`` and needs no force. Only the root
    moves, so root-aligned poses and accelerations, the gate's measures, are untouched: the gate's scaling of step 4
-   does not hold flight back (measured on the bench: mean residual 0.182 -> 0.116 bw at the same MPJPE and
-   acceleration error). A run the parabola would push into the ground is left as it is, with a note.
+   does not hold flight back (``benchmarks/bench_dynamics.md`` section 6 has the bench with and without it). A run
+   whose parabola lies farther than ``max_com_shift`` from the CoM (a "flight" of a kick whose stance was missed
+   would become a hop of tens of centimetres) or would push the body into the ground is left as it is, with a note.
 
 The result (:class:`DynamicsResult`) reports the residual of the final motion as the metric computes it
 (:func:`motionfix.centroidal.dynamics_residual`: N and N m per frame, and share of body weight), the contact forces,
@@ -55,6 +56,7 @@ the input motion; the time limit gives ``"time_limit"`` and the best motion so f
 """
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 from typing import Literal
@@ -148,7 +150,9 @@ class DynamicsConfig:
         quality_tries: re-fits with a smaller CoM correction before the gate gives up and keeps the input.
         ballistic: finally translate the whole body in every flight run so its CoM follows a parabola exactly
             (:func:`ballistic_flight`: root translation only, so root-aligned poses and accelerations, and hence the
-            quality gate's measures, do not change; the frames the input's contact schedule locks never move).
+            quality gate's measures, do not change; the frames the input's contact schedule locks never move; a
+            run whose parabola is farther than ``max_com_shift`` from the CoM, or would sink the body into the
+            ground, is left as it is).
     """
 
     mu: float = 0.8
@@ -580,9 +584,10 @@ def box_qp(h, g: np.ndarray, lb: np.ndarray, ub: np.ndarray, *, max_iter: int = 
     scale = max(1.0, float(np.abs(g).max(initial=0.0)))
     status = "iteration_limit"
     it = 0
+    # the slacks are iterated themselves, not recomputed as x - lo: near a bound that difference rounds to zero
+    sl = np.where(has_l, x - lo, 1.0)
+    su = np.where(has_u, hi - x, 1.0)
     for it in range(1, max_iter + 1):
-        sl = np.where(has_l, x - lo, 1.0)
-        su = np.where(has_u, hi - x, 1.0)
         rd = h @ x + g - zl + zu
         mu = float((sl * zl)[has_l].sum() + (su * zu)[has_u].sum()) / n_bounds
         if np.abs(rd).max() <= tol * scale and mu <= tol:
@@ -637,8 +642,13 @@ def box_qp(h, g: np.ndarray, lb: np.ndarray, ub: np.ndarray, *, max_iter: int = 
         dx, dzl, dzu = direction(rcl, rcu)
         a = min(1.0, 0.995 * max_step(dx, dzl, dzu))
         x = x + a * dx
+        sl = np.where(has_l, sl + a * dx, 1.0)
+        su = np.where(has_u, su - a * dx, 1.0)
         zl = zl + a * dzl
         zu = zu + a * dzu
+    # (x and its slacks may part by rounding: the bounds hold exactly all the same)
+    x = np.where(has_l, np.maximum(x, lo), x)
+    x = np.where(has_u, np.minimum(x, hi), x)
     return x, status, it
 
 
@@ -977,8 +987,8 @@ def flight_phases(com: np.ndarray, flight: np.ndarray, dt: float, min_frames: in
     return out
 
 
-def ballistic_flight(motion: Motion, flight: np.ndarray, ground: Ground | None = None, *, keep_depth: float = 0.0
-                     ) -> tuple[Motion, tuple[str, ...]]:
+def ballistic_flight(motion: Motion, flight: np.ndarray, ground: Ground | None = None, *, keep_depth: float = 0.0,
+                     max_shift: float = float("inf")) -> tuple[Motion, tuple[str, ...]]:
     """Translate the whole body in every flight run so that its CoM follows a ballistic parabola exactly.
 
     In flight nothing pushes, so the CoM must fall freely; the pose does not matter. Each run of ``flight`` frames
@@ -990,14 +1000,17 @@ def ballistic_flight(motion: Motion, flight: np.ndarray, ground: Ground | None =
     root-aligned joint positions and accelerations (MPJPE, acceleration error) do not change at all; the take-off and
     landing frames take the velocity change, where contact forces act.
 
-    A run whose translation would put any link deeper into the ground than ``keep_depth`` (and deeper than before) is
-    left as it is, with a note. A clip with no contact at all is returned unchanged (nothing to anchor a parabola to).
+    A run whose translation would put any link deeper into the ground than ``keep_depth`` (and deeper than before), or
+    be longer than ``max_shift`` along any axis (inside the stage its ``max_com_shift``, the bound of its own CoM
+    correction: a parabola farther than that from the CoM is not the motion given), is left as it is, with a note. A clip with no contact at all is returned unchanged (nothing
+    to anchor a parabola to).
 
     Args:
         motion: the motion.
         flight: (T,) bool, frames where no contact force may act.
         ground: the ground (default: level floor ``y = 0``).
         keep_depth: allowed penetration, m.
+        max_shift: largest translation per axis, m.
 
     Returns:
         ``(motion, notes)``: the motion with its flight runs moved (``motion`` itself if none moved) and a note for
@@ -1032,6 +1045,11 @@ def ballistic_flight(motion: Motion, flight: np.ndarray, ground: Ground | None =
             free = com[a:b] - start - 0.5 * GRAVITY[None] * s[:, None] ** 2
             v = (s @ free) / float(s @ s)
         d = start + s[:, None] * v + 0.5 * GRAVITY[None] * s[:, None] ** 2 - com[a:b]  # (b - a, 3)
+        away = float(np.abs(d).max())
+        if away > max_shift:
+            notes.append(f"flight frames {a}-{b - 1} not made ballistic: the parabola is up to {away * 100:.1f} cm "
+                         f"from the CoM (limit {max_shift * 100:.1f} cm)")
+            continue
         try:
             floor_before = np.asarray(ground.height(links[a:b][..., [0, 2]]), float)
             floor_after = np.asarray(ground.height((links[a:b] + d[:, None])[..., [0, 2]]), float)
@@ -1081,6 +1099,9 @@ class DynamicsResult:
         body_forces: (T, L, 3) the forces at those links' lowest points, N (``None`` without body contacts).
         support: (T, P) bool, foot points outside ``contacts`` that push too, being near the ground and not fast
             (:func:`motionfix.contacts.detect_support` on the input; a pivoting or sliding foot), ``None``: none.
+        ballistic: (T,) bool, the frames the ballistic flight pass treated as flight (:func:`ballistic_flight`:
+            no contact in the input's schedule, no foot resting near the ground, no body contact), ``None`` when the
+            pass did not run.
     """
 
     motion: Motion
@@ -1101,6 +1122,7 @@ class DynamicsResult:
     body_contacts: ContactSchedule | None = None
     body_forces: np.ndarray | None = None
     support: np.ndarray | None = None
+    ballistic: np.ndarray | None = None
 
     @property
     def flight_mask(self) -> np.ndarray:
@@ -1443,24 +1465,27 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
             else:
                 warnings.append("the scaled CoM correction did not lower the residual: input motion kept")
                 out, planned, schedule, res_best = motion, zero_forces, contacts, input_residual
+    ballistic = None
     if config.ballistic:
         # flight as detected (no contact, no supporting foot, no body contact); a priced candidate the QP used counts
         # only where its point rests near the ground (a swing foot skimming the floor does not carry the body). The
         # pass never moves the detected contact frames, so an interval end the timing shift dropped pushes again.
         flight = _flight_mask(pushing(contacts) | (np.asarray(schedule.mask, bool) & settled), body)
-        moved, notes = ballistic_flight(out, flight, ground, keep_depth=config.keep_depth)
+        ballistic = _ro(flight, bool)
+        moved, notes = ballistic_flight(out, flight, ground, keep_depth=config.keep_depth,
+                                        max_shift=config.max_com_shift)
         warnings.extend(notes)
         if (np.asarray(contacts.mask, bool) & ~np.asarray(schedule.mask, bool)).any():
             schedule = _timed_schedule(contacts, (np.asarray(schedule.mask, bool) | contacts.mask) & optional,
                                        optional)
         if moved is not out or schedule is not best[3]:
             out, res_best = moved, residual(moved, pushing(schedule), ground, mu=config.mu, body_contacts=body)
-    res = result(out, status, schedule, planned, iters, res_given=res_best)
+    res = dataclasses.replace(result(out, status, schedule, planned, iters, res_given=res_best), ballistic=ballistic)
     if status == "converged" and (res.mean_residual_share > config.tolerance_bw
                                   or res.flight_error > config.flight_tolerance):
-        res = result(out, "infeasible", schedule, planned, iters, res_given=res_best, extra=(
+        res = dataclasses.replace(result(out, "infeasible", schedule, planned, iters, res_given=res_best, extra=(
             f"residual {res.mean_residual_share:.1%} of body weight left (tolerance {config.tolerance_bw:.0%}), "
-            f"flight parabola error {res.flight_error * 100:.2f} cm",))
+            f"flight parabola error {res.flight_error * 100:.2f} cm",)), ballistic=ballistic)
     return res
 
 
@@ -1537,8 +1562,6 @@ def rescore(dyn: DynamicsResult, motion: Motion, ground: Ground | None, config: 
             seconds: float = 0.0, note: str | None = None) -> DynamicsResult:
     """``dyn`` for another ``motion`` of the same clip (e.g. the kinematic re-fit through the CoM hook): residual,
     forces, CoM, flight phases and status measured on ``motion`` with ``dyn``'s contact schedule."""
-    import dataclasses
-
     res = residual(motion, dyn.pushing, ground, mu=config.mu, body_contacts=dyn.body_contacts)
     phases = tuple(flight_phases(motion.kinematics.com, dyn.flight_mask, motion.dt))
     out = dataclasses.replace(dyn, motion=motion, com=_ro(motion.kinematics.com),
@@ -1599,8 +1622,6 @@ def apply_to_clean(result, config: DynamicsConfig | None = None, *,
     a warning. ``status`` stays the kinematic solve's: the dynamics stage always returns a usable motion (the
     kinematic one where it could not improve on it) and says what it achieved in ``dynamics.status``.
     """
-    import dataclasses
-
     cfg = config if config is not None else config_from_clean(result.config)
     dyn = solve_dynamics(result.motion, result.contacts, result.ground, cfg)
     if dyn.status == "skipped":
@@ -1612,9 +1633,9 @@ def apply_to_clean(result, config: DynamicsConfig | None = None, *,
         why = _ik_violation(dyn.motion, result)
         if why:  # the kinematic re-fit (CoM hook) fails the quality gate on every bench clip (measured): not tried
             kept, what = result.motion, "the kinematic result is kept"
-            if cfg.ballistic:  # its flight made ballistic still keeps every guarantee (checked all the same)
-                moved, _ = ballistic_flight(result.motion, dyn.flight_mask & ~result.contacts.mask.any(axis=1),
-                                            result.ground, keep_depth=cfg.keep_depth)
+            if dyn.ballistic is not None:  # its flight made ballistic still keeps every guarantee (checked anyway)
+                moved, _ = ballistic_flight(result.motion, dyn.ballistic, result.ground, keep_depth=cfg.keep_depth,
+                                            max_shift=cfg.max_com_shift)
                 if moved is not result.motion and not _ik_violation(moved, result):
                     kept, what = moved, "the kinematic result is kept, its flight made ballistic"
             dyn = dataclasses.replace(rescore(dyn, kept, result.ground, cfg), warnings=dyn.warnings + (
