@@ -1002,8 +1002,8 @@ def ballistic_flight(motion: Motion, flight: np.ndarray, ground: Ground | None =
 
     A run whose translation would put any link deeper into the ground than ``keep_depth`` (and deeper than before), or
     be longer than ``max_shift`` along any axis (inside the stage its ``max_com_shift``, the bound of its own CoM
-    correction: a parabola farther than that from the CoM is not the motion given), is left as it is, with a note. A clip with no contact at all is returned unchanged (nothing
-    to anchor a parabola to).
+    correction: a parabola farther than that from the CoM is not the motion given), is left as it is, with a note.
+    A clip with no contact at all is returned unchanged (nothing to anchor a parabola to).
 
     Args:
         motion: the motion.
