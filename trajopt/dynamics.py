@@ -987,6 +987,13 @@ def flight_phases(com: np.ndarray, flight: np.ndarray, dt: float, min_frames: in
     return out
 
 
+def _depth(links: np.ndarray, low: np.ndarray, ground: Ground) -> float:
+    """Largest depth (m, >= 0) below ``ground`` of links at ``links`` (T, J, 3) whose geometry reaches down to heights
+    ``low`` (T, J) (+inf: no geometry); raises ``ValueError`` for a link over no terrain face."""
+    floor = np.asarray(ground.height(links[..., [0, 2]]), float)
+    return float(np.max(np.where(np.isfinite(low), floor - low, 0.0), initial=0.0))
+
+
 def ballistic_flight(motion: Motion, flight: np.ndarray, ground: Ground | None = None, *, keep_depth: float = 0.0,
                      max_shift: float = float("inf")) -> tuple[Motion, tuple[str, ...]]:
     """Translate the whole body in every flight run so that its CoM follows a ballistic parabola exactly.
@@ -1027,7 +1034,6 @@ def ballistic_flight(motion: Motion, flight: np.ndarray, ground: Ground | None =
     com = np.asarray(fk.com)
     links = np.asarray(fk.positions)  # (T, J, 3)
     low = np.asarray(fk.lowest_points)  # (T, J), +inf without geometry
-    has = np.isfinite(low)
     shift = np.zeros((n, 3))
     notes = []
     for a, b in true_runs(flight):
@@ -1051,13 +1057,11 @@ def ballistic_flight(motion: Motion, flight: np.ndarray, ground: Ground | None =
                          f"from the CoM (limit {max_shift * 100:.1f} cm)")
             continue
         try:
-            floor_before = np.asarray(ground.height(links[a:b][..., [0, 2]]), float)
-            floor_after = np.asarray(ground.height((links[a:b] + d[:, None])[..., [0, 2]]), float)
+            before = _depth(links[a:b], low[a:b], ground)
+            after = _depth(links[a:b] + d[:, None], low[a:b] + d[:, UP_AXIS, None], ground)
         except ValueError as e:  # moved over no terrain face
             notes.append(f"flight frames {a}-{b - 1} not made ballistic: {e}")
             continue
-        before = np.max(np.where(has[a:b], floor_before - low[a:b], 0.0), initial=0.0)
-        after = np.max(np.where(has[a:b], floor_after - (low[a:b] + d[:, UP_AXIS, None]), 0.0), initial=0.0)
         if after > max(keep_depth, before) + 1e-9:
             notes.append(f"flight frames {a}-{b - 1} not made ballistic: the parabola would put the body "
                          f"{after * 1000:.1f} mm into the ground")
@@ -1338,7 +1342,7 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
     input_residual = residual(motion, pushing(contacts), None if terrain_error else ground, mu=config.mu,
                               body_contacts=body)
 
-    def result(out_motion, status, schedule, planned, iters, extra=(), res_given=None):
+    def result(out_motion, status, schedule, planned, iters, extra=(), res_given=None, ballistic=None):
         res = res_given
         if res is None:
             res = input_residual if out_motion is motion else residual(out_motion, pushing(schedule), ground,
@@ -1350,7 +1354,8 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
             residual_share=_ro(res.force_share), input_residual_share=_ro(input_residual.force_share),
             body_weight=weight, contacts=schedule, flight=phases, iterations=iters,
             seconds=time.perf_counter() - t_start, warnings=tuple(warnings) + tuple(extra), body_contacts=body,
-            body_forces=None if body is None else _ro(res.body_forces), support=_ro(near & ~schedule.mask, bool))
+            body_forces=None if body is None else _ro(res.body_forces), support=_ro(near & ~schedule.mask, bool),
+            ballistic=ballistic)
 
     zero_forces = np.zeros(feet0.shape)
     if terrain_error is not None:
@@ -1480,12 +1485,12 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
                                        optional)
         if moved is not out or schedule is not best[3]:
             out, res_best = moved, residual(moved, pushing(schedule), ground, mu=config.mu, body_contacts=body)
-    res = dataclasses.replace(result(out, status, schedule, planned, iters, res_given=res_best), ballistic=ballistic)
+    res = result(out, status, schedule, planned, iters, res_given=res_best, ballistic=ballistic)
     if status == "converged" and (res.mean_residual_share > config.tolerance_bw
                                   or res.flight_error > config.flight_tolerance):
-        res = dataclasses.replace(result(out, "infeasible", schedule, planned, iters, res_given=res_best, extra=(
+        res = result(out, "infeasible", schedule, planned, iters, res_given=res_best, ballistic=ballistic, extra=(
             f"residual {res.mean_residual_share:.1%} of body weight left (tolerance {config.tolerance_bw:.0%}), "
-            f"flight parabola error {res.flight_error * 100:.2f} cm",)), ballistic=ballistic)
+            f"flight parabola error {res.flight_error * 100:.2f} cm",))
     return res
 
 
@@ -1549,13 +1554,10 @@ def config_from_clean(clean_config) -> DynamicsConfig:
 def _penetration(motion: Motion, ground: Ground) -> float:
     """Largest depth (m, >= 0) of any link's collision geometry below the ground under the link."""
     fk = motion.kinematics
-    low = np.asarray(fk.lowest_points)
-    has = np.isfinite(low)
     try:
-        floor = np.asarray(ground.height(np.asarray(fk.positions)[..., [0, 2]]), float)
+        return _depth(np.asarray(fk.positions), np.asarray(fk.lowest_points), ground)
     except ValueError:  # a link over no terrain face: measure against the feet's terrain only
         return 0.0
-    return float(np.max(np.where(has, floor - low, 0.0), initial=0.0))
 
 
 def rescore(dyn: DynamicsResult, motion: Motion, ground: Ground | None, config: DynamicsConfig = DynamicsConfig(),
