@@ -16,6 +16,13 @@ A foot pushes without being locked, too: it pivots in a spin, slides in a dance,
 :func:`detect_support` adds to a contact schedule every foot point that is as near the ground and as slow as a body
 link must be to count (``body_height``, ``body_speed``); the dynamics residual uses that wider set, the foot locks and
 the skating metric the schedule itself.
+
+A stance can hide from the height threshold: an estimate whose root floats (a depth error, a drifting camera height)
+lifts the standing foot 5-20 cm off the ground, and the schedule shows a "flight". :func:`restore_missed_stance`
+checks every detected flight against physics: in a real flight the centre of mass falls freely, a parabola with
+downward acceleration g; a body whose CoM hangs level for a fifth of a second while no foot touches is a floating
+stance. There the detector runs again with heights measured from the lowest foot point of each frame, so the slow
+foot that carries the body becomes the stance.
 """
 from __future__ import annotations
 
@@ -27,11 +34,12 @@ from typing import Mapping
 import numpy as np
 
 from . import derivatives
+from .conventions import G
 from .ground import Ground, PlaneGround, fit_ground
 from .motion import Motion
 
 __all__ = ["ContactConfig", "ContactSchedule", "detect_contacts", "detect_body_contacts", "detect_support",
-           "estimate_ground", "apply_overrides", "load_overrides", "true_runs"]
+           "restore_missed_stance", "estimate_ground", "apply_overrides", "load_overrides", "true_runs"]
 
 
 @dataclass(frozen=True)
@@ -262,6 +270,79 @@ def detect_contacts(motion: Motion, ground: Ground | None = None, config: Contac
     if not mask.any():
         notes.append("no foot contact detected (flight, swimming or the feet far from the ground)")
     return ContactSchedule(tuple(p.name for p in motion.skeleton.foot_points), mask, conf, "detected", tuple(notes))
+
+
+#: over a standing foot the lowest point of the shin is about 5 cm up; a foot point less than this far below every
+#: other link's lowest point (m) may share the load with a knee or a hand
+_STANDING_GAP = 0.03
+
+
+def restore_missed_stance(motion: Motion, schedule: ContactSchedule, ground: Ground,
+                          config: ContactConfig = ContactConfig(), *, min_fall: float = 1.0 / 3.0,
+                          min_duration: float = 0.15, max_height: float = 0.12,
+                          body: np.ndarray | None = None) -> tuple[ContactSchedule, list[tuple[int, int]]]:
+    """``schedule`` with the stances hidden in implausible flights restored (module docstring).
+
+    A flight (a run of frames with no point of ``schedule`` in contact) at least ``min_duration`` s long is
+    implausible when a parabola fitted to ``motion``'s CoM height over it accelerates downwards with less than
+    ``min_fall`` x g, and no body link touches the ground there (``body``: (T,) bool, default
+    :func:`detect_body_contacts`). Within such a flight, a foot point enters contact where it is within
+    ``config.height_on`` of the frame's lowest foot point and at most ``config.speed_on`` faster than the frame's
+    slowest one, and stays while within ``config.height_off`` and ``config.speed_off``; ``config``'s minimum
+    durations apply. Only frames whose lowest foot point is at most ``max_height`` above ``ground`` and at least
+    3 cm below the lowest point of every other link (a leg that stands) take part. Use it on a low-pass motion
+    (speeds and the fit are taken as they are).
+
+    Returns:
+        ``(schedule, flights)``: the new schedule (the input one when nothing changed; restored point-frames have
+        confidence 0.5) and the ``(start, stop)`` frame ranges of the implausible flights (whether or not a stance
+        was found in them).
+    """
+    mask = np.asarray(schedule.mask, bool)
+    if mask.shape != (motion.n_frames, len(motion.skeleton.foot_points)):
+        raise ValueError(f"contact mask must have shape {(motion.n_frames, len(motion.skeleton.foot_points))} "
+                         f"(frames, foot points), got {mask.shape}")
+    if not 0.0 < min_fall <= 1.0:
+        raise ValueError(f"min_fall must be in (0, 1], got {min_fall}")
+    n_min = max(3, int(round(min_duration * motion.fps)))
+    runs = [(a, b) for a, b in true_runs(~mask.any(axis=1)) if b - a >= n_min]
+    if not runs:
+        return schedule, []
+    if body is None:
+        body = detect_body_contacts(motion, ground, config).mask.any(axis=1)
+    _, h, speed = _point_heights_speeds(motion, ground, config.derivative_method)
+    links = [motion.skeleton.index(n) for n in motion.skeleton.body_contact_links]
+    body_low = np.nan_to_num(np.asarray(ground.signed_distance(
+        np.asarray(motion.kinematics.lowest_point_positions)[:, links]), float), nan=np.inf).min(axis=1)
+    com_y = np.asarray(motion.kinematics.com)[:, 1]
+    out = mask.copy()
+    flights = []
+    min_len = max(1, int(round(config.min_duration * motion.fps)))
+    min_gap = max(1, int(round(config.min_gap * motion.fps)))
+    for a, b in runs:
+        if np.asarray(body[a:b]).any():
+            continue
+        t = np.arange(b - a) * motion.dt
+        fall = -2.0 * np.polyfit(t, com_y[a:b], 2)[0]  # downward acceleration of the fitted parabola, m/s^2
+        if fall >= min_fall * G:
+            continue
+        flights.append((a, b))
+        low = h[a:b].min(axis=1, keepdims=True)
+        rel = h[a:b] - low
+        # speeds relative to the frame's slowest foot point: an estimate that floats often drifts as a whole too
+        slow = speed[a:b] - speed[a:b].min(axis=1, keepdims=True)
+        # a foot carries the body only where it stands below the rest of it: near a hand or a knee, the body may
+        # rest on those (a crawl, getting up)
+        near = (low <= max_height) & (body_low[a:b, None] - low >= _STANDING_GAP)
+        enter = near & (rel < config.height_on) & (slow < config.speed_on)
+        stay = near & (rel < config.height_off) & (slow < config.speed_off)
+        found = _hysteresis(enter, stay)
+        out[a:b] |= np.stack([_clean_runs(found[:, j], min_len, min_gap) for j in range(found.shape[1])], axis=1)
+    if not (out != mask).any():
+        return schedule, flights
+    conf = np.where(out & ~mask, 0.5, schedule.confidence)
+    note = f"stance restored in {len(flights)} flight(s) whose CoM does not fall freely"
+    return ContactSchedule(schedule.points, out, conf, schedule.source, schedule.notes + (note,)), flights
 
 
 def detect_body_contacts(motion: Motion, ground: Ground | None = None, config: ContactConfig = ContactConfig()

@@ -18,6 +18,15 @@ def walk():
 
 
 @pytest.fixture(scope="session")
+def floating_walk(walk):
+    """The walk with its whole body raised by 10 cm from 0.2 s to 0.9 s (0.1 s ramps): an estimate whose root
+    floats, so that no foot is near the ground for about 0.6 s while the CoM hangs level."""
+    t = np.arange(walk.n_frames) / walk.fps
+    lift = 0.1 * np.clip(np.minimum((t - 0.2) / 0.1, (0.9 - t) / 0.1), 0.0, 1.0)
+    return walk.replace(root_position=walk.root_position + lift[:, None] * np.array([0.0, 1.0, 0.0]))
+
+
+@pytest.fixture(scope="session")
 def all_clips():
     return {name: mf.load(mf.example_path(name)) for name in mf.example_clips()}
 

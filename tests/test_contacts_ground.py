@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 import motionfix as mf
-from motionfix.contacts import ContactConfig, ContactSchedule, apply_overrides, detect_contacts, estimate_ground
+from motionfix.contacts import (ContactConfig, ContactSchedule, apply_overrides, detect_contacts, estimate_ground,
+                                restore_missed_stance, true_runs)
 from motionfix.ground import PlaneGround, fit_ground
 
 
@@ -156,3 +157,62 @@ def test_body_contacts_of_a_body_lying_on_the_floor(skeleton):
     # a walk touches with its feet only
     walk = mf.load("example:walk")
     assert not detect_body_contacts(walk).mask.any()
+
+
+# ---- stances hidden by a floating estimate --------------------------------------------------------------------------
+def test_restore_missed_stance_finds_the_stances_of_a_floating_walk(walk, floating_walk):
+    g = PlaneGround.flat(0.0)
+    truth = detect_contacts(walk, g)
+    s = detect_contacts(floating_walk, g)
+    (a, b), = true_runs(s.flight)  # raised by 10 cm, no foot is near the ground: a 0.67 s "flight"
+    assert b - a >= 18
+    restored, flights = restore_missed_stance(floating_walk, s, g)
+    assert flights == [(a, b)]
+    assert not restored.flight.any()
+    # the restored stances are the walk's own: the same point-frames as on the ground, up to a frame at the ends
+    assert (restored.mask == truth.mask)[a:b].mean() > 0.9
+    # outside the implausible flight nothing changes; what was added has confidence 0.5 and a note
+    np.testing.assert_array_equal(restored.mask[:a], s.mask[:a])
+    np.testing.assert_array_equal(restored.mask[b:], s.mask[b:])
+    added = restored.mask & ~s.mask
+    assert added.any() and np.all(restored.confidence[added] == 0.5)
+    np.testing.assert_array_equal(restored.confidence[~added], s.confidence[~added])
+    assert "does not fall freely" in restored.notes[-1]
+
+
+def test_restore_missed_stance_keeps_real_flights_and_body_support(walk, floating_walk):
+    g = PlaneGround.flat(0.0)
+    jump = mf.load(mf.example_path("jump"))
+    s = detect_contacts(jump, g)
+    assert s.flight.sum() > 20  # the jump's flight falls freely: not a missed stance
+    assert restore_missed_stance(jump, s, g) == (s, [])
+    # a float that a body link supports (hands, knees) is not a missed foot stance either
+    f = detect_contacts(floating_walk, g)
+    body = np.ones(floating_walk.n_frames, bool)
+    assert restore_missed_stance(floating_walk, f, g, body=body) == (f, [])
+    # a float higher than max_height is flagged but gets no stance: no foot is near enough to the ground
+    restored, flights = restore_missed_stance(floating_walk, f, g, max_height=0.02)
+    assert len(flights) == 1 and restored is f
+
+
+def test_restore_missed_stance_leaves_a_crawl_on_its_knees():
+    # the crawl rests on knees and hands, its feet in the air; raised by 8 cm, no link touches the ground, the CoM
+    # hangs level: an implausible flight, but no foot stands below the rest of the body, so no stance is invented
+    g = PlaneGround.flat(0.0)
+    crawl = mf.load(mf.example_path("crawl")).translated([0.0, 0.08, 0.0])
+    s = detect_contacts(crawl, g)
+    assert not s.mask.any()
+    restored, flights = restore_missed_stance(crawl, s, g, body=np.zeros(crawl.n_frames, bool))
+    assert flights == [(0, crawl.n_frames)] and restored is s
+
+
+def test_restore_missed_stance_rejects_bad_arguments(walk):
+    g = PlaneGround.flat(0.0)
+    s = detect_contacts(walk, g)
+    with pytest.raises(ValueError, match="min_fall"):
+        restore_missed_stance(walk, s, g, min_fall=0.0)
+    with pytest.raises(ValueError, match="min_fall"):
+        restore_missed_stance(walk, s, g, min_fall=1.5)
+    short = ContactSchedule(s.points, s.mask[:-1], s.confidence[:-1], "given")
+    with pytest.raises(ValueError, match="shape"):
+        restore_missed_stance(walk, short, g)

@@ -525,6 +525,24 @@ def test_damping_schedule_reaches_the_same_solution(noisy_walk, noisy_result):
     assert plain.stats.violations["stance"] <= plain.stats.tolerance
 
 
+def test_a_floating_estimate_lands_on_its_missed_stances(floating_walk):
+    # raised by 10 cm for 0.7 s, the walk shows no foot near the ground: taken for a flight, the result would float
+    kw = dict(dynamics=False)
+    floating = trajopt.clean(floating_walk, CleanConfig(flight_fall=0.0, **kw))
+    landed = trajopt.clean(floating_walk, CleanConfig(**kw))
+    assert floating.converged and landed.converged
+    low_f = floating.motion.kinematics.lowest_points.min(axis=1)
+    low_l = landed.motion.kinematics.lowest_points.min(axis=1)
+    assert low_f.max() > 0.08
+    # the CoM hangs level over the float, so it is a missed stance: locked again, the feet are back on the floor
+    assert low_l.max() < 1e-3
+    assert not landed.contacts.flight.any()
+    (warning,) = [w for w in landed.warnings if "does not fall freely" in w]
+    assert "frames 9-26" in warning
+    # the dynamics stage then has no flight to invent: nothing left to warn about
+    assert trajopt.clean(floating_walk).dynamics.warnings == ()
+
+
 # ---- config ------------------------------------------------------------------------------------------------------
 @pytest.mark.parametrize("suffix", [".toml", ".json"])
 def test_config_round_trip(tmp_path, suffix):
@@ -537,6 +555,8 @@ def test_config_round_trip(tmp_path, suffix):
 def test_config_rejects_bad_values(tmp_path):
     with pytest.raises(ValueError, match="accel_sigma"):
         CleanConfig(accel_sigma=0.0)
+    with pytest.raises(ValueError, match="flight_fall"):
+        CleanConfig(flight_fall=1.5)
     with pytest.raises(ValueError, match="unknown clean options"):
         CleanConfig.from_dict({"acel_sigma": 1.0})
     with pytest.raises(ValueError, match="stance"):

@@ -265,14 +265,21 @@ def _drop_sliding(contacts, motion: Motion, config: CleanConfig, warnings: list[
 
 
 def _resolve_contacts(motion: Motion, config: CleanConfig, contacts, ground, warnings: list[str], reference=None):
-    from motionfix.contacts import ContactConfig, apply_overrides, detect_contacts
+    from motionfix.contacts import ContactConfig, apply_overrides, detect_contacts, restore_missed_stance
 
     if contacts is None:
         cc = ContactConfig(height_on=config.contact_height, height_off=max(config.contact_height * 1.7,
                                                                              ContactConfig().height_off),
                            speed_on=config.contact_speed, speed_off=config.contact_speed * 1.7)
-        detected = detect_contacts(reference if reference is not None else motion, ground, cc)
-        detected = _drop_sliding(detected, reference if reference is not None else motion, config, warnings)
+        source = reference if reference is not None else motion
+        detected = detect_contacts(source, ground, cc)
+        if config.flight_fall > 0:
+            detected, flights = restore_missed_stance(source, detected, ground, cc, min_fall=config.flight_fall)
+            if flights:
+                warnings.append(f"{len(flights)} detected flight(s) in which the CoM does not fall freely (frames "
+                                + ", ".join(f"{a}-{b - 1}" for a, b in flights) + "): stance detected again "
+                                "relative to the lowest foot point")
+        detected = _drop_sliding(detected, source, config, warnings)
         contacts = detected
     elif contacts.n_frames != motion.n_frames:
         raise ValueError(f"contact schedule has {contacts.n_frames} frames, the motion {motion.n_frames}")

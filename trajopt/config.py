@@ -55,6 +55,10 @@ class CleanConfig:
         soft_stance_sigma: horizontal speed scale (m/s) of a soft lock on foot points that are likely in contact but
             not labelled so (0 disables): the likelihood is 1 on the ground at rest and falls linearly to 0 at
             ``soft_stance_height`` (m) above the ground and at ``soft_stance_speed`` (m/s), in the low-pass reference.
+        flight_fall: a detected flight (no foot contact, no body link on the ground, at least 0.15 s) whose CoM
+            falls with less than this share of g is a stance the height threshold missed (a floating estimate): it
+            is detected again relative to the lowest foot point (:func:`motionfix.contacts.restore_missed_stance`;
+            0 disables).
         contacts_file: JSON/TOML file of contact overrides (see :func:`motionfix.contacts.apply_overrides`).
     Dynamics (the physically consistent stage after the kinematic solve, :mod:`trajopt.dynamics`):
         dynamics: run it (``--no-dynamics`` skips it).
@@ -101,6 +105,7 @@ class CleanConfig:
     soft_stance_sigma: float = 0.1
     soft_stance_height: float = 0.08
     soft_stance_speed: float = 1.5
+    flight_fall: float = 1.0 / 3.0
     contacts_file: str | None = None
     dynamics: bool = True
     friction: float = 0.8
@@ -133,6 +138,8 @@ class CleanConfig:
                      "max_stance_slide", "soft_stance_sigma"):
             if getattr(self, name) < 0:
                 raise ValueError(f"CleanConfig.{name} must be >= 0, got {getattr(self, name)}")
+        if not 0.0 <= self.flight_fall <= 1.0:
+            raise ValueError(f"CleanConfig.flight_fall must be in [0, 1], got {self.flight_fall}")
         if self.max_iterations < 1:
             raise ValueError(f"CleanConfig.max_iterations must be >= 1, got {self.max_iterations}")
         if self.window < 20:
