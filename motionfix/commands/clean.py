@@ -36,6 +36,7 @@ _HELP = {
     "penetration_margin": "clearance kept above the ground, m",
     "ground_height": "known level floor height, m (default: estimated from stance points)",
     "place_on_floor": "move the input so that its estimated ground is the floor y = 0",
+    "flight_fall": "a detected flight whose CoM falls slower than this share of g is a missed stance (0: off)",
     "contacts_file": "contact overrides file (JSON/TOML frame ranges)",
     "max_iterations": "Gauss-Newton iterations per window",
     "window": "frames per solver window",
