@@ -18,11 +18,11 @@ link must be to count (``body_height``, ``body_speed``); the dynamics residual u
 the skating metric the schedule itself.
 
 A stance can hide from the height threshold: an estimate whose root floats (a depth error, a drifting camera height)
-lifts the standing foot 5-20 cm off the ground, and the schedule shows a "flight". :func:`restore_missed_stance`
-checks every detected flight against physics: in a real flight the centre of mass falls freely, a parabola with
-downward acceleration g; a body whose CoM hangs level for a fifth of a second while no foot touches is a floating
-stance. There the detector runs again with heights measured from the lowest foot point of each frame, so the slow
-foot that carries the body becomes the stance.
+lifts the standing foot several centimetres off the ground, and the schedule shows a "flight".
+:func:`restore_missed_stance` checks every detected flight against physics: in a real flight the centre of mass falls
+freely, a parabola with downward acceleration g; a body whose CoM hangs level for 0.15 s or more while no foot
+touches is a floating stance. There the detector runs again with heights measured from the lowest foot point of each
+frame, so the slow foot that carries the body becomes the stance.
 """
 from __future__ import annotations
 
@@ -34,7 +34,7 @@ from typing import Mapping
 import numpy as np
 
 from . import derivatives
-from .conventions import G
+from .conventions import G, UP_AXIS
 from .ground import Ground, PlaneGround, fit_ground
 from .motion import Motion
 
@@ -314,7 +314,7 @@ def restore_missed_stance(motion: Motion, schedule: ContactSchedule, ground: Gro
     links = [motion.skeleton.index(n) for n in motion.skeleton.body_contact_links]
     body_low = np.nan_to_num(np.asarray(ground.signed_distance(
         np.asarray(motion.kinematics.lowest_point_positions)[:, links]), float), nan=np.inf).min(axis=1)
-    com_y = np.asarray(motion.kinematics.com)[:, 1]
+    com_y = np.asarray(motion.kinematics.com)[:, UP_AXIS]
     out = mask.copy()
     flights = []
     min_len = max(1, int(round(config.min_duration * motion.fps)))
