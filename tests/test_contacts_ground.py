@@ -196,8 +196,9 @@ def test_restore_missed_stance_keeps_real_flights_and_body_support(walk, floatin
 
 
 def test_restore_missed_stance_leaves_a_crawl_on_its_knees():
-    # the crawl rests on knees and hands, its feet in the air; raised by 8 cm, no link touches the ground, the CoM
-    # hangs level: an implausible flight, but no foot stands below the rest of the body, so no stance is invented
+    # the crawl rests on knees and hands, its feet in the air; raised by 8 cm (and told that no link touches the
+    # ground) its CoM hangs level: an implausible flight, but no foot stands below the rest of the body, so no stance
+    # is invented
     g = PlaneGround.flat(0.0)
     crawl = mf.load(mf.example_path("crawl")).translated([0.0, 0.08, 0.0])
     s = detect_contacts(crawl, g)
