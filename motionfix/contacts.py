@@ -211,14 +211,27 @@ def _point_heights_speeds(motion: Motion, ground: Ground, method: str, points: n
     return pts, h, speed
 
 
+def _body_heights_speeds(motion: Motion, ground: Ground, method: str) -> tuple[np.ndarray, np.ndarray]:
+    """``(heights above ground (T, L), speeds (T, L))`` of the lowest points of :attr:`Skeleton.body_contact_links`."""
+    idx = [motion.skeleton.index(n) for n in motion.skeleton.body_contact_links]
+    _, h, speed = _point_heights_speeds(motion, ground, method,
+                                        np.asarray(motion.kinematics.lowest_point_positions)[:, idx])
+    return h, speed
+
+
+def _contact_runs(enter: np.ndarray, stay: np.ndarray, config: ContactConfig, fps: float) -> np.ndarray:
+    """(T, P) contact mask from (T, P) enter / stay conditions: hysteresis, then ``config``'s minimum durations."""
+    mask = _hysteresis(enter, stay)
+    min_len = max(1, int(round(config.min_duration * fps)))
+    min_gap = max(1, int(round(config.min_gap * fps)))
+    return np.stack([_clean_runs(mask[:, j], min_len, min_gap) for j in range(mask.shape[1])], axis=1)
+
+
 def _detect(motion: Motion, ground: Ground, config: ContactConfig) -> tuple[np.ndarray, np.ndarray]:
     _, h, speed = _point_heights_speeds(motion, ground, config.derivative_method)
     enter = (h < config.height_on) & (speed < config.speed_on)
     stay = (h < config.height_off) & (speed < config.speed_off)
-    mask = _hysteresis(enter, stay)
-    min_len = max(1, int(round(config.min_duration * motion.fps)))
-    min_gap = max(1, int(round(config.min_gap * motion.fps)))
-    mask = np.stack([_clean_runs(mask[:, j], min_len, min_gap) for j in range(mask.shape[1])], axis=1)
+    mask = _contact_runs(enter, stay, config, motion.fps)
     ch = np.clip(1.0 - np.maximum(h, 0.0) / config.height_off, 0.0, 1.0)
     cs = np.clip(1.0 - speed / config.speed_off, 0.0, 1.0)
     conf = np.where(mask, np.sqrt(ch * cs), 1.0 - np.sqrt(ch * cs)) * motion.confidence[:, None]
@@ -308,19 +321,15 @@ def restore_missed_stance(motion: Motion, schedule: ContactSchedule, ground: Gro
     runs = [(a, b) for a, b in true_runs(~mask.any(axis=1)) if b - a >= n_min]
     if not runs:
         return schedule, []
-    if body is None:
-        body = detect_body_contacts(motion, ground, config).mask.any(axis=1)
     _, h, speed = _point_heights_speeds(motion, ground, config.derivative_method)
-    links = [motion.skeleton.index(n) for n in motion.skeleton.body_contact_links]
-    body_low = np.nan_to_num(np.asarray(ground.signed_distance(
-        np.asarray(motion.kinematics.lowest_point_positions)[:, links]), float), nan=np.inf).min(axis=1)
+    h_body, speed_body = _body_heights_speeds(motion, ground, config.derivative_method)
+    body = _pushes(h_body, speed_body, config).any(axis=1) if body is None else np.asarray(body, bool)
+    body_low = np.nan_to_num(np.asarray(h_body, float), nan=np.inf).min(axis=1)
     com_y = np.asarray(motion.kinematics.com)[:, UP_AXIS]
     out = mask.copy()
     flights = []
-    min_len = max(1, int(round(config.min_duration * motion.fps)))
-    min_gap = max(1, int(round(config.min_gap * motion.fps)))
     for a, b in runs:
-        if np.asarray(body[a:b]).any():
+        if body[a:b].any():
             continue
         t = np.arange(b - a) * motion.dt
         fall = -2.0 * np.polyfit(t, com_y[a:b], 2)[0]  # downward acceleration of the fitted parabola, m/s^2
@@ -336,8 +345,7 @@ def restore_missed_stance(motion: Motion, schedule: ContactSchedule, ground: Gro
         near = (low <= max_height) & (body_low[a:b, None] - low >= _STANDING_GAP)
         enter = near & (rel < config.height_on) & (slow < config.speed_on)
         stay = near & (rel < config.height_off) & (slow < config.speed_off)
-        found = _hysteresis(enter, stay)
-        out[a:b] |= np.stack([_clean_runs(found[:, j], min_len, min_gap) for j in range(found.shape[1])], axis=1)
+        out[a:b] |= _contact_runs(enter, stay, config, motion.fps)
     if not (out != mask).any():
         return schedule, flights
     conf = np.where(out & ~mask, 0.5, schedule.confidence)
@@ -352,9 +360,7 @@ def detect_body_contacts(motion: Motion, ground: Ground | None = None, config: C
     if ground is None:
         ground, _ = estimate_ground(motion, config)
     links = motion.skeleton.body_contact_links
-    idx = [motion.skeleton.index(n) for n in links]
-    _, h, speed = _point_heights_speeds(motion, ground, config.derivative_method,
-                                        np.asarray(motion.kinematics.lowest_point_positions)[:, idx])
+    h, speed = _body_heights_speeds(motion, ground, config.derivative_method)
     mask = _pushes(h, speed, config)
     conf = np.clip(1.0 - np.maximum(h, 0.0) / config.body_height, 0.0, 1.0) * motion.confidence[:, None]
     return ContactSchedule(links, mask, np.where(mask, conf, 1.0 - conf), "detected-body")
