@@ -492,15 +492,25 @@ def test_a_refused_ik_refit_keeps_the_kinematic_result_with_its_flight_made_ball
     from motionfix.resample import resample
 
     kin = trajopt.clean(corrupt(resample(mf.load("example:jump"), 30.0), seed=0), trajopt.CleanConfig(dynamics=False))
-    real, seen = dyn._ik_violation, []
+    real, solve, seen = dyn._ik_violation, dyn.solve_dynamics, []
 
-    def refuse_the_refit(motion, result):  # the IK re-fit is the first motion checked; the fallback is checked for real
+    def solved(*args, **kwargs):  # the stage's own checks (inside its quality gate) are real ones
+        out = solve(*args, **kwargs)
+        seen.append("solved")
+        return out
+
+    def refuse_the_refit(motion, result):  # the stage's final motion is refused; the fallback is checked for real
+        if seen and seen[-1] == "solved":
+            seen.append(motion)
+            return "the IK re-fit (refused by this test)"
         seen.append(motion)
-        return "the IK re-fit (refused by this test)" if len(seen) == 1 else real(motion, result)
+        return real(motion, result)
 
     monkeypatch.setattr(dyn, "_ik_violation", refuse_the_refit)
+    monkeypatch.setattr(dyn, "solve_dynamics", solved)
     d = dyn.apply_to_clean(kin).dynamics
-    assert len(seen) == 2 and "the kinematic result is kept, its flight made ballistic" in d.warnings[-1]
+    assert len(seen[seen.index("solved"):]) == 3 and "the kinematic result is kept, its flight made ballistic" in \
+        d.warnings[-1]
     # the kinematic result, its root moved in the flight frames only
     for k, v in kin.motion.joint_rotations.items():
         np.testing.assert_array_equal(d.motion.joint_rotations[k], v)
@@ -589,6 +599,34 @@ def test_quality_gate_scales_the_correction_into_its_bounds(walk):
     with pytest.raises(ValueError, match="max_accel_change"):
         DynamicsConfig(max_accel_change=float("nan"))
 
+
+
+def test_quality_gate_scales_a_correction_its_check_rejects(walk):
+    """A check (inside trajopt.clean: the kinematic guarantees) rejects the full correction: the gate halves it until
+    the check passes, or keeps the reference and says why."""
+    wiggle = 0.03 * np.sin(np.linspace(0, 6 * np.pi, walk.n_frames))[:, None] * np.array([1.0, 0.0, 0.0])
+    com = np.asarray(walk.kinematics.com)
+    tried = []
+
+    def refit(scale):
+        tried.append(scale)
+        return refit_com(walk, com + scale * wiggle)[0]
+
+    def com_moved(m):  # a real criterion on the motion: its CoM stays within 12 mm of the reference's
+        far = float(np.abs(np.asarray(m.kinematics.com) - com).max())
+        return f"the CoM moves {far * 1000:.1f} mm" if far > 0.012 else ""
+
+    full = refit(1.0)
+    assert com_moved(full)
+    kept, scale, note = dyn.keep_quality(walk, full, refit, DynamicsConfig(), check=com_moved)
+    assert tried[1:] == [0.5, 0.25] and scale == 0.25  # 15 mm still fails, 7.5 mm passes
+    assert com_moved(kept) == "" and np.abs(np.asarray(kept.kinematics.com) - com).max() > 0.005
+    assert "fails a check (the CoM moves" in note and "scaled to 25%" in note
+    # a check that nothing passes: the reference, with the last reason
+    dropped, scale, note = dyn.keep_quality(walk, full, refit, DynamicsConfig(), check=lambda m: "never")
+    assert dropped is walk and scale == 0 and "(the last one: never)" in note and "kinematic result kept" in note
+    # without a check, or one that passes, the full correction stays
+    assert dyn.keep_quality(walk, full, refit, DynamicsConfig(), check=lambda m: "")[:2] == (full, 1.0)
 
 def test_ik_refit_check_catches_penetration_sliding_and_limits():
     import dataclasses

@@ -36,9 +36,10 @@ jump that hangs in the air). This stage moves the body so that its centroidal dy
 4. **Quality gate** (:func:`keep_quality`, on inside ``trajopt.clean``): the result may move the pose at most
    ``max_pose_change`` (root-aligned MPJPE against the kinematic result) and its accelerations at most
    ``max_accel_change``; beyond that the CoM correction is scaled down and re-fitted, or the input kept. Inside
-   ``trajopt.clean`` (:func:`apply_to_clean`) the IK re-fit is then kept only if it provably keeps the kinematic
-   guarantees (penetration, stance locks, joint limits: :func:`_ik_violation`), else the kinematic result is kept;
-   the older path through the kinematic solver with the optimised CoM as its target (the CoM hook) remains as
+   ``trajopt.clean`` (:func:`apply_to_clean`) the IK re-fit must also provably keep the kinematic guarantees
+   (penetration, stance locks, joint limits: :func:`_ik_violation`): a re-fit that breaks one is scaled down the
+   same way (at least halved per try; the slide or depth it causes shrinks with the correction), and the final
+   motion is checked once more (the kinematic result is kept if it fails); the older path through the kinematic solver with the optimised CoM as its target (the CoM hook) remains as
    ``refit="kinematic"``.
 5. **Ballistic flight** (:func:`ballistic_flight`, ``ballistic``, on by default): every detected flight run (no foot
    contact, no supporting foot, no body contact) is finally translated as a whole onto the parabola through the CoM
@@ -1270,7 +1271,7 @@ def _heights(ground: Ground, points: np.ndarray) -> np.ndarray:
 
 
 def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, ground: Ground | None = None,
-                   config: DynamicsConfig = DynamicsConfig()) -> DynamicsResult:
+                   config: DynamicsConfig = DynamicsConfig(), *, check=None) -> DynamicsResult:
     """Make ``motion`` consistent with centroidal dynamics under its contacts (see the module docstring).
 
     Args:
@@ -1279,6 +1280,9 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
         ground: a :class:`~motionfix.ground.Ground` (plane or :class:`trajopt.terrain.MeshGround`); estimated from
             the motion when ``None``.
         config: :class:`DynamicsConfig`.
+        check: optional ``motion -> str``, why a re-fitted motion is not acceptable (``""`` if it is); the quality
+            gate (:func:`keep_quality`) scales a correction it rejects down, as one beyond the gate's limits
+            (inside ``trajopt.clean``: :func:`_ik_violation`, the kinematic guarantees).
 
     Returns:
         :class:`DynamicsResult`. Never raises for physically infeasible input: the status says what happened.
@@ -1458,7 +1462,7 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
             return refit_com(motion, com_ref + shift, _point_targets(pinned0, pinned_follow, shift, ground, **lifted),
                              iterations=int(config.refit_iterations), points=pinned, point_weights=pinned_weight)[0]
 
-        out, scale, note = keep_quality(motion, out, refit_scaled, config)
+        out, scale, note = keep_quality(motion, out, refit_scaled, config, check)
         if note:
             warnings.append(note)
         if out is motion:
@@ -1506,11 +1510,15 @@ def pose_change(candidate: Motion, reference: Motion) -> tuple[float, float]:
             acceleration_error(candidate, reference, candidate.fps).m_per_s2)
 
 
-def keep_quality(reference: Motion, candidate: Motion, refit_scaled, config: DynamicsConfig = DynamicsConfig()):
+def keep_quality(reference: Motion, candidate: Motion, refit_scaled, config: DynamicsConfig = DynamicsConfig(),
+                 check=None):
     """The quality gate: ``candidate`` if its :func:`pose_change` from ``reference`` is within
-    ``config.max_pose_change`` and ``config.max_accel_change``; else ``refit_scaled(scale)`` (the re-fit with the CoM
-    correction scaled by ``scale`` < 1; both changes are close to linear in it) for up to ``config.quality_tries``
-    shrinking scales (none when ``refit_scaled`` is ``None``); else ``reference``.
+    ``config.max_pose_change`` and ``config.max_accel_change`` (and ``check(candidate)``, if given, returns ``""``:
+    a callable naming why a motion is not acceptable, e.g. :func:`_ik_violation` inside ``trajopt.clean``); else
+    ``refit_scaled(scale)`` (the re-fit with the CoM correction scaled by ``scale`` < 1; both changes are close to
+    linear in it, and so are a stance point's slide or a link's depth the re-fit causes) for up to
+    ``config.quality_tries`` shrinking scales (none when ``refit_scaled`` is ``None``): by the excess over the limits,
+    and at least by half while ``check`` objects; else ``reference``.
 
     Returns:
         ``(motion, scale, note)``: the motion kept, the scale of the CoM correction in it (1, < 1, or 0 for
@@ -1518,22 +1526,24 @@ def keep_quality(reference: Motion, candidate: Motion, refit_scaled, config: Dyn
     """
     def excess(m):
         dp, da = pose_change(m, reference)
-        return max(dp / config.max_pose_change, da / config.max_accel_change), dp, da
+        over = max(dp / config.max_pose_change, da / config.max_accel_change)
+        return over, dp, da, (check(m) if check is not None and over <= 1.0 else "")
 
-    over, dp0, da0 = excess(candidate)
-    if over <= 1.0:
+    over, dp0, da0, why = excess(candidate)
+    if over <= 1.0 and not why:
         return candidate, 1.0, ""
     first = (f"the full CoM correction moves the pose {dp0 * 1000:.1f} mm and its acceleration {da0:.2f} m/s^2 from "
              f"the kinematic result (limits {config.max_pose_change * 1000:.1f} mm, {config.max_accel_change:.2f} "
-             "m/s^2)")
+             "m/s^2)") if over > 1.0 else f"the full CoM correction fails a check ({why})"
     scale = 1.0
     for _ in range(int(config.quality_tries) if refit_scaled is not None else 0):
-        scale *= 0.95 / over
+        scale *= 0.5 if why else 0.95 / over  # (check runs only within the limits)
         m = refit_scaled(scale)
-        over, dp, da = excess(m)
-        if over <= 1.0:
+        over, dp, da, why = excess(m)
+        if over <= 1.0 and not why:
             return m, scale, f"{first}: scaled to {scale:.0%} ({dp * 1000:.1f} mm, {da:.2f} m/s^2)"
-    return reference, 0.0, f"{first}: no scaled correction within the limits; kinematic result kept"
+    last = f" (the last one: {why})" if why else ""
+    return reference, 0.0, f"{first}: no scaled correction within the limits{last}; kinematic result kept"
 
 
 # ---- the stage inside trajopt.clean ---------------------------------------------------------------------------------
@@ -1608,7 +1618,8 @@ def apply_to_clean(result, config: DynamicsConfig | None = None, *,
 
     With ``refit="auto"`` (default) the stage's IK re-fit is kept where it provably keeps the kinematic guarantees
     (penetration within ``inequality_tolerance``, joint limits no worse, stance points as still as after the
-    kinematic stage: :func:`_ik_violation`), and the kinematic result otherwise (with a warning saying why). With
+    kinematic stage: :func:`_ik_violation`, checked inside the quality gate, which scales a correction that breaks
+    one down, and again on the final motion), and the kinematic result otherwise (with a warning saying why). With
     ``refit="kinematic"`` the IK re-fit is finally passed through the kinematic solver with the stage's CoM as its
     CoM target (``trajopt.clean(..., com_target=, com_sigma=)``, the CoM hook), so stance locking, ground contact,
     penetration and joint limits hold exactly as after the kinematic stage (the IK re-fit pins heel, toe and a sole
@@ -1624,12 +1635,13 @@ def apply_to_clean(result, config: DynamicsConfig | None = None, *,
     a warning. ``status`` stays the kinematic solve's: the dynamics stage always returns a usable motion (the
     kinematic one where it could not improve on it) and says what it achieved in ``dynamics.status``.
     """
-    cfg = config if config is not None else config_from_clean(result.config)
-    dyn = solve_dynamics(result.motion, result.contacts, result.ground, cfg)
-    if dyn.status == "skipped":
-        return dataclasses.replace(result, dynamics=dyn, warnings=tuple(result.warnings) + dyn.warnings)
     if refit not in ("auto", "kinematic", "ik"):
         raise ValueError(f"refit must be 'auto', 'kinematic' or 'ik', got {refit!r}")
+    cfg = config if config is not None else config_from_clean(result.config)
+    check = (lambda m: _ik_violation(m, result)) if refit == "auto" else None
+    dyn = solve_dynamics(result.motion, result.contacts, result.ground, cfg, check=check)
+    if dyn.status == "skipped":
+        return dataclasses.replace(result, dynamics=dyn, warnings=tuple(result.warnings) + dyn.warnings)
     why = ""
     if refit == "auto" and dyn.motion is not result.motion:
         why = _ik_violation(dyn.motion, result)
