@@ -39,7 +39,7 @@ from .ground import Ground, PlaneGround, fit_ground
 from .motion import Motion
 
 __all__ = ["ContactConfig", "ContactSchedule", "detect_contacts", "detect_body_contacts", "detect_support",
-           "restore_missed_stance", "estimate_ground", "apply_overrides", "load_overrides", "true_runs"]
+           "restore_missed_stance", "estimate_ground", "apply_overrides", "load_overrides", "true_runs", "com_fall"]
 
 
 @dataclass(frozen=True)
@@ -174,6 +174,15 @@ def true_runs(m: np.ndarray) -> list[tuple[int, int]]:
     """``(start, stop)`` frame ranges (stop exclusive) of the runs of True in a (T,) bool array."""
     d = np.diff(np.concatenate([[0], m.astype(np.int8), [0]]))
     return list(zip(np.flatnonzero(d == 1).tolist(), np.flatnonzero(d == -1).tolist()))
+
+
+def com_fall(height: np.ndarray, dt: float) -> float:
+    """Downward acceleration (m/s^2) of the least-squares parabola through a CoM height track ``height`` (n,) m
+    sampled every ``dt`` s (n >= 3): about ``g`` in a real flight, about 0 where the body is carried."""
+    height = np.asarray(height, float)
+    if height.ndim != 1 or len(height) < 3:
+        raise ValueError(f"com_fall needs a (n,) height track with n >= 3, got shape {height.shape}")
+    return float(-2.0 * np.polyfit(np.arange(len(height)) * dt, height, 2)[0])
 
 
 def _hysteresis(enter: np.ndarray, stay: np.ndarray) -> np.ndarray:
@@ -331,9 +340,7 @@ def restore_missed_stance(motion: Motion, schedule: ContactSchedule, ground: Gro
     for a, b in runs:
         if body[a:b].any():
             continue
-        t = np.arange(b - a) * motion.dt
-        fall = -2.0 * np.polyfit(t, com_y[a:b], 2)[0]  # downward acceleration of the fitted parabola, m/s^2
-        if fall >= min_fall * G:
+        if com_fall(com_y[a:b], motion.dt) >= min_fall * G:
             continue
         flights.append((a, b))
         low = h[a:b].min(axis=1, keepdims=True)

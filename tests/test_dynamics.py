@@ -268,6 +268,42 @@ def test_ballistic_flight_at_a_clip_end_fits_the_velocity_from_its_one_anchor(ju
     np.testing.assert_allclose(com[a - 1], np.asarray(cut.kinematics.com)[a - 1], atol=1e-12)
 
 
+
+def test_a_flight_that_falls_freely_may_move_farther_onto_its_parabola(jump):
+    """A real jump whose estimated apex is too low (flight vertical excursion scaled by 0.6: its CoM still falls with
+    0.6 g) is farther from its parabola than ``max_shift``; with ``falling_shift`` it is made ballistic, unless
+    ``min_fall`` asks for more than its 0.6 g. A float that does not fall gets the plain limit all the same."""
+    from motionfix.contacts import com_fall, estimate_ground, true_runs
+    from motionfix.conventions import G, GRAVITY, UP_AXIS
+
+    ground, _ = estimate_ground(jump)
+    flight = _airborne(jump, ground)
+    (a, b), = [r for r in true_runs(flight) if r[1] - r[0] > 5]
+    com = np.asarray(jump.kinematics.com)
+    chord = com[a - 1, UP_AXIS] + (com[b, UP_AXIS] - com[a - 1, UP_AXIS]) * (np.arange(a, b) - (a - 1)) / (b - a + 1)
+    lower = np.zeros((jump.n_frames, 3))
+    lower[a:b, UP_AXIS] = -0.4 * (com[a:b, UP_AXIS] - chord)
+    low = jump.replace(root_position=np.asarray(jump.root_position) + lower)
+    fall = com_fall(np.asarray(low.kinematics.com)[a:b, UP_AXIS], jump.dt) / G
+    assert 0.5 < fall < 0.7
+    refused, notes = dyn.ballistic_flight(low, flight, ground, max_shift=0.10)
+    assert refused is low and "limit 10.0 cm" in notes[0]
+    moved, notes = dyn.ballistic_flight(low, flight, ground, max_shift=0.10, falling_shift=0.25, min_fall=0.5)
+    assert notes == ()
+    acc = derivatives.acceleration(np.asarray(moved.kinematics.com), jump.dt)
+    np.testing.assert_allclose(acc[flight], np.broadcast_to(GRAVITY, (int(flight.sum()), 3)), atol=1e-6)
+    assert dyn.ballistic_flight(low, flight, ground, max_shift=0.10, falling_shift=0.25, min_fall=0.7)[0] is low
+
+
+def test_com_fall_of_a_parabola_is_its_gravity():
+    from motionfix.contacts import com_fall
+
+    t = np.arange(12) / 30.0
+    assert com_fall(1.0 + 2.0 * t - 0.5 * 9.81 * t ** 2, 1 / 30.0) == pytest.approx(9.81)
+    assert com_fall(np.full(12, 0.9), 1 / 30.0) == pytest.approx(0.0, abs=1e-9)
+    with pytest.raises(ValueError, match="n >= 3"):
+        com_fall(np.ones(2), 1 / 30.0)
+
 def test_ballistic_flight_never_pushes_the_body_into_the_ground(walk):
     ground = PlaneGround.flat(0.0)
     flight = np.zeros(walk.n_frames, bool)
@@ -279,6 +315,8 @@ def test_ballistic_flight_never_pushes_the_body_into_the_ground(walk):
     lifted = walk.translated([0.0, 0.5, 0.0])
     moved, notes = dyn.ballistic_flight(lifted, flight, ground, max_shift=0.10)
     assert moved is lifted and len(notes) == 1 and "limit 10.0 cm" in notes[0]
+    # its CoM does not fall (a float, not a jump): a larger limit for falling flights does not apply
+    assert dyn.ballistic_flight(lifted, flight, ground, max_shift=0.10, falling_shift=1.0)[0] is lifted
     assert dyn.ballistic_flight(lifted, flight, ground)[0] is not lifted
     # no contact anywhere: nothing to anchor to, nothing moves; a mask of the wrong length is refused
     assert dyn.ballistic_flight(walk, np.ones(walk.n_frames, bool), ground) == (walk, ())
@@ -367,7 +405,8 @@ def test_contact_timing_shifts_when_landing_is_labelled_late(jump):
 
 def test_bad_configs_and_schedules(walk):
     for bad in (dict(mu=-0.1), dict(com_sigma=0.0), dict(iterations=0), dict(solver="cplex"),
-                dict(timing_shift=-1.0), dict(max_flight_share=0.0), dict(time_limit=float("nan"))):
+                dict(timing_shift=-1.0), dict(max_flight_share=0.0), dict(time_limit=float("nan")),
+                dict(flight_shift=-0.1), dict(flight_shift=float("inf")), dict(flight_fall=1.5)):
         with pytest.raises(ValueError):
             DynamicsConfig(**bad)
     short = ContactSchedule(tuple(p.name for p in walk.skeleton.foot_points), np.zeros((3, 4), bool))

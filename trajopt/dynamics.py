@@ -47,7 +47,9 @@ jump that hangs in the air). This stage moves the body so that its centroidal dy
    moves, so root-aligned poses and accelerations, the gate's measures, are untouched: the gate's scaling of step 4
    does not hold flight back (``benchmarks/bench_dynamics.md`` section 6 has the bench with and without it). A run
    whose parabola lies farther than ``max_com_shift`` from the CoM (a "flight" of a kick whose stance was missed
-   would become a hop of tens of centimetres) or would push the body into the ground is left as it is, with a note.
+   would become a hop of tens of centimetres) or would push the body into the ground is left as it is, with a note;
+   a run whose own CoM falls freely already (a real jump, its apex or timing estimated wrong) may move up to
+   ``flight_shift``.
 
 The result (:class:`DynamicsResult`) reports the residual of the final motion as the metric computes it
 (:func:`motionfix.centroidal.dynamics_residual`: N and N m per frame, and share of body weight), the contact forces,
@@ -67,7 +69,7 @@ import numpy as np
 from motionfix import derivatives
 from motionfix import rotations as rot
 from motionfix.conventions import GRAVITY, G, UP_AXIS
-from motionfix.contacts import ContactSchedule, true_runs
+from motionfix.contacts import ContactSchedule, com_fall, true_runs
 from motionfix.ground import Ground
 from motionfix.motion import Motion
 from motionfix.arrays import read_only as _ro
@@ -133,6 +135,13 @@ class DynamicsConfig:
         tolerance_bw: mean residual force (bw) at or below which the stage reports ``"converged"``.
         flight_tolerance: largest CoM deviation from a ballistic parabola in flight for ``"converged"``, m.
         max_flight_share: clips with a larger share of frames without any allowed contact are infeasible.
+        flight_shift: the ballistic pass may move a flight run this far (per axis, m) instead of ``max_com_shift``
+            where the run's own CoM falls freely already (its fitted parabola falls with at least ``flight_fall`` x g:
+            a real jump whose apex or timing the estimate got wrong; measured on the bench's backflip, 13-23 cm).
+        flight_fall: that share of g (0: every run has the ``max_com_shift`` limit). Between this and
+            ``trajopt.CleanConfig.flight_fall`` (1/3: below it a detected flight is a missed stance) a run is neither
+            (measured on the bench clips, noise seeds 0-3: a crawl's undetected knee support fits 0.37 g, the
+            real flights the 10 cm limit refuses 0.59-1.0 g, a spin's 0.42 g).
         keep_depth: pinned points at most this deep inside the terrain stay where they are (deeper ones are lifted
             onto it), m; inside ``trajopt.clean`` the kinematic stage's ``inequality_tolerance``, so its stance feet
             do not move.
@@ -152,8 +161,8 @@ class DynamicsConfig:
         ballistic: finally translate the whole body in every flight run so its CoM follows a parabola exactly
             (:func:`ballistic_flight`: root translation only, so root-aligned poses and accelerations, and hence the
             quality gate's measures, do not change; the frames the input's contact schedule locks never move; a
-            run whose parabola is farther than ``max_com_shift`` from the CoM, or would sink the body into the
-            ground, is left as it is).
+            run whose parabola is farther than ``max_com_shift`` (``flight_shift`` where its CoM falls freely) from
+            the CoM, or would sink the body into the ground, is left as it is).
     """
 
     mu: float = 0.8
@@ -180,6 +189,8 @@ class DynamicsConfig:
     tolerance_bw: float = 0.05
     flight_tolerance: float = 0.01
     max_flight_share: float = 0.8
+    flight_shift: float = 0.25
+    flight_fall: float = 0.5
     keep_depth: float = 0.0
     rigid_feet: bool = False
     max_pose_change: float = float("inf")
@@ -211,6 +222,10 @@ class DynamicsConfig:
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"DynamicsConfig.{name} must be finite and >= 0 seconds, got {v!r}")
+        if not (np.isfinite(self.flight_shift) and self.flight_shift >= 0):
+            raise ValueError(f"DynamicsConfig.flight_shift must be finite and >= 0, got {self.flight_shift!r}")
+        if not 0.0 <= self.flight_fall <= 1.0:
+            raise ValueError(f"DynamicsConfig.flight_fall must be in [0, 1], got {self.flight_fall!r}")
         if not 0 < self.max_flight_share <= 1:
             raise ValueError(f"DynamicsConfig.max_flight_share must lie in (0, 1], got {self.max_flight_share!r}")
         if self.solver not in QP_SOLVERS:
@@ -996,7 +1011,8 @@ def _depth(links: np.ndarray, low: np.ndarray, ground: Ground) -> float:
 
 
 def ballistic_flight(motion: Motion, flight: np.ndarray, ground: Ground | None = None, *, keep_depth: float = 0.0,
-                     max_shift: float = float("inf")) -> tuple[Motion, tuple[str, ...]]:
+                     max_shift: float = float("inf"), falling_shift: float | None = None,
+                     min_fall: float = 1.0 / 3.0) -> tuple[Motion, tuple[str, ...]]:
     """Translate the whole body in every flight run so that its CoM follows a ballistic parabola exactly.
 
     In flight nothing pushes, so the CoM must fall freely; the pose does not matter. Each run of ``flight`` frames
@@ -1011,6 +1027,9 @@ def ballistic_flight(motion: Motion, flight: np.ndarray, ground: Ground | None =
     A run whose translation would put any link deeper into the ground than ``keep_depth`` (and deeper than before), or
     be longer than ``max_shift`` along any axis (inside the stage its ``max_com_shift``, the bound of its own CoM
     correction: a parabola farther than that from the CoM is not the motion given), is left as it is, with a note.
+    A run whose own CoM height falls freely already (its least-squares parabola, :func:`motionfix.contacts.com_fall`,
+    falls with at least ``min_fall`` x g: a real jump whose apex or timing the estimate got wrong, not a missed
+    stance) may move up to ``falling_shift`` instead (``None``: ``max_shift`` for every run).
     A clip with no contact at all is returned unchanged (nothing to anchor a parabola to).
 
     Args:
@@ -1019,6 +1038,8 @@ def ballistic_flight(motion: Motion, flight: np.ndarray, ground: Ground | None =
         ground: the ground (default: level floor ``y = 0``).
         keep_depth: allowed penetration, m.
         max_shift: largest translation per axis, m.
+        falling_shift: largest translation per axis of a run whose CoM falls freely (at least ``min_fall`` x g), m.
+        min_fall: share of g (in (0, 1]) above which a run's CoM falls freely.
 
     Returns:
         ``(motion, notes)``: the motion with its flight runs moved (``motion`` itself if none moved) and a note for
@@ -1053,9 +1074,12 @@ def ballistic_flight(motion: Motion, flight: np.ndarray, ground: Ground | None =
             v = (s @ free) / float(s @ s)
         d = start + s[:, None] * v + 0.5 * GRAVITY[None] * s[:, None] ** 2 - com[a:b]  # (b - a, 3)
         away = float(np.abs(d).max())
-        if away > max_shift:
+        limit = max_shift
+        if falling_shift is not None and b - a >= 3 and com_fall(com[a:b, UP_AXIS], motion.dt) >= min_fall * G:
+            limit = max(max_shift, falling_shift)
+        if away > limit:
             notes.append(f"flight frames {a}-{b - 1} not made ballistic: the parabola is up to {away * 100:.1f} cm "
-                         f"from the CoM (limit {max_shift * 100:.1f} cm)")
+                         f"from the CoM (limit {limit * 100:.1f} cm)")
             continue
         try:
             before = _depth(links[a:b], low[a:b], ground)
@@ -1071,6 +1095,14 @@ def ballistic_flight(motion: Motion, flight: np.ndarray, ground: Ground | None =
     if not shift.any():
         return motion, tuple(notes)
     return motion.replace(root_position=np.asarray(motion.root_position) + shift), tuple(notes)
+
+
+def _ballistic(motion: Motion, flight: np.ndarray, ground: Ground, config: DynamicsConfig):
+    """:func:`ballistic_flight` with the stage's limits (``max_com_shift``; ``flight_shift`` for a run whose CoM falls
+    with at least ``flight_fall`` x g, none when that is 0)."""
+    return ballistic_flight(motion, flight, ground, keep_depth=config.keep_depth, max_shift=config.max_com_shift,
+                            falling_shift=config.flight_shift if config.flight_fall > 0 else None,
+                            min_fall=config.flight_fall if config.flight_fall > 0 else 1.0)
 
 
 # ---- the stage ------------------------------------------------------------------------------------------------------
@@ -1481,8 +1513,7 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
         # pass never moves the detected contact frames, so an interval end the timing shift dropped pushes again.
         flight = _flight_mask(pushing(contacts) | (np.asarray(schedule.mask, bool) & settled), body)
         ballistic = _ro(flight, bool)
-        moved, notes = ballistic_flight(out, flight, ground, keep_depth=config.keep_depth,
-                                        max_shift=config.max_com_shift)
+        moved, notes = _ballistic(out, flight, ground, config)
         warnings.extend(notes)
         if (np.asarray(contacts.mask, bool) & ~np.asarray(schedule.mask, bool)).any():
             schedule = _timed_schedule(contacts, (np.asarray(schedule.mask, bool) | contacts.mask) & optional,
@@ -1648,8 +1679,7 @@ def apply_to_clean(result, config: DynamicsConfig | None = None, *,
         if why:  # the kinematic re-fit (CoM hook) fails the quality gate on every bench clip (measured): not tried
             kept, what = result.motion, "the kinematic result is kept"
             if dyn.ballistic is not None:  # its flight made ballistic still keeps every guarantee (checked anyway)
-                moved, _ = ballistic_flight(result.motion, dyn.ballistic, result.ground, keep_depth=cfg.keep_depth,
-                                            max_shift=cfg.max_com_shift)
+                moved, _ = _ballistic(result.motion, dyn.ballistic, result.ground, cfg)
                 if moved is not result.motion and not _ik_violation(moved, result):
                     kept, what = moved, "the kinematic result is kept, its flight made ballistic"
             dyn = dataclasses.replace(rescore(dyn, kept, result.ground, cfg), warnings=dyn.warnings + (
