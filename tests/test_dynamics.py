@@ -667,6 +667,27 @@ def test_quality_gate_scales_a_correction_its_check_rejects(walk):
     # without a check, or one that passes, the full correction stays
     assert dyn.keep_quality(walk, full, refit, DynamicsConfig(), check=lambda m: "")[:2] == (full, 1.0)
 
+
+def test_a_correction_the_gate_shrinks_is_solved_again_priced_higher():
+    """With a tight gate the full correction is scaled down; solving again with the correction priced 1/s^2 higher
+    leaves less residual than the shrunk copy (kept, with a note), within the same gate; tighten=False does not."""
+    import dataclasses
+
+    import trajopt
+    from motionfix.noise import corrupt
+    from motionfix.resample import resample
+
+    kin = trajopt.clean(corrupt(resample(mf.load("example:kick"), 30.0), seed=0), trajopt.CleanConfig(dynamics=False))
+    gated = dataclasses.replace(dyn.config_from_clean(kin.config), max_accel_change=1.0)
+    plain = dyn.solve_dynamics(kin.motion, kin.contacts, kin.ground, dataclasses.replace(gated, tighten=False))
+    assert 0 < plain.correction_scale < 1 and not any("solved again" in w for w in plain.warnings)
+    tight = dyn.solve_dynamics(kin.motion, kin.contacts, kin.ground, gated)
+    assert "solved again with the correction priced" in tight.warnings[-1] and "kept" in tight.warnings[-1]
+    assert tight.mean_residual_share < plain.mean_residual_share < tight.mean_input_residual_share
+    moved, accel = pose_change(tight.motion, kin.motion)
+    assert moved <= gated.max_pose_change and accel <= gated.max_accel_change
+    assert tight.summary()["correction_scale"] == tight.correction_scale
+
 def test_ik_refit_check_catches_penetration_sliding_and_limits():
     import dataclasses
 
