@@ -406,7 +406,8 @@ def test_contact_timing_shifts_when_landing_is_labelled_late(jump):
 def test_bad_configs_and_schedules(walk):
     for bad in (dict(mu=-0.1), dict(com_sigma=0.0), dict(iterations=0), dict(solver="cplex"),
                 dict(timing_shift=-1.0), dict(max_flight_share=0.0), dict(time_limit=float("nan")),
-                dict(flight_shift=-0.1), dict(flight_shift=float("inf")), dict(flight_fall=1.5)):
+                dict(flight_shift=-0.1), dict(flight_shift=float("inf")), dict(flight_fall=1.5),
+                dict(refit_root_sigma=0.0), dict(refit_hanging_sigma=float("nan"))):
         with pytest.raises(ValueError):
             DynamicsConfig(**bad)
     short = ContactSchedule(tuple(p.name for p in walk.skeleton.foot_points), np.zeros((3, 4), bool))
@@ -615,6 +616,27 @@ def test_refit_with_a_sole_corner_keeps_a_stance_foot_rigid(walk):
         rolled = np.abs(free.kinematics.rotations[:, i] - before).max()
         assert pinned < 1e-3 < rolled
 
+
+
+def test_refit_with_stiff_free_limbs_moves_the_com_with_pelvis_and_legs(walk):
+    """The CoM 2 cm lower with the feet pinned: with the root's tilt and the joints that carry no pinned point (arms,
+    neck, trunk) held stiff, the CoM still gets there, the free limbs move far less relative to the root and the
+    legs take the change."""
+    com = np.asarray(walk.kinematics.com) + np.array([0.0, -0.02, 0.0])
+    sk = walk.skeleton
+    free_limbs = [j.index for j in sk.joints if "wrist" in j.name or "elbow" in j.name or j.name == "neck"]
+    legs = [j.index for j in sk.joints if "knee" in j.name or "ankle" in j.name]
+
+    def moved(m, idx):
+        rel = lambda x: np.asarray(x.kinematics.positions)[:, idx] - np.asarray(x.kinematics.positions)[:, :1]
+        return float(np.linalg.norm(rel(m) - rel(walk), axis=-1).mean())
+
+    loose, info = refit_com(walk, com)
+    stiff, info_stiff = refit_com(walk, com, root_rotation_sigma=0.01, hanging_sigma=0.01)
+    assert info.com_error < 1e-3 and info_stiff.com_error < 1e-3
+    assert info_stiff.point_error < 1e-4
+    assert moved(stiff, free_limbs) < 0.3 * moved(loose, free_limbs)
+    assert moved(stiff, legs) > moved(loose, legs)
 
 def test_quality_gate_scales_the_correction_into_its_bounds(walk):
     config = DynamicsConfig(max_pose_change=0.004, max_accel_change=10.0)

@@ -78,7 +78,7 @@ __all__ = ["DynamicsConfig", "DynamicsResult", "FlightPhase", "CentroidalProblem
            "solve_dynamics", "apply_to_clean", "config_from_clean", "rescore", "transcribe", "solve_centroidal",
            "box_qp", "residual", "refit_com", "flight_phases", "difference_operator", "DynamicsStatus", "QP_SOLVERS",
            "MIN_FRAMES", "pose_change", "ballistic_flight", "keep_quality", "CLEAN_MAX_POSE_CHANGE",
-           "CLEAN_MAX_ACCEL_CHANGE"]
+           "CLEAN_MAX_ACCEL_CHANGE", "TIGHT_REFIT_SIGMA"]
 
 DynamicsStatus = Literal["converged", "infeasible", "time_limit", "failed", "skipped"]
 
@@ -91,6 +91,9 @@ CLEAN_MAX_POSE_CHANGE = 0.015
 #: Measured on the 15 bench clips (mean over clips, against the ground truth): MPJPE +0.3 mm, acceleration error
 #: +0.26 mm/frame^2, residual 0.509 -> 0.473 bw; with 10 mm and 0.9 m/s^2: +0.0 mm, +0.08, 0.489 bw.
 CLEAN_MAX_ACCEL_CHANGE = 1.8
+#: Rotation scale (rad) of the root and of the joints carrying no pinned point in the re-fit of the tightened second
+#: solve (:attr:`DynamicsConfig.tighten`): 0.03 measured best of 0.01, 0.03, 0.1 (residual 0.124, 0.124, 0.128 bw).
+TIGHT_REFIT_SIGMA = 0.03
 #: QP solvers of this stage (``DynamicsConfig.solver``): ``"ipm"`` (:func:`box_qp`, default), or the CasADi
 #: plugins ``"osqp"`` and ``"piqp"`` (OSQP's first-order iterations stall on this problem's conditioning and PIQP
 #: misreports some instances as infeasible, measured; kept for comparison).
@@ -129,6 +132,10 @@ class DynamicsConfig:
         iterations: outer iterations (QP, then pose re-fit).
         sqp_iterations: QP solves per outer iteration (re-linearising ``c x f``).
         refit_iterations: Gauss-Newton steps of the pose re-fit.
+        refit_root_sigma: the re-fit's rotation scale of the root (rad; ``None``: :func:`refit_com`'s
+            ``rotation_sigma``, 0.3); smaller keeps the pelvis from tilting to move the CoM.
+        refit_hanging_sigma: the re-fit's rotation scale of the joints that carry no pinned point (the arms, the
+            neck and the trunk while only the feet touch the ground; rad; ``None``: ``rotation_sigma``).
         time_limit: wall-clock limit of the whole stage, s; the best motion so far is returned when it is hit.
         solver: QP solver (:data:`QP_SOLVERS`).
         max_qp_iterations: iteration limit handed to the QP solver.
@@ -161,9 +168,12 @@ class DynamicsConfig:
         tighten: where the gate scaled the correction down to ``s`` < 1 and the residual is still above
             ``tolerance_bw``, solve once more with ``com_sigma`` and ``shift_accel_sigma`` multiplied by ``s`` (the
             correction priced ``1 / s^2`` higher, so the QP spends a smaller correction where it removes the most
-            residual instead of a uniformly shrunk copy of the full one) and keep the result with less residual
-            (measured on the 15 bench clips, noise seeds 0-3: residual 0.139 -> 0.134 bw, MPJPE +0.05 mm,
-            acceleration error unchanged).
+            residual instead of a uniformly shrunk copy of the full one) and the re-fit's ``refit_root_sigma`` and
+            ``refit_hanging_sigma`` at :data:`TIGHT_REFIT_SIGMA` where unset (the CoM moved by the pelvis and the
+            legs: the arms and the trunk's tilt, far from the root, change the gate's root-aligned accelerations
+            most), and keep the result with less residual (measured on the 15 bench clips, noise seeds 0-3:
+            residual 0.139 -> 0.124 bw, MPJPE -0.0 mm, acceleration error +0.03 mm/frame^2; the priced solve alone
+            0.134, the stiff re-fit alone 0.134 and as the default of every solve 0.134).
         ballistic: finally translate the whole body in every flight run so its CoM follows a parabola exactly
             (:func:`ballistic_flight`: root translation only, so root-aligned poses and accelerations, and hence the
             quality gate's measures, do not change; the frames the input's contact schedule locks never move; a
@@ -189,6 +199,8 @@ class DynamicsConfig:
     iterations: int = 2
     sqp_iterations: int = 1
     refit_iterations: int = 6
+    refit_root_sigma: float | None = None
+    refit_hanging_sigma: float | None = None
     time_limit: float = 30.0
     solver: str = "ipm"
     max_qp_iterations: int = 20000
@@ -218,6 +230,10 @@ class DynamicsConfig:
                 raise ValueError(f"DynamicsConfig.{name} must be finite and >= 0, got {v!r}")
         if not (np.isfinite(self.mu) and self.mu >= 0):
             raise ValueError(f"DynamicsConfig.mu (friction coefficient) must be finite and >= 0, got {self.mu!r}")
+        for name in ("refit_root_sigma", "refit_hanging_sigma"):
+            v = getattr(self, name)
+            if v is not None and not (np.isfinite(v) and v > 0):
+                raise ValueError(f"DynamicsConfig.{name} must be positive and finite (or None), got {v!r}")
         for name in ("max_pose_change", "max_accel_change"):
             v = getattr(self, name)
             if not (v > 0):  # inf allowed: no gate
@@ -907,7 +923,8 @@ class RefitInfo:
 def refit_com(motion: Motion, com_target: np.ndarray, point_targets: np.ndarray | None = None, *,
               iterations: int = 6, tolerance: float = 1e-7, com_sigma: float = 1e-4, point_sigma: float = 1e-5,
               translation_sigma: float = 0.1, rotation_sigma: float = 0.3, points=None,
-              point_weights: np.ndarray | None = None, max_step: float = 0.25) -> tuple[Motion, RefitInfo]:
+              point_weights: np.ndarray | None = None, max_step: float = 0.25, root_rotation_sigma: float | None = None,
+              hanging_sigma: float | None = None) -> tuple[Motion, RefitInfo]:
     """Move root and joints so the CoM follows ``com_target`` while the foot points stay at ``point_targets``.
 
     Per frame, damped Gauss-Newton on ``|c(q) - c*|/com_sigma`` and ``|p(q) - p*|/point_sigma`` plus the total change
@@ -927,6 +944,10 @@ def refit_com(motion: Motion, com_target: np.ndarray, point_targets: np.ndarray 
             points with weight 1 only.
         max_step: largest change of any DoF in one Gauss-Newton step (m or rad); a longer step is shortened (where
             the targets are out of reach, full steps overshoot and the iteration can run away).
+        root_rotation_sigma: rotation scale of the root instead of ``rotation_sigma`` (rad; ``None``: the same).
+        hanging_sigma: rotation scale of the joints whose subtree holds no pinned point of non-zero weight (rad;
+            ``None``: ``rotation_sigma``): small values move the CoM with the root and the joints that carry the
+            contacts, not with free limbs.
     """
     sk = motion.skeleton
     target = np.asarray(com_target, float)
@@ -939,12 +960,21 @@ def refit_com(motion: Motion, com_target: np.ndarray, point_targets: np.ndarray 
     pts_target = np.asarray(point_targets, float)
     n_dof = layout[-1].columns.stop
     reg = np.empty(n_dof)
-    for d in layout:
-        reg[d.columns] = 1.0 / (translation_sigma if d.kind == "translation" else rotation_sigma) ** 2
     P = pts_target.shape[1]
     pw = np.ones((motion.n_frames, P)) if point_weights is None else np.asarray(point_weights, float)
     if pw.shape != (motion.n_frames, P):
         raise ValueError(f"point_weights must have shape ({motion.n_frames}, {P}), got {pw.shape}")
+    pinned_joints = [fp.joint for fp in sk.foot_points] if points is None else [j for j, _ in points]
+    held = [sk.index(j) for k, j in enumerate(pinned_joints) if np.any(pw[:, k] > 0)]
+    carries = subtree[:, held].any(axis=1) if held else np.zeros(len(sk.joints), bool)
+    for d in layout:
+        sigma = translation_sigma if d.kind == "translation" else rotation_sigma
+        if d.kind != "translation":
+            if d.joint == sk.root.name and root_rotation_sigma is not None:
+                sigma = root_rotation_sigma
+            elif not carries[sk.index(d.joint)] and hanging_sigma is not None:
+                sigma = hanging_sigma
+        reg[d.columns] = 1.0 / sigma ** 2
     held = np.repeat(pw >= 1.0, 3, axis=1)  # (T, 3P) rows whose error is reported
     w = np.concatenate([np.full((motion.n_frames, 3), 1.0 / com_sigma ** 2),
                         np.repeat(pw, 3, axis=1) / point_sigma ** 2], axis=1)  # (T, 3 + 3P)
@@ -1318,8 +1348,8 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
     """Make ``motion`` consistent with centroidal dynamics under its contacts (see the module docstring).
 
     Where the quality gate scaled the correction down and the residual is still above ``config.tolerance_bw``,
-    ``config.tighten`` solves once more with the correction priced higher (within what is left of
-    ``config.time_limit``) and keeps the result with less residual.
+    ``config.tighten`` solves once more with the correction priced higher and a stiffer re-fit (within what is left
+    of ``config.time_limit``) and keeps the result with less residual.
 
     Args:
         motion: usually the kinematic stage's output (smooth, feet locked).
@@ -1343,8 +1373,13 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
     left = config.time_limit - (time.perf_counter() - t0)
     if not (config.tighten and 0.0 < scale < 1.0 and left > 0 and first.status == "infeasible"):
         return first
+    def stiff(v):
+        return TIGHT_REFIT_SIGMA if v is None else v
+
     tight = dataclasses.replace(config, com_sigma=config.com_sigma * scale,
-                                shift_accel_sigma=config.shift_accel_sigma * scale, time_limit=left)
+                                shift_accel_sigma=config.shift_accel_sigma * scale, time_limit=left,
+                                refit_root_sigma=stiff(config.refit_root_sigma),
+                                refit_hanging_sigma=stiff(config.refit_hanging_sigma))
     again = _solve_once(motion, contacts, ground, tight, check)
     better = again.status in ("converged", "infeasible") and again.mean_residual_share < first.mean_residual_share
     kept = again if better else first
@@ -1465,6 +1500,7 @@ def _solve_once(motion: Motion, contacts: ContactSchedule | None, ground: Ground
         # held softly (1 mm where the feet have 0.01 mm): many hard points at once conflict and the re-fit diverges
         pinned_weight = np.concatenate([pinned_weight, _BODY_POINT_WEIGHT * (1.0 - body_follow)], axis=1)
         pinned_foot = np.concatenate([pinned_foot, pinned_foot.max() + 1 + np.arange(len(touching))])
+    stiff = dict(root_rotation_sigma=config.refit_root_sigma, hanging_sigma=config.refit_hanging_sigma)
     lifted = dict(groups=pinned_foot, deep=config.keep_depth, low=0.03 if config.rigid_feet else 0.0)
 
     current = motion
@@ -1507,7 +1543,7 @@ def _solve_once(motion: Motion, contacts: ContactSchedule | None, ground: Ground
         point_targets = _point_targets(pinned0, pinned_follow, np.asarray(solution.com) - com_ref, ground,
                                        **lifted)
         current, info = refit_com(motion, solution.com, point_targets, iterations=int(config.refit_iterations),
-                                  points=pinned, point_weights=pinned_weight)
+                                  points=pinned, point_weights=pinned_weight, **stiff)
         iters = it + 1
         if info.com_error > 1e-4:
             warnings.append(f"pose re-fit left a CoM error of {info.com_error * 1000:.2f} mm")
@@ -1528,7 +1564,8 @@ def _solve_once(motion: Motion, contacts: ContactSchedule | None, ground: Ground
         def refit_scaled(scale):
             shift = scale * (com_target - com_ref)
             return refit_com(motion, com_ref + shift, _point_targets(pinned0, pinned_follow, shift, ground, **lifted),
-                             iterations=int(config.refit_iterations), points=pinned, point_weights=pinned_weight)[0]
+                             iterations=int(config.refit_iterations), points=pinned, point_weights=pinned_weight,
+                             **stiff)[0]
 
         out, scale, note = keep_quality(motion, out, refit_scaled, config, check)
         if note:
