@@ -1373,6 +1373,7 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
     left = config.time_limit - (time.perf_counter() - t0)
     if not (config.tighten and 0.0 < scale < 1.0 and left > 0 and first.status == "infeasible"):
         return first
+
     def stiff(v):
         return TIGHT_REFIT_SIGMA if v is None else v
 
@@ -1383,8 +1384,8 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
     again = _solve_once(motion, contacts, ground, tight, check)
     better = again.status in ("converged", "infeasible") and again.mean_residual_share < first.mean_residual_share
     kept = again if better else first
-    note = (f"solved again with the correction priced {1 / scale ** 2:.0f}x higher (the gate kept {scale:.0%} of the "
-            f"first): residual {first.mean_residual_share:.1%} -> {again.mean_residual_share:.1%} of body weight, "
+    note = (f"solved again with the correction priced {1 / scale ** 2:.0f}x higher and a stiffer re-fit (the gate kept "
+            f"{scale:.0%} of the first): residual {first.mean_residual_share:.1%} -> {again.mean_residual_share:.1%} of body weight, "
             f"{'kept' if better else 'not kept'}")
     return dataclasses.replace(kept, seconds=time.perf_counter() - t0, warnings=kept.warnings + (note,))
 
