@@ -39,8 +39,8 @@ jump that hangs in the air). This stage moves the body so that its centroidal dy
    ``trajopt.clean`` (:func:`apply_to_clean`) the IK re-fit must also provably keep the kinematic guarantees
    (penetration, stance locks, joint limits: :func:`_ik_violation`): a re-fit that breaks one is scaled down the
    same way (at least halved per try; the slide or depth it causes shrinks with the correction), and the final
-   motion is checked once more (the kinematic result is kept if it fails); the older path through the kinematic solver with the optimised CoM as its target (the CoM hook) remains as
-   ``refit="kinematic"``.
+   motion is checked once more (the kinematic result is kept if it fails); the older path through the kinematic
+   solver with the optimised CoM as its target (the CoM hook) remains as ``refit="kinematic"``.
 5. **Ballistic flight** (:func:`ballistic_flight`, ``ballistic``, on by default): every detected flight run (no foot
    contact, no supporting foot, no body contact) is finally translated as a whole onto the parabola through the CoM
    at its take-off and landing frames, so its CoM accelerates with exactly ``g`` and needs no force. Only the root
@@ -172,7 +172,7 @@ class DynamicsConfig:
             ``refit_hanging_sigma`` at :data:`TIGHT_REFIT_SIGMA` where unset (the CoM moved by the pelvis and the
             legs: the arms and the trunk's tilt, far from the root, change the gate's root-aligned accelerations
             most), and keep the result with less residual (measured on the 15 bench clips, noise seeds 0-3:
-            residual 0.139 -> 0.124 bw, MPJPE -0.0 mm, acceleration error +0.03 mm/frame^2; the priced solve alone
+            residual 0.139 -> 0.124 bw, MPJPE unchanged, acceleration error +0.03 mm/frame^2; the priced solve alone
             0.134, the stiff re-fit alone 0.134 and as the default of every solve 0.134).
         ballistic: finally translate the whole body in every flight run so its CoM follows a parabola exactly
             (:func:`ballistic_flight`: root translation only, so root-aligned poses and accelerations, and hence the
@@ -965,8 +965,8 @@ def refit_com(motion: Motion, com_target: np.ndarray, point_targets: np.ndarray 
     if pw.shape != (motion.n_frames, P):
         raise ValueError(f"point_weights must have shape ({motion.n_frames}, {P}), got {pw.shape}")
     pinned_joints = [fp.joint for fp in sk.foot_points] if points is None else [j for j, _ in points]
-    held = [sk.index(j) for k, j in enumerate(pinned_joints) if np.any(pw[:, k] > 0)]
-    carries = subtree[:, held].any(axis=1) if held else np.zeros(len(sk.joints), bool)
+    held_links = [sk.index(j) for k, j in enumerate(pinned_joints) if np.any(pw[:, k] > 0)]
+    carries = subtree[:, held_links].any(axis=1) if held_links else np.zeros(len(sk.joints), bool)
     for d in layout:
         sigma = translation_sigma if d.kind == "translation" else rotation_sigma
         if d.kind != "translation":
@@ -1384,9 +1384,9 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
     again = _solve_once(motion, contacts, ground, tight, check)
     better = again.status in ("converged", "infeasible") and again.mean_residual_share < first.mean_residual_share
     kept = again if better else first
-    note = (f"solved again with the correction priced {1 / scale ** 2:.0f}x higher and a stiffer re-fit (the gate kept "
-            f"{scale:.0%} of the first): residual {first.mean_residual_share:.1%} -> {again.mean_residual_share:.1%} of body weight, "
-            f"{'kept' if better else 'not kept'}")
+    note = (f"solved again with the correction priced {1 / scale ** 2:.0f}x higher and a stiffer re-fit (the gate "
+            f"kept {scale:.0%} of the first): residual {first.mean_residual_share:.1%} -> "
+            f"{again.mean_residual_share:.1%} of body weight, {'kept' if better else 'not kept'}")
     return dataclasses.replace(kept, seconds=time.perf_counter() - t0, warnings=kept.warnings + (note,))
 
 
