@@ -692,7 +692,8 @@ def test_quality_gate_scales_a_correction_its_check_rejects(walk):
 
 def test_a_correction_the_gate_shrinks_is_solved_again_priced_higher():
     """With a tight gate the full correction is scaled down; solving again with the correction priced 1/s^2 higher
-    leaves less residual than the shrunk copy (kept, with a note), within the same gate; tighten=False does not."""
+    and a stiffer re-fit leaves less residual than the shrunk copy (kept, with a note), within the same gate;
+    tighten=False does not solve again."""
     import dataclasses
 
     import trajopt
@@ -704,7 +705,7 @@ def test_a_correction_the_gate_shrinks_is_solved_again_priced_higher():
     plain = dyn.solve_dynamics(kin.motion, kin.contacts, kin.ground, dataclasses.replace(gated, tighten=False))
     assert 0 < plain.correction_scale < 1 and not any("solved again" in w for w in plain.warnings)
     tight = dyn.solve_dynamics(kin.motion, kin.contacts, kin.ground, gated)
-    assert "solved again with the correction priced" in tight.warnings[-1] and "kept" in tight.warnings[-1]
+    assert "solved again with the correction priced" in tight.warnings[-1] and tight.warnings[-1].endswith(", kept")
     assert tight.mean_residual_share < plain.mean_residual_share < tight.mean_input_residual_share
     moved, accel = pose_change(tight.motion, kin.motion)
     assert moved <= gated.max_pose_change and accel <= gated.max_accel_change
