@@ -1076,7 +1076,7 @@ def ballistic_flight(motion: Motion, flight: np.ndarray, ground: Ground | None =
         keep_depth: allowed penetration, m.
         max_shift: largest translation per axis, m.
         falling_shift: largest translation per axis of a run whose CoM falls freely (at least ``min_fall`` x g), m.
-        min_fall: share of g (in (0, 1]) above which a run's CoM falls freely.
+        min_fall: share of g above which a run's CoM falls freely (used with ``falling_shift`` only).
 
     Returns:
         ``(motion, notes)``: the motion with its flight runs moved (``motion`` itself if none moved) and a note for
@@ -1139,7 +1139,7 @@ def _ballistic(motion: Motion, flight: np.ndarray, ground: Ground, config: Dynam
     with at least ``flight_fall`` x g, none when that is 0)."""
     return ballistic_flight(motion, flight, ground, keep_depth=config.keep_depth, max_shift=config.max_com_shift,
                             falling_shift=config.flight_shift if config.flight_fall > 0 else None,
-                            min_fall=config.flight_fall if config.flight_fall > 0 else 1.0)
+                            min_fall=config.flight_fall)
 
 
 # ---- the stage ------------------------------------------------------------------------------------------------------
@@ -1374,13 +1374,13 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
     if not (config.tighten and 0.0 < scale < 1.0 and left > 0 and first.status == "infeasible"):
         return first
 
-    def stiff(v):
-        return TIGHT_REFIT_SIGMA if v is None else v
+    def or_tight(sigma):
+        return TIGHT_REFIT_SIGMA if sigma is None else sigma
 
     tight = dataclasses.replace(config, com_sigma=config.com_sigma * scale,
                                 shift_accel_sigma=config.shift_accel_sigma * scale, time_limit=left,
-                                refit_root_sigma=stiff(config.refit_root_sigma),
-                                refit_hanging_sigma=stiff(config.refit_hanging_sigma))
+                                refit_root_sigma=or_tight(config.refit_root_sigma),
+                                refit_hanging_sigma=or_tight(config.refit_hanging_sigma))
     again = _solve_once(motion, contacts, ground, tight, check)
     better = again.status in ("converged", "infeasible") and again.mean_residual_share < first.mean_residual_share
     kept = again if better else first
