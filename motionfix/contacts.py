@@ -10,12 +10,15 @@ contacts against that plane.
 Hands, knees, elbows, the back and the head touch the ground too (a crawl, a roll, getting up).
 :func:`detect_body_contacts` marks, per frame, every other link whose collision geometry's lowest point
 (:attr:`Kinematics.lowest_point_positions`) is near the ground and slow; the dynamics residual and the dynamics stage
-let such a point push like a foot point.
+let such a point push like a foot point. A link that carries no foot (an arm, the chest, the head) also touches where
+its lowest point rests, nearly still, a little higher (``rest_height``, ``rest_speed``): the humanoid's hand is a
+sphere at the wrist, and a planted hand's fingers reach below it (the bench crawl's planted hands rest 6-11 cm up,
+still).
 
 A foot pushes without being locked, too: it pivots in a spin, slides in a dance, lands fast at the start of a stance.
 :func:`detect_support` adds to a contact schedule every foot point that is as near the ground and as slow as a body
-link must be to count (``body_height``, ``body_speed``); the dynamics residual uses that wider set, the foot locks and
-the skating metric the schedule itself.
+link must be to count (``body_height``, ``body_speed``), or touches it (``touch_height``) at any speed; the dynamics
+residual uses that wider set, the foot locks and the skating metric the schedule itself.
 
 A stance can hide from the height threshold: an estimate whose root floats (a depth error, a drifting camera height)
 lifts the standing foot several centimetres off the ground, and the schedule shows a "flight".
@@ -62,6 +65,15 @@ class ContactConfig:
             (:func:`detect_support`) below it ...
         body_speed: ... and that point moves slower than this, m/s (looser than the feet's: a rolling back or a
             hand planted in a cartwheel moves its lowest point along the body; a pivoting heel moves too).
+        rest_height: a body link that carries no foot (its subtree holds no foot: arms, chest, neck) touches the
+            ground also where its lowest point is below this height, m (0 disables) ...
+        rest_speed: ... and slower than this, m/s: a planted hand whose fingers reach below the model's hand sphere
+            (measured on the bench clips' ground truth: the mean dynamics residual of the crawl 0.172 -> 0.094 bw,
+            the getups' 0.065 -> 0.047 and 0.053 -> 0.030; 0.08 m: 0.129, 0.051, 0.030; no other clip changes but
+            one frame of the cartwheel).
+        touch_height: a point (a body link's lowest point, a foot point outside the stance schedule) this close to
+            the ground touches it and may push at any speed, m (0 disables): at a take-off or landing frame the
+            frame-rate speed of a foot is high while it stands on the ground.
     """
 
     height_on: float = 0.035
@@ -74,11 +86,17 @@ class ContactConfig:
     fit_tilt: bool = False
     body_height: float = 0.03
     body_speed: float = 1.5
+    rest_height: float = 0.10
+    rest_speed: float = 0.3
+    touch_height: float = 0.01
 
     def __post_init__(self):
         for name in ("height_on", "height_off", "speed_on", "speed_off", "body_height", "body_speed"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"ContactConfig.{name} must be positive, got {getattr(self, name)}")
+        for name in ("rest_height", "rest_speed", "touch_height"):
+            if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
+                raise ValueError(f"ContactConfig.{name} must be finite and >= 0, got {getattr(self, name)}")
         if self.height_off < self.height_on or self.speed_off < self.speed_on:
             raise ValueError("ContactConfig: the 'off' thresholds must not be below the 'on' thresholds")
         if self.min_duration < 0 or self.min_gap < 0:
@@ -278,8 +296,30 @@ def estimate_ground(motion: Motion, config: ContactConfig = ContactConfig()) -> 
 
 def _pushes(h: np.ndarray, speed: np.ndarray, config: ContactConfig) -> np.ndarray:
     """Where a point (a body link's lowest point, or a foot point outside the stance schedule) may push the ground:
-    below ``config.body_height`` above it and slower than ``config.body_speed``."""
-    return (h < config.body_height) & (speed < config.body_speed)
+    below ``config.body_height`` above it and slower than ``config.body_speed``, or touching it (below
+    ``config.touch_height``) at any speed."""
+    return ((h < config.body_height) & (speed < config.body_speed)) | (h < config.touch_height)
+
+
+def _footless(skeleton) -> np.ndarray:
+    """(L,) bool over :attr:`Skeleton.body_contact_links`: the links whose subtree holds no foot (arms, chest,
+    neck), which may rest on the ground a little above their geometry (``ContactConfig.rest_height``)."""
+    carrying = set()
+    for foot in skeleton.feet.values():
+        joint = skeleton.joint(foot)
+        while True:
+            carrying.add(joint.name)
+            if joint.parent is None:
+                break
+            joint = skeleton.joint(joint.parent)
+    return np.array([name not in carrying for name in skeleton.body_contact_links], bool)
+
+
+def _body_pushes(motion: Motion, h: np.ndarray, speed: np.ndarray, config: ContactConfig) -> np.ndarray:
+    """(T, L) where the body links of :func:`_body_heights_speeds` touch the ground (:func:`_pushes`, and the
+    links without a foot below ``config.rest_height`` and slower than ``config.rest_speed``)."""
+    resting = _footless(motion.skeleton)[None] & (h < config.rest_height) & (speed < config.rest_speed)
+    return _pushes(h, speed, config) | resting
 
 
 def detect_contacts(motion: Motion, ground: Ground | None = None, config: ContactConfig = ContactConfig()
@@ -332,7 +372,8 @@ def restore_missed_stance(motion: Motion, schedule: ContactSchedule, ground: Gro
         return schedule, []
     _, h, speed = _point_heights_speeds(motion, ground, config.derivative_method)
     h_body, speed_body = _body_heights_speeds(motion, ground, config.derivative_method)
-    body = _pushes(h_body, speed_body, config).any(axis=1) if body is None else np.asarray(body, bool)
+    body = (_body_pushes(motion, h_body, speed_body, config).any(axis=1) if body is None
+            else np.asarray(body, bool))
     body_low = np.nan_to_num(np.asarray(h_body, float), nan=np.inf).min(axis=1)
     com_y = np.asarray(motion.kinematics.com)[:, UP_AXIS]
     out = mask.copy()
@@ -368,8 +409,9 @@ def detect_body_contacts(motion: Motion, ground: Ground | None = None, config: C
         ground, _ = estimate_ground(motion, config)
     links = motion.skeleton.body_contact_links
     h, speed = _body_heights_speeds(motion, ground, config.derivative_method)
-    mask = _pushes(h, speed, config)
-    conf = np.clip(1.0 - np.maximum(h, 0.0) / config.body_height, 0.0, 1.0) * motion.confidence[:, None]
+    mask = _body_pushes(motion, h, speed, config)
+    conf = np.clip(1.0 - np.maximum(h, 0.0) / config.body_height, 0.0, 1.0)
+    conf = np.where(mask & (h >= config.body_height), 0.5, conf) * motion.confidence[:, None]  # resting: 0.5
     return ContactSchedule(links, mask, np.where(mask, conf, 1.0 - conf), "detected-body")
 
 

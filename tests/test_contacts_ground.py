@@ -151,9 +151,24 @@ def test_body_contacts_of_a_body_lying_on_the_floor(skeleton):
     touching = {n for n in skeleton.body_contact_links if low[skeleton.index(n)] < 0.03}
     assert touching and {n for i, n in enumerate(lying.points) if lying.mask[:, i].all()} == touching
     assert not lying.mask[:, [i for i, n in enumerate(lying.points) if n not in touching]].any()
-    # 5 cm above the floor, or sliding at 3 m/s: nothing touches
-    assert not detect_body_contacts(_lying(skeleton, 10, lift=0.05), flat).mask.any()
-    assert not detect_body_contacts(_lying(skeleton, 10, speed=3.0), flat).mask.any()
+    # 5 cm above the floor and still, only links with no foot below them (the humanoid's trunk above the pelvis and
+    # its arms) rest there (ContactConfig.rest_height: a planted hand's fingers reach below its sphere); 12 cm up,
+    # nothing touches
+    footless = {"chest", "neck", "right_shoulder", "right_elbow", "right_wrist", "left_shoulder", "left_elbow",
+                "left_wrist"}
+    five = detect_body_contacts(_lying(skeleton, 10, lift=0.05), flat)
+    resting = {n for i, n in enumerate(five.points) if five.mask[:, i].any()}
+    assert resting and resting <= footless
+    assert resting == {n for n in footless if low[skeleton.index(n)] + 0.05 < 0.10}
+    assert not detect_body_contacts(_lying(skeleton, 10, lift=0.12), flat).mask.any()
+    # sliding at 3 m/s, only what touches the floor (below ContactConfig.touch_height) pushes, whatever its speed
+    slide = detect_body_contacts(_lying(skeleton, 10, speed=3.0), flat)
+    touch = {n for n in skeleton.body_contact_links if low[skeleton.index(n)] < 0.01}
+    assert touch and touch <= touching
+    assert {n for i, n in enumerate(slide.points) if slide.mask[:, i].any()} == touch
+    # ... and 2 cm up, near but not touching, too fast to count
+    assert not detect_body_contacts(_lying(skeleton, 10, lift=0.02, speed=3.0), flat).mask.any()
+    assert detect_body_contacts(_lying(skeleton, 10, lift=0.02), flat).mask.any()
     # a walk touches with its feet only
     walk = mf.load("example:walk")
     assert not detect_body_contacts(walk).mask.any()
