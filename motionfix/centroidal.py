@@ -9,10 +9,10 @@ mass in the link frame). From a motion's forward kinematics this module computes
   from :func:`motionfix.derivatives.angular_velocity`;
 * the **required external wrench** about the CoM, ``F = m (c'' - g)`` (N) and ``tau = dL/dt`` (N m): what the
   environment must push with for the motion to happen;
-* the **dynamics residual**: the part of that wrench the contacts cannot supply. Every foot point in contact, and the
-  lowest point of every other link touching the ground (``body_contacts``, from
-  :func:`motionfix.contacts.detect_body_contacts`: hands, knees, back), may push
-  with any non-negative combination of the four edges ``n +- mu t1``, ``n +- mu t2`` of a friction pyramid (inscribed
+* the **dynamics residual**: the part of that wrench the contacts cannot supply. Every foot point in contact (at the
+  two corners of the sole at its end, :func:`sole_corners`: a foot's centre of pressure may move across the sole as
+  well as along it), and the lowest point of every other link touching the ground (``body_contacts``, from
+  :func:`motionfix.contacts.detect_body_contacts`: hands, knees, back), may push with any non-negative combination of the four edges ``n +- mu t1``, ``n +- mu t2`` of a friction pyramid (inscribed
   in the friction cone of coefficient ``mu``, default 0.8) around the ground normal ``n``. Per frame the best contact
   forces solve the non-negative least-squares problem ``min_{lambda >= 0} |W (A lambda - w_req)|`` (SciPy's
   ``nnls``), with ``W = diag(1, 1, 1, 1/l, 1/l, 1/l)`` and ``l = 1 m`` (newtons and newton-metres weigh alike). The
@@ -37,7 +37,7 @@ from .motion import Motion
 from .arrays import read_only as _ro
 
 __all__ = ["Centroidal", "DynamicsResidual", "centroidal", "required_wrench", "dynamics_residual",
-           "contact_points", "friction_pyramid", "friction_pyramids", "DEFAULT_MU", "TORQUE_LENGTH_SCALE"]
+           "contact_points", "sole_corners", "friction_pyramid", "friction_pyramids", "DEFAULT_MU", "TORQUE_LENGTH_SCALE"]
 
 #: Default friction coefficient of the contact pyramid.
 DEFAULT_MU: float = 0.8
@@ -192,10 +192,22 @@ def _mask(contacts, shape: tuple[int, int], what: str) -> np.ndarray:
     return mask
 
 
+def sole_corners(motion: Motion) -> np.ndarray:
+    """(T, 2 P, 3) world positions of the sole corners of every foot point (:attr:`FootPoint.offset` -/+
+    :attr:`FootPoint.half_width`: the two corners of the foot box's sole at the heel, then at the toe), in
+    :attr:`Skeleton.foot_points` order, m. A foot pushes through these: its centre of pressure may lie anywhere on
+    the sole, across the foot as well as along it."""
+    fk = motion.kinematics
+    sides = np.array([-1.0, 1.0])[:, None]
+    return np.concatenate([fk.transform_points(fp.joint, np.asarray(fp.offset) + sides * np.asarray(fp.half_width))
+                           for fp in motion.skeleton.foot_points], axis=1)
+
+
 def contact_points(motion: Motion, contacts=None, body_contacts=None) -> tuple[np.ndarray, np.ndarray, int]:
-    """Where contact forces may act: ``(points (T, P + L, 3) m, mask (T, P + L) bool, P)``, the foot points then the
-    lowest points of :attr:`Skeleton.body_contact_links`; ``contacts`` / ``body_contacts`` are schedules or bool
-    masks over those (``None``: none in contact)."""
+    """Where contact forces may act: ``(points (T, 2 P + L, 3) m, mask (T, 2 P + L) bool, 2 P)``, the two sole
+    corners of every foot point (:func:`sole_corners`, both in contact where the foot point is), then the lowest
+    points of :attr:`Skeleton.body_contact_links`; ``contacts`` / ``body_contacts`` are schedules or bool masks over
+    the foot points (T, P) and those links (``None``: none in contact)."""
     sk = motion.skeleton
     fk = motion.kinematics
     n, p = motion.n_frames, len(sk.foot_points)
@@ -203,11 +215,11 @@ def contact_points(motion: Motion, contacts=None, body_contacts=None) -> tuple[n
     if body_contacts is not None and getattr(body_contacts, "points", links) != links:
         raise ValueError(f"body contacts are over {body_contacts.points}; the skeleton's body contact links are "
                          f"{links}")
-    foot = _mask(contacts, (n, p), "foot")
+    foot = np.repeat(_mask(contacts, (n, p), "foot"), 2, axis=1)
     body = _mask(body_contacts, (n, len(links)), "body")
     idx = [sk.index(name) for name in links]
-    pts = np.concatenate([np.asarray(fk.foot_points), np.asarray(fk.lowest_point_positions)[:, idx]], axis=1)
-    return pts, np.concatenate([foot, body], axis=1), p
+    pts = np.concatenate([sole_corners(motion), np.asarray(fk.lowest_point_positions)[:, idx]], axis=1)
+    return pts, np.concatenate([foot, body], axis=1), 2 * p
 
 
 def dynamics_residual(motion: Motion, contacts=None, ground=None, *, body_contacts=None, mu: float = DEFAULT_MU,
@@ -247,6 +259,8 @@ def dynamics_residual(motion: Motion, contacts=None, ground=None, *, body_contac
         lam, _ = nnls(weight[:, None] * a, weight * req[t])
         supplied[t] = a @ lam
         forces[t, active] = np.einsum("pe,pei->pi", lam.reshape(-1, 4), edges[t, active])
-    return DynamicsResidual(_ro(req), _ro(supplied), _ro(req - supplied), _ro(forces[:, :n_feet]),
-                            _ro(mask[:, :n_feet]), float(state.mass * G), float(mu), _ro(forces[:, n_feet:]),
+    n = motion.n_frames
+    foot_forces = forces[:, :n_feet].reshape(n, n_feet // 2, 2, 3).sum(axis=2)  # per foot point: its two corners
+    return DynamicsResidual(_ro(req), _ro(supplied), _ro(req - supplied), _ro(foot_forces),
+                            _ro(mask[:, :n_feet:2]), float(state.mass * G), float(mu), _ro(forces[:, n_feet:]),
                             _ro(mask[:, n_feet:]))

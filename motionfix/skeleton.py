@@ -112,7 +112,10 @@ class FootPoint:
         joint: the foot link's joint name.
         side: ``"left"`` or ``"right"``.
         kind: ``"heel"`` or ``"toe"``.
-        offset: (3,) position in the foot link frame, metres.
+        offset: (3,) position in the foot link frame, metres (on the sole's centre line).
+        half_width: (3,) from the point to the sole's edge across the foot, in the foot link frame, metres: the
+            sole's corners at this end are ``offset +- half_width`` (where contact forces act,
+            :func:`motionfix.centroidal.contact_points`).
     """
 
     name: str
@@ -120,6 +123,7 @@ class FootPoint:
     side: str
     kind: str
     offset: np.ndarray
+    half_width: np.ndarray = field(default_factory=lambda: _ro(np.zeros(3)))
 
 
 def humanoid_urdf_path() -> Path:
@@ -298,12 +302,14 @@ class Skeleton:
         sole = box.origin - r[:, down_axis] * np.sign(r[1, down_axis]) * half[down_axis]
         horizontal = [a for a in range(3) if a != down_axis]
         length_axis = max(horizontal, key=lambda a: half[a])
+        width_axis = next(a for a in horizontal if a != length_axis)
         fwd = r[:, length_axis] * half[length_axis]
+        across = _ro(r[:, width_axis] * half[width_axis])
         # the toe is the end farther from the ankle joint
         if np.dot(box.origin, fwd) < 0:
             fwd = -fwd
-        return [FootPoint(f"{side}_heel", joint.name, side, "heel", _ro(sole - fwd)),
-                FootPoint(f"{side}_toe", joint.name, side, "toe", _ro(sole + fwd))]
+        return [FootPoint(f"{side}_heel", joint.name, side, "heel", _ro(sole - fwd), across),
+                FootPoint(f"{side}_toe", joint.name, side, "toe", _ro(sole + fwd), across)]
 
     # ---- lookup ---------------------------------------------------------------------------------------------------
     @property
