@@ -35,8 +35,12 @@ Without ground truth:
   ``dynamics_residual_force_n`` (N) and ``dynamics_residual_torque_nm`` (N m) per frame on average. The contacts are
   the foot points of the contact schedule, plus any foot point near the ground and not fast (a pivoting or sliding
   foot pushes though it is not locked: :func:`motionfix.contacts.detect_support`), and the links touching the ground
-  (:func:`motionfix.contacts.detect_body_contacts`: hands, knees, back); ``dynamics_residual_feet_bw`` is the same
-  with the feet alone (a crawl or a getup is impossible there).
+  (:func:`motionfix.contacts.detect_body_contacts`: hands, knees, back), in the labelled motion (below) *and* in the
+  scored motion itself: a point that rests on the ground in the motion may push there, whatever the labels say (a
+  cleaned dance that keeps a foot down where the ground truth's hovers 4 cm up is consistent; scored on the ground
+  truth's flight alone it would need the whole body weight as residual). ``dynamics_residual_labelled_bw``: the
+  residual with the labelled motion's contacts alone; ``dynamics_residual_feet_bw``: with the feet alone (both
+  motions' foot points; a crawl or a getup is impossible there).
 * ``contact_share``: share of frames with at least one foot point in contact (context for the above).
 
 :func:`evaluate` detects contacts with :func:`motionfix.contacts.detect_contacts` on the ground truth when it is given
@@ -105,6 +109,8 @@ METRICS: dict[str, MetricInfo] = {
                                        "external force beyond contact forces, share of body weight"),
     "dynamics_residual_force_n": MetricInfo("Res. force", "N", True, "mean residual external force"),
     "dynamics_residual_torque_nm": MetricInfo("Res. torque", "N m", True, "mean residual external torque"),
+    "dynamics_residual_labelled_bw": MetricInfo("Dyn. res. labelled", "body weight", True,
+                                                "the residual with the labelled motion's contacts only"),
     "dynamics_residual_feet_bw": MetricInfo("Dyn. res. feet", "body weight", True,
                                             "the residual with contacts at the feet only"),
     "contact_share": MetricInfo("Contact", "share", False, "share of frames with a foot point in contact"),
@@ -537,7 +543,7 @@ def evaluate(motion: Motion, ground_truth: Motion | None = None, *, contacts=Non
         ValueError: ground truth of a different length, fps or skeleton.
     """
     from .centroidal import centroidal, dynamics_residual
-    from .contacts import detect_body_contacts, detect_contacts, detect_support
+    from .contacts import ContactSchedule, detect_body_contacts, detect_contacts, detect_support
     from .ground import PlaneGround
 
     if ground is None:
@@ -574,11 +580,19 @@ def evaluate(motion: Motion, ground_truth: Motion | None = None, *, contacts=Non
     labelled = ground_truth if ground_truth is not None else motion
     body = detect_body_contacts(labelled, ground)
     support = detect_support(labelled, ground, contacts=mask).mask
-    state = centroidal(motion)  # shared by both residuals
-    dyn = dynamics_residual(motion, support, ground, body_contacts=body, state=state)
+    state = centroidal(motion)  # shared by the residuals
+    labelled_only = dynamics_residual(motion, support, ground, body_contacts=body, state=state)
+    if labelled is not motion:  # the scored motion's own resting points push too
+        support = support | detect_support(motion, ground, contacts=np.zeros_like(mask)).mask
+        own = detect_body_contacts(motion, ground)
+        body = ContactSchedule(body.points, np.asarray(body.mask) | np.asarray(own.mask), source="labelled+own")
+        dyn = dynamics_residual(motion, support, ground, body_contacts=body, state=state)
+    else:
+        dyn = labelled_only
     out["dynamics_residual_bw"] = dyn.mean_force_share
     out["dynamics_residual_force_n"] = dyn.mean_force_n
     out["dynamics_residual_torque_nm"] = dyn.mean_torque_nm
+    out["dynamics_residual_labelled_bw"] = labelled_only.mean_force_share
     out["dynamics_residual_feet_bw"] = dynamics_residual(motion, support, ground, state=state).mean_force_share
     out["contact_share"] = float(mask.any(axis=1).mean())
     return out

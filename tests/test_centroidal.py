@@ -178,3 +178,28 @@ def test_tumbling_ragdoll_in_pybullet_conserves_angular_momentum(skeleton):
         m.kinematics.link_coms - st.com[:, None],
         mf.derivatives.velocity(m.kinematics.link_coms, m.dt) - st.com_velocity[:, None]))
     assert np.ptp(spin[inner], axis=0).max() > 10 * np.ptp(st.angular_momentum[inner], axis=0).max()
+
+
+def test_feet_push_through_the_corners_of_their_soles(skeleton):
+    """Each heel and toe point pushes through the two sole corners beside it (the foot box's width), so a foot's
+    centre of pressure can move across the sole: the corners lie on the sole, a box width apart, centred on their
+    foot point; the forces reported per foot point are the sums over its corners and carry the body's weight."""
+    n = 6
+    motion = pose(skeleton, np.tile([0.0, standing_height(skeleton), 0.0], (n, 1)))
+    corners = cd.sole_corners(motion)
+    feet = np.asarray(motion.kinematics.foot_points)
+    assert corners.shape == (n, 2 * len(skeleton.foot_points), 3)
+    pairs = corners.reshape(n, len(skeleton.foot_points), 2, 3)
+    np.testing.assert_allclose(pairs.mean(axis=2), feet, atol=1e-12)
+    for k, fp in enumerate(skeleton.foot_points):
+        foot = next(s for s in skeleton.joint(fp.joint).shapes if s.kind == "box")
+        width = np.linalg.norm(pairs[:, k, 1] - pairs[:, k, 0], axis=-1)
+        np.testing.assert_allclose(width, min(foot.size[0], foot.size[2]), atol=1e-12)  # 9 cm across, not 17.7
+    np.testing.assert_allclose(pairs[..., 1], feet[..., None, 1].repeat(2, -1), atol=1e-12)  # on the level sole
+    pts, mask, n_feet = cd.contact_points(motion, np.ones((n, len(skeleton.foot_points)), bool))
+    assert n_feet == corners.shape[1] and mask[:, :n_feet].all() and not mask[:, n_feet:].any()
+    res = cd.dynamics_residual(motion, np.ones((n, len(skeleton.foot_points)), bool))
+    assert res.contact_forces.shape == feet.shape and res.contact_mask.shape == feet.shape[:2]
+    assert res.force_n.max() < 1e-6
+    np.testing.assert_allclose(res.contact_forces.sum(axis=1), -skeleton.total_mass * GRAVITY[None].repeat(n, 0),
+                               atol=1e-6)

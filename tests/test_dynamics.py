@@ -66,7 +66,8 @@ def test_pyramid_edges_lie_on_the_friction_cone():
 
 
 def _loop_residual(motion, foot_mask, body_mask, ground, mu):
-    """A plain oracle of the residual metric: every frame, every point in contact, one NNLS over its pyramid edges."""
+    """A plain oracle of the residual metric: every frame, every point in contact (a foot point at the two corners of
+    the sole beside it), one NNLS over its pyramid edges."""
     from scipy.optimize import nnls
 
     from motionfix.centroidal import centroidal, required_wrench
@@ -74,12 +75,15 @@ def _loop_residual(motion, foot_mask, body_mask, ground, mu):
     sk = motion.skeleton
     state = centroidal(motion)
     req = required_wrench(motion, state=state)
-    feet = np.asarray(motion.kinematics.foot_points)
+    fk = motion.kinematics
+    corners = [[fk.positions[:, sk.index(fp.joint)]
+                + fk.rotations[:, sk.index(fp.joint)] @ (fp.offset + side * fp.half_width) for side in (-1.0, 1.0)]
+               for fp in sk.foot_points]
     low = np.asarray(motion.kinematics.lowest_point_positions)[:, [sk.index(n) for n in sk.body_contact_links]]
     out = np.zeros_like(req)
     for t in range(motion.n_frames):
         cols = []
-        for p, on in [(feet[t, k], foot_mask[t, k]) for k in range(feet.shape[1])] + \
+        for p, on in [(c[t], foot_mask[t, k]) for k, pair in enumerate(corners) for c in pair] + \
                      [(low[t, k], body_mask[t, k]) for k in range(low.shape[1])]:
             if on:
                 n = ground.normal(p[[0, 2]][None])[0]

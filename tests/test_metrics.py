@@ -209,7 +209,8 @@ def test_accel_error_and_pa_mpjpe_match_reference_implementations(walk):
 def test_a_gliding_body_is_carried_by_its_sliding_feet(skeleton):
     """Standing still on the floor and gliding at 1 m/s: too fast for a foot lock, yet the soles carry the weight
     (no acceleration, so no residual) -- the support points (contacts.detect_support) push, the lock schedule has
-    none. Lifted 5 cm, or gliding at 2 m/s, the feet do not count and the whole weight is residual."""
+    none. Lifted 5 cm, or gliding at 2 m/s 2 cm above the floor, the feet do not count and the whole weight is
+    residual; gliding at 2 m/s on the floor, the soles touch it (ContactConfig.touch_height) and push."""
     from motionfix.centroidal import dynamics_residual
     from motionfix.contacts import detect_contacts, detect_support
 
@@ -221,11 +222,30 @@ def test_a_gliding_body_is_carried_by_its_sliding_feet(skeleton):
     assert np.all(support.confidence == 0.5)
     assert evaluate(glide, ground=flat)["dynamics_residual_bw"] == pytest.approx(0.0, abs=1e-6)
     assert dynamics_residual(glide, lock, flat).mean_force_share == pytest.approx(1.0, abs=1e-6)
-    for motion in (standing(skeleton, 20, root_velocity=(2.0 / 30.0, 0.0, 0.0)), standing(skeleton, 20, height=0.05)):
+    for motion in (standing(skeleton, 20, height=0.02, root_velocity=(2.0 / 30.0, 0.0, 0.0)),
+                   standing(skeleton, 20, height=0.05)):
         assert not detect_support(motion, flat).mask.any()
         assert evaluate(motion, ground=flat)["dynamics_residual_bw"] == pytest.approx(1.0, abs=1e-6)
+    fast = standing(skeleton, 20, root_velocity=(2.0 / 30.0, 0.0, 0.0))
+    assert detect_support(fast, flat).mask.all()
+    assert evaluate(fast, ground=flat)["dynamics_residual_bw"] == pytest.approx(0.0, abs=1e-6)
     # a stance schedule is kept as it is, with its frames at full confidence
     still = standing(skeleton, 20)
     assert detect_support(still, flat, contacts=detect_contacts(still, flat)).confidence.max() == 1.0
     with pytest.raises(ValueError, match="contact mask must have shape"):
         detect_support(glide, flat, contacts=np.zeros((3, 4), bool))
+
+
+def test_the_residual_lets_the_scored_motions_own_resting_feet_push(skeleton):
+    """A body standing still on the floor, scored against a ground truth hovering 10 cm above it (which has no
+    contact at all): the scored motion's own soles rest on the floor and carry it, so its residual is 0; with the
+    ground truth's contacts alone (dynamics_residual_labelled_bw) the whole weight is residual. The ground truth
+    scored against itself has only its own contacts: the whole weight."""
+    flat = PlaneGround.flat(0.0)
+    still, hovering = standing(skeleton, 20), standing(skeleton, 20, height=0.10)
+    scored = evaluate(still, hovering, ground=flat)
+    assert scored["dynamics_residual_bw"] == pytest.approx(0.0, abs=1e-6)
+    assert scored["dynamics_residual_labelled_bw"] == pytest.approx(1.0, abs=1e-6)
+    assert scored["dynamics_residual_feet_bw"] == pytest.approx(0.0, abs=1e-6)
+    own = evaluate(hovering, hovering, ground=flat)
+    assert own["dynamics_residual_bw"] == own["dynamics_residual_labelled_bw"] == pytest.approx(1.0, abs=1e-6)
