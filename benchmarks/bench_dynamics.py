@@ -7,6 +7,8 @@ and ``bench_dynamics.json`` beside this file; ``--quick`` uses four clips and sk
    ``motionfix.noise.corrupt`` seed 0, scored against the clean clip with contacts detected on it): the noisy input,
    the kinematic stage alone (``CleanConfig(dynamics=False)``) and kinematic + dynamics (the default), with the clean
    clips' own row. Targets: mean ``dynamics_residual_bw`` of the cleaned motion <= 0.05; kinematic metrics kept.
+   The residual's contacts are the ground truth's and the scored motion's own (:mod:`motionfix.metrics`);
+   ``dynamics_residual_labelled_bw`` (the ground truth's alone) is beside it.
 2. **Per clip**: the stage's own status, residual with its contact schedule, flight-phase parabola error.
 3. **Flight** on the clean clips with flight phases (jump, backflip, cartwheel and others) at their own frame rate:
    largest CoM distance from a ballistic parabola before and after the stage (target <= 1 cm).
@@ -182,6 +184,7 @@ def gate_table(clips):
         m = row.metrics
         rows.append({"row": row.cleaner, "mpjpe_mm": m.get("mpjpe_mm"), "accel_mm": m.get("accel_error_mm_per_frame2"),
                      "residual_bw": m.get("dynamics_residual_bw"),
+                     "labelled_residual_bw": m.get("dynamics_residual_labelled_bw"),
                      "own_residual_bw": float(np.mean(own[row.cleaner])) if row.cleaner in own else None})
     return rows
 
@@ -209,9 +212,9 @@ def main(argv=None) -> int:
              f"{' --quick' if args.quick else ''}`; {platform.machine()}, "
              f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
              f"total {time.perf_counter() - t_start:.0f} s. All numbers from this one run.", "",
-             "## 1. Scoreboard (`motionfix.bench.bench`, ground truth contacts, level floor)", "",
+             "## 1. Scoreboard (`motionfix.bench.bench`, ground truth and own contacts, level floor)", "",
              board.to_markdown(), ""]
-    keys = ["dynamics_residual_bw", "mpjpe_mm", "accel_error_mm_per_frame2", "foot_skating_mm_per_frame",
+    keys = ["dynamics_residual_bw", "dynamics_residual_labelled_bw", "mpjpe_mm", "accel_error_mm_per_frame2", "foot_skating_mm_per_frame",
             "penetration_mean_mm"]
     summary = [[row.cleaner] + [f"{row.metrics.get(k, float('nan')):.4g}" if row.ok else row.status for k in keys]
                + [f"{row.frames_per_s:.0f}"] for row in board.rows]
@@ -243,10 +246,12 @@ def main(argv=None) -> int:
     def num(v, fmt):
         return "-" if v is None else format(v, fmt)
 
-    lines += ["## 6. The quality gate's trade-off (the clips of 1., ground-truth contacts as there)", "",
-              _md_table(["row", "MPJPE [mm]", "accel err [mm/frame^2]", "residual [bw]", "stage's own residual [bw]"],
+    lines += ["## 6. The quality gate's trade-off (the clips of 1., contacts as there)", "",
+              _md_table(["row", "MPJPE [mm]", "accel err [mm/frame^2]", "residual [bw]", "labelled residual [bw]",
+                         "stage's own residual [bw]"],
                         [[r["row"], num(r["mpjpe_mm"], ".1f"), num(r["accel_mm"], ".2f"), num(r["residual_bw"], ".3f"),
-                          num(r["own_residual_bw"], ".3f")] for r in gates]), ""]
+                          num(r["labelled_residual_bw"], ".3f"), num(r["own_residual_bw"], ".3f")] for r in gates]),
+              ""]
     text = "\n".join(lines) + "\n"
     print(text)
     from motionfix.fileio import atomic_write

@@ -5,7 +5,8 @@ jump that hangs in the air). This stage moves the body so that its centroidal dy
 
 1. **Problem** (:class:`CentroidalProblem`): the kinematic CoM ``c_ref`` (T, 3), the angular-momentum rate ``dL/dt``
    (T, 3) of the current pose (link masses *and* inertias, time-varying with pose, from
-   :func:`motionfix.centroidal.centroidal`), the foot points ``p`` (T, P, 3) and the lowest points of the other links
+   :func:`motionfix.centroidal.centroidal`), the contact points ``p``: the sole corners of the foot points (T, 2 P,
+   3; two at each heel and toe, :func:`motionfix.centroidal.sole_corners`) and the lowest points of the other links
    that touch the ground somewhere in the clip (hands, knees, back: :func:`motionfix.contacts.detect_body_contacts`,
    ``body_contacts``), the terrain normals under them, and where a contact force may act: the contact schedule, the
    foot points near the ground and not fast outside it (``support``: a pivoting or sliding foot, as the residual
@@ -165,15 +166,16 @@ class DynamicsConfig:
             Both default to no gate; inside ``trajopt.clean`` (:func:`config_from_clean`) they are
             :data:`CLEAN_MAX_POSE_CHANGE` and :data:`CLEAN_MAX_ACCEL_CHANGE`.
         quality_tries: re-fits with a smaller CoM correction before the gate gives up and keeps the input.
-        tighten: where the gate scaled the correction down to ``s`` < 1 and the residual is still above
-            ``tolerance_bw``, solve once more with ``com_sigma`` and ``shift_accel_sigma`` multiplied by ``s`` (the
+        tighten: where the gate scaled the correction down to ``s`` < 1 (whether or not the residual is within
+            ``tolerance_bw``: a spin at 4.6 % goes to 1.5 %), solve once more with ``com_sigma`` and ``shift_accel_sigma`` multiplied by ``s`` (the
             correction priced ``1 / s^2`` higher, so the QP spends a smaller correction where it removes the most
             residual instead of a uniformly shrunk copy of the full one) and the re-fit's ``refit_root_sigma`` and
             ``refit_hanging_sigma`` at :data:`TIGHT_REFIT_SIGMA` where unset (the CoM moved by the pelvis and the
             legs: the arms and the trunk's tilt, far from the root, change the gate's root-aligned accelerations
             most), and keep the result with less residual (measured on the 15 bench clips, noise seeds 0-3:
             residual 0.139 -> 0.124 bw, MPJPE unchanged, acceleration error +0.03 mm/frame^2; the priced solve alone
-            0.134, the stiff re-fit alone 0.134 and as the default of every solve 0.134).
+            0.134, the stiff re-fit alone 0.134 and as the default of every solve 0.134; solving again where the
+            first result is within tolerance too: 0.0441 -> 0.0423 bw at seed 0, the metric of 2026-12-17).
         ballistic: finally translate the whole body in every flight run so its CoM follows a parabola exactly
             (:func:`ballistic_flight`: root translation only, so root-aligned poses and accelerations, and hence the
             quality gate's measures, do not change; the frames the input's contact schedule locks never move; a
@@ -1347,8 +1349,7 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
                    config: DynamicsConfig = DynamicsConfig(), *, check=None) -> DynamicsResult:
     """Make ``motion`` consistent with centroidal dynamics under its contacts (see the module docstring).
 
-    Where the quality gate scaled the correction down and the residual is still above ``config.tolerance_bw``,
-    ``config.tighten`` solves once more with the correction priced higher and a stiffer re-fit (within what is left
+    Where the quality gate scaled the correction down, ``config.tighten`` solves once more with the correction priced higher and a stiffer re-fit (within what is left
     of ``config.time_limit``) and keeps the result with less residual.
 
     Args:
@@ -1371,7 +1372,7 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
     first = _solve_once(motion, contacts, ground, config, check)
     scale = first.correction_scale
     left = config.time_limit - (time.perf_counter() - t0)
-    if not (config.tighten and 0.0 < scale < 1.0 and left > 0 and first.status == "infeasible"):
+    if not (config.tighten and 0.0 < scale < 1.0 and left > 0 and first.status in ("converged", "infeasible")):
         return first
 
     def or_tight(sigma):
@@ -1393,7 +1394,7 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
 def _solve_once(motion: Motion, contacts: ContactSchedule | None, ground: Ground | None, config: DynamicsConfig,
                 check) -> DynamicsResult:
     """One run of the stage (:func:`solve_dynamics`, without its tightened second solve)."""
-    from motionfix.centroidal import centroidal
+    from motionfix.centroidal import centroidal, sole_corners
     from motionfix.contacts import detect_body_contacts, detect_contacts, detect_support, estimate_ground
 
     t_start = time.perf_counter()
@@ -1507,16 +1508,23 @@ def _solve_once(motion: Motion, contacts: ContactSchedule | None, ground: Ground
     current = motion
     best = (input_residual.mean_force_share, motion, np.zeros(feet0.shape), contacts, input_residual, com_ref)
     status: DynamicsStatus = "converged"
-    # the QP's points: foot points, then the lowest points of the body links (never priced, no timing shifts)
-    qp_allowed = np.concatenate([allowed, body_allowed], axis=1)
-    qp_optional = np.concatenate([optional, np.zeros(body_allowed.shape, bool)], axis=1)
+    # the QP's points: the two sole corners of every foot point (pushing where it may: the foot's centre of pressure
+    # moves across the sole too, as the residual has it), then the lowest points of the body links (never priced, no
+    # timing shifts)
+    corners = 2 * n_feet
+    qp_allowed = np.concatenate([np.repeat(allowed, 2, axis=1), body_allowed], axis=1)
+    qp_optional = np.concatenate([np.repeat(optional, 2, axis=1), np.zeros(body_allowed.shape, bool)], axis=1)
+
+    def foot_point_forces(forces: np.ndarray) -> np.ndarray:  # (T, 2 P + L, 3) -> (T, P, 3): corners summed
+        return np.asarray(forces)[:, :corners].reshape(len(forces), n_feet, 2, 3).sum(axis=2)
+
     force0 = np.where(qp_allowed.any(axis=1)[:, None], -mass * GRAVITY[None], 0.0)
     com0 = com_ref
     iters = 0
     solution = None
     for it in range(int(config.iterations)):
         state = centroidal(current)
-        points = np.concatenate([current.kinematics.foot_points,
+        points = np.concatenate([sole_corners(current),
                                  current.kinematics.lowest_point_positions[:, sk.indices(touching)]], axis=1)
         normals = np.asarray(ground.normal(points[..., [0, 2]]), float)
         for _ in range(int(config.sqp_iterations)):
@@ -1548,11 +1556,11 @@ def _solve_once(motion: Motion, contacts: ContactSchedule | None, ground: Ground
         iters = it + 1
         if info.com_error > 1e-4:
             warnings.append(f"pose re-fit left a CoM error of {info.com_error * 1000:.2f} mm")
-        used = optional & (np.linalg.norm(solution.forces[:, :n_feet], axis=-1) > 1e-3 * weight)
+        used = optional & (np.linalg.norm(foot_point_forces(solution.forces), axis=-1) > 1e-3 * weight)
         schedule = _timed_schedule(contacts, used, optional)
         res_now = residual(current, pushing(schedule), ground, mu=config.mu, body_contacts=body)
         if res_now.mean_force_share < best[0]:
-            best = (res_now.mean_force_share, current, np.asarray(solution.forces)[:, :n_feet], schedule, res_now,
+            best = (res_now.mean_force_share, current, foot_point_forces(solution.forces), schedule, res_now,
                     np.asarray(solution.com))
         if status == "time_limit":
             break
