@@ -166,8 +166,8 @@ class DynamicsConfig:
             Both default to no gate; inside ``trajopt.clean`` (:func:`config_from_clean`) they are
             :data:`CLEAN_MAX_POSE_CHANGE` and :data:`CLEAN_MAX_ACCEL_CHANGE`.
         quality_tries: re-fits with a smaller CoM correction before the gate gives up and keeps the input.
-        tighten: where the gate scaled the correction down to ``s`` < 1 (whether or not the residual is within
-            ``tolerance_bw``: a spin at 4.6 % goes to 1.5 %), solve once more with ``com_sigma`` and ``shift_accel_sigma`` multiplied by ``s`` (the
+        tighten: where the gate scaled the correction down to ``s`` < 1 and the residual is above
+            ``tighten_above``, solve once more with ``com_sigma`` and ``shift_accel_sigma`` multiplied by ``s`` (the
             correction priced ``1 / s^2`` higher, so the QP spends a smaller correction where it removes the most
             residual instead of a uniformly shrunk copy of the full one) and the re-fit's ``refit_root_sigma`` and
             ``refit_hanging_sigma`` at :data:`TIGHT_REFIT_SIGMA` where unset (the CoM moved by the pelvis and the
@@ -176,6 +176,10 @@ class DynamicsConfig:
             residual 0.139 -> 0.124 bw, MPJPE unchanged, acceleration error +0.03 mm/frame^2; the priced solve alone
             0.134, the stiff re-fit alone 0.134 and as the default of every solve 0.134; solving again where the
             first result is within tolerance too: 0.0441 -> 0.0423 bw at seed 0, the metric of 2026-12-17).
+        tighten_above: the second solve of ``tighten`` runs only where the first result's mean residual is above
+            this, bw, whether or not it is within ``tolerance_bw`` (a converged spin at 4.6 % goes to 1.5 %; the
+            tiled 600-frame walk at 0.9 % would take twice as long for a worse result, not kept).
+
         ballistic: finally translate the whole body in every flight run so its CoM follows a parabola exactly
             (:func:`ballistic_flight`: root translation only, so root-aligned poses and accelerations, and hence the
             quality gate's measures, do not change; the frames the input's contact schedule locks never move; a
@@ -217,6 +221,7 @@ class DynamicsConfig:
     max_accel_change: float = float("inf")
     quality_tries: int = 3
     tighten: bool = True
+    tighten_above: float = 0.02
     ballistic: bool = True
 
     def __post_init__(self):
@@ -226,7 +231,8 @@ class DynamicsConfig:
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"DynamicsConfig.{name} must be positive and finite, got {v!r}")
-        for name in ("force_regularization", "force_smoothness", "timing_price", "relabel_height", "keep_depth"):
+        for name in ("force_regularization", "force_smoothness", "timing_price", "relabel_height", "keep_depth",
+                     "tighten_above"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"DynamicsConfig.{name} must be finite and >= 0, got {v!r}")
@@ -1349,7 +1355,8 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
                    config: DynamicsConfig = DynamicsConfig(), *, check=None) -> DynamicsResult:
     """Make ``motion`` consistent with centroidal dynamics under its contacts (see the module docstring).
 
-    Where the quality gate scaled the correction down, ``config.tighten`` solves once more with the correction priced higher and a stiffer re-fit (within what is left
+    Where the quality gate scaled the correction down and the residual is above ``config.tighten_above``,
+    ``config.tighten`` solves once more with the correction priced higher and a stiffer re-fit (within what is left
     of ``config.time_limit``) and keeps the result with less residual.
 
     Args:
@@ -1372,7 +1379,8 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
     first = _solve_once(motion, contacts, ground, config, check)
     scale = first.correction_scale
     left = config.time_limit - (time.perf_counter() - t0)
-    if not (config.tighten and 0.0 < scale < 1.0 and left > 0 and first.status in ("converged", "infeasible")):
+    if not (config.tighten and 0.0 < scale < 1.0 and left > 0 and first.status in ("converged", "infeasible")
+            and first.mean_residual_share > config.tighten_above):
         return first
 
     def or_tight(sigma):
