@@ -136,6 +136,33 @@ def test_box_qp_matches_scipy_bounded_least_squares():
     assert np.sum(ref.x <= lb + 1e-9) > 0 and np.sum(ref.x >= ub - 1e-9) > 0  # bounds active on both sides
 
 
+def test_frame_wise_elimination_solves_the_centroidal_normal_equations(jump):
+    """The QP's linear algebra (each frame's force block of the sole corners eliminated, then a banded Cholesky in
+    the CoM) solves (H + diag(d)) x = r as SciPy's sparse LU does, for barrier diagonals of 1 to 1000."""
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import spsolve
+
+    from motionfix.centroidal import centroidal, sole_corners
+
+    clip = jump.slice(0, 40)
+    points = sole_corners(clip)
+    allowed = np.repeat(detect_contacts(clip, PlaneGround.flat(0.0)).mask, 2, axis=1)
+    allowed[5:9] = True  # double support, all corners
+    com = np.asarray(clip.kinematics.com)
+    weight = clip.skeleton.total_mass * G
+    problem = dyn.CentroidalProblem(clip.skeleton.total_mass, clip.dt, com, centroidal(clip).angular_momentum_rate,
+                                    points, np.tile([0.0, 1.0, 0.0], points.shape[:2] + (1,)), allowed,
+                                    np.zeros(allowed.shape, bool), com, np.tile([0.0, weight, 0.0], (40, 1)), 0.8)
+    qp = dyn.transcribe(problem, DynamicsConfig())
+    rng = np.random.default_rng(1)
+    n = qp.h.shape[0]
+    for d in (10.0 ** rng.uniform(0, 3, n), np.full(n, 1.0)):
+        r = rng.normal(size=n)
+        ref = spsolve((qp.h + sp.diags(d)).tocsc(), r)
+        x = dyn._FrameSchur(qp, 40, points.shape[1]).factor(d)(r)
+        assert np.linalg.norm(x - ref) <= 1e-6 * np.linalg.norm(ref)
+
+
 def test_box_qp_respects_deadline():
     import scipy.sparse as sp
 
