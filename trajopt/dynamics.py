@@ -5,8 +5,9 @@ jump that hangs in the air). This stage moves the body so that its centroidal dy
 
 1. **Problem** (:class:`CentroidalProblem`): the kinematic CoM ``c_ref`` (T, 3), the angular-momentum rate ``dL/dt``
    (T, 3) of the current pose (link masses *and* inertias, time-varying with pose, from
-   :func:`motionfix.centroidal.centroidal`), the contact points ``p``: the sole corners of the foot points (T, 2 P,
-   3; two at each heel and toe, :func:`motionfix.centroidal.sole_corners`) and the lowest points of the other links
+   :func:`motionfix.centroidal.centroidal`), the contact points ``p``: the foot points (T, P, 3; with
+   ``sole_corners`` the two sole corners beside each, :func:`motionfix.centroidal.sole_corners`, as the residual
+   metric has them) and the lowest points of the other links
    that touch the ground somewhere in the clip (hands, knees, back: :func:`motionfix.contacts.detect_body_contacts`,
    ``body_contacts``), the terrain normals under them, and where a contact force may act: the contact schedule, the
    foot points near the ground and not fast outside it (``support``: a pivoting or sliding foot, as the residual
@@ -180,6 +181,11 @@ class DynamicsConfig:
             this, bw, whether or not it is within ``tolerance_bw`` (a converged spin at 4.6 % goes to 1.5 %; the
             tiled 600-frame walk at 0.9 % would take twice as long for a worse result, not kept).
 
+        sole_corners: the QP's feet push at the two sole corners beside each heel and toe point, as the residual
+            metric's do (:func:`motionfix.centroidal.sole_corners`); off (default), at the heel and toe points on the
+            sole's centre line, a stricter model than the metric's with half the force variables (measured on the
+            15 bench clips, noise seeds 0-3: mean residual 0.0487 bw with corners, 0.0486 without; the stage about
+            1.9x faster without).
         ballistic: finally translate the whole body in every flight run so its CoM follows a parabola exactly
             (:func:`ballistic_flight`: root translation only, so root-aligned poses and accelerations, and hence the
             quality gate's measures, do not change; the frames the input's contact schedule locks never move; a
@@ -222,6 +228,7 @@ class DynamicsConfig:
     quality_tries: int = 3
     tighten: bool = True
     tighten_above: float = 0.02
+    sole_corners: bool = False
     ballistic: bool = True
 
     def __post_init__(self):
@@ -1516,15 +1523,18 @@ def _solve_once(motion: Motion, contacts: ContactSchedule | None, ground: Ground
     current = motion
     best = (input_residual.mean_force_share, motion, np.zeros(feet0.shape), contacts, input_residual, com_ref)
     status: DynamicsStatus = "converged"
-    # the QP's points: the two sole corners of every foot point (pushing where it may: the foot's centre of pressure
-    # moves across the sole too, as the residual has it), then the lowest points of the body links (never priced, no
-    # timing shifts)
-    corners = 2 * n_feet
-    qp_allowed = np.concatenate([np.repeat(allowed, 2, axis=1), body_allowed], axis=1)
-    qp_optional = np.concatenate([np.repeat(optional, 2, axis=1), np.zeros(body_allowed.shape, bool)], axis=1)
+    # the QP's points: the foot points (or the two sole corners beside each, pushing where it may), then the lowest
+    # points of the body links (never priced, no timing shifts)
+    per_point = 2 if config.sole_corners else 1
+    qp_allowed = np.concatenate([np.repeat(allowed, per_point, axis=1), body_allowed], axis=1)
+    qp_optional = np.concatenate([np.repeat(optional, per_point, axis=1), np.zeros(body_allowed.shape, bool)], axis=1)
 
     def foot_point_forces(forces: np.ndarray) -> np.ndarray:  # (T, 2 P + L, 3) -> (T, P, 3): corners summed
-        return np.asarray(forces)[:, :corners].reshape(len(forces), n_feet, 2, 3).sum(axis=2)
+        f = np.asarray(forces)[:, :per_point * n_feet]
+        return f.reshape(len(forces), n_feet, per_point, 3).sum(axis=2)
+
+    def foot_contact_points(m: Motion) -> np.ndarray:
+        return sole_corners(m) if config.sole_corners else np.asarray(m.kinematics.foot_points)
 
     force0 = np.where(qp_allowed.any(axis=1)[:, None], -mass * GRAVITY[None], 0.0)
     com0 = com_ref
@@ -1532,7 +1542,7 @@ def _solve_once(motion: Motion, contacts: ContactSchedule | None, ground: Ground
     solution = None
     for it in range(int(config.iterations)):
         state = centroidal(current)
-        points = np.concatenate([sole_corners(current),
+        points = np.concatenate([foot_contact_points(current),
                                  current.kinematics.lowest_point_positions[:, sk.indices(touching)]], axis=1)
         normals = np.asarray(ground.normal(points[..., [0, 2]]), float)
         for _ in range(int(config.sqp_iterations)):
