@@ -12,9 +12,9 @@ mass in the link frame). From a motion's forward kinematics this module computes
 * the **dynamics residual**: the part of that wrench the contacts cannot supply. Every foot point in contact (at the
   two corners of the sole at its end, :func:`sole_corners`: a foot's centre of pressure may move across the sole as
   well as along it), and the lowest point of every other link touching the ground (``body_contacts``, from
-  :func:`motionfix.contacts.detect_body_contacts`: hands, knees, back), may push with any non-negative combination of the four edges ``n +- mu t1``, ``n +- mu t2`` of a friction pyramid (inscribed
-  in the friction cone of coefficient ``mu``, default 0.8) around the ground normal ``n``. Per frame the best contact
-  forces solve the non-negative least-squares problem ``min_{lambda >= 0} |W (A lambda - w_req)|`` (SciPy's
+  :func:`motionfix.contacts.detect_body_contacts`: hands, knees, back), may push with any non-negative combination
+  of the four edges ``n +- mu t1``, ``n +- mu t2`` of a friction pyramid (inscribed in the friction cone of
+  coefficient ``mu``, default 0.8) around the ground normal ``n``. Per frame the best contact forces solve the non-negative least-squares problem ``min_{lambda >= 0} |W (A lambda - w_req)|`` (SciPy's
   ``nnls``), with ``W = diag(1, 1, 1, 1/l, 1/l, 1/l)`` and ``l = 1 m`` (newtons and newton-metres weigh alike). The
   residual ``w_req - A lambda`` is reported in N and N m per frame and as a share of body weight ``m |g|``.
 
@@ -37,7 +37,8 @@ from .motion import Motion
 from .arrays import read_only as _ro
 
 __all__ = ["Centroidal", "DynamicsResidual", "centroidal", "required_wrench", "dynamics_residual",
-           "contact_points", "sole_corners", "friction_pyramid", "friction_pyramids", "DEFAULT_MU", "TORQUE_LENGTH_SCALE"]
+           "contact_points", "sole_corners", "friction_pyramid", "friction_pyramids", "DEFAULT_MU",
+           "TORQUE_LENGTH_SCALE"]
 
 #: Default friction coefficient of the contact pyramid.
 DEFAULT_MU: float = 0.8
