@@ -214,8 +214,8 @@ def main(argv=None) -> int:
              f"total {time.perf_counter() - t_start:.0f} s. All numbers from this one run.", "",
              "## 1. Scoreboard (`motionfix.bench.bench`, ground truth and own contacts, level floor)", "",
              board.to_markdown(), ""]
-    keys = ["dynamics_residual_bw", "dynamics_residual_labelled_bw", "mpjpe_mm", "accel_error_mm_per_frame2", "foot_skating_mm_per_frame",
-            "penetration_mean_mm"]
+    keys = ["dynamics_residual_bw", "dynamics_residual_labelled_bw", "mpjpe_mm", "accel_error_mm_per_frame2",
+            "foot_skating_mm_per_frame", "penetration_mean_mm"]
     summary = [[row.cleaner] + [f"{row.metrics.get(k, float('nan')):.4g}" if row.ok else row.status for k in keys]
                + [f"{row.frames_per_s:.0f}"] for row in board.rows]
     lines += ["Selected columns:", "", _md_table(["row"] + keys + ["frames/s"], summary), ""]
