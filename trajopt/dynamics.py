@@ -175,12 +175,12 @@ class DynamicsConfig:
             legs: the arms and the trunk's tilt, far from the root, change the gate's root-aligned accelerations
             most), and keep the result with less residual (measured on the 15 bench clips, noise seeds 0-3:
             residual 0.139 -> 0.124 bw, MPJPE unchanged, acceleration error +0.03 mm/frame^2; the priced solve alone
-            0.134, the stiff re-fit alone 0.134 and as the default of every solve 0.134; solving again where the
-            first result is within tolerance too: 0.0441 -> 0.0423 bw at seed 0, the metric of 2026-12-17).
+            0.134, the stiff re-fit alone 0.134 and as the default of every solve 0.134; solving again also where
+            the first result is within tolerance, above ``tighten_above``: 0.0509 -> 0.0486 bw, seed 0 0.0434 ->
+            0.0417, with the residual metric of 2026-12-17).
         tighten_above: the second solve of ``tighten`` runs only where the first result's mean residual is above
-            this, bw, whether or not it is within ``tolerance_bw`` (a converged spin at 4.6 % goes to 1.5 %; the
-            tiled 600-frame walk at 0.9 % would take twice as long for a worse result, not kept).
-
+            this, bw, whether or not it is within ``tolerance_bw`` (the tiled 600-frame walk, converged at 0.9 %,
+            would take twice as long for a worse result, not kept).
         sole_corners: the QP's feet push at the two sole corners beside each heel and toe point, as the residual
             metric's do (:func:`motionfix.centroidal.sole_corners`); off (default), at the heel and toe points on the
             sole's centre line, a stricter model than the metric's with half the force variables (measured on the
