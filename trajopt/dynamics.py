@@ -1529,7 +1529,7 @@ def _solve_once(motion: Motion, contacts: ContactSchedule | None, ground: Ground
     qp_allowed = np.concatenate([np.repeat(allowed, per_point, axis=1), body_allowed], axis=1)
     qp_optional = np.concatenate([np.repeat(optional, per_point, axis=1), np.zeros(body_allowed.shape, bool)], axis=1)
 
-    def foot_point_forces(forces: np.ndarray) -> np.ndarray:  # (T, 2 P + L, 3) -> (T, P, 3): corners summed
+    def foot_point_forces(forces: np.ndarray) -> np.ndarray:  # (T, per_point P + L, 3) -> (T, P, 3): corners summed
         f = np.asarray(forces)[:, :per_point * n_feet]
         return f.reshape(len(forces), n_feet, per_point, 3).sum(axis=2)
 
