@@ -11,8 +11,15 @@ Methods (``method=``):
 * ``"smoothed"``: pysindy's ``SmoothedFiniteDifference`` (a Savitzky-Golay smoother, then finite differences), for
   noisy signals such as raw estimates; the window adapts to short clips.
 * ``"spectral"``: pysindy's ``SpectralDerivative`` (FFT), for periodic (looping) signals.
+
+The two finite-difference methods are linear and banded in time: for a uniform grid their operator (a sparse
+(T, T) matrix) is read off pysindy once per length, spacing and order (by applying pysindy to a few probe columns,
+:func:`_operator`), checked against a direct pysindy call, cached, and then applied as a sparse product. The result
+is pysindy's to rounding, at a fraction of its per-call cost (it recomputes its stencils on every call).
 """
 from __future__ import annotations
+
+import functools
 
 import numpy as np
 
@@ -36,6 +43,41 @@ def _differentiator(method: str, order: int, n: int):
     if method == "spectral":
         return ps.SpectralDerivative(d=order)
     raise ValueError(f"unknown derivative method {method!r}; choose one of {', '.join(METHODS)}")
+
+
+_PROBE_HALF_WIDTH = 24  # the methods' stencils reach at most ~15 samples (window 11 plus the boundary stencils)
+
+
+@functools.lru_cache(maxsize=64)
+def _operator(method: str, order: int, n: int, dt: float):
+    """The sparse (n, n) operator of ``method``'s ``order``-th derivative on ``n`` samples ``dt`` apart, or ``None``
+    where it cannot be read off (not banded within :data:`_PROBE_HALF_WIDTH`, or not pysindy's to rounding).
+
+    Column ``j`` of a banded operator only reaches rows ``j - b .. j + b``, so summing the unit columns ``j = k mod
+    (2 b + 1)`` into probe ``k`` and differentiating the ``2 b + 1`` probes gives every entry exactly once."""
+    import scipy.sparse as sp
+
+    b = _PROBE_HALF_WIDTH
+    w = min(2 * b + 1, n)
+    t = np.arange(n) * dt
+    diff = _differentiator(method, order, n)
+    probes = np.zeros((n, w))
+    probes[np.arange(n), np.arange(n) % w] = 1.0
+    y = np.asarray(diff._differentiate(probes, t), float)
+    rows, cols = [], []
+    for off in range(-b, b + 1):
+        i = np.arange(max(0, -off), min(n, n - off))
+        rows.append(i)
+        cols.append(i + off)
+    rows, cols = np.concatenate(rows), np.concatenate(cols)
+    vals = y[rows, cols % w]
+    op = sp.csr_matrix((vals, (rows, cols)), shape=(n, n))
+    op.eliminate_zeros()
+    check = np.random.default_rng(0).standard_normal((n, 2))
+    direct = np.asarray(_differentiator(method, order, n)._differentiate(check, t), float)
+    if not np.allclose(op @ check, direct, rtol=1e-9, atol=1e-9 * float(np.abs(direct).max(initial=1.0))):
+        return None
+    return op
 
 
 def derivative(x: np.ndarray, dt: float, order: int = 1, method: str = DEFAULT_METHOD) -> np.ndarray:
@@ -68,6 +110,9 @@ def derivative(x: np.ndarray, dt: float, order: int = 1, method: str = DEFAULT_M
         # pysindy's FiniteDifference stops at d=2 on short arrays: differentiate the acceleration once more
         acc = derivative(x, dt, 2, method)
         return derivative(acc, dt, 1, method)
+    op = _operator(method, order, n, float(dt)) if method in ("finite_difference", "smoothed") else None
+    if op is not None:
+        return np.asarray(op @ flat).reshape(x.shape)
     t = np.arange(n) * dt
     out = _differentiator(method, order, n)._differentiate(flat, t)
     return np.asarray(out).reshape(x.shape)

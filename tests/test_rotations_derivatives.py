@@ -57,3 +57,25 @@ def test_angular_velocity_of_a_constant_spin():
     np.testing.assert_allclose(d.angular_velocity(q, dt), np.broadcast_to(1.5 * axis, (40, 3)), atol=2e-3)
     np.testing.assert_allclose(d.angular_velocity(q, dt, frame="body"), np.broadcast_to(1.5 * axis, (40, 3)),
                                atol=2e-3)
+
+
+@pytest.mark.parametrize("method", ["finite_difference", "smoothed"])
+@pytest.mark.parametrize("n", [5, 12, 49, 50, 301])
+def test_cached_operator_is_pysindys_derivative(method, n):
+    """The sparse operator read off pysindy with probe columns gives what a direct pysindy call gives, for every
+    order, at the lengths around the probe width (49) and on short clips."""
+    import pysindy as ps
+
+    x = np.random.default_rng(n).standard_normal((n, 4, 3))
+    dt = 1 / 30
+    t = np.arange(n) * dt
+    for order in (1, 2):
+        assert d._operator(method, order, n, dt) is not None
+        direct = (ps.FiniteDifference(order=2, d=order) if method == "finite_difference" else
+                  d._differentiator(method, order, n))._differentiate(x.reshape(n, -1), t).reshape(x.shape)
+        np.testing.assert_allclose(d.derivative(x, dt, order, method), direct, rtol=1e-10, atol=1e-9)
+    # the operator only reaches a few samples: an impulse's derivative is zero far from it
+    impulse = np.zeros(n)
+    impulse[n // 2] = 1.0
+    far = np.abs(np.arange(n) - n // 2) > 16
+    assert np.all(d.derivative(impulse, dt, 2, method)[far] == 0.0)
