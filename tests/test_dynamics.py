@@ -397,6 +397,19 @@ def test_jump_feet_stay_where_they_stood(jump, jump_result):
     assert np.any(before[stance][:, 1] < ground.level_height - 1e-3)  # the lift was exercised
 
 
+def test_outer_iterations_stop_once_the_residual_is_low(jump):
+    """``stop_below``: the stage stops after the first QP and re-fit whose motion is within it (the same result as
+    one iteration), and runs every iteration with 0."""
+    one = solve_dynamics(jump, config=DynamicsConfig(iterations=1, tighten=False))
+    early = solve_dynamics(jump, config=DynamicsConfig(iterations=3, stop_below=1.0, tighten=False))
+    assert one.iterations == early.iterations == 1
+    np.testing.assert_array_equal(early.motion.to_array(), one.motion.to_array())
+    full = solve_dynamics(jump, config=DynamicsConfig(iterations=2, stop_below=0.0, tighten=False))
+    assert full.iterations == 2
+    with pytest.raises(ValueError, match="stop_below"):
+        DynamicsConfig(stop_below=-0.1)
+
+
 def test_a_floating_clip_with_no_contacts_is_infeasible_and_returned_unchanged(walk):
     floating = walk.translated([0.0, 1.0, 0.0])  # a walk a metre above the floor: nothing to push against
     none = ContactSchedule(tuple(p.name for p in walk.skeleton.foot_points), np.zeros((walk.n_frames, 4), bool))

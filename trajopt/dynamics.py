@@ -132,6 +132,10 @@ class DynamicsConfig:
         swing_ramp: foot points farther than this from their contacts (s) move with the CoM correction instead of
             staying put (a ramp in between), so flight corrections translate the whole body.
         iterations: outer iterations (QP, then pose re-fit).
+        stop_below: the outer iterations stop early once the re-fitted motion's mean residual is at or below this
+            share of body weight (a further iteration would only refine a motion already well within
+            ``tolerance_bw``, at the cost of a QP and a re-fit: on the tiled 300-frame walk the first iteration
+            leaves 0.5 %, the second 0.08 %, in twice the time); 0 always runs ``iterations``.
         sqp_iterations: QP solves per outer iteration (re-linearising ``c x f``).
         refit_iterations: Gauss-Newton steps of the pose re-fit.
         refit_root_sigma: the re-fit's rotation scale of the root (rad; ``None``: :func:`refit_com`'s
@@ -209,6 +213,7 @@ class DynamicsConfig:
     body_contacts: bool = True
     swing_ramp: float = 0.15
     iterations: int = 2
+    stop_below: float = 0.01
     sqp_iterations: int = 1
     refit_iterations: int = 6
     refit_root_sigma: float | None = None
@@ -239,7 +244,7 @@ class DynamicsConfig:
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"DynamicsConfig.{name} must be positive and finite, got {v!r}")
         for name in ("force_regularization", "force_smoothness", "timing_price", "relabel_height", "keep_depth",
-                     "tighten_above"):
+                     "tighten_above", "stop_below"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"DynamicsConfig.{name} must be finite and >= 0, got {v!r}")
@@ -1580,7 +1585,7 @@ def _solve_once(motion: Motion, contacts: ContactSchedule | None, ground: Ground
         if res_now.mean_force_share < best[0]:
             best = (res_now.mean_force_share, current, foot_point_forces(solution.forces), schedule, res_now,
                     np.asarray(solution.com))
-        if status == "time_limit":
+        if status == "time_limit" or res_now.mean_force_share <= config.stop_below:
             break
     if solution is None:
         return result(motion, status if status == "time_limit" else "failed", contacts, zero_forces, 0,
