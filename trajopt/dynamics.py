@@ -882,13 +882,11 @@ def _refit_jacobian(motion: Motion, layout: list[_Dof], subtree: np.ndarray, poi
                / np.maximum(sub_mass, 1e-12)[None, :, None])
     T, P = feet.shape[:2]
     n_dof = layout[-1].columns.stop
-    jac = np.zeros((T, 3 + 3 * P, n_dof))
+    jac = np.zeros((T, 1 + P, 3, n_dof))  # rows: the CoM, then each point; (x, y, z) each
     for d in layout:
         j = sk.joint(d.joint)
         if d.kind == "translation":
-            jac[:, :3, d.columns] = np.eye(3)
-            for k in range(P):
-                jac[:, 3 + 3 * k: 6 + 3 * k, d.columns] = np.eye(3)
+            jac[:, :, np.arange(3), np.arange(d.columns.start, d.columns.stop)] = 1.0
             continue
         origin = pos[:, j.index]  # (T, 3)
         if d.kind == "rotation":
@@ -897,12 +895,19 @@ def _refit_jacobian(motion: Motion, layout: list[_Dof], subtree: np.ndarray, poi
             frame = mat[:, j.parent_index] @ rot.to_matrix(j.origin_rotation)
             axes = (frame @ j.axis)[:, None, :]  # (T, 1, 3)
         arm = (sub_mass[j.index] / total) * (sub_com[:, j.index] - origin)  # (T, 3)
-        jac[:, :3, d.columns] = np.swapaxes(np.cross(axes, arm[:, None, :]), 1, 2)
-        for k in range(P):
-            if subtree[j.index, foot_link[k]]:
-                lever = feet[:, k] - origin
-                jac[:, 3 + 3 * k: 6 + 3 * k, d.columns] = np.swapaxes(np.cross(axes, lever[:, None, :]), 1, 2)
-    return com, feet, jac
+        # a rotation about axis a moves a point at lever r by a x r: every row block this joint's subtree holds
+        moved = np.flatnonzero(subtree[j.index, foot_link])  # the points in this joint's subtree
+        levers = np.concatenate([arm[:, None], feet[:, moved] - origin[:, None]], axis=1)  # (T, 1 + moved, 3)
+        rows = np.concatenate([[0], 1 + moved])
+        jac[:, rows, :, d.columns] = np.swapaxes(_cross(axes[:, None], levers[:, :, None]), 2, 3)
+    return com, feet, jac.reshape(T, 3 + 3 * P, n_dof)
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a x b`` over the last axis (length 3), broadcast (``numpy.cross`` without its per-call overhead)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
 
 
 def _apply_step(motion: Motion, layout: list[_Dof], step: np.ndarray) -> Motion:
