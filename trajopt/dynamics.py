@@ -34,7 +34,8 @@ jump that hangs in the air). This stage moves the body so that its centroidal dy
    contacts (:func:`refit_com`'s ``point_weights``) and swing feet move with the correction; with
    ``rigid_feet`` (on inside ``trajopt.clean``) a sole corner is pinned too (:func:`sole_points`: each foot's
    position *and* orientation) and swing feet translate rigidly, never lower than they were near the floor. The
-   pose changes, so ``dL/dt`` changes: steps 1-3 repeat ``iterations`` times.
+   pose changes, so ``dL/dt`` changes: steps 1-3 repeat up to ``iterations`` times (``stop_below``: no further once
+   the re-fitted motion's residual is that low).
 4. **Quality gate** (:func:`keep_quality`, on inside ``trajopt.clean``): the result may move the pose at most
    ``max_pose_change`` (root-aligned MPJPE against the kinematic result) and its accelerations at most
    ``max_accel_change``; beyond that the CoM correction is scaled down and re-fitted, or the input kept. Inside
@@ -135,7 +136,8 @@ class DynamicsConfig:
         stop_below: the outer iterations stop early once the re-fitted motion's mean residual is at or below this
             share of body weight (a further iteration would only refine a motion already well within
             ``tolerance_bw``, at the cost of a QP and a re-fit: on the tiled 300-frame walk the first iteration
-            leaves 0.5 %, the second 0.08 %, in twice the time); 0 always runs ``iterations``.
+            leaves 0.5 %, the second 0.08 %, in twice the time; the 15 bench clips at noise seed 0: mean residual
+            0.0417 -> 0.0421 bw); 0 always runs ``iterations``.
         sqp_iterations: QP solves per outer iteration (re-linearising ``c x f``).
         refit_iterations: Gauss-Newton steps of the pose re-fit.
         refit_root_sigma: the re-fit's rotation scale of the root (rad; ``None``: :func:`refit_com`'s
