@@ -74,7 +74,7 @@ def _operator(method: str, order: int, n: int, dt: float):
     op = sp.csr_matrix((vals, (rows, cols)), shape=(n, n))
     op.eliminate_zeros()
     check = np.random.default_rng(0).standard_normal((n, 2))
-    direct = np.asarray(_differentiator(method, order, n)._differentiate(check, t), float)
+    direct = np.asarray(diff._differentiate(check, t), float)
     if not np.allclose(op @ check, direct, rtol=1e-9, atol=1e-9 * float(np.abs(direct).max(initial=1.0))):
         return None
     return op
