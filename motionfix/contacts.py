@@ -304,15 +304,8 @@ def _pushes(h: np.ndarray, speed: np.ndarray, config: ContactConfig) -> np.ndarr
 def _footless(skeleton) -> np.ndarray:
     """(L,) bool over :attr:`Skeleton.body_contact_links`: the links whose subtree holds no foot (arms, chest,
     neck), which may rest on the ground a little above their geometry (``ContactConfig.rest_height``)."""
-    carrying = set()
-    for foot in skeleton.feet.values():
-        joint = skeleton.joint(foot)
-        while True:
-            carrying.add(joint.name)
-            if joint.parent is None:
-                break
-            joint = skeleton.joint(joint.parent)
-    return np.array([name not in carrying for name in skeleton.body_contact_links], bool)
+    carrying = skeleton.subtree[:, skeleton.indices(skeleton.feet.values())].any(axis=1)
+    return ~carrying[skeleton.indices(skeleton.body_contact_links)]
 
 
 def _body_pushes(motion: Motion, h: np.ndarray, speed: np.ndarray, config: ContactConfig) -> np.ndarray:

@@ -369,6 +369,16 @@ class Skeleton:
         return tuple(j.name for j in self.joints if j.shapes and j.name not in feet)
 
     @property
+    def subtree(self) -> np.ndarray:
+        """(J, J) bool, read-only: ``S[j, i]`` when link ``i`` is in the subtree of joint ``j`` (moved by it;
+        ``S[j, j]`` is true)."""
+        s = np.eye(len(self.joints), dtype=bool)
+        for j in self.joints[::-1]:  # children after parents: accumulate bottom-up
+            if j.parent_index >= 0:
+                s[j.parent_index] |= s[j.index]
+        return _ro(s)
+
+    @property
     def masses(self) -> np.ndarray:
         """(J,) link masses in skeleton order, kg."""
         return _ro([j.mass for j in self.joints])

@@ -54,6 +54,17 @@ def test_skeleton_structure(skeleton):
         assert j.parent_index < j.index
     with pytest.raises(KeyError, match="unknown joint"):
         skeleton.index("tail")
+    # subtree: joint j moves link i exactly when j lies on i's chain of parents (or is i)
+    sub = skeleton.subtree
+    for i in skeleton.joints:
+        chain, j = set(), i
+        while j is not None:
+            chain.add(j.name)
+            j = skeleton.joint(j.parent) if j.parent is not None else None
+        assert {n for n in skeleton.names if sub[skeleton.index(n), i.index]} == chain
+    assert {n for n in skeleton.names if sub[skeleton.index("chest"), skeleton.index(n)]} == {
+        "chest", "neck", "right_shoulder", "right_elbow", "right_wrist", "left_shoulder", "left_elbow", "left_wrist"}
+    assert not sub.flags.writeable
 
 
 def test_zero_pose_stands_on_its_soles(skeleton):

@@ -781,16 +781,6 @@ def _single_threaded_blas():
 
 # ---- pose re-fit ----------------------------------------------------------------------------------------------------
 
-def _subtree_matrix(skeleton) -> np.ndarray:
-    """(J, J) bool: ``S[j, i]`` when link ``i`` is moved by joint ``j`` (``i`` in the subtree of ``j``)."""
-    n = len(skeleton.joints)
-    s = np.eye(n, dtype=bool)
-    for j in skeleton.joints[::-1]:  # children after parents: accumulate bottom-up
-        if j.parent_index >= 0:
-            s[j.parent_index] |= s[j.index]
-    return s
-
-
 @dataclass(frozen=True)
 class _Dof:
     """One block of pose degrees of freedom: ``kind`` "translation" (3), "rotation" (3, world axes), "angle" (1)."""
@@ -816,19 +806,12 @@ def _dof_layout(skeleton) -> list[_Dof]:
 
 def sole_points(skeleton) -> tuple[tuple[str, np.ndarray], ...]:
     """The re-fit's pinned points: every foot point ``(joint name, (3,) offset in the link frame, m)`` and, per foot,
-    a corner of the sole beside the heel point (sole centre line + half the box's width), so that a stance foot's
-    three points fix its orientation too (with heel and toe alone it may roll about its centre line and put a sole
-    corner into the ground)."""
+    a corner of the sole beside the heel point (:attr:`FootPoint.half_width` across from it), so that a stance
+    foot's three points fix its orientation too (with heel and toe alone it may roll about its centre line and put a
+    sole corner into the ground)."""
     out = [(fp.joint, np.asarray(fp.offset, float)) for fp in skeleton.foot_points]
-    for joint in dict.fromkeys(fp.joint for fp in skeleton.foot_points):
-        box = next(s for s in skeleton.joint(joint).shapes if s.kind == "box")
-        r = rot.to_matrix(box.rotation)
-        half = 0.5 * np.asarray(box.size, float)
-        down = int(np.argmax(np.abs(r[UP_AXIS, :])))
-        across = min((a for a in range(3) if a != down), key=lambda a: half[a])
-        heel = next(fp for fp in skeleton.foot_points if fp.joint == joint and fp.kind == "heel")
-        out.append((joint, np.asarray(heel.offset, float) + r[:, across] * half[across]))
-    return tuple(out)
+    return tuple(out + [(fp.joint, np.asarray(fp.offset, float) + np.asarray(fp.half_width, float))
+                        for fp in skeleton.foot_points if fp.kind == "heel"])
 
 
 def _points_world(motion: Motion, points) -> np.ndarray:
@@ -981,7 +964,7 @@ def refit_com(motion: Motion, com_target: np.ndarray, point_targets: np.ndarray 
     if target.shape != (motion.n_frames, 3):
         raise ValueError(f"com_target must have shape ({motion.n_frames}, 3), got {target.shape}")
     layout = _dof_layout(sk)
-    subtree = _subtree_matrix(sk)
+    subtree = sk.subtree
     if point_targets is None:
         point_targets = motion.kinematics.foot_points if points is None else _points_world(motion, points)
     pts_target = np.asarray(point_targets, float)
