@@ -14,9 +14,10 @@ mass in the link frame). From a motion's forward kinematics this module computes
   well as along it), and the lowest point of every other link touching the ground (``body_contacts``, from
   :func:`motionfix.contacts.detect_body_contacts`: hands, knees, back), may push with any non-negative combination
   of the four edges ``n +- mu t1``, ``n +- mu t2`` of a friction pyramid (inscribed in the friction cone of
-  coefficient ``mu``, default 0.8) around the ground normal ``n``. Per frame the best contact forces solve the non-negative least-squares problem ``min_{lambda >= 0} |W (A lambda - w_req)|`` (SciPy's
-  ``nnls``), with ``W = diag(1, 1, 1, 1/l, 1/l, 1/l)`` and ``l = 1 m`` (newtons and newton-metres weigh alike). The
-  residual ``w_req - A lambda`` is reported in N and N m per frame and as a share of body weight ``m |g|``.
+  coefficient ``mu``, default 0.8) around the ground normal ``n``. Per frame the best contact forces solve the
+  non-negative least-squares problem ``min_{lambda >= 0} |W (A lambda - w_req)|`` (SciPy's ``nnls``), with
+  ``W = diag(1, 1, 1, 1/l, 1/l, 1/l)`` and ``l = 1 m`` (newtons and newton-metres weigh alike). The residual
+  ``w_req - A lambda`` is reported in N and N m per frame and as a share of body weight ``m |g|``.
 
 Consequences, tested: a rigid body in free fall has zero residual; one hovering in the air (no contacts, no
 acceleration) has a residual force equal to its weight; any vertical acceleration other than ``-g`` during flight is
