@@ -65,7 +65,7 @@ from __future__ import annotations
 import dataclasses
 import time
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
@@ -76,6 +76,9 @@ from motionfix.contacts import ContactSchedule, com_fall, true_runs
 from motionfix.ground import Ground
 from motionfix.motion import Motion
 from motionfix.arrays import read_only as _ro
+
+if TYPE_CHECKING:
+    from motionfix.centroidal import DynamicsResidual
 
 __all__ = ["DynamicsConfig", "DynamicsResult", "FlightPhase", "CentroidalProblem", "CentroidalSolution", "RefitInfo",
            "solve_dynamics", "apply_to_clean", "config_from_clean", "rescore", "transcribe", "solve_centroidal",
@@ -1378,7 +1381,10 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
         ValueError: a contact schedule that does not match the motion.
     """
     t0 = time.perf_counter()
-    first = _solve_once(motion, contacts, ground, config, check)
+    if motion.n_frames < MIN_FRAMES:
+        return _skipped(motion, contacts)
+    setup = _prepare(motion, contacts, ground, config)
+    first = _solve_once(motion, setup, config, check, t0)
     scale = first.correction_scale
     left = config.time_limit - (time.perf_counter() - t0)
     if not (config.tighten and 0.0 < scale < 1.0 and left > 0 and first.status in ("converged", "infeasible")
@@ -1392,7 +1398,7 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
                                 shift_accel_sigma=config.shift_accel_sigma * scale, time_limit=left,
                                 refit_root_sigma=or_tight(config.refit_root_sigma),
                                 refit_hanging_sigma=or_tight(config.refit_hanging_sigma))
-    again = _solve_once(motion, contacts, ground, tight, check)
+    again = _solve_once(motion, setup, tight, check, time.perf_counter())
     better = again.status in ("converged", "infeasible") and again.mean_residual_share < first.mean_residual_share
     kept = again if better else first
     note = (f"solved again with the correction priced {1 / scale ** 2:.0f}x higher and a stiffer re-fit (the gate "
@@ -1401,45 +1407,56 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
     return dataclasses.replace(kept, seconds=time.perf_counter() - t0, warnings=kept.warnings + (note,))
 
 
-def _solve_once(motion: Motion, contacts: ContactSchedule | None, ground: Ground | None, config: DynamicsConfig,
-                check) -> DynamicsResult:
-    """One run of the stage (:func:`solve_dynamics`, without its tightened second solve)."""
-    from motionfix.centroidal import centroidal, sole_corners
+def _skipped(motion: Motion, contacts: ContactSchedule | None) -> DynamicsResult:
+    """The result for a clip shorter than :data:`MIN_FRAMES`: the input, nothing solved."""
+    zeros = np.zeros((motion.n_frames, len(motion.skeleton.foot_points), 3))
+    com = _ro(motion.kinematics.com)
+    schedule = contacts if contacts is not None else ContactSchedule(
+        tuple(p.name for p in motion.skeleton.foot_points), np.zeros(zeros.shape[:2], bool))
+    nan = np.full(motion.n_frames, np.nan)
+    return DynamicsResult(motion, "skipped", com, com, _ro(zeros), _ro(zeros), _ro(np.full((motion.n_frames, 6),
+                          np.nan)), _ro(nan), _ro(nan), motion.skeleton.total_mass * G, schedule,
+                          warnings=(f"clip of {motion.n_frames} frames is too short for the dynamics stage "
+                                    f"(needs {MIN_FRAMES}): skipped",))
+
+
+@dataclass(frozen=True, eq=False)
+class _Setup:
+    """What every solve of the stage on one motion shares (:func:`_prepare`): the ground and contact schedule (as
+    given or detected), the notes on them, the terrain's error (``None`` when it is under every foot point), the foot
+    points' heights (T, P) above it, the body contacts, the foot points resting without a lock (T, P) and the input's
+    residual with them. It depends on ``config``'s ``body_contacts``, ``support`` and ``mu`` only."""
+
+    ground: Ground
+    contacts: ContactSchedule
+    notes: tuple[str, ...]
+    terrain_error: str | None
+    heights: np.ndarray | None
+    body: ContactSchedule | None
+    settled: np.ndarray
+    near: np.ndarray
+    input_residual: DynamicsResidual
+
+
+def _prepare(motion: Motion, contacts: ContactSchedule | None, ground: Ground | None,
+             config: DynamicsConfig) -> _Setup:
+    """The stage's set-up on ``motion`` (:class:`_Setup`; raises ``ValueError`` for a schedule that does not match)."""
     from motionfix.contacts import detect_body_contacts, detect_contacts, detect_support, estimate_ground
 
-    t_start = time.perf_counter()
-    deadline = t_start + config.time_limit
-    warnings: list[str] = []
-    if motion.n_frames < MIN_FRAMES:
-        zeros = np.zeros((motion.n_frames, len(motion.skeleton.foot_points), 3))
-        com = _ro(motion.kinematics.com)
-        schedule = contacts if contacts is not None else ContactSchedule(
-            tuple(p.name for p in motion.skeleton.foot_points), np.zeros(zeros.shape[:2], bool))
-        nan = np.full(motion.n_frames, np.nan)
-        return DynamicsResult(motion, "skipped", com, com, _ro(zeros), _ro(zeros), _ro(np.full((motion.n_frames, 6),
-                              np.nan)), _ro(nan), _ro(nan), motion.skeleton.total_mass * G, schedule,
-                              warnings=(f"clip of {motion.n_frames} frames is too short for the dynamics stage "
-                                        f"(needs {MIN_FRAMES}): skipped",))
+    notes: list[str] = []
     if ground is None:
-        ground, notes = estimate_ground(motion)
-        warnings += notes
+        ground, found = estimate_ground(motion)
+        notes += found
     if contacts is None:
         contacts = detect_contacts(motion, ground)
     names = tuple(p.name for p in motion.skeleton.foot_points)
     if contacts.mask.shape != (motion.n_frames, len(names)) or tuple(contacts.points) != names:
         raise ValueError(f"contact schedule has points {contacts.points} and {contacts.n_frames} frames; the motion "
                          f"has {motion.n_frames} frames and foot points {names}")
-    sk = motion.skeleton
-    mass = sk.total_mass
-    weight = mass * G
-    fk = motion.kinematics
-    com_ref = np.asarray(fk.com)
-    feet0 = np.asarray(fk.foot_points)
-
     # terrain must be under every point that may touch it
-    terrain_error = None
+    terrain_error = heights = None
     try:
-        heights = _heights(ground, feet0)
+        heights = _heights(ground, np.asarray(motion.kinematics.foot_points))
     except ValueError as e:
         terrain_error = str(e)
     body = None
@@ -1447,18 +1464,35 @@ def _solve_once(motion: Motion, contacts: ContactSchedule | None, ground: Ground
         try:
             body = detect_body_contacts(motion, ground)
         except ValueError as e:  # a link over no terrain face
-            warnings.append(f"body contacts not detected ({e}): only the feet push")
-    n_feet = len(names)
+            notes.append(f"body contacts not detected ({e}): only the feet push")
     # foot points that push without a lock (pivoting, sliding: motionfix.contacts.detect_support), as the metric has
     settled = (np.zeros(contacts.mask.shape, bool) if terrain_error is not None else
                detect_support(motion, ground, contacts=np.zeros(contacts.mask.shape, bool)).mask)
     near = settled if config.support else np.zeros(contacts.mask.shape, bool)
+    input_residual = residual(motion, np.asarray(contacts.mask, bool) | near, None if terrain_error else ground,
+                              mu=config.mu, body_contacts=body)
+    return _Setup(ground, contacts, tuple(notes), terrain_error, heights, body, settled, near, input_residual)
+
+
+def _solve_once(motion: Motion, setup: _Setup, config: DynamicsConfig, check, t_start: float) -> DynamicsResult:
+    """One run of the stage (:func:`solve_dynamics`, without its tightened second solve) from its set-up, with
+    ``config.time_limit`` counted from ``t_start`` (a ``time.perf_counter`` value)."""
+    from motionfix.centroidal import centroidal, sole_corners
+
+    deadline = t_start + config.time_limit
+    warnings: list[str] = list(setup.notes)
+    ground, contacts, body, settled, near = setup.ground, setup.contacts, setup.body, setup.settled, setup.near
+    terrain_error, heights, input_residual = setup.terrain_error, setup.heights, setup.input_residual
+    sk = motion.skeleton
+    mass = sk.total_mass
+    weight = mass * G
+    fk = motion.kinematics
+    com_ref = np.asarray(fk.com)
+    feet0 = np.asarray(fk.foot_points)
+    n_feet = len(sk.foot_points)
 
     def pushing(schedule: ContactSchedule) -> np.ndarray:
         return np.asarray(schedule.mask, bool) | near
-
-    input_residual = residual(motion, pushing(contacts), None if terrain_error else ground, mu=config.mu,
-                              body_contacts=body)
 
     def result(out_motion, status, schedule, planned, iters, extra=(), res_given=None, ballistic=None):
         res = res_given
@@ -1500,7 +1534,7 @@ def _solve_once(motion: Motion, contacts: ContactSchedule | None, ground: Ground
                                                              sk.foot_points)
     pinned0 = _points_world(motion, pinned)
     heel_of = {fp.joint: k for k, fp in enumerate(sk.foot_points) if fp.kind == "heel"}
-    pinned_follow = np.concatenate([follow, follow[:, [heel_of[j] for j, _ in pinned[len(names):]]]], axis=1)
+    pinned_follow = np.concatenate([follow, follow[:, [heel_of[j] for j, _ in pinned[n_feet:]]]], axis=1)
     pinned_foot = (np.unique([j for j, _ in pinned], return_inverse=True)[1] if config.rigid_feet
                    else np.arange(len(pinned)))
     pinned_weight = np.ones(pinned_follow.shape)
