@@ -299,7 +299,6 @@ def test_ballistic_flight_at_a_clip_end_fits_the_velocity_from_its_one_anchor(ju
     np.testing.assert_allclose(com[a - 1], np.asarray(cut.kinematics.com)[a - 1], atol=1e-12)
 
 
-
 def test_a_flight_that_falls_freely_may_move_farther_onto_its_parabola(jump):
     """A real jump whose estimated apex is too low (flight vertical excursion scaled by 0.6: its CoM still falls with
     0.6 g) is farther from its parabola than ``max_shift``; with ``falling_shift`` it is made ballistic, unless
@@ -334,6 +333,7 @@ def test_com_fall_of_a_parabola_is_its_gravity():
     assert com_fall(np.full(12, 0.9), 1 / 30.0) == pytest.approx(0.0, abs=1e-9)
     with pytest.raises(ValueError, match="n >= 3"):
         com_fall(np.ones(2), 1 / 30.0)
+
 
 def test_ballistic_flight_never_pushes_the_body_into_the_ground(walk):
     ground = PlaneGround.flat(0.0)
@@ -661,7 +661,6 @@ def test_refit_with_a_sole_corner_keeps_a_stance_foot_rigid(walk):
         assert pinned < 1e-3 < rolled
 
 
-
 def test_refit_with_stiff_free_limbs_moves_the_com_with_pelvis_and_legs(walk):
     """The CoM 2 cm lower with the feet pinned: with the root's tilt and the joints that carry no pinned point (arms,
     neck, trunk) held stiff, the CoM still gets there, the free limbs move far less relative to the root and the
@@ -681,6 +680,7 @@ def test_refit_with_stiff_free_limbs_moves_the_com_with_pelvis_and_legs(walk):
     assert info_stiff.point_error < 1e-4
     assert moved(stiff, free_limbs) < 0.3 * moved(loose, free_limbs)
     assert moved(stiff, legs) > moved(loose, legs)
+
 
 def test_quality_gate_scales_the_correction_into_its_bounds(walk):
     config = DynamicsConfig(max_pose_change=0.004, max_accel_change=10.0)
@@ -703,7 +703,6 @@ def test_quality_gate_scales_the_correction_into_its_bounds(walk):
         DynamicsConfig(max_pose_change=0.0)
     with pytest.raises(ValueError, match="max_accel_change"):
         DynamicsConfig(max_accel_change=float("nan"))
-
 
 
 def test_quality_gate_scales_a_correction_its_check_rejects(walk):
@@ -754,6 +753,7 @@ def test_a_correction_the_gate_shrinks_is_solved_again_priced_higher():
     moved, accel = pose_change(tight.motion, kin.motion)
     assert moved <= gated.max_pose_change and accel <= gated.max_accel_change
     assert tight.summary()["correction_scale"] == tight.correction_scale
+
 
 def test_ik_refit_check_catches_penetration_sliding_and_limits():
     import dataclasses
