@@ -1,8 +1,9 @@
 """Foot contacts: detection from height and speed of the heel and toe points, and user overrides.
 
 Each foot has a heel and a toe point on the sole of its collision box (:attr:`Skeleton.foot_points`). A point is in
-contact where it is close to the ground and slow; hysteresis (separate on/off thresholds) and minimum durations keep
-the schedule from chattering on noisy input. Speeds come from :mod:`motionfix.derivatives` (smoothed differences,
+contact where it is close to the ground and slow, and not far above the lowest point of its own foot (a heel over a
+foot that points down into the ground is not what touches it); hysteresis (separate on/off thresholds) and minimum
+durations keep the schedule from chattering on noisy input. Speeds come from :mod:`motionfix.derivatives` (smoothed differences,
 robust to jitter). When no ground is given it is estimated: a first pass finds candidate stance frames relative to the
 motion's own lowest foot heights, :func:`motionfix.ground.fit_ground` fits a plane to them, and a second pass detects
 contacts against that plane.
@@ -74,6 +75,12 @@ class ContactConfig:
         touch_height: a point (a body link's lowest point, a foot point outside the stance schedule) this close to
             the ground touches it and may push at any speed, m (0 disables): at a take-off or landing frame the
             frame-rate speed of a foot is high while it stands on the ground.
+        sole_gap: a foot point more than this above the lowest point of its own foot's geometry is not in contact,
+            m (``inf`` disables): the foot points into the ground (a noisy ankle turned toe-down through the floor)
+            and its other end or edge is the part that would touch. Locking such a heel on the ground while the
+            penetration constraint lifts the rest of the foot is contradictory. The bench clips' ground truth
+            reaches 0.108 m in stance (the crawl's feet lie on their backs, the toe point above the instep); a foot
+            pointing straight down puts its heel about a foot length (0.19 m) above its toe.
     """
 
     height_on: float = 0.035
@@ -89,9 +96,10 @@ class ContactConfig:
     rest_height: float = 0.10
     rest_speed: float = 0.3
     touch_height: float = 0.01
+    sole_gap: float = 0.12
 
     def __post_init__(self):
-        for name in ("height_on", "height_off", "speed_on", "speed_off", "body_height", "body_speed"):
+        for name in ("height_on", "height_off", "speed_on", "speed_off", "body_height", "body_speed", "sole_gap"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"ContactConfig.{name} must be positive, got {getattr(self, name)}")
         for name in ("rest_height", "rest_speed", "touch_height"):
@@ -238,6 +246,15 @@ def _point_heights_speeds(motion: Motion, ground: Ground, method: str, points: n
     return pts, h, speed
 
 
+def _sole_gaps(motion: Motion, ground: Ground, heights: np.ndarray) -> np.ndarray:
+    """(T, P) height of each foot point (``heights`` (T, P) above ``ground``) above the lowest point of its own foot's
+    collision geometry, m (0 where the foot has no geometry)."""
+    sk = motion.skeleton
+    idx = [sk.index(fp.joint) for fp in sk.foot_points]
+    low = ground.signed_distance(np.asarray(motion.kinematics.lowest_point_positions)[:, idx])
+    return np.nan_to_num(np.asarray(heights, float) - low, nan=0.0)
+
+
 def _body_heights_speeds(motion: Motion, ground: Ground, method: str) -> tuple[np.ndarray, np.ndarray]:
     """``(heights above ground (T, L), speeds (T, L))`` of the lowest points of :attr:`Skeleton.body_contact_links`."""
     idx = [motion.skeleton.index(n) for n in motion.skeleton.body_contact_links]
@@ -256,8 +273,9 @@ def _contact_runs(enter: np.ndarray, stay: np.ndarray, config: ContactConfig, fp
 
 def _detect(motion: Motion, ground: Ground, config: ContactConfig) -> tuple[np.ndarray, np.ndarray]:
     _, h, speed = _point_heights_speeds(motion, ground, config.derivative_method)
-    enter = (h < config.height_on) & (speed < config.speed_on)
-    stay = (h < config.height_off) & (speed < config.speed_off)
+    sole = _sole_gaps(motion, ground, h) <= config.sole_gap
+    enter = (h < config.height_on) & (speed < config.speed_on) & sole
+    stay = (h < config.height_off) & (speed < config.speed_off) & sole
     mask = _contact_runs(enter, stay, config, motion.fps)
     ch = np.clip(1.0 - np.maximum(h, 0.0) / config.height_off, 0.0, 1.0)
     cs = np.clip(1.0 - speed / config.speed_off, 0.0, 1.0)
@@ -368,6 +386,7 @@ def restore_missed_stance(motion: Motion, schedule: ContactSchedule, ground: Gro
     body = (_body_pushes(motion, h_body, speed_body, config).any(axis=1) if body is None
             else np.asarray(body, bool))
     body_low = np.nan_to_num(np.asarray(h_body, float), nan=np.inf).min(axis=1)
+    sole = _sole_gaps(motion, ground, h) <= config.sole_gap
     com_y = np.asarray(motion.kinematics.com)[:, UP_AXIS]
     out = mask.copy()
     flights = []
@@ -383,7 +402,7 @@ def restore_missed_stance(motion: Motion, schedule: ContactSchedule, ground: Gro
         slow = speed[a:b] - speed[a:b].min(axis=1, keepdims=True)
         # a foot carries the body only where it stands below the rest of it: near a hand or a knee, the body may
         # rest on those (a crawl, getting up)
-        near = (low <= max_height) & (body_low[a:b, None] - low >= _STANDING_GAP)
+        near = (low <= max_height) & (body_low[a:b, None] - low >= _STANDING_GAP) & sole[a:b]
         enter = near & (rel < config.height_on) & (slow < config.speed_on)
         stay = near & (rel < config.height_off) & (slow < config.speed_off)
         out[a:b] |= _contact_runs(enter, stay, config, motion.fps)

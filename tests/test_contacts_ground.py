@@ -174,6 +174,38 @@ def test_body_contacts_of_a_body_lying_on_the_floor(skeleton):
     assert not detect_body_contacts(walk).mask.any()
 
 
+def _toe_down(skeleton, n, angle):
+    """The zero pose, still, its left foot turned ``angle`` rad about its lateral axis towards pointing down, root
+    placed so that the left heel point is 1 cm above the floor."""
+    from motionfix import rotations as rot
+
+    heel, toe = (next(fp for fp in skeleton.foot_points if fp.joint == "left_ankle" and fp.name.endswith(k))
+                 for k in ("heel", "toe"))
+    forward = np.asarray(toe.offset, float) - np.asarray(heel.offset, float)
+    axis = np.cross(forward, [0.0, -1.0, 0.0])
+    joints = {j.name: (rot.identity((n,)) if j.kind == "spherical" else np.zeros(n)) for j in skeleton.movable}
+    joints["left_ankle"] = np.tile(rot.from_rotvec(angle * axis / np.linalg.norm(axis)), (n, 1))
+    q = rot.identity((n,))
+    probe = mf.Motion(skeleton, 30.0, np.zeros((n, 3)), q, joints)
+    root = np.zeros((n, 3))
+    root[:, 1] = 0.01 - probe.kinematics.foot_points[0, skeleton.foot_points.index(heel), 1]
+    return mf.Motion(skeleton, 30.0, root, q, joints), skeleton.foot_points.index(heel)
+
+
+def test_a_heel_over_a_foot_pointing_into_the_floor_is_not_in_contact(skeleton):
+    flat = PlaneGround.flat(0.0)
+    down, heel = _toe_down(skeleton, 12, np.radians(80.0))
+    gap = down.kinematics.foot_points[0, heel, 1] - down.kinematics.lowest_points[0, skeleton.index("left_ankle")]
+    assert gap > ContactConfig().sole_gap  # the toe end is the foot's lowest point, far below the heel
+    assert not detect_contacts(down, flat).mask[:, heel].any()
+    assert detect_contacts(down, flat, ContactConfig(sole_gap=np.inf)).mask[:, heel].all()
+    # tilted a little (a heel strike), the heel is the foot's lowest point and stands
+    strike, heel = _toe_down(skeleton, 12, np.radians(-15.0))
+    assert detect_contacts(strike, flat).mask[:, heel].all()
+    with pytest.raises(ValueError, match="sole_gap"):
+        ContactConfig(sole_gap=0.0)
+
+
 # ---- stances hidden by a floating estimate --------------------------------------------------------------------------
 def test_restore_missed_stance_finds_the_stances_of_a_floating_walk(walk, floating_walk):
     g = PlaneGround.flat(0.0)
