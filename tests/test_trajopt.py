@@ -120,12 +120,14 @@ def test_banded_normal_equations_match_dense_jacobian(walk30):
         v = S._term_values(tm, feats)
         lin.append((tm, S._inequality_linearization(tm, v) if tm.kind == "inequality" else (tm.weight, v)))
     grad, blocks = S._assemble(pb, S._Structure(pb), feats, jac, lin, [])
-    ab = S._Banded(t, n, pb.bandwidth).matrix(blocks)
+    banded = S._Banded(t, n, pb.bandwidth)
+    ab = banded.matrix(blocks)
     u = ab.shape[0] - 1
+    assert banded.lower and banded.diagonal_row == 0
     dense = np.zeros((t * n, t * n))
     for j in range(t * n):
-        for i in range(max(0, j - u), j + 1):
-            dense[i, j] = dense[j, i] = ab[u + i - j, j]
+        for i in range(j, min(t * n, j + u + 1)):  # LAPACK's lower band storage: ab[i - j, j] = H[i, j]
+            dense[i, j] = dense[j, i] = ab[i - j, j]
     # the same from an explicit stacked Jacobian of all weighted residuals
     rows, res = [], []
     for tm, (w, e) in lin:
