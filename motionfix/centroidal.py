@@ -253,14 +253,13 @@ def dynamics_residual(motion: Motion, contacts=None, ground=None, *, body_contac
     lever = pts - np.asarray(state.com)[:, None]
     cols = np.concatenate([edges, np.cross(lever[:, :, None, :], edges)], axis=-1)  # (T, P, 4, 6) wrench per edge
     weight = np.array([1.0] * 3 + [1.0 / TORQUE_LENGTH_SCALE] * 3)
-    supplied = np.zeros_like(req)
-    forces = np.zeros(pts.shape)
+    weighted, target = cols * weight, req * weight
+    lam = np.zeros(edges.shape[:3])  # (T, P, 4) force along each pyramid edge, N
     for t in np.flatnonzero(mask.any(axis=1)):
         active = np.flatnonzero(mask[t])
-        a = cols[t, active].reshape(-1, 6).T  # (6, 4 * active)
-        lam, _ = nnls(weight[:, None] * a, weight * req[t])
-        supplied[t] = a @ lam
-        forces[t, active] = np.einsum("pe,pei->pi", lam.reshape(-1, 4), edges[t, active])
+        lam[t, active] = nnls(weighted[t, active].reshape(-1, 6).T, target[t])[0].reshape(-1, 4)
+    supplied = np.einsum("tpe,tpei->ti", lam, cols)
+    forces = np.einsum("tpe,tpei->tpi", lam, edges)
     n = motion.n_frames
     foot_forces = forces[:, :n_feet].reshape(n, n_feet // 2, 2, 3).sum(axis=2)  # per foot point: its two corners
     return DynamicsResidual(_ro(req), _ro(supplied), _ro(req - supplied), _ro(foot_forces),

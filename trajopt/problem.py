@@ -27,6 +27,7 @@ Term catalogue (name: residual, unit):
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Literal
 
@@ -88,6 +89,15 @@ class Term:
                              f"{k} rows")
         if k % self.group:
             raise ValueError(f"term {self.name}: {k} rows are not a multiple of the group size {self.group}")
+
+    @functools.cached_property
+    def index(self) -> slice | np.ndarray:
+        """``rows`` as a slice where they are consecutive (so that selecting them makes a view, not a copy), else
+        the (k,) array itself."""
+        r = np.asarray(self.rows)
+        if r.size and np.array_equal(r, np.arange(r[0], r[0] + r.size)):
+            return slice(int(r[0]), int(r[0]) + r.size)
+        return r
 
 
 @dataclass(frozen=True, eq=False)

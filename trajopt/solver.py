@@ -121,7 +121,7 @@ def _term_values(term: Term, feats: np.ndarray) -> np.ndarray:
     """(T', k) stencil values of a term's rows minus its target."""
     k = len(term.stencil)
     n_out = feats.shape[0] - k + 1
-    sel = feats[:, term.rows]
+    sel = feats[:, term.index]
     v = sum(c * sel[a:a + n_out] for a, c in enumerate(term.stencil) if c != 0.0)
     return v - term.target
 
@@ -244,14 +244,14 @@ def _accumulate(problem: Problem, t: int, m: int, costs, constraints, with_weigh
         for a, ca_ in enumerate(st):
             if ca_ == 0.0:
                 continue
-            h[a:a + n_out, term.rows] += ca_ * we
+            h[a:a + n_out, term.index] += ca_ * we
             if not with_weights:
                 continue
             for b in range(a, len(st)):
                 cb = st[b]
                 if cb == 0.0:
                     continue
-                q[b - a][a:a + n_out, term.rows] += ca_ * cb * w
+                q[b - a][a:a + n_out, term.index] += ca_ * cb * w
     return h, q
 
 
