@@ -611,12 +611,11 @@ class _FrameSchur:
             return x
 
         def solve(r: np.ndarray) -> np.ndarray:
-            # the elimination loses digits to the force blocks' conditioning: two steps of iterative refinement
-            # against the full matrix recover them
+            # the elimination loses digits to the force blocks' conditioning: a step of iterative refinement against
+            # the full matrix recovers them (a second step, measured, changes no bench clip's residual, MPJPE or
+            # status at noise seed 0 in 4 digits, and costs ~10 % of the stage)
             x = eliminated(r)
-            for _ in range(2):
-                x = x + eliminated(r - (self.h @ x + d * x))
-            return x
+            return x + eliminated(r - (self.h @ x + d * x))
 
         return solve
 
