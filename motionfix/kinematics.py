@@ -18,19 +18,27 @@ from .skeleton import Skeleton
 __all__ = ["Kinematics", "forward_kinematics", "local_rotation_matrices"]
 
 
+_IDENTITY = np.array([0.0, 0.0, 0.0, 1.0])
+
+
 def local_rotation_matrices(skeleton: Skeleton, joint_rotations: Mapping[str, np.ndarray], n_frames: int
                             ) -> dict[str, np.ndarray]:
     """Per-joint local rotation matrices (T, 3, 3): joint origin rotation times the joint's own rotation."""
+    joints = skeleton.joints[1:]
+    spherical = [j for j in joints if j.kind == "spherical"]
+    own = {}
+    if spherical:  # one conversion for all ball joints: the per-call overhead dominates (T, 4) arrays
+        mats = rot.to_matrix(np.stack([np.asarray(joint_rotations[j.name], float) for j in spherical], axis=1))
+        own.update({j.name: mats[:, k] for k, j in enumerate(spherical)})
     out = {}
-    for j in skeleton.joints[1:]:
-        r0 = rot.to_matrix(j.origin_rotation)
+    for j in joints:
         if j.kind == "spherical":
-            r = rot.to_matrix(joint_rotations[j.name])
+            r = own[j.name]
         elif j.kind == "revolute":
             r = rot.to_matrix(rot.from_axis_angle(j.axis, np.asarray(joint_rotations[j.name], float)))
         else:
             r = np.broadcast_to(np.eye(3), (n_frames, 3, 3))
-        out[j.name] = r0 @ r
+        out[j.name] = r if np.array_equal(j.origin_rotation, _IDENTITY) else rot.to_matrix(j.origin_rotation) @ r
     return out
 
 
