@@ -112,7 +112,7 @@ class Kinematics:
     def link_coms(self) -> np.ndarray:
         """(T, J, 3) world positions of every link's centre of mass, metres."""
         coms = np.stack([j.com for j in self.skeleton.joints])  # (J, 3)
-        out = self.positions + np.einsum("tjik,jk->tji", self.rotations, coms)
+        out = self.positions + (self.rotations @ coms[:, :, None])[..., 0]
         out.setflags(write=False)
         return out
 

@@ -111,13 +111,18 @@ class CleanResult:
 
 
 def _windows(n: int, size: int, overlap: int) -> list[tuple[int, int]]:
+    """``(start, stop)`` of the windows of an ``n``-frame clip: ``size`` frames each, consecutive ones sharing
+    ``overlap``; a tail of fewer than ``max(overlap, size // 4)`` new frames joins the last window instead of making
+    one more (a short window costs nearly a full solve's iterations for few frames: 600 frames at the defaults are two
+    windows of 300 and 330 frames, not three of 300, 300 and 60)."""
     if n <= size:
         return [(0, n)]
     out = []
     start = 0
+    fold = max(overlap, size // 4)
     while True:
         stop = min(start + size, n)
-        if n - stop < overlap and stop < n:  # fold a short tail into this window
+        if n - stop < fold and stop < n:  # fold a short tail into this window
             stop = n
         out.append((start, stop))
         if stop >= n:

@@ -865,8 +865,7 @@ def _refit_jacobian(motion: Motion, layout: list[_Dof], subtree: np.ndarray, poi
         feet = _points_world(motion, points)
         foot_link = sk.indices([j for j, _ in points])
     sub_mass = subtree.astype(float) @ m  # (J,)
-    sub_com = (np.einsum("ji,tia,i->tja", subtree.astype(float), link_com, m)
-               / np.maximum(sub_mass, 1e-12)[None, :, None])
+    sub_com = (subtree * m) @ link_com / np.maximum(sub_mass, 1e-12)[None, :, None]  # (T, J, 3)
     T, P = feet.shape[:2]
     n_dof = layout[-1].columns.stop
     jac = np.zeros((T, 1 + P, 3, n_dof))  # rows: the CoM, then each point; (x, y, z) each
