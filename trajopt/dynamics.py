@@ -715,6 +715,11 @@ def box_qp(h, g: np.ndarray, lb: np.ndarray, ub: np.ndarray, *, max_iter: int = 
     return x, status, it
 
 
+#: the interior-point QP's tolerance (scaled dual residual and complementarity): 1e-9 takes 7 % more iterations on
+#: the bench clips for the same motions (residual, MPJPE and statuses equal in 4 digits at noise seed 0)
+_QP_TOLERANCE = 1e-7
+
+
 def solve_centroidal(problem: CentroidalProblem, config: DynamicsConfig = DynamicsConfig(),
                      time_limit: float | None = None) -> CentroidalSolution:
     """Transcribe and solve ``problem`` with the configured QP solver (:data:`QP_SOLVERS`)."""
@@ -728,9 +733,11 @@ def solve_centroidal(problem: CentroidalProblem, config: DynamicsConfig = Dynami
             factor = None
         max_iter = min(int(config.max_qp_iterations), 200)
         with _single_threaded_blas():
-            x, status, iters = box_qp(qp.h, qp.g, qp.lbx, qp.ubx, max_iter=max_iter, deadline=deadline, factor=factor)
+            x, status, iters = box_qp(qp.h, qp.g, qp.lbx, qp.ubx, max_iter=max_iter, deadline=deadline, factor=factor,
+                                      tol=_QP_TOLERANCE)
             if status == "iteration_limit" and factor is not None:  # the elimination's rounding stalled it
-                x, status, more = box_qp(qp.h, qp.g, qp.lbx, qp.ubx, max_iter=max_iter, deadline=deadline)
+                x, status, more = box_qp(qp.h, qp.g, qp.lbx, qp.ubx, max_iter=max_iter, deadline=deadline,
+                                         tol=_QP_TOLERANCE)
                 iters += more
         return _solution(problem, qp, x, status == "solved", status, iters, t0)
     import casadi as ca
