@@ -410,6 +410,8 @@ def solve(problem: Problem, options: SolverOptions = SolverOptions(), x0: np.nda
                     accepted, fresh = True, False
                     factor_age += 1
                     dx = dxv.reshape(t, n)
+                elif options.verbose:
+                    print(f"  chord step rejected: it bought {(cur - new) / promised:.3g} of its promise")
         if not accepted:
             grad, blocks = _assemble(problem, structure, feats, jt, costs, lin, product_dtype)
             ab = banded.matrix(blocks, factor_dtype)
@@ -453,6 +455,8 @@ def solve(problem: Problem, options: SolverOptions = SolverOptions(), x0: np.nda
                     if np.isfinite(m_try) and cur - m_try >= 0.25 * alpha * predicted:
                         accepted = True
                         x_new, f_new, jt_new, new, dx = x_try, f_try, jt_try, m_try, alpha * dx
+                        if options.verbose:
+                            print(f"  step rejected (gain {gain:.3g}); {alpha:g} of it accepted")
                         break
                 damping, nu = max(damping, 1e-9) * nu, nu * 2.0
                 if accepted:
