@@ -25,7 +25,8 @@ import numpy as np
 
 from . import rotations as rot
 
-__all__ = ["derivative", "velocity", "acceleration", "jerk", "angular_velocity", "METHODS", "DEFAULT_METHOD"]
+__all__ = ["derivative", "operator", "velocity", "acceleration", "jerk", "angular_velocity", "METHODS",
+           "DEFAULT_METHOD"]
 
 METHODS = ("finite_difference", "smoothed", "spectral")
 DEFAULT_METHOD = "finite_difference"
@@ -116,6 +117,20 @@ def derivative(x: np.ndarray, dt: float, order: int = 1, method: str = DEFAULT_M
     t = np.arange(n) * dt
     out = _differentiator(method, order, n)._differentiate(flat, t)
     return np.asarray(out).reshape(x.shape)
+
+
+def operator(n: int, dt: float, order: int = 1, method: str = DEFAULT_METHOD):
+    """The sparse (n, n) matrix ``D`` of :func:`derivative` on ``n`` samples ``dt`` apart: ``D @ x`` equals
+    ``derivative(x, dt, order, method)`` for any (n, ...) ``x`` (the cached operator :func:`derivative` itself applies,
+    as a copy), or ``None`` where :func:`derivative` applies none (the spectral method, third derivatives by finite
+    differences, clips too short for pysindy's stencils)."""
+    if not (dt > 0 and np.isfinite(dt)):
+        raise ValueError(f"dt must be positive, got {dt}")
+    if method not in ("finite_difference", "smoothed") or order not in (1, 2) or n < order + 2 or (
+            method == "smoothed" and n < 5):
+        return None
+    op = _operator(method, order, int(n), float(dt))
+    return None if op is None else op.copy()
 
 
 def velocity(x: np.ndarray, dt: float, method: str = DEFAULT_METHOD) -> np.ndarray:

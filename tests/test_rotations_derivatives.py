@@ -79,3 +79,16 @@ def test_cached_operator_is_pysindys_derivative(method, n):
     impulse[n // 2] = 1.0
     far = np.abs(np.arange(n) - n // 2) > 16
     assert np.all(d.derivative(impulse, dt, 2, method)[far] == 0.0)
+    # the public operator is the one derivative() applies, as a copy the caller may change
+    op = d.operator(n, dt, 2, method)
+    np.testing.assert_array_equal(op @ x.reshape(n, -1), d.derivative(x, dt, 2, method).reshape(n, -1))
+    op.data[:] = 0.0
+    assert np.abs(d.derivative(x, dt, 2, method)).max() > 0
+
+
+def test_public_operator_is_none_where_derivative_applies_none():
+    assert d.operator(300, 1 / 30, 1, "spectral") is None
+    assert d.operator(300, 1 / 30, 3, "finite_difference") is None  # composed of two operators in derivative()
+    assert d.operator(3, 1 / 30, 2, "finite_difference") is None and d.operator(4, 1 / 30, 1, "smoothed") is None
+    with pytest.raises(ValueError, match="dt"):
+        d.operator(10, 0.0)

@@ -285,34 +285,19 @@ class DynamicsConfig:
 def difference_operator(n: int, dt: float, order: int, method: str = derivatives.DEFAULT_METHOD):
     """(n, n) sparse matrix ``D`` with ``D @ x == motionfix.derivatives.derivative(x, dt, order, method)``.
 
-    The derivative module's finite-difference stencils are linear and local: the matrix is read off the module's own
-    answer for unit impulses (a small identity for the interior stencil and the one-sided boundary rows), so the QP
-    differentiates exactly as the residual metric does. Only ``method="finite_difference"`` is local.
+    The derivative module's finite-difference stencils are linear and local: its own operator
+    (:func:`motionfix.derivatives.operator`), so the QP differentiates exactly as the residual metric does; read off
+    the module's answer for the identity where the clip is too short for that. Only ``method="finite_difference"``
+    is local.
     """
     import scipy.sparse as sp
 
     if method != "finite_difference":
         raise ValueError(f"difference_operator needs the local 'finite_difference' method, got {method!r}")
-    small, half, edge = 33, 4, 4
-    if n <= small:
-        return sp.csr_matrix(derivatives.derivative(np.eye(n), dt, order, method))
-    d = derivatives.derivative(np.eye(small), dt, order, method)  # d[i, j]: derivative at frame i of impulse at j
-    mid = small // 2
-    rows, cols, vals = [], [], []
-
-    def put(r, c, v):
-        nz = np.abs(v) > 0
-        rows.append(np.full(int(nz.sum()), r))
-        cols.append(np.asarray(c)[nz])
-        vals.append(v[nz])
-
-    for i in range(edge):
-        put(i, np.arange(small), d[i])
-        put(n - edge + i, np.arange(n - small, n), d[small - edge + i])
-    stencil = d[mid, mid - half: mid + half + 1]
-    for i in range(edge, n - edge):
-        put(i, np.arange(i - half, i + half + 1), stencil)
-    return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n))
+    cached = derivatives.operator(n, dt, order, method)
+    if cached is not None:
+        return cached.tocsr()
+    return sp.csr_matrix(derivatives.derivative(np.eye(n), dt, order, method))
 
 
 # ---- problem spec ---------------------------------------------------------------------------------------------------
