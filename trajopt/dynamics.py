@@ -425,7 +425,10 @@ def transcribe(problem: CentroidalProblem, config: DynamicsConfig = DynamicsConf
     # torque residual rows (3T): sum (p - c0) x E lambda + [F0] x c = tau/(m g l) + [F0] x c0
     f0 = problem.force_linearization / weight  # (T, 3) bw
     c0 = problem.com_linearization
-    a_torque_c = sp.block_diag(list(_skew(f0) / ell), format="csr")
+    skew = _skew(f0) / ell  # (T, 3, 3) blocks on the diagonal
+    blk_r, blk_c = np.broadcast_arrays(3 * np.arange(T)[:, None, None] + np.arange(3)[:, None],
+                                       3 * np.arange(T)[:, None, None] + np.arange(3))
+    a_torque_c = sp.csr_matrix((skew.ravel(), (blk_r.ravel(), blk_c.ravel())), shape=(n_c, n_c))
     lever = (problem.points[pairs[:, 0], pairs[:, 1]] - c0[pairs[:, 0]]) / ell  # (A, 3)
     tvals = np.cross(lever[:, None, :], edges)  # (A, 4, 3) torque of each edge
     a_torque_l = sp.csr_matrix((np.swapaxes(tvals, 1, 2).ravel(), (rows.ravel(), cols.ravel() - n_c)),
