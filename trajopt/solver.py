@@ -391,6 +391,8 @@ def solve(problem: Problem, options: SolverOptions = SolverOptions(), x0: np.nda
     it = 0
     while it < options.max_iterations:
         it += 1
+        if jt is None:  # trial points are evaluated without Jacobians: the accepted one gets its own when it is needed
+            feats, jt = evaluate(x)
         costs, lin = linearize(feats)
         fresh = True
         accepted = False
@@ -465,8 +467,6 @@ def solve(problem: Problem, options: SolverOptions = SolverOptions(), x0: np.nda
         if not accepted:
             status, message = "failed", "Levenberg-Marquardt could not find a descent step"
             break
-        if jt_new is None:  # trial points are evaluated without Jacobians: only the accepted one needs them
-            f_new, jt_new = evaluate(x_new)
         rel = (cur - new) / max(abs(cur), 1e-300)
         last_rel = rel
         if not fresh and rel < options.tolerance:
