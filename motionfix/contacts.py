@@ -3,10 +3,10 @@
 Each foot has a heel and a toe point on the sole of its collision box (:attr:`Skeleton.foot_points`). A point is in
 contact where it is close to the ground and slow, and not far above the lowest point of its own foot (a heel over a
 foot that points down into the ground is not what touches it); hysteresis (separate on/off thresholds) and minimum
-durations keep the schedule from chattering on noisy input. Speeds come from :mod:`motionfix.derivatives` (smoothed differences,
-robust to jitter). When no ground is given it is estimated: a first pass finds candidate stance frames relative to the
-motion's own lowest foot heights, :func:`motionfix.ground.fit_ground` fits a plane to them, and a second pass detects
-contacts against that plane.
+durations keep the schedule from chattering on noisy input. Speeds come from :mod:`motionfix.derivatives` (smoothed
+differences, robust to jitter). When no ground is given it is estimated: a first pass finds candidate stance frames
+relative to the motion's own lowest foot heights, :func:`motionfix.ground.fit_ground` fits a plane to them, and a
+second pass detects contacts against that plane.
 
 Hands, knees, elbows, the back and the head touch the ground too (a crawl, a roll, getting up).
 :func:`detect_body_contacts` marks, per frame, every other link whose collision geometry's lowest point
