@@ -290,10 +290,11 @@ class _Banded:
 
     In the column-major ``(u + 1, T n)`` array ``ab[i - j, j] = H[i, j]`` (``i >= j``), so entry ``(a, b)`` of block
     ``H[s, s + d]``, which is ``H[(s + d) n + b, s n + a]``, lies at flat offset ``d n + s n (u + 1) + a u + b``: each
-    band of blocks is one strided view, written without index arrays. The upper triangle of a diagonal block (in
-    ``(a, b)``: its entries below the diagonal, ``b < a``) lands on entries of the farther bands, written after it,
-    or on entries that are zero, so it is written as zeros. LAPACK's banded Cholesky runs about 1.7 times faster on
-    the lower storage than on the upper one (measured at T = 300, n = 34, K = 3, single and double precision).
+    band of blocks is one strided view, written without index arrays. Of a diagonal block only the entries with
+    ``b >= a`` map into the band (``i >= j``); the others land on entries of the farther bands, written after it, or
+    on entries that are zero, so they are written as zeros (``np.triu``). LAPACK's banded Cholesky runs about 1.7
+    times faster on the lower storage than on the upper one (measured at T = 300, n = 34, K = 3, single and double
+    precision).
     """
 
     lower = True
