@@ -94,13 +94,10 @@ def derivative(x: np.ndarray, dt: float, order: int = 1, method: str = DEFAULT_M
         (T, ...) array in units of x per second**order. Fewer than ``order + 1`` samples give zeros (no information).
     """
     x = np.asarray(x, dtype=float)
-    if not (dt > 0 and np.isfinite(dt)):
-        raise ValueError(f"dt must be positive, got {dt}")
-    if order not in (1, 2, 3):
-        raise ValueError(f"order must be 1, 2 or 3, got {order}")
+    _check(dt, order)
     n = x.shape[0]
     flat = x.reshape(n, -1)
-    if n < order + 2 or (method == "smoothed" and n < 5):
+    if _too_short(n, order, method):
         if n < order + 1:
             return np.zeros_like(x)
         # too short for pysindy's stencils: plain differences, repeated to length
@@ -111,7 +108,7 @@ def derivative(x: np.ndarray, dt: float, order: int = 1, method: str = DEFAULT_M
         # pysindy's FiniteDifference stops at d=2 on short arrays: differentiate the acceleration once more
         acc = derivative(x, dt, 2, method)
         return derivative(acc, dt, 1, method)
-    op = _operator(method, order, n, float(dt)) if method in ("finite_difference", "smoothed") else None
+    op = _cached_operator(n, dt, order, method)
     if op is not None:
         return np.asarray(op @ flat).reshape(x.shape)
     t = np.arange(n) * dt
@@ -124,13 +121,31 @@ def operator(n: int, dt: float, order: int = 1, method: str = DEFAULT_METHOD):
     ``derivative(x, dt, order, method)`` for any (n, ...) ``x`` (the cached operator :func:`derivative` itself applies,
     as a copy), or ``None`` where :func:`derivative` applies none (the spectral method, third derivatives by finite
     differences, clips too short for pysindy's stencils)."""
+    _check(dt, order)
+    op = _cached_operator(n, dt, order, method)
+    return None if op is None else op.copy()
+
+
+def _check(dt: float, order: int) -> None:
     if not (dt > 0 and np.isfinite(dt)):
         raise ValueError(f"dt must be positive, got {dt}")
-    if method not in ("finite_difference", "smoothed") or order not in (1, 2) or n < order + 2 or (
-            method == "smoothed" and n < 5):
+    if order not in (1, 2, 3):
+        raise ValueError(f"order must be 1, 2 or 3, got {order}")
+
+
+def _too_short(n: int, order: int, method: str) -> bool:
+    """Too few samples for pysindy's stencils: :func:`derivative` takes plain differences."""
+    return n < order + 2 or (method == "smoothed" and n < 5)
+
+
+def _cached_operator(n: int, dt: float, order: int, method: str):
+    """The cached operator :func:`derivative` applies to ``n`` samples, or ``None`` where it differentiates
+    otherwise (plain differences on short clips, the finite-difference jerk as a derivative of the acceleration, a
+    method that is not banded)."""
+    if _too_short(n, order, method) or method not in ("finite_difference", "smoothed") or (
+            order == 3 and method == "finite_difference"):
         return None
-    op = _operator(method, order, int(n), float(dt))
-    return None if op is None else op.copy()
+    return _operator(method, order, int(n), float(dt))
 
 
 def velocity(x: np.ndarray, dt: float, method: str = DEFAULT_METHOD) -> np.ndarray:

@@ -18,7 +18,7 @@ from .skeleton import Skeleton
 __all__ = ["Kinematics", "forward_kinematics", "local_rotation_matrices"]
 
 
-_IDENTITY = np.array([0.0, 0.0, 0.0, 1.0])
+_IDENTITY = rot.identity()
 
 
 def local_rotation_matrices(skeleton: Skeleton, joint_rotations: Mapping[str, np.ndarray], n_frames: int

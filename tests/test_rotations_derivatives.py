@@ -92,3 +92,8 @@ def test_public_operator_is_none_where_derivative_applies_none():
     assert d.operator(3, 1 / 30, 2, "finite_difference") is None and d.operator(4, 1 / 30, 1, "smoothed") is None
     with pytest.raises(ValueError, match="dt"):
         d.operator(10, 0.0)
+    with pytest.raises(ValueError, match="order"):
+        d.operator(10, 0.1, 4)
+    # the smoothed jerk is one banded operator, and derivative() applies it
+    x = np.random.default_rng(3).standard_normal((300, 2))
+    np.testing.assert_array_equal(d.operator(300, 1 / 30, 3, "smoothed") @ x, d.jerk(x, 1 / 30, "smoothed"))

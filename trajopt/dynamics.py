@@ -296,7 +296,7 @@ def difference_operator(n: int, dt: float, order: int, method: str = derivatives
         raise ValueError(f"difference_operator needs the local 'finite_difference' method, got {method!r}")
     cached = derivatives.operator(n, dt, order, method)
     if cached is not None:
-        return cached.tocsr()
+        return cached
     return sp.csr_matrix(derivatives.derivative(np.eye(n), dt, order, method))
 
 
@@ -859,8 +859,9 @@ def _refit_jacobian(motion: Motion, layout: list[_Dof], subtree: np.ndarray, poi
     else:
         feet = _points_world(motion, points)
         foot_link = sk.indices([j for j, _ in points])
-    sub_mass = subtree.astype(float) @ m  # (J,)
-    sub_com = (subtree * m) @ link_com / np.maximum(sub_mass, 1e-12)[None, :, None]  # (T, J, 3)
+    sub_masses = subtree * m  # (J, J): the mass of every link in each joint's subtree
+    sub_mass = sub_masses.sum(axis=1)  # (J,)
+    sub_com = sub_masses @ link_com / np.maximum(sub_mass, 1e-12)[None, :, None]  # (T, J, 3)
     T, P = feet.shape[:2]
     n_dof = layout[-1].columns.stop
     jac = np.zeros((T, 1 + P, 3, n_dof))  # rows: the CoM, then each point; (x, y, z) each
