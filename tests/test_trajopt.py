@@ -391,6 +391,35 @@ def test_status_iteration_limit_is_reported(noisy_walk):
     assert "did not converge" in " ".join(r.motion.metadata["warnings"])
 
 
+def test_reference_bridges_a_wild_limb_instead_of_smearing_it(walk30):
+    """A hip turned 1.7 rad for three frames while its foot stands: the low-pass reference (contacts are detected on
+    it, the solve starts from it) bridges those frames, so the foot around them stays where the clean motion's
+    reference has it; a plain low-pass of the same input lifts it by decimetres."""
+    from motionfix.baselines import butterworth
+    from motionfix.resample import tile
+    from trajopt.clean import _reference
+
+    walk = tile(walk30, 90)
+    k = [p.name for p in walk.skeleton.foot_points].index("right_heel")
+
+    def heel(m):
+        return np.asarray(m.kinematics.foot_points)[:, k, 1]
+
+    c = 20 + int(np.argmin(heel(walk)[20:70]))  # the heel on the floor
+    assert abs(heel(walk)[c]) < 0.01
+    q = np.asarray(walk.joint_rotations["right_hip"]).copy()
+    q[c - 1:c + 2] = rot.multiply(q[c - 1:c + 2], rot.from_rotvec(np.array([1.7, 0.0, 0.0])))
+    wild = walk.replace(joint_rotations={**walk.joint_rotations, "right_hip": q})
+    cfg = K()
+    clean_ref = heel(_reference(walk, cfg))
+    around = np.r_[c - 6:c - 1, c + 2:c + 7]
+    assert np.abs(heel(_reference(wild, cfg)) - clean_ref)[c - 6:c + 7].max() < 0.01
+    plain = heel(butterworth(wild, cutoff_hz=cfg.reference_cutoff_hz, order=4))
+    assert np.abs(plain - clean_ref)[around].max() > 0.1
+    # without outlier detection the reference is the plain low-pass
+    np.testing.assert_allclose(heel(_reference(wild, K(outlier_rad=0.0))), plain, atol=1e-12)
+
+
 # ---- bad input -------------------------------------------------------------------------------------------------------
 @pytest.mark.parametrize("n", [1, 2, 3])
 def test_very_short_clips_give_a_result_with_a_warning(walk30, n):

@@ -173,23 +173,35 @@ def _shifted(motion: Motion, offset: np.ndarray) -> Motion:
 def _reference(motion: Motion, config: CleanConfig) -> Motion:
     """A zero-phase low-pass copy of the input (:func:`motionfix.baselines.butterworth`): contacts are detected on it
     (jitter hides slow stance feet from a speed threshold), outlier joint rotations are found against it, and the
-    solve starts from it."""
+    solve starts from it. Gaps (zero confidence) and outliers (:func:`_outlier_confidence` against a first filtered
+    copy: a wild or swapped limb for a few frames) are bridged from their neighbours before the filter, so that the
+    filter does not smear them into the frames around (a wild hip would lift a stance foot there)."""
+    if config.reference_cutoff_hz <= 0 or motion.n_frames < 8:
+        return motion
+    first = _bridged_filter(motion, config, {})
+    outliers = {k: v == 0 for k, v in _outlier_confidence(motion, first, config).items() if not v.all()}
+    return _bridged_filter(motion, config, outliers) if outliers else first
+
+
+def _bridged_filter(motion: Motion, config: CleanConfig, bad: dict) -> Motion:
+    """:func:`motionfix.baselines.butterworth` of ``motion`` with its zero-confidence frames (every channel) and the
+    frames ``bad[block]`` ((T,) bool, block names as in ``Skeleton.pose_layout``) of those blocks replaced by linear
+    interpolation from the good frames around them (quaternions made sign-continuous first)."""
     from motionfix import rotations as rot
     from motionfix.baselines import butterworth
 
-    if config.reference_cutoff_hz <= 0 or motion.n_frames < 8:
-        return motion
-    good = motion.confidence > 0
-    if not good.all():
-        # gaps (zero confidence) carry no information: bridge them from their neighbours before filtering
+    gap = ~(motion.confidence > 0)
+    if gap.any() or bad:
         poses = motion.to_array()
-        layout = motion.skeleton.pose_layout()
-        for name, sl in layout.items():
+        t = np.arange(motion.n_frames)
+        for name, sl in motion.skeleton.pose_layout().items():
+            skip = gap | bad[name] if name in bad else gap
+            if not skip.any() or skip.all():
+                continue
             if sl.stop - sl.start == 4:
                 poses[:, sl] = rot.continuous(poses[:, sl])
-        t = np.arange(motion.n_frames)
-        for c in range(poses.shape[1]):
-            poses[~good, c] = np.interp(t[~good], t[good], poses[good, c])
+            for c in range(sl.start, sl.stop):
+                poses[skip, c] = np.interp(t[skip], t[~skip], poses[~skip, c])
         motion = Motion.from_array(motion.skeleton, motion.fps, poses, loop=motion.loop)
     return butterworth(motion, cutoff_hz=config.reference_cutoff_hz, order=4)
 
