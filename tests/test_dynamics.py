@@ -182,6 +182,10 @@ def test_refit_reaches_com_target_and_keeps_feet(walk):
     # a smooth change: joint angles move by a few degrees at most, and frame-to-frame changes stay small
     change = out.to_array() - walk.to_array()
     assert 0 < np.abs(change).max() < 0.2
+    # a looser tolerance stops as soon as it is met, with fewer steps
+    loose, info_loose = refit_com(walk, target, tolerance=1e-5)
+    assert info_loose.iterations < info.iterations
+    assert info_loose.com_error < 1e-5 and info_loose.point_error < 1e-4
     with pytest.raises(ValueError, match="com_target"):
         refit_com(walk, target[:-1])
 

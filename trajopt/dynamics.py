@@ -142,7 +142,11 @@ class DynamicsConfig:
             leaves 0.5 %, the second 0.08 %, in twice the time; the 15 bench clips at noise seed 0: mean residual
             0.0417 -> 0.0421 bw); 0 always runs ``iterations``.
         sqp_iterations: QP solves per outer iteration (re-linearising ``c x f``).
-        refit_iterations: Gauss-Newton steps of the pose re-fit.
+        refit_iterations: Gauss-Newton steps of the pose re-fit (at most).
+        refit_tolerance: the re-fit stops once every frame's CoM is within this of its target and every pinned point
+            within 10 times it (m). 1e-5 (0.01 mm, 0.1 mm) stops the tiled 300-frame walk's re-fit after 4 steps of
+            6; its CoM is then 9e-6 m, its feet 8e-5 m from their targets, and its residual 0.0051 bw instead of
+            0.0050 after 6 steps.
         refit_root_sigma: the re-fit's rotation scale of the root (rad; ``None``: :func:`refit_com`'s
             ``rotation_sigma``, 0.3); smaller keeps the pelvis from tilting to move the CoM.
         refit_hanging_sigma: the re-fit's rotation scale of the joints that carry no pinned point (the arms, the
@@ -221,6 +225,7 @@ class DynamicsConfig:
     stop_below: float = 0.01
     sqp_iterations: int = 1
     refit_iterations: int = 6
+    refit_tolerance: float = 1e-5
     refit_root_sigma: float | None = None
     refit_hanging_sigma: float | None = None
     time_limit: float = 30.0
@@ -243,7 +248,7 @@ class DynamicsConfig:
 
     def __post_init__(self):
         positive = ("com_sigma", "max_com_shift", "residual_sigma", "torque_sigma", "time_limit", "tolerance_bw",
-                    "flight_tolerance", "timing_height", "shift_accel_sigma")
+                    "flight_tolerance", "timing_height", "shift_accel_sigma", "refit_tolerance")
         for name in positive:
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
@@ -1593,6 +1598,7 @@ def _solve_once(motion: Motion, setup: _Setup, config: DynamicsConfig, check, t_
         point_targets = _point_targets(pinned0, pinned_follow, np.asarray(solution.com) - com_ref, ground,
                                        **lifted)
         current, info = refit_com(motion, solution.com, point_targets, iterations=int(config.refit_iterations),
+                                  tolerance=config.refit_tolerance,
                                   points=pinned, point_weights=pinned_weight, **stiff)
         iters = it + 1
         if info.com_error > 1e-4:
@@ -1614,8 +1620,8 @@ def _solve_once(motion: Motion, setup: _Setup, config: DynamicsConfig, check, t_
         def refit_scaled(scale):
             shift = scale * (com_target - com_ref)
             return refit_com(motion, com_ref + shift, _point_targets(pinned0, pinned_follow, shift, ground, **lifted),
-                             iterations=int(config.refit_iterations), points=pinned, point_weights=pinned_weight,
-                             **stiff)[0]
+                             iterations=int(config.refit_iterations), tolerance=config.refit_tolerance,
+                             points=pinned, point_weights=pinned_weight, **stiff)[0]
 
         out, scale, note = keep_quality(motion, out, refit_scaled, config, check)
         if note:
