@@ -36,13 +36,19 @@ __all__ = ["Cleaner", "BASELINES", "identity", "savgol", "gaussian", "one_euro",
 Cleaner = Callable[[Motion], Motion]
 
 
-def filter_motion(motion: Motion, signal_filter: Callable[[np.ndarray], np.ndarray], note: str) -> Motion:
-    """Apply ``signal_filter`` ((T, D) -> (T, D), along axis 0) to every pose track of ``motion``.
+def filter_motion(motion: Motion, signal_filter: Callable[[np.ndarray], np.ndarray], note: str,
+                  tracks=None) -> Motion:
+    """Apply ``signal_filter`` ((T, D) -> (T, D), along axis 0) to every pose track of ``motion`` (or only to the
+    tracks named in ``tracks``: ``"root_position"``, ``"root_rotation"`` and joint names, as in
+    ``Skeleton.pose_layout``; the others are left as they are).
 
     Root positions and revolute angles are filtered as they are; quaternions (root and spherical joints) are made
     hemisphere-consistent, filtered component-wise and renormalised. ``note`` is appended to the motion's
     ``metadata["processing"]``.
     """
+    def chosen(name: str) -> bool:
+        return tracks is None or name in tracks
+
     def quat(q):
         f = signal_filter(rot.continuous(np.asarray(q), axis=0))
         unit, norms = rot.normalize(f)
@@ -52,9 +58,11 @@ def filter_motion(motion: Motion, signal_filter: Callable[[np.ndarray], np.ndarr
     joints = {}
     for name, v in motion.joint_rotations.items():
         v = np.asarray(v)
-        joints[name] = quat(v) if v.ndim == 2 else signal_filter(v[:, None])[:, 0]
-    out = motion.replace(root_position=signal_filter(np.asarray(motion.root_position)),
-                         root_rotation=quat(motion.root_rotation), joint_rotations=joints)
+        joints[name] = v if not chosen(name) else quat(v) if v.ndim == 2 else signal_filter(v[:, None])[:, 0]
+    root_position, root_rotation = np.asarray(motion.root_position), np.asarray(motion.root_rotation)
+    out = motion.replace(root_position=signal_filter(root_position) if chosen("root_position") else root_position,
+                         root_rotation=quat(root_rotation) if chosen("root_rotation") else root_rotation,
+                         joint_rotations=joints)
     return out.with_note("processing", note)
 
 
@@ -122,8 +130,9 @@ def one_euro(motion: Motion, min_cutoff: float = 0.004, beta: float = 0.7, d_cut
                          f"one_euro(min_cutoff={min_cutoff:g}, beta={beta:g})")
 
 
-def butterworth(motion: Motion, cutoff_hz: float = 3.0, order: int = 4) -> Motion:
-    """Zero-phase Butterworth low-pass (``scipy.signal.sosfiltfilt``), cutoff in Hz at the motion's fps."""
+def butterworth(motion: Motion, cutoff_hz: float = 3.0, order: int = 4, tracks=None) -> Motion:
+    """Zero-phase Butterworth low-pass (``scipy.signal.sosfiltfilt``), cutoff in Hz at the motion's fps, of every
+    pose track or of those named in ``tracks`` (see :func:`filter_motion`)."""
     from scipy.signal import butter, sosfiltfilt
 
     if not (cutoff_hz > 0 and order >= 1):
@@ -139,7 +148,7 @@ def butterworth(motion: Motion, cutoff_hz: float = 3.0, order: int = 4) -> Motio
     default_pad = 3 * (2 * len(sos) + 1)
     pad = min(default_pad, n - 1)
     out = filter_motion(motion, lambda x: sosfiltfilt(sos, x, axis=0, padlen=pad),
-                        f"butterworth(cutoff_hz={cutoff_hz:g}, order={order})")
+                        f"butterworth(cutoff_hz={cutoff_hz:g}, order={order})", tracks)
     if pad != default_pad:
         out = out.with_note("assumptions", f"butterworth: edge padding {default_pad} -> {pad} frames for a "
                             f"{n}-frame clip")

@@ -101,3 +101,16 @@ def test_bad_parameters(walk):
         baselines.one_euro(walk, min_cutoff=0)
     with pytest.raises(KeyError, match="known"):
         baselines.get_baseline("median")
+
+
+def test_butterworth_of_named_tracks_leaves_the_others(noisy_walk):
+    """``tracks`` filters only the named pose tracks, each exactly as a filter of every track does."""
+    _, noisy_walk = noisy_walk
+    every = baselines.butterworth(noisy_walk)
+    some = baselines.butterworth(noisy_walk, tracks=("root_rotation", "left_knee", "right_hip"))
+    for name in ("left_knee", "right_hip"):
+        np.testing.assert_allclose(some.joint_rotations[name], every.joint_rotations[name], atol=1e-12)
+    np.testing.assert_allclose(some.root_rotation, every.root_rotation, atol=1e-12)
+    np.testing.assert_array_equal(some.root_position, noisy_walk.root_position)
+    np.testing.assert_array_equal(some.joint_rotations["left_hip"], noisy_walk.joint_rotations["left_hip"])
+    assert not np.allclose(every.joint_rotations["left_hip"], noisy_walk.joint_rotations["left_hip"])

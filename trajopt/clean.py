@@ -175,35 +175,42 @@ def _reference(motion: Motion, config: CleanConfig) -> Motion:
     (jitter hides slow stance feet from a speed threshold), outlier joint rotations are found against it, and the
     solve starts from it. Gaps (zero confidence) and outliers (:func:`_outlier_confidence` against a first filtered
     copy: a wild or swapped limb for a few frames) are bridged from their neighbours before the filter, so that the
-    filter does not smear them into the frames around (a wild hip would lift a stance foot there)."""
-    if config.reference_cutoff_hz <= 0 or motion.n_frames < 8:
-        return motion
-    first = _bridged_filter(motion, config, {})
-    outliers = {k: v == 0 for k, v in _outlier_confidence(motion, first, config).items() if not v.all()}
-    return _bridged_filter(motion, config, outliers) if outliers else first
-
-
-def _bridged_filter(motion: Motion, config: CleanConfig, bad: dict) -> Motion:
-    """:func:`motionfix.baselines.butterworth` of ``motion`` with its zero-confidence frames (every channel) and the
-    frames ``bad[block]`` ((T,) bool, block names as in ``Skeleton.pose_layout``) of those blocks replaced by linear
-    interpolation from the good frames around them (quaternions made sign-continuous first)."""
-    from motionfix import rotations as rot
+    filter does not smear them into the frames around (a wild hip would lift a stance foot there); only the tracks
+    with outliers are filtered a second time."""
     from motionfix.baselines import butterworth
 
+    if config.reference_cutoff_hz <= 0 or motion.n_frames < 8:
+        return motion
     gap = ~(motion.confidence > 0)
-    if gap.any() or bad:
-        poses = motion.to_array()
-        t = np.arange(motion.n_frames)
-        for name, sl in motion.skeleton.pose_layout().items():
-            skip = gap | bad[name] if name in bad else gap
-            if not skip.any() or skip.all():
-                continue
-            if sl.stop - sl.start == 4:
-                poses[:, sl] = rot.continuous(poses[:, sl])
-            for c in range(sl.start, sl.stop):
-                poses[skip, c] = np.interp(t[skip], t[~skip], poses[~skip, c])
-        motion = Motion.from_array(motion.skeleton, motion.fps, poses, loop=motion.loop)
-    return butterworth(motion, cutoff_hz=config.reference_cutoff_hz, order=4)
+    layout = motion.skeleton.pose_layout()
+    first = butterworth(_bridged(motion, {name: gap for name in layout}) if gap.any() else motion,
+                        cutoff_hz=config.reference_cutoff_hz, order=4)
+    outliers = {k: v == 0 for k, v in _outlier_confidence(motion, first, config).items() if not v.all()}
+    if not outliers:
+        return first
+    bridged = _bridged(motion, {name: gap | bad for name, bad in outliers.items()})
+    mixed = first.replace(root_rotation=(bridged if "root_rotation" in outliers else first).root_rotation,
+                          joint_rotations={k: bridged.joint_rotations[k] if k in outliers else v
+                                           for k, v in first.joint_rotations.items()})
+    return butterworth(mixed, cutoff_hz=config.reference_cutoff_hz, order=4, tracks=tuple(outliers))
+
+
+def _bridged(motion: Motion, skip: dict) -> Motion:
+    """``motion`` with the frames ``skip[track]`` ((T,) bool; tracks named as in ``Skeleton.pose_layout``) of each
+    named track replaced by linear interpolation from the other frames (quaternions made sign-continuous first)."""
+    from motionfix import rotations as rot
+
+    poses = motion.to_array()
+    t = np.arange(motion.n_frames)
+    for name, sl in motion.skeleton.pose_layout().items():
+        bad = skip.get(name)
+        if bad is None or not bad.any() or bad.all():
+            continue
+        if sl.stop - sl.start == 4:
+            poses[:, sl] = rot.continuous(poses[:, sl])
+        for c in range(sl.start, sl.stop):
+            poses[bad, c] = np.interp(t[bad], t[~bad], poses[~bad, c])
+    return Motion.from_array(motion.skeleton, motion.fps, poses, loop=motion.loop)
 
 
 def _outlier_confidence(motion: Motion, reference: Motion, config: CleanConfig) -> dict:
