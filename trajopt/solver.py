@@ -122,8 +122,23 @@ def _term_values(term: Term, feats: np.ndarray) -> np.ndarray:
     k = len(term.stencil)
     n_out = feats.shape[0] - k + 1
     sel = feats[:, term.index]
-    v = sum(c * sel[a:a + n_out] for a, c in enumerate(term.stencil) if c != 0.0)
-    return v - term.target
+    v = None
+    for a, c in enumerate(term.stencil):  # (unit coefficients without a product: the same sums, fewer temporaries)
+        if c == 0.0:
+            continue
+        part = sel[a:a + n_out]
+        if v is None:
+            v = np.array(part) if c == 1.0 else c * part
+        elif c == 1.0:
+            v += part
+        elif c == -1.0:
+            v -= part
+        else:
+            v += c * part
+    if v is None:
+        v = np.zeros((n_out, sel.shape[1]))
+    v -= term.target
+    return v
 
 
 def _robust_weights(term: Term, v: np.ndarray, w: np.ndarray) -> np.ndarray:
