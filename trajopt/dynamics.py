@@ -1423,8 +1423,9 @@ def _skipped(motion: Motion, contacts: ContactSchedule | None) -> DynamicsResult
 class _Setup:
     """What every solve of the stage on one motion shares (:func:`_prepare`): the ground and contact schedule (as
     given or detected), the notes on them, the terrain's error (``None`` when it is under every foot point), the foot
-    points' heights (T, P) above it, the body contacts, the foot points resting without a lock (T, P) and the input's
-    residual with them. It depends on ``config``'s ``body_contacts``, ``support`` and ``mu`` only."""
+    points' heights (T, P) above it, the body contacts, the foot points resting without a lock (T, P), the input's
+    residual with them and its centroidal state. It depends on ``config``'s ``body_contacts``, ``support`` and ``mu``
+    only."""
 
     ground: Ground
     contacts: ContactSchedule
@@ -1435,11 +1436,13 @@ class _Setup:
     settled: np.ndarray
     near: np.ndarray
     input_residual: DynamicsResidual
+    input_state: object  # motionfix.centroidal.Centroidal
 
 
 def _prepare(motion: Motion, contacts: ContactSchedule | None, ground: Ground | None,
              config: DynamicsConfig) -> _Setup:
     """The stage's set-up on ``motion`` (:class:`_Setup`; raises ``ValueError`` for a schedule that does not match)."""
+    from motionfix.centroidal import centroidal
     from motionfix.contacts import detect_body_contacts, detect_contacts, detect_support, estimate_ground
 
     notes: list[str] = []
@@ -1468,9 +1471,10 @@ def _prepare(motion: Motion, contacts: ContactSchedule | None, ground: Ground | 
     settled = (np.zeros(contacts.mask.shape, bool) if terrain_error is not None else
                detect_support(motion, ground, contacts=np.zeros(contacts.mask.shape, bool)).mask)
     near = settled if config.support else np.zeros(contacts.mask.shape, bool)
+    state = centroidal(motion)
     input_residual = residual(motion, np.asarray(contacts.mask, bool) | near, None if terrain_error else ground,
-                              mu=config.mu, body_contacts=body)
-    return _Setup(ground, contacts, tuple(notes), terrain_error, heights, body, settled, near, input_residual)
+                              mu=config.mu, body_contacts=body, state=state)
+    return _Setup(ground, contacts, tuple(notes), terrain_error, heights, body, settled, near, input_residual, state)
 
 
 def _solve_once(motion: Motion, setup: _Setup, config: DynamicsConfig, check, t_start: float) -> DynamicsResult:
@@ -1569,7 +1573,7 @@ def _solve_once(motion: Motion, setup: _Setup, config: DynamicsConfig, check, t_
     iters = 0
     solution = None
     for it in range(int(config.iterations)):
-        state = centroidal(current)
+        state = setup.input_state if current is motion else centroidal(current)
         points = np.concatenate([foot_contact_points(current),
                                  current.kinematics.lowest_point_positions[:, sk.indices(touching)]], axis=1)
         normals = np.asarray(ground.normal(points[..., [0, 2]]), float)
