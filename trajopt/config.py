@@ -71,9 +71,10 @@ class CleanConfig:
         reference_acceleration: the smoothness terms penalise accelerations *beyond* the reference's (its
             high-frequency part), not all acceleration, so fast real motion (flips, kicks) is not flattened.
         outlier_rad: a joint's input rotation deviating from the reference by more than this (rad) gets no fidelity
-            weight in that frame (0 disables). Such frames (found against a first low-pass) are bridged from their
-            neighbours before the reference is filtered again, so that a wild limb is not smeared into the frames
-            around it (on the tiled 600-frame noisy walk a wild hip had hidden a stance from contact detection).
+            weight in that frame (0 disables). Such frames (found against a first low-pass, and the frames between
+            two of them at most 12 frames apart) are bridged from their neighbours before the reference is filtered
+            again, so that a wild limb is not smeared into the frames around it (on the tiled 600-frame noisy walk
+            a wild hip had hidden a stance from contact detection).
     Solver:
         max_iterations: Gauss-Newton iterations per window.
         window: frames per window (long clips are solved in windows with anchored, blended overlaps).
