@@ -969,6 +969,9 @@ def refit_com(motion: Motion, com_target: np.ndarray, point_targets: np.ndarray 
         point_weights: (T, P) in [0, 1], how much each point's target counts per frame (default all 1): a body
             link is held only near the frames where it touches the ground. The reported point error counts the
             points with weight 1 only.
+        iterations: Gauss-Newton steps at most.
+        tolerance: the steps stop once every frame's CoM is within this of its target and every point of weight 1
+            within 10 times it (m).
         max_step: largest change of any DoF in one Gauss-Newton step (m or rad); a longer step is shortened (where
             the targets are out of reach, full steps overshoot and the iteration can run away).
         root_rotation_sigma: rotation scale of the root instead of ``rotation_sigma`` (rad; ``None``: the same).
