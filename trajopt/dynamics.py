@@ -579,11 +579,7 @@ class _FrameSchur:
         # and the identity on its empty slots, so only the (k, k) blocks of force variables are inverted
         count = (~self.missing).sum(axis=1)
         first = np.argsort(self.missing, axis=1, kind="stable")
-        self.groups = []
-        for k in np.unique(count[count > 0]):
-            fr = np.flatnonzero(count == k)
-            idx = first[fr, :k]
-            self.groups.append((fr[:, None, None], idx[:, :, None], idx[:, None, :], fr[:, None], idx))
+        self.groups = [(np.flatnonzero(count == k), first[count == k, :k]) for k in np.unique(count[count > 0])]
 
     def factor(self, d: np.ndarray):
         """A solver ``r -> x`` of ``(H + diag(d)) x = r``."""
@@ -592,11 +588,12 @@ class _FrameSchur:
         dl = np.where(self.missing, 1.0, d[np.maximum(self.lam_pos, 0)])
         inv = np.zeros_like(self.block)
         inv[:, np.arange(self.slots), np.arange(self.slots)] = 1.0
-        for frames, rows, cols, frames2, slots in self.groups:
-            sub = self.block[frames, rows, cols]
+        for frames, slots in self.groups:  # (F,) frames with k force variables, (F, k) their slots
+            at = (frames[:, None, None], slots[:, :, None], slots[:, None, :])
+            sub = self.block[at]
             k = slots.shape[1]
-            sub[:, np.arange(k), np.arange(k)] += dl[frames2, slots]
-            inv[frames, rows, cols] = np.linalg.inv(sub)
+            sub[:, np.arange(k), np.arange(k)] += dl[frames[:, None], slots]
+            inv[at] = np.linalg.inv(sub)
         ig = inv @ self.couple  # (T, S, 3W)
         schur = np.swapaxes(self.couple, 1, 2) @ ig
         band = self.band.copy()
