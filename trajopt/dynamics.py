@@ -78,7 +78,7 @@ from motionfix.motion import Motion
 from motionfix.arrays import read_only as _ro
 
 if TYPE_CHECKING:
-    from motionfix.centroidal import DynamicsResidual
+    from motionfix.centroidal import Centroidal, DynamicsResidual
 
 __all__ = ["DynamicsConfig", "DynamicsResult", "FlightPhase", "CentroidalProblem", "CentroidalSolution", "RefitInfo",
            "solve_dynamics", "apply_to_clean", "config_from_clean", "rescore", "transcribe", "solve_centroidal",
@@ -1451,7 +1451,7 @@ class _Setup:
     settled: np.ndarray
     near: np.ndarray
     input_residual: DynamicsResidual
-    input_state: object  # motionfix.centroidal.Centroidal
+    input_state: Centroidal
 
 
 def _prepare(motion: Motion, contacts: ContactSchedule | None, ground: Ground | None,
