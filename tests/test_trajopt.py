@@ -120,10 +120,11 @@ def test_banded_normal_equations_match_dense_jacobian(walk30):
         v = S._term_values(tm, feats)
         lin.append((tm, S._inequality_linearization(tm, v) if tm.kind == "inequality" else (tm.weight, v)))
     grad, blocks = S._assemble(pb, S._Structure(pb), feats, jac, lin, [])
-    banded = S._Banded(t, n, pb.bandwidth)
-    ab = banded.matrix(blocks)
+    from trajopt.banded import band_storage
+
+    ab = band_storage(blocks, slice(0, t))
     u = ab.shape[0] - 1
-    assert banded.lower and banded.diagonal_row == 0
+    assert u == pb.bandwidth * n - 1
     dense = np.zeros((t * n, t * n))
     for j in range(t * n):
         for i in range(j, min(t * n, j + u + 1)):  # LAPACK's lower band storage: ab[i - j, j] = H[i, j]
@@ -153,6 +154,32 @@ def test_banded_normal_equations_match_dense_jacobian(walk30):
     v = np.random.default_rng(2).normal(size=(t, n))
     np.testing.assert_allclose(S._band_matvec(blocks, v).reshape(-1), dense @ v.reshape(-1), rtol=1e-10,
                                atol=1e-10 * np.abs(dense).max())
+
+
+def test_two_threads_give_the_one_thread_solution(noisy_walk):
+    """The products split over frames are bit-identical; the factorisation split at a separator differs by float32
+    rounding only: the same iterations and the same cleaned motion to well under a millimetre."""
+    from trajopt import solver as S
+    from trajopt.solver import SolverOptions
+
+    clip = noisy_walk.slice(0, 120)
+    contacts = mf.contacts.detect_contacts(clip, PlaneGround.flat(0.0))
+    pb = build_problem(clip, K(), contacts, PlaneGround.flat(0.0))
+    ev = S.evaluate_stages_buffered(pb.stage, pb.n_frames)
+    feats, jac = ev(np.random.default_rng(3).normal(0, 0.01, (pb.n_frames, pb.variables.size)), pb.poses, pb.globals)
+    lin = [(tm, S._inequality_linearization(tm, S._term_values(tm, feats)) if tm.kind == "inequality"
+            else (tm.weight, S._term_values(tm, feats))) for tm in pb.terms]
+    one = S._assemble(pb, S._Structure(pb), feats, jac, lin, [], np.float32, threads=1)
+    two = S._assemble(pb, S._Structure(pb), feats, jac, lin, [], np.float32, threads=2)
+    np.testing.assert_array_equal(one[0], two[0])
+    for a, b in zip(one[1], two[1]):
+        np.testing.assert_array_equal(a, b)
+    results = [trajopt.clean(clip, K(), options=SolverOptions(max_iterations=K().max_iterations, threads=th))
+               for th in (1, 2)]
+    assert [r.status for r in results] == ["converged"] * 2
+    assert results[0].stats.iterations == results[1].stats.iterations
+    gap = np.linalg.norm(results[0].motion.kinematics.positions - results[1].motion.kinematics.positions, axis=-1)
+    assert gap.max() < 1e-4, gap.max()
 
 
 def test_fast_solver_paths_reach_the_plain_solution(noisy_walk):

@@ -8,6 +8,7 @@ ground and within joint limits while staying close to the input. The pieces, sep
 * :mod:`trajopt.problem`: the problem specification (named, scaled terms and constraints);
 * :mod:`trajopt.solver`: its transcription into a banded least-squares system, solved by Levenberg-Marquardt with an
   augmented Lagrangian;
+* :mod:`trajopt.banded`: the banded Cholesky of its Gauss-Newton matrix (whole, or split over two threads);
 * :mod:`trajopt.clean`: ground, contacts, windows and the result.
 
 CasADi is imported when a stage is built, not at ``import trajopt``.

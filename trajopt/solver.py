@@ -9,7 +9,8 @@ only ever involves one feature row, the Gauss-Newton matrix of all terms togethe
 
 with ``F_s`` the (m, n) feature Jacobian of frame ``s`` from CasADi and ``q_d`` (T, m) weights accumulated from the
 stencils. ``H`` is block-banded (half bandwidth ``K n - 1`` in frame-major order) and is factorised with LAPACK's
-banded Cholesky, so every iteration costs time linear in the number of frames.
+banded Cholesky (:mod:`trajopt.banded`: on two cores, its two halves side by side), so every iteration costs time
+linear in the number of frames.
 
 Equality constraints are handled by the method of multipliers (augmented Lagrangian): each is a quadratic penalty of
 weight ``mu`` shifted by its multiplier, and the multipliers are updated between Gauss-Newton steps (once the
@@ -26,11 +27,13 @@ precision with one double-precision refinement. Only fresh steps may end the sol
 """
 from __future__ import annotations
 
+import os
 import time
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from .banded import BandedMatrix, _worker
 from .problem import Problem, Term
 from .symbolic import evaluate_stages_buffered
 
@@ -67,6 +70,10 @@ class SolverOptions:
             near a solution, and after a multiplier update, the matrix hardly changes).
         reuse_below: chord steps are tried only once the last relative decrease of the merit is below this.
         reuse_gain: a chord step is kept when it buys at least this share of its first-order promise ``-g.dx``.
+        threads: threads for the Gauss-Newton matrix (1 or 2, at most the machine's CPU count). With 2 the
+            products are split over frames (the same result) and the banded Cholesky at a separator in the middle
+            (:mod:`trajopt.banded`; the same solution to rounding), each half on its own core: numpy's matrix
+            products and LAPACK called through ``ctypes`` release the GIL. The CasADi evaluations stay on one.
         verbose: print one line per iteration (objective, relative decrease, step, damping) and multiplier updates.
     """
 
@@ -86,6 +93,7 @@ class SolverOptions:
     reuse: int = 8
     reuse_below: float = 0.05
     reuse_gain: float = 0.25
+    threads: int = 2
     verbose: bool = False
 
 
@@ -275,66 +283,47 @@ def _gradient(h: np.ndarray, jac: np.ndarray) -> np.ndarray:
     return np.matmul(h[:, None, :], jac)[:, 0, :]
 
 
-def _assemble(problem: Problem, structure: _Structure, feats, jac, costs, constraints, dt=np.float64):
+def _band_products(jac: np.ndarray, q: np.ndarray, structure: _Structure, dt, lo: int, hi: int, blocks) -> None:
+    """Frames ``lo:hi`` of the blocks ``H_d[s] = F_s^T diag(q_d[s]) F_{s + d}`` into ``blocks``, formed in ``dt`` from
+    the Jacobian ``jac`` (T, m, n) and the weights ``q`` (K, T, m): band 0 over the rows other than the variables'
+    own (identity rows: their weights are added to the diagonal), the farther bands over the coupled rows."""
+    t = jac.shape[0]
+    so, sc, sx = structure.other, structure.coupled, structure.x
+    top = min(t, hi + len(blocks) - 1)  # the farther bands reach K - 1 frames beyond hi
+    j0 = jac[lo:top, so].astype(dt)
+    inside = so.start <= sc.start and sc.stop <= so.stop
+    jc = j0[:, sc.start - so.start:sc.stop - so.start] if inside else jac[lo:top, sc].astype(dt)
+    j = j0[:hi - lo]
+    band0 = blocks[0][lo:hi]
+    np.matmul((j * q[0, lo:hi, so, None].astype(dt)).transpose(0, 2, 1), j, out=band0)
+    own = np.arange(jac.shape[2])
+    band0[:, own, own] += q[0, lo:hi, sx]
+    for d in range(1, len(blocks)):
+        end = min(hi, t - d)
+        if end > lo:
+            qd = q[d, lo:end, sc, None].astype(dt)
+            np.matmul((jc[:end - lo] * qd).transpose(0, 2, 1), jc[d:end - lo + d], out=blocks[d][lo:end])
+
+
+def _assemble(problem: Problem, structure: _Structure, feats, jac, costs, constraints, dt=np.float64,
+              threads: int = 1):
     """Gradient (T, n) and banded Gauss-Newton blocks H_d (T - d, n, n), d < K, in ``dt`` (the products
-    ``F^T diag(q) F`` are formed in it)."""
+    ``F^T diag(q) F`` are formed in it; with ``threads`` = 2 the frames are split between this thread and a worker,
+    with the same result)."""
     t, m = feats.shape
     n = jac.shape[2]
-    kmax = problem.bandwidth
     h, q = _accumulate(problem, t, m, costs, constraints)
-    grad = _gradient(h, jac)
-    blocks = []
-    sx, so, sc = structure.x, structure.other, structure.coupled
-    # band 0: the variables' own rows are identity rows of the Jacobian; the rest through F^T diag(q) F
-    j0 = jac[:, so].astype(dt)
-    h0 = np.matmul((j0 * q[0][:, so, None].astype(dt)).transpose(0, 2, 1), j0)
-    diag_idx = np.arange(n)
-    h0[:, diag_idx, diag_idx] += q[0][:, sx]
-    blocks.append(h0)
-    if kmax > 1:
-        inside = so.start <= sc.start and sc.stop <= so.stop
-        jc = j0[:, sc.start - so.start:sc.stop - so.start] if inside else jac[:, sc].astype(dt)
-        for d in range(1, kmax):
-            qd = q[d, :t - d, sc].astype(dt)
-            blocks.append(np.matmul((jc[:t - d] * qd[:, :, None]).transpose(0, 2, 1), jc[d:]))
+    blocks = [np.empty((t - d, n, n), dt) for d in range(problem.bandwidth)]
+    if threads > 1 and t >= 8:
+        mid = t // 2
+        other = _worker().submit(_band_products, jac, q, structure, dt, mid, t, blocks)
+        _band_products(jac, q, structure, dt, 0, mid, blocks)
+        grad = _gradient(h, jac)
+        other.result()
+    else:
+        _band_products(jac, q, structure, dt, 0, t, blocks)
+        grad = _gradient(h, jac)
     return grad, blocks
-
-
-class _Banded:
-    """Lower banded LAPACK storage of the block-banded symmetric H (frame-major variables).
-
-    In the column-major ``(u + 1, T n)`` array ``ab[i - j, j] = H[i, j]`` (``i >= j``), so entry ``(a, b)`` of block
-    ``H[s, s + d]``, which is ``H[(s + d) n + b, s n + a]``, lies at flat offset ``d n + s n (u + 1) + a u + b``: each
-    band of blocks is one strided view, written without index arrays. Of a diagonal block only the entries with
-    ``b >= a`` map into the band (``i >= j``); the others land on entries of the farther bands, written after it, or
-    on entries that are zero, so they are written as zeros (``np.triu``). LAPACK's banded Cholesky runs about 1.7
-    times faster on the lower storage than on the upper one (measured at T = 300, n = 34, K = 3, single and double
-    precision).
-    """
-
-    lower = True
-
-    def __init__(self, t: int, n: int, kmax: int):
-        self.t, self.n, self.k = t, n, kmax
-        self.u = kmax * n - 1
-        self.size = t * n
-
-    @property
-    def diagonal_row(self) -> int:
-        """Row of ``ab`` that holds the diagonal of H."""
-        return 0
-
-    def matrix(self, blocks, dtype=np.float64) -> np.ndarray:
-        from numpy.lib.stride_tricks import as_strided
-
-        u, n = self.u, self.n
-        ab = np.zeros((u + 1, self.size), dtype, order="F")
-        flat = ab.reshape(-1, order="F")
-        es = flat.itemsize
-        for d, hd in enumerate(blocks):
-            view = as_strided(flat[d * n:], shape=(hd.shape[0], n, n), strides=(n * (u + 1) * es, u * es, es))
-            view[...] = np.triu(hd) if d == 0 else hd
-        return ab
 
 
 def _band_matvec(blocks, v: np.ndarray) -> np.ndarray:
@@ -360,18 +349,18 @@ def _inequality_ok(problem: Problem, feats: np.ndarray) -> bool:
 
 def solve(problem: Problem, options: SolverOptions = SolverOptions(), x0: np.ndarray | None = None) -> SolveReport:
     """Minimise the problem's costs subject to its constraints, starting from ``x0`` (default: no correction)."""
-    from scipy.linalg import LinAlgError, cho_solve_banded, cholesky_banded
+    from scipy.linalg import LinAlgError
 
     start = time.perf_counter()
     t, n = problem.n_frames, problem.variables.size
     x = np.zeros((t, n)) if x0 is None else np.array(x0, float, copy=True)
     cost_terms = [tm for tm in problem.terms if tm.kind != "equality"]
     cons = [_Constraint(tm) for tm in problem.terms if tm.kind == "equality"]
-    banded = _Banded(t, n, problem.bandwidth)
     structure = _Structure(problem)
     scales = np.tile(problem.variables.scales, t)
     evaluator = evaluate_stages_buffered(problem.stage, t)
     product_dtype = np.float32 if options.float32_products else np.float64
+    threads = max(1, min(int(options.threads), os.cpu_count() or 1))
     factor_dtype = np.float32 if options.float32_factorization else np.float64
 
     evaluations = 0
@@ -417,8 +406,7 @@ def solve(problem: Problem, options: SolverOptions = SolverOptions(), x0: np.nda
             # buys a fair share of what its first-order model promises; otherwise a fresh factorization follows.
             h, _ = _accumulate(problem, t, feats.shape[1], costs, lin, with_weights=False)
             g = _gradient(h, jt).reshape(-1)
-            dxv = -cho_solve_banded((factor, banded.lower), g.astype(factor_dtype),
-                                    check_finite=False).astype(np.float64)
+            dxv = -factor.solve(g)
             promised = float(-g @ dxv)
             if promised > 0:
                 x_new = x + dxv.reshape(t, n)
@@ -431,25 +419,23 @@ def solve(problem: Problem, options: SolverOptions = SolverOptions(), x0: np.nda
                 elif options.verbose:
                     print(f"  chord step rejected: it bought {(cur - new) / promised:.3g} of its promise")
         if not accepted:
-            grad, blocks = _assemble(problem, structure, feats, jt, costs, lin, product_dtype)
-            ab = banded.matrix(blocks, factor_dtype)
-            diag = np.einsum("tii->ti", blocks[0]).reshape(-1).astype(np.float64)
+            grad, blocks = _assemble(problem, structure, feats, jt, costs, lin, product_dtype, threads)
+            matrix = BandedMatrix(blocks, factor_dtype, threads)
+            diag = matrix.diagonal
             for _ in range(12):
                 dvec = diag * damping + 1e-9 * damping / scales ** 2
-                ab[banded.diagonal_row] = diag + dvec
                 try:
-                    c = cholesky_banded(ab, lower=banded.lower, check_finite=False)
+                    c = matrix.factor(dvec)
                 except LinAlgError:
                     damping, nu = damping * nu, nu * 2.0
                     continue
                 factorizations += 1
                 g = grad.reshape(-1)
-                dxv = -cho_solve_banded((c, banded.lower), g.astype(factor_dtype),
-                                        check_finite=False).astype(np.float64)
+                dxv = -c.solve(g)
                 if factor_dtype != np.float64:
                     # one step of iterative refinement in double precision
                     r = -g - _band_matvec(blocks, dxv.reshape(t, n)).reshape(-1) - dvec * dxv
-                    dxv += cho_solve_banded((c, banded.lower), r.astype(factor_dtype), check_finite=False)
+                    dxv += c.solve(r)
                 # merit = sum W e^2: its Gauss-Newton model decreases by -g.dx + dx^T D dx (see the module
                 # docstring)
                 predicted = float(-g @ dxv + dxv @ (dvec * dxv))
