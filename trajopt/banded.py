@@ -28,6 +28,8 @@ import functools
 
 import numpy as np
 
+from motionfix.threads import both as _both
+
 __all__ = ["BandedMatrix", "BandedFactor", "band_storage"]
 
 #: fewest frames on each side of the separator for the split to pay (smaller systems are factorised whole)
@@ -137,26 +139,6 @@ def _tbsv(factor: np.ndarray, x: np.ndarray, transpose: bool) -> None:
     _routine("cython_blas", _prefix(factor.dtype) + "tbsv")(
         b"L", b"T" if transpose else b"N", b"N", ctypes.byref(n), ctypes.byref(k), factor.ctypes.data,
         ctypes.byref(ld), x.ctypes.data, ctypes.byref(inc))
-
-
-_POOL = None
-
-
-def _worker():
-    """The single worker thread of the solver's two-thread paths (created on first use)."""
-    global _POOL
-    if _POOL is None:
-        from concurrent.futures import ThreadPoolExecutor
-
-        _POOL = ThreadPoolExecutor(1, thread_name_prefix="trajopt")
-    return _POOL
-
-
-def _both(first, second):
-    """``first()`` on the worker thread and ``second()`` here; both results."""
-    other = _worker().submit(first)
-    mine = second()
-    return other.result(), mine
 
 
 def _not_positive_definite():

@@ -27,13 +27,14 @@ precision with one double-precision refinement. Only fresh steps may end the sol
 """
 from __future__ import annotations
 
-import os
 import time
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from .banded import BandedMatrix, _worker
+from motionfix.threads import both, cores
+
+from .banded import BandedMatrix
 from .problem import Problem, Term
 from .symbolic import evaluate_stages_buffered
 
@@ -316,10 +317,12 @@ def _assemble(problem: Problem, structure: _Structure, feats, jac, costs, constr
     blocks = [np.empty((t - d, n, n), dt) for d in range(problem.bandwidth)]
     if threads > 1 and t >= 8:
         mid = t // 2
-        other = _worker().submit(_band_products, jac, q, structure, dt, mid, t, blocks)
-        _band_products(jac, q, structure, dt, 0, mid, blocks)
-        grad = _gradient(h, jac)
-        other.result()
+
+        def first_half():
+            _band_products(jac, q, structure, dt, 0, mid, blocks)
+            return _gradient(h, jac)
+
+        _, grad = both(lambda: _band_products(jac, q, structure, dt, mid, t, blocks), first_half)
     else:
         _band_products(jac, q, structure, dt, 0, t, blocks)
         grad = _gradient(h, jac)
@@ -360,7 +363,7 @@ def solve(problem: Problem, options: SolverOptions = SolverOptions(), x0: np.nda
     scales = np.tile(problem.variables.scales, t)
     evaluator = evaluate_stages_buffered(problem.stage, t)
     product_dtype = np.float32 if options.float32_products else np.float64
-    threads = max(1, min(int(options.threads), os.cpu_count() or 1))
+    threads = max(1, min(int(options.threads), cores()))
     factor_dtype = np.float32 if options.float32_factorization else np.float64
 
     evaluations = 0
