@@ -94,6 +94,28 @@ def test_symbolic_jacobian_finite_at_zero_correction(skeleton, walk):
                                walk.kinematics.positions[:3], atol=1e-12)
 
 
+def test_compiled_frame_loop_matches_casadi(skeleton, walk):
+    """The compiled library's loop over frames (two halves on two threads) gives CasADi's own mapped evaluation of
+    the same function, bit for bit, with and without Jacobians; bad shapes are refused."""
+    from trajopt import symbolic as S
+
+    stage = stage_function(skeleton)
+    if stage.library is None:
+        pytest.skip("no C compiler: the stage runs in CasADi's virtual machine")
+    t = walk.n_frames
+    x = np.random.default_rng(4).normal(0, 0.05, (t, stage.variables.size))
+    loop = S.evaluate_stages_buffered(stage, t)
+    mapped = S._MappedEvaluator(stage, t)
+    assert isinstance(loop, S._FrameLoopEvaluator)
+    f1, j1 = loop(x, walk.to_array(), pack_globals())
+    f0, j0 = mapped(x, walk.to_array(), pack_globals())
+    np.testing.assert_array_equal(f1, f0)
+    np.testing.assert_array_equal(j1, j0)
+    np.testing.assert_array_equal(loop(x, walk.to_array(), pack_globals(), jacobian=False), f0)
+    with pytest.raises(ValueError, match="stage evaluation needs"):
+        loop(x[:-1], walk.to_array(), pack_globals())
+
+
 def test_camera_projection_rows(skeleton, walk):
     cam = mf.Camera(np.array([[1000.0, 0, 640], [0, 1000.0, 360], [0, 0, 1]]), np.eye(3), np.array([0.0, -1.0, 4.0]))
     stage = stage_function(skeleton, camera=True)

@@ -158,12 +158,15 @@ class Stage:
         values: ``(x, pose, globals) -> features`` (no Jacobian, for line searches).
         variables: :class:`VariableLayout` of ``x``.
         features: :class:`FeatureLayout` of the features.
+        library: path of the compiled shared library holding both functions and their loop over frames
+            (:data:`_FRAMES_LOOP`), or ``None`` where they run in CasADi's virtual machine.
     """
 
     function: object
     values: object
     variables: VariableLayout
     features: FeatureLayout
+    library: str | None = None
 
 
 @functools.lru_cache(maxsize=8)
@@ -242,8 +245,8 @@ def stage_function(skeleton: Skeleton, camera: bool = False):
     # J^T is (n, m) column-major, i.e. the C-ordered (m, n) Jacobian of each frame in the mapped output buffer
     fun = ca.Function("stage", [x, pose, glob], [f, ca.densify(jac.T)], ["x", "pose", "globals"], ["f", "JT"])
     values = ca.Function("stage_values", [x, pose, glob], [f], ["x", "pose", "globals"], ["f"])
-    fun, values = _compiled(fun, values, _CFLAGS_CAMERA if camera else _CFLAGS)
-    return Stage(fun, values, vl, FeatureLayout(slices, c, camera))
+    fun, values, library = _compiled(fun, values, _CFLAGS_CAMERA if camera else _CFLAGS)
+    return Stage(fun, values, vl, FeatureLayout(slices, c, camera), library)
 
 
 #: C compiler flags of the stage library. -O1 evaluates about 5x faster than -O0 (3-15 ms against 40-75 ms for 300
@@ -259,23 +262,65 @@ def _cache_dir() -> Path:
     return Path(base) / "trajopt"
 
 
+#: C source appended to the generated stage library: both functions over consecutive frames of row-major (T, k)
+#: arrays in one call (the globals shared), so that Python calls it once per half of the frames, through ``ctypes``,
+#: which releases the GIL: two halves run side by side on two cores.
+_FRAMES_LOOP = r"""
+#include <stdlib.h>
+CASADI_SYMBOL_EXPORT int motionfix_stage_frames(casadi_int n_frames, casadi_int jacobian, const casadi_real* x,
+                                                casadi_int nx, const casadi_real* pose, casadi_int npose,
+                                                const casadi_real* glob, casadi_real* f, casadi_int nf,
+                                                casadi_real* jt) {
+  const casadi_real* arg[3];
+  casadi_real* res[2];
+  casadi_int sz_arg, sz_res, sz_iw, sz_w, s;
+  casadi_int* iw;
+  casadi_real* w;
+  int flag = 0;
+  if (jacobian) stage_work(&sz_arg, &sz_res, &sz_iw, &sz_w);
+  else stage_values_work(&sz_arg, &sz_res, &sz_iw, &sz_w);
+  if (sz_arg > 3 || sz_res > 2) return -1;
+  iw = (casadi_int*) malloc((sz_iw > 0 ? sz_iw : 1) * sizeof(casadi_int));
+  w = (casadi_real*) malloc((sz_w > 0 ? sz_w : 1) * sizeof(casadi_real));
+  if (!iw || !w) { free(iw); free(w); return -2; }
+  arg[2] = glob;
+  for (s = 0; s < n_frames && !flag; ++s) {
+    arg[0] = x + s * nx;
+    arg[1] = pose + s * npose;
+    res[0] = f + s * nf;
+    if (jacobian) {
+      res[1] = jt + s * nf * nx;
+      flag = stage(arg, res, iw, w, 0);
+    } else {
+      flag = stage_values(arg, res, iw, w, 0);
+    }
+  }
+  free(iw);
+  free(w);
+  return flag;
+}
+"""
+
+
 def _compiled(fun, values, cflags=_CFLAGS):
     """The stage functions as C code compiled once into a shared library cached on disk (CasADi code generation;
-    about 20x faster than CasADi's SX virtual machine here), or the SX functions unchanged when no C compiler is
-    found, compilation fails, or ``MOTIONFIX_NO_COMPILE=1``."""
+    about 20x faster than CasADi's SX virtual machine here) and its path, or the SX functions unchanged and ``None``
+    when no C compiler is found, compilation fails, or ``MOTIONFIX_NO_COMPILE=1``."""
     import casadi as ca
 
     if os.environ.get("MOTIONFIX_NO_COMPILE", "") not in ("", "0"):
-        return fun, values
+        return fun, values, None
     cc = os.environ.get("CC") or shutil.which("gcc") or shutil.which("cc")
     if cc is None:
-        return fun, values
+        return fun, values, None
     try:
         with tempfile.TemporaryDirectory() as tmp:
             cg = ca.CodeGenerator("stage.c", {"with_header": False})
             cg.add(fun)
             cg.add(values)
             cg.generate(tmp + os.sep)
+            with open(Path(tmp, "stage.c"), "a") as source:
+                source.write(_FRAMES_LOOP)
             src = Path(tmp, "stage.c").read_bytes()
             key = hashlib.sha1(src + ca.__version__.encode() + " ".join(cflags).encode()).hexdigest()[:16]
             cache = _cache_dir()
@@ -286,9 +331,9 @@ def _compiled(fun, values, cflags=_CFLAGS):
                 subprocess.run([cc, *cflags, str(Path(tmp, "stage.c")), "-o", str(out)],
                                check=True, capture_output=True, timeout=300)
                 os.replace(out, lib)
-        return ca.external(fun.name(), str(lib)), ca.external(values.name(), str(lib))
+        return ca.external(fun.name(), str(lib)), ca.external(values.name(), str(lib)), str(lib)
     except (OSError, subprocess.SubprocessError, RuntimeError):
-        return fun, values
+        return fun, values, None
 
 
 def _support_candidates(shape) -> list[tuple[np.ndarray, float]]:
@@ -385,9 +430,57 @@ class _MappedEvaluator:
         return f[:t], jac[:t]
 
 
-def evaluate_stages_buffered(stage: Stage, n_frames: int) -> _MappedEvaluator:
+@functools.lru_cache(maxsize=16)
+def _frames_loop(library: str):
+    """The compiled library's loop over frames (:data:`_FRAMES_LOOP`) as a ``ctypes`` function."""
+    import ctypes
+
+    fn = ctypes.CDLL(library).motionfix_stage_frames
+    i, p = ctypes.c_longlong, ctypes.c_void_p
+    fn.argtypes = [i, i, p, i, p, i, p, p, i, p]
+    fn.restype = ctypes.c_int
+    return fn
+
+
+class _FrameLoopEvaluator:
+    """Evaluates a compiled :class:`Stage` over ``T`` frames by its library's loop over frames, one call per half of
+    the frames (through ``ctypes``, which releases the GIL: on two cores the halves run side by side)."""
+
+    def __init__(self, stage: Stage, n_frames: int):
+        self.shape = (n_frames, stage.variables.size, stage.features.size)
+        self.pose_size = stage.variables.skeleton.pose_size
+        self.loop = _frames_loop(stage.library)
+
+    def __call__(self, x: np.ndarray, poses: np.ndarray, globals_: np.ndarray, jacobian: bool = True):
+        from motionfix.threads import split_frames
+
+        t, n, m = self.shape
+        x = np.ascontiguousarray(x, np.float64)
+        poses = np.ascontiguousarray(poses, np.float64)
+        glob = np.ascontiguousarray(globals_, np.float64)
+        if x.shape != (t, n) or poses.shape != (t, self.pose_size) or glob.shape != (GLOBALS_SIZE,):
+            raise ValueError(f"stage evaluation needs x ({t}, {n}), poses ({t}, {self.pose_size}) and globals "
+                             f"({GLOBALS_SIZE},), got {x.shape}, {poses.shape} and {glob.shape}")
+        f = np.empty((t, m))
+        jac = np.empty((t, m, n)) if jacobian else None  # frame s's (m, n) Jacobian: its (n, m) column-major J^T
+
+        def frames(lo: int, hi: int) -> None:
+            flag = self.loop(hi - lo, int(jacobian), x[lo:].ctypes.data, n, poses[lo:].ctypes.data, self.pose_size,
+                             glob.ctypes.data, f[lo:].ctypes.data, m, jac[lo:].ctypes.data if jacobian else None)
+            if flag != 0:
+                raise RuntimeError(f"compiled stage evaluation failed (code {flag}) on frames {lo}..{hi - 1}")
+
+        if t:
+            split_frames(frames, t, min_frames=16)
+        return (f, jac) if jacobian else f
+
+
+def evaluate_stages_buffered(stage: Stage, n_frames: int):
     """A reusable evaluator ``(x (T, n), poses (T, pose_size), globals (G,), jacobian=True) -> features (T, m)
-    [, Jacobians d features / d x (T, m, n)]`` of ``stage`` over ``n_frames`` frames."""
+    [, Jacobians d features / d x (T, m, n)]`` of ``stage`` over ``n_frames`` frames: the compiled library's loop
+    over frames where there is one, else CasADi's mapped function in chunks."""
+    if stage.library is not None:
+        return _FrameLoopEvaluator(stage, n_frames)
     return _MappedEvaluator(stage, n_frames)
 
 
@@ -403,7 +496,7 @@ def evaluate_stages(stage: Stage, x: np.ndarray, poses: np.ndarray, globals_: np
     Returns:
         features (T, m) and, if ``jacobian``, (T, m, n) Jacobians d features / d x.
     """
-    return _MappedEvaluator(stage, x.shape[0])(x, poses, globals_, jacobian)
+    return evaluate_stages_buffered(stage, x.shape[0])(x, poses, globals_, jacobian)
 
 
 def apply_corrections(skeleton: Skeleton, poses: np.ndarray, x: np.ndarray) -> np.ndarray:
