@@ -859,9 +859,10 @@ def _body_points(motion: Motion, links) -> tuple[tuple[str, np.ndarray], ...]:
     return tuple(out)
 
 
-def _refit_jacobian(motion: Motion, layout: list[_Dof], subtree: np.ndarray, points=None):
-    """CoM (T, 3) and pinned points (T, P, 3) of ``motion`` (``points``: ``(joint, offset)`` pairs, default the foot
-    points) and their Jacobian (T, 3 + 3P, n_dof) w.r.t. the DoFs."""
+def _refit_jacobian(motion: Motion, layout: list[_Dof], subtree: np.ndarray, foot_link: np.ndarray,
+                    feet: np.ndarray) -> np.ndarray:
+    """Jacobian (T, 3 + 3P, n_dof) of the CoM and the pinned points (``feet`` (T, P, 3), on the links
+    ``foot_link`` (P,)) w.r.t. the DoFs."""
     sk = motion.skeleton
     fk = motion.kinematics
     pos = np.asarray(fk.positions)  # (T, J, 3)
@@ -869,13 +870,6 @@ def _refit_jacobian(motion: Motion, layout: list[_Dof], subtree: np.ndarray, poi
     link_com = np.asarray(fk.link_coms)
     m = sk.masses
     total = m.sum()
-    com = np.asarray(fk.com)
-    if points is None:
-        feet = np.asarray(fk.foot_points)  # (T, P, 3)
-        foot_link = sk.indices([fp.joint for fp in sk.foot_points])
-    else:
-        feet = _points_world(motion, points)
-        foot_link = sk.indices([j for j, _ in points])
     sub_masses = subtree * m  # (J, J): the mass of every link in each joint's subtree
     sub_mass = sub_masses.sum(axis=1)  # (J,)
     sub_com = sub_masses @ link_com / np.maximum(sub_mass, 1e-12)[None, :, None]  # (T, J, 3)
@@ -899,7 +893,7 @@ def _refit_jacobian(motion: Motion, layout: list[_Dof], subtree: np.ndarray, poi
         levers = np.concatenate([arm[:, None], feet[:, moved] - origin[:, None]], axis=1)  # (T, 1 + moved, 3)
         rows = np.concatenate([[0], 1 + moved])
         jac[:, rows, :, d.columns] = np.swapaxes(_cross(axes[:, None], levers[:, :, None]), 2, 3)
-    return com, feet, jac.reshape(T, 3 + 3 * P, n_dof)
+    return jac.reshape(T, 3 + 3 * P, n_dof)
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -1009,26 +1003,24 @@ def refit_com(motion: Motion, com_target: np.ndarray, point_targets: np.ndarray 
     current = motion
     com_err = point_err = np.inf
     done = 0
-    for done in range(1, iterations + 1):
-        com, feet, jac = _refit_jacobian(current, layout, subtree, points)
-        err = np.concatenate([target - com, (pts_target - feet).reshape(len(com), -1)], axis=1)  # (T, 3 + 3P)
+    foot_link = sk.indices(pinned_joints)
+    for done in range(1, iterations + 2):
+        feet = np.asarray(current.kinematics.foot_points) if points is None else _points_world(current, points)
+        err = np.concatenate([target - np.asarray(current.kinematics.com),
+                              (pts_target - feet).reshape(motion.n_frames, -1)], axis=1)  # (T, 3 + 3P)
         com_err = float(np.abs(err[:, :3]).max())
         point_err = float(np.abs(np.where(held, err[:, 3:], 0.0)).max()) if P else 0.0
-        if com_err < tolerance and point_err < 10 * tolerance:
+        if done > iterations or (com_err < tolerance and point_err < 10 * tolerance):
             done -= 1
             break
-        jw = jac * w[:, :, None]
-        jwt = np.swapaxes(jw, 1, 2)
+        jac = _refit_jacobian(current, layout, subtree, foot_link, feet)
+        jwt = np.swapaxes(jac * w[:, :, None], 1, 2)
         lhs = jwt @ jac + np.diag(reg)[None]
         rhs = (jwt @ err[..., None])[..., 0] - reg[None] * total
         step = np.linalg.solve(lhs, rhs[..., None])[..., 0]
         step *= np.minimum(1.0, max_step / np.maximum(np.abs(step).max(axis=1, keepdims=True), 1e-300))
         total += step
         current = _apply_step(current, layout, step)
-    else:
-        com, feet, _ = _refit_jacobian(current, layout, subtree, points)
-        com_err = float(np.abs(target - com).max())
-        point_err = float(np.abs(np.where(held, (pts_target - feet).reshape(len(com), -1), 0.0)).max()) if P else 0.0
     return current, RefitInfo(com_err, point_err, done)
 
 
