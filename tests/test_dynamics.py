@@ -190,6 +190,29 @@ def test_refit_reaches_com_target_and_keeps_feet(walk):
         refit_com(walk, target[:-1])
 
 
+def test_refit_from_a_scaled_change_reaches_the_scaled_target_in_fewer_steps(walk):
+    """The quality gate re-fits to a scaled CoM correction starting from the scaled change of the full re-fit: the
+    same targets are met (within the tolerance) with fewer steps than from the input, and a start of the wrong
+    shape is refused."""
+    t = walk.times
+    com = np.asarray(walk.kinematics.com)
+    wiggle = np.stack([0.03 * np.sin(2 * np.pi * t), -0.015 * np.ones_like(t), 0.01 * np.cos(3 * t)], axis=1)
+    full, info = refit_com(walk, com + wiggle, tolerance=1e-6)
+    assert info.change.shape == (walk.n_frames, info.change.shape[1]) and not info.change.flags.writeable
+    cold, info_cold = refit_com(walk, com + 0.7 * wiggle, tolerance=1e-6)
+    warm, info_warm = refit_com(walk, com + 0.7 * wiggle, tolerance=1e-6, start=0.7 * info.change)
+    assert info_warm.com_error < 1e-6 and info_warm.point_error < 1e-5
+    assert info_warm.iterations < info_cold.iterations
+    np.testing.assert_allclose(warm.kinematics.com, com + 0.7 * wiggle, atol=1e-6)
+    np.testing.assert_allclose(warm.kinematics.foot_points, walk.kinematics.foot_points, atol=1e-5)
+    # the re-fit's answer depends a little on its path (the regularisation prices the summed steps): the two poses
+    # agree to a few millimetres where the targets moved the body by centimetres
+    gap = np.linalg.norm(warm.kinematics.positions - cold.kinematics.positions, axis=-1)
+    assert gap.max() < 6e-3 and gap.mean() < 1e-3, (gap.max(), gap.mean())
+    with pytest.raises(ValueError, match="start must have shape"):
+        refit_com(walk, com, start=info.change[:-1])
+
+
 def test_refit_holds_a_weighted_body_point_and_frees_an_unweighted_one(walk):
     """A hand's lowest point (a per-frame offset, as the stage pins touching body links) is held where its weight is
     1 and left free where it is 0, while the CoM moves and the feet stay."""

@@ -931,18 +931,21 @@ def _apply_step(motion: Motion, layout: list[_Dof], step: np.ndarray) -> Motion:
 
 @dataclass(frozen=True)
 class RefitInfo:
-    """How the pose re-fit went: largest CoM and foot-point errors left (m) and Gauss-Newton steps taken."""
+    """How the pose re-fit went: largest CoM and foot-point errors left (m), Gauss-Newton steps taken and the DoF
+    change in total, (T, n_dof) (the steps summed: what the re-fit's regularisation prices; a later re-fit to nearby
+    targets may start from it, ``start=``)."""
 
     com_error: float
     point_error: float
     iterations: int
+    change: np.ndarray | None = None
 
 
 def refit_com(motion: Motion, com_target: np.ndarray, point_targets: np.ndarray | None = None, *,
               iterations: int = 6, tolerance: float = 1e-7, com_sigma: float = 1e-4, point_sigma: float = 1e-5,
               translation_sigma: float = 0.1, rotation_sigma: float = 0.3, points=None,
               point_weights: np.ndarray | None = None, max_step: float = 0.25, root_rotation_sigma: float | None = None,
-              hanging_sigma: float | None = None) -> tuple[Motion, RefitInfo]:
+              hanging_sigma: float | None = None, start: np.ndarray | None = None) -> tuple[Motion, RefitInfo]:
     """Move root and joints so the CoM follows ``com_target`` while the foot points stay at ``point_targets``.
 
     Per frame, damped Gauss-Newton on ``|c(q) - c*|/com_sigma`` and ``|p(q) - p*|/point_sigma`` plus the total change
@@ -969,6 +972,9 @@ def refit_com(motion: Motion, com_target: np.ndarray, point_targets: np.ndarray 
         hanging_sigma: rotation scale of the joints whose subtree holds no pinned point of non-zero weight (rad;
             ``None``: ``rotation_sigma``): small values move the CoM with the root and the joints that carry the
             contacts, not with free limbs.
+        start: optional (T, n_dof) DoF change to start from (applied as one step, and counted in the total the
+            regularisation prices), e.g. a scaled :attr:`RefitInfo.change` of a re-fit to targets nearby: the steps
+            then only correct what the change misses.
     """
     sk = motion.skeleton
     target = np.asarray(com_target, float)
@@ -1001,6 +1007,11 @@ def refit_com(motion: Motion, com_target: np.ndarray, point_targets: np.ndarray 
                         np.repeat(pw, 3, axis=1) / point_sigma ** 2], axis=1)  # (T, 3 + 3P)
     total = np.zeros((motion.n_frames, n_dof))
     current = motion
+    if start is not None:
+        total = np.array(start, float, copy=True)
+        if total.shape != (motion.n_frames, n_dof):
+            raise ValueError(f"start must have shape ({motion.n_frames}, {n_dof}), got {total.shape}")
+        current = _apply_step(motion, layout, total)
     com_err = point_err = np.inf
     done = 0
     foot_link = sk.indices(pinned_joints)
@@ -1021,7 +1032,7 @@ def refit_com(motion: Motion, com_target: np.ndarray, point_targets: np.ndarray 
         step *= np.minimum(1.0, max_step / np.maximum(np.abs(step).max(axis=1, keepdims=True), 1e-300))
         total += step
         current = _apply_step(current, layout, step)
-    return current, RefitInfo(com_err, point_err, done)
+    return current, RefitInfo(com_err, point_err, done, _ro(total))
 
 
 # ---- flight phases --------------------------------------------------------------------------------------------------
@@ -1560,7 +1571,7 @@ def _solve_once(motion: Motion, setup: _Setup, config: DynamicsConfig, check, t_
     lifted = dict(groups=pinned_foot, deep=config.keep_depth, low=0.03 if config.rigid_feet else 0.0)
 
     current = motion
-    best = (input_residual.mean_force_share, motion, np.zeros(feet0.shape), contacts, input_residual, com_ref)
+    best = (input_residual.mean_force_share, motion, np.zeros(feet0.shape), contacts, input_residual, com_ref, None)
     status: DynamicsStatus = "converged"
     # the QP's points: the foot points (or the two sole corners beside each, pushing where it may), then the lowest
     # points of the body links (never priced, no timing shifts)
@@ -1619,20 +1630,20 @@ def _solve_once(motion: Motion, setup: _Setup, config: DynamicsConfig, check, t_
         res_now = residual(current, pushing(schedule), ground, mu=config.mu, body_contacts=body)
         if res_now.mean_force_share < best[0]:
             best = (res_now.mean_force_share, current, foot_point_forces(solution.forces), schedule, res_now,
-                    np.asarray(solution.com))
+                    np.asarray(solution.com), info.change)
         if status == "time_limit" or res_now.mean_force_share <= config.stop_below:
             break
     if solution is None:
         return result(motion, status if status == "time_limit" else "failed", contacts, zero_forces, 0,
                       ("no QP solve finished within the time limit",))
-    _, out, planned, schedule, res_best, com_target = best
+    _, out, planned, schedule, res_best, com_target, change = best
     scale = 1.0
     if out is not motion:
-        def refit_scaled(scale):
+        def refit_scaled(scale):  # from the scaled change of the full re-fit: its targets move almost linearly
             shift = scale * (com_target - com_ref)
             return refit_com(motion, com_ref + shift, _point_targets(pinned0, pinned_follow, shift, ground, **lifted),
                              iterations=int(config.refit_iterations), tolerance=config.refit_tolerance,
-                             points=pinned, point_weights=pinned_weight, **stiff)[0]
+                             points=pinned, point_weights=pinned_weight, start=scale * change, **stiff)[0]
 
         out, scale, note = keep_quality(motion, out, refit_scaled, config, check)
         if note:
