@@ -76,6 +76,7 @@ from motionfix.contacts import ContactSchedule, com_fall, true_runs
 from motionfix.ground import Ground
 from motionfix.motion import Motion
 from motionfix.arrays import read_only as _ro
+from motionfix.threads import split_frames
 
 if TYPE_CHECKING:
     from motionfix.centroidal import Centroidal, DynamicsResidual
@@ -582,9 +583,11 @@ class _FrameSchur:
         self.groups = [(np.flatnonzero(count == k), first[count == k, :k]) for k in np.unique(count[count > 0])]
 
     def factor(self, d: np.ndarray):
-        """A solver ``r -> x`` of ``(H + diag(d)) x = r``."""
+        """A solver ``r -> x`` of ``(H + diag(d)) x = r`` (``ValueError`` for a non-finite ``d``)."""
         from scipy.linalg import cho_solve_banded, cholesky_banded
 
+        if not np.all(np.isfinite(d)):
+            raise ValueError("non-finite diagonal")
         dl = np.where(self.missing, 1.0, d[np.maximum(self.lam_pos, 0)])
         inv = np.zeros_like(self.block)
         inv[:, np.arange(self.slots), np.arange(self.slots)] = 1.0
@@ -599,7 +602,7 @@ class _FrameSchur:
         band = self.band.copy()
         band[self.u] += d[self.c_pos]
         band.ravel()[:] -= np.bincount(self.band_flat, weights=schur[self.upper], minlength=band.size)
-        chol = cholesky_banded(band)
+        chol = cholesky_banded(band, check_finite=False)
         window = 3 * self.w0[:, None] + np.arange(3 * self.width)[None]  # (T, 3W) CoM unknowns per frame
 
         ok = ~self.missing
@@ -608,7 +611,7 @@ class _FrameSchur:
             rl = np.where(self.missing, 0.0, r[np.maximum(self.lam_pos, 0)])  # (T, S)
             y = (np.swapaxes(ig, 1, 2) @ rl[..., None])[..., 0]  # G^T B^-1 r_l, (T, 3W)
             rc = r[self.c_pos] - np.bincount(window.ravel(), weights=y.ravel(), minlength=self.n_c)
-            xc = cho_solve_banded((chol, False), rc)
+            xc = cho_solve_banded((chol, False), rc, check_finite=False)
             xl = (inv @ (rl - (self.couple @ xc[window][..., None])[..., 0])[..., None])[..., 0]
             x = np.empty_like(r)
             x[self.c_pos] = xc
@@ -1028,7 +1031,12 @@ def refit_com(motion: Motion, com_target: np.ndarray, point_targets: np.ndarray 
         jwt = np.swapaxes(jac * w[:, :, None], 1, 2)
         lhs = jwt @ jac + np.diag(reg)[None]
         rhs = (jwt @ err[..., None])[..., 0] - reg[None] * total
-        step = np.linalg.solve(lhs, rhs[..., None])[..., 0]
+        step = np.empty_like(total)
+
+        def solve_frames(lo, hi, lhs=lhs, rhs=rhs, step=step):  # LAPACK releases the GIL: two halves side by side
+            step[lo:hi] = np.linalg.solve(lhs[lo:hi], rhs[lo:hi, :, None])[..., 0]
+
+        split_frames(solve_frames, motion.n_frames)
         step *= np.minimum(1.0, max_step / np.maximum(np.abs(step).max(axis=1, keepdims=True), 1e-300))
         total += step
         current = _apply_step(current, layout, step)
