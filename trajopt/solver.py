@@ -32,7 +32,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from motionfix.threads import both, cores
+from motionfix.threads import both, cores, split_frames
 
 from .banded import BandedMatrix
 from .problem import Problem, Term
@@ -329,13 +329,28 @@ def _assemble(problem: Problem, structure: _Structure, feats, jac, costs, constr
     return grad, blocks
 
 
-def _band_matvec(blocks, v: np.ndarray) -> np.ndarray:
-    """``H v`` for the symmetric block-banded ``H`` given by its blocks H_d (T - d, n, n) and ``v`` (T, n)."""
-    y = np.matmul(blocks[0].astype(v.dtype), v[:, :, None])[:, :, 0]
-    for d, hd in enumerate(blocks[1:], 1):
-        hd = hd.astype(v.dtype)
-        y[:-d] += np.matmul(hd, v[d:, :, None])[:, :, 0]
-        y[d:] += np.matmul(hd.transpose(0, 2, 1), v[:-d, :, None])[:, :, 0]
+def _band_matvec(blocks, v: np.ndarray, threads: int = 1) -> np.ndarray:
+    """``H v`` for the symmetric block-banded ``H`` given by its blocks H_d (T - d, n, n) and ``v`` (T, n), computed
+    in ``v``'s precision (with ``threads`` = 2 on two halves of the frames side by side, with the same result)."""
+    t = v.shape[0]
+    y = np.empty_like(v)
+
+    def rows(lo: int, hi: int) -> None:  # y[lo:hi], each row's terms added in the same order for any split
+        out = np.matmul(blocks[0][lo:hi].astype(v.dtype), v[lo:hi, :, None])[:, :, 0]
+        for d, hd in enumerate(blocks[1:], 1):
+            a, b = lo, min(hi, t - d)  # H[s, s + d] v[s + d]
+            if b > a:
+                out[a - lo:b - lo] += np.matmul(hd[a:b].astype(v.dtype), v[a + d:b + d, :, None])[:, :, 0]
+            a, b = max(lo, d), hi  # H[s - d, s]^T v[s - d]
+            if b > a:
+                out[a - lo:b - lo] += np.matmul(hd[a - d:b - d].astype(v.dtype).transpose(0, 2, 1),
+                                                v[a - d:b - d, :, None])[:, :, 0]
+        y[lo:hi] = out
+
+    if threads > 1:
+        split_frames(rows, t)
+    else:
+        rows(0, t)
     return y
 
 
@@ -437,7 +452,7 @@ def solve(problem: Problem, options: SolverOptions = SolverOptions(), x0: np.nda
                 dxv = -c.solve(g)
                 if factor_dtype != np.float64:
                     # one step of iterative refinement in double precision
-                    r = -g - _band_matvec(blocks, dxv.reshape(t, n)).reshape(-1) - dvec * dxv
+                    r = -g - _band_matvec(blocks, dxv.reshape(t, n), threads).reshape(-1) - dvec * dxv
                     dxv += c.solve(r)
                 # merit = sum W e^2: its Gauss-Newton model decreases by -g.dx + dx^T D dx (see the module
                 # docstring)
