@@ -359,9 +359,10 @@ def _inequality_violation(term: Term, v: np.ndarray) -> float:
     return float(np.max(np.where(on, np.maximum(0.0, -v), 0.0))) if v.size else 0.0
 
 
-def _inequality_ok(problem: Problem, feats: np.ndarray) -> bool:
-    """All inequality terms (as specified: stiffened copies share their rows and targets) within tolerance."""
-    return all(_inequality_violation(tm, _term_values(tm, feats)) <= problem.inequality_tolerance
+def _inequality_ok(problem: Problem, feats: np.ndarray, values=_term_values) -> bool:
+    """All inequality terms (as specified: stiffened copies share their rows and targets) within tolerance
+    (``values``: a term's values at ``feats``, :func:`_term_values` or a memo of it)."""
+    return all(_inequality_violation(tm, values(tm, feats)) <= problem.inequality_tolerance
                for tm in problem.terms if tm.kind == "inequality")
 
 
@@ -388,19 +389,36 @@ def solve(problem: Problem, options: SolverOptions = SolverOptions(), x0: np.nda
         evaluations += jacobian
         return evaluator(xv, problem.poses, problem.globals, jacobian)
 
+    memo: dict[int, tuple[np.ndarray, dict]] = {}
+
+    def values(tm: Term, feats: np.ndarray) -> np.ndarray:
+        """:func:`_term_values`, once per term and features array (the merit, the linearisation and the convergence
+        tests ask for the same ones; kept for the current point and the last trial point), read-only."""
+        held = memo.get(id(feats))
+        if held is None or held[0] is not feats:
+            if len(memo) >= 2:
+                memo.pop(next(iter(memo)))
+            held = memo[id(feats)] = (feats, {})
+        key = (id(tm.rows), id(tm.target), tm.stencil)
+        v = held[1].get(key)
+        if v is None:
+            v = held[1][key] = _term_values(tm, feats)
+            v.flags.writeable = False
+        return v
+
     def merit(feats) -> float:
-        total = sum(_term_cost(tm, _term_values(tm, feats)) for tm in cost_terms)
-        return total + sum(2.0 * c.value(_term_values(c.term, feats)) for c in cons)
+        total = sum(_term_cost(tm, values(tm, feats)) for tm in cost_terms)
+        return total + sum(2.0 * c.value(values(c.term, feats)) for c in cons)
 
     def linearize(feats):
         costs = []
         for tm in cost_terms:
-            v = _term_values(tm, feats)
+            v = values(tm, feats)
             if tm.kind == "inequality":
                 costs.append((tm, _inequality_linearization(tm, v)))
             else:
                 costs.append((tm, (_robust_weights(tm, v, tm.weight), v)))
-        return costs, [(c.term, c.linearization(_term_values(c.term, feats))) for c in cons]
+        return costs, [(c.term, c.linearization(values(c.term, feats))) for c in cons]
 
     feats, jt = evaluate(x)
     cur = merit(feats)
@@ -500,33 +518,33 @@ def solve(problem: Problem, options: SolverOptions = SolverOptions(), x0: np.nda
         # a chord step that gained little says nothing about convergence: only fresh steps may end the solve
         small = fresh and (rel < options.tolerance or step < options.step_tolerance)
         progress = rel < options.multiplier_tolerance or step < options.step_tolerance
-        if small and not _inequality_ok(problem, feats) and ineq_growths < options.max_penalty_growths:
+        if small and not _inequality_ok(problem, feats, values) and ineq_growths < options.max_penalty_growths:
             # an inner solution that still violates an inequality beyond tolerance: stiffen those penalties
             cost_terms = [replace(tm, weight=tm.weight * options.penalty_growth)
-                          if tm.kind == "inequality" and _inequality_violation(tm, _term_values(tm, feats))
+                          if tm.kind == "inequality" and _inequality_violation(tm, values(tm, feats))
                           > problem.inequality_tolerance else tm for tm in cost_terms]
             ineq_growths += 1
             cur = merit(feats)
             damping = min(damping, options.damping_reset)
             factor = None
             if options.verbose:
-                worst_ineq = [f"{tm.name}:{_inequality_violation(tm, _term_values(tm, feats)):.2g}"
+                worst_ineq = [f"{tm.name}:{_inequality_violation(tm, values(tm, feats)):.2g}"
                               for tm in problem.terms if tm.kind == "inequality"]
                 print("  inequality penalties stiffened:", worst_ineq)
             continue
         if not cons:
-            if small and _inequality_ok(problem, feats):
+            if small and _inequality_ok(problem, feats, values):
                 status, message = "converged", f"converged in {it} iterations"
                 break
             continue
-        values = [_term_values(c.term, feats) for c in cons]
-        worst = max((float(c.violation(v).max()) if v.size else 0.0 for c, v in zip(cons, values)), default=0.0)
-        if small and worst <= problem.tolerance and _inequality_ok(problem, feats):
+        at = [values(c.term, feats) for c in cons]
+        worst = max((float(c.violation(v).max()) if v.size else 0.0 for c, v in zip(cons, at)), default=0.0)
+        if small and worst <= problem.tolerance and _inequality_ok(problem, feats, values):
             status, message = "converged", f"converged in {it} iterations"
             break
         if progress:
             mus = [c.mu for c in cons]
-            viols = [c.update(v, problem.tolerance, options) for c, v in zip(cons, values)]
+            viols = [c.update(v, problem.tolerance, options) for c, v in zip(cons, at)]
             if any(c.mu is not m for c, m in zip(cons, mus)):
                 factor = None  # a penalty grew: the old factorization no longer models the problem
             if options.verbose:
@@ -537,12 +555,12 @@ def solve(problem: Problem, options: SolverOptions = SolverOptions(), x0: np.nda
     objective = {}
     violations = {}
     for tm in cost_terms:
-        objective[tm.name] = objective.get(tm.name, 0.0) + _term_cost(tm, _term_values(tm, feats))
+        objective[tm.name] = objective.get(tm.name, 0.0) + _term_cost(tm, values(tm, feats))
         if tm.kind == "inequality":
-            v = _inequality_violation(tm, _term_values(tm, feats))
+            v = _inequality_violation(tm, values(tm, feats))
             violations[tm.name] = max(violations.get(tm.name, 0.0), v)
     for c in cons:
-        v = _term_values(c.term, feats)
+        v = values(c.term, feats)
         violations[c.term.name] = max(violations.get(c.term.name, 0.0), float(c.violation(v).max()) if v.size else 0.0)
     return SolveReport(x=x, status=status, iterations=it, seconds=seconds, objective=objective,
                        violations=violations, message=message, factorizations=factorizations, evaluations=evaluations)
