@@ -15,8 +15,9 @@ __all__ = ["cores", "both", "split_frames"]
 
 _POOL: ThreadPoolExecutor | None = None
 
-#: fewest frames worth splitting: a hand-off to the worker costs about 0.2 ms
-MIN_SPLIT_FRAMES = 32
+#: fewest frames on each side of a split: below, the hand-offs cost more than the halves save (the kinematic solve
+#: of the tiled walk on two threads against one: 0.66x as fast at 40 frames, 0.89x at 64, even at 80, 1.11x at 100)
+MIN_SPLIT_FRAMES = 48
 
 
 def cores() -> int:

@@ -44,7 +44,9 @@ def test_band_storage_of_a_frame_range_in_either_order():
                                sub[np.ix_(order, order)], atol=1e-12)
 
 
-@pytest.mark.parametrize("t,n,k", [(2 * MIN_SPLIT_FRAMES + 2, 4, 3), (80, 6, 3), (70, 3, 2), (60, 2, 4), (90, 5, 1)])
+@pytest.mark.parametrize("t,n,k", [(2 * MIN_SPLIT_FRAMES + 2, 4, 3), (2 * MIN_SPLIT_FRAMES + 21, 5, 3),
+                                   (2 * MIN_SPLIT_FRAMES + 6, 3, 2), (2 * MIN_SPLIT_FRAMES + 3, 2, 4),
+                                   (2 * MIN_SPLIT_FRAMES + 10, 4, 1)])
 def test_split_factorisation_solves_like_dense(t, n, k):
     h, blocks = _random_system(t, n, k, seed=t)
     rng = np.random.default_rng(1)
@@ -80,7 +82,7 @@ def test_short_systems_are_factorised_whole():
 
 @pytest.mark.parametrize("threads", [1, 2])
 def test_a_matrix_that_is_not_positive_definite_raises(threads):
-    t, n, k = 50, 3, 3
+    t, n, k = 2 * MIN_SPLIT_FRAMES + 4, 3, 3
     h, blocks = _random_system(t, n, k)
     negative = [-bl for bl in blocks]
     with pytest.raises(LinAlgError, match="not positive definite"):

@@ -99,21 +99,25 @@ def test_compiled_frame_loop_matches_casadi(skeleton, walk):
     the same function, bit for bit, with and without Jacobians; bad shapes are refused."""
     from trajopt import symbolic as S
 
+    from motionfix.resample import tile
+    from motionfix.threads import MIN_SPLIT_FRAMES
+
     stage = stage_function(skeleton)
     if stage.library is None:
         pytest.skip("no C compiler: the stage runs in CasADi's virtual machine")
-    t = walk.n_frames
-    x = np.random.default_rng(4).normal(0, 0.05, (t, stage.variables.size))
-    loop = S.evaluate_stages_buffered(stage, t)
-    mapped = S._MappedEvaluator(stage, t)
-    assert isinstance(loop, S._FrameLoopEvaluator)
-    f1, j1 = loop(x, walk.to_array(), pack_globals())
-    f0, j0 = mapped(x, walk.to_array(), pack_globals())
-    np.testing.assert_array_equal(f1, f0)
-    np.testing.assert_array_equal(j1, j0)
-    np.testing.assert_array_equal(loop(x, walk.to_array(), pack_globals(), jacobian=False), f0)
+    for clip in (walk, tile(walk, 2 * MIN_SPLIT_FRAMES + 7)):  # one call, and two halves
+        t = clip.n_frames
+        x = np.random.default_rng(4).normal(0, 0.05, (t, stage.variables.size))
+        loop = S.evaluate_stages_buffered(stage, t)
+        mapped = S._MappedEvaluator(stage, t)
+        assert isinstance(loop, S._FrameLoopEvaluator)
+        f1, j1 = loop(x, clip.to_array(), pack_globals())
+        f0, j0 = mapped(x, clip.to_array(), pack_globals())
+        np.testing.assert_array_equal(f1, f0)
+        np.testing.assert_array_equal(j1, j0)
+        np.testing.assert_array_equal(loop(x, clip.to_array(), pack_globals(), jacobian=False), f0)
     with pytest.raises(ValueError, match="stage evaluation needs"):
-        loop(x[:-1], walk.to_array(), pack_globals())
+        loop(x[:-1], clip.to_array(), pack_globals())
 
 
 def test_camera_projection_rows(skeleton, walk):

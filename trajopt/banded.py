@@ -28,12 +28,11 @@ import functools
 
 import numpy as np
 
+from motionfix.threads import MIN_SPLIT_FRAMES
 from motionfix.threads import both as _both
 
 __all__ = ["BandedMatrix", "BandedFactor", "band_storage"]
 
-#: fewest frames on each side of the separator for the split to pay (smaller systems are factorised whole)
-MIN_SPLIT_FRAMES = 16
 
 
 def band_storage(blocks, frames: slice, dtype=np.float64, reverse: bool = False) -> np.ndarray:
@@ -151,7 +150,7 @@ class BandedMatrix:
     """``H`` from its blocks ``H_d`` (T - d, n, n), in ``dtype``, ready to be factorised with any diagonal.
 
     ``threads=2`` splits it at a separator in the middle (see the module docstring) when each side keeps at least
-    :data:`MIN_SPLIT_FRAMES` frames; otherwise it is factorised whole (LAPACK, on this thread).
+    :data:`motionfix.threads.MIN_SPLIT_FRAMES` frames; otherwise it is factorised whole (LAPACK, on this thread).
     """
 
     def __init__(self, blocks, dtype=np.float64, threads: int = 1):

@@ -32,7 +32,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from motionfix.threads import both, cores, split_frames
+from motionfix.threads import MIN_SPLIT_FRAMES, both, cores, split_frames
 
 from .banded import BandedMatrix
 from .problem import Problem, Term
@@ -315,7 +315,7 @@ def _assemble(problem: Problem, structure: _Structure, feats, jac, costs, constr
     n = jac.shape[2]
     h, q = _accumulate(problem, t, m, costs, constraints)
     blocks = [np.empty((t - d, n, n), dt) for d in range(problem.bandwidth)]
-    if threads > 1 and t >= 8:
+    if threads > 1 and t >= 2 * MIN_SPLIT_FRAMES:
         mid = t // 2
 
         def first_half():

@@ -471,7 +471,7 @@ class _FrameLoopEvaluator:
                 raise RuntimeError(f"compiled stage evaluation failed (code {flag}) on frames {lo}..{hi - 1}")
 
         if t:
-            split_frames(frames, t, min_frames=16)
+            split_frames(frames, t)
         return (f, jac) if jacobian else f
 
 
