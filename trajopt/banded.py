@@ -3,9 +3,9 @@
 The matrix ``H`` couples ``T`` frames of ``n`` variables each; it is given by its upper blocks ``H_d`` (T - d, n, n),
 ``H[s, s + d] = H_d[s]`` for ``d < K`` (frame-major variables, half bandwidth ``u = K n - 1``).
 
-On one thread it is LAPACK's banded Cholesky (``xPBTRF``/``xPBTRS``). Split over two (a nested dissection with one
-separator), the ``K - 1`` frames in the middle separate the frames before them (``A``) from those after (``B``): ``H``
-reads ``[[A, C_a, 0], [C_a^T, S, C_b^T], [0, C_b, B]]``, and
+On one thread it is LAPACK's banded Cholesky (``xPBTRF``, then two banded triangular solves ``xTBSV``). Split over
+two (a nested dissection with one separator), the ``K - 1`` frames in the middle separate the frames before them
+(``A``) from those after (``B``): ``H`` reads ``[[A, C_a, 0], [C_a^T, S, C_b^T], [0, C_b, B]]``, and
 
 * ``A`` and ``B`` are factorised side by side by ``xPBTRF`` on two threads (called through ``ctypes``, which releases
   the GIL), ``B`` in reversed frame order, so that in both the frames next to the separator come last;
@@ -34,7 +34,6 @@ from motionfix.threads import both as _both
 __all__ = ["BandedMatrix", "BandedFactor", "band_storage"]
 
 
-
 def band_storage(blocks, frames: slice, dtype=np.float64, reverse: bool = False) -> np.ndarray:
     """LAPACK lower band storage ``(u + 1, F n)`` (column-major) of ``H`` over ``frames`` (F of them; in reversed
     frame order with ``reverse``, the variables within a frame in their order).
@@ -42,9 +41,10 @@ def band_storage(blocks, frames: slice, dtype=np.float64, reverse: bool = False)
     In the storage ``ab[i - j, j] = H[i, j]`` (``i >= j``), so entry ``(a, b)`` of block ``H[s, s + d]``, which is
     ``H[(s + d) n + b, s n + a]``, lies at flat offset ``d n + s n (u + 1) + a u + b``: each band of blocks is one
     strided view, written without index arrays. Of a diagonal block only the entries with ``b >= a`` map into the
-    band, and only they are written (the others alias entries of the storage that belong to other blocks). In reversed order the band-``d`` blocks are the transposed originals, last
-    first. LAPACK's banded Cholesky runs about 1.7 times faster on the lower storage than on the upper one (measured
-    at T = 300, n = 34, K = 3, single and double precision).
+    band, and only they are written (the others alias entries of the storage that belong to other blocks). In
+    reversed order the band-``d`` blocks are the transposed originals, last first. LAPACK's banded Cholesky runs
+    about 1.7 times faster on the lower storage than on the upper one (measured at T = 300, n = 34, K = 3, single and
+    double precision).
     """
     from numpy.lib.stride_tricks import as_strided
 
