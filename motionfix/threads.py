@@ -32,6 +32,17 @@ def _worker() -> ThreadPoolExecutor:
     return _POOL
 
 
+def _forget_worker() -> None:
+    """In a forked child (a caller's own ``fork`` workers; motionfix's batch engine spawns its workers): the parent's
+    worker thread does not exist there, so the child makes its own."""
+    global _POOL
+    _POOL = None
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_forget_worker)
+
+
 def both(first, second):
     """``(first(), second())``, ``first`` on the worker thread while ``second`` runs on this one (both here, one
     after the other, on a one-CPU machine). An exception of either is raised after both have finished."""

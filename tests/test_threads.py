@@ -45,3 +45,20 @@ def test_one_cpu_runs_everything_here(monkeypatch):
     threads.split_frames(lambda lo, hi: names.append(threading.current_thread().name), 1000)
     threads.both(lambda: names.append(threading.current_thread().name), lambda: None)
     assert names == [threading.current_thread().name] * 2
+
+
+def test_a_forked_child_gets_its_own_worker():
+    """A worker process forked after the parent used the worker thread must not wait on the parent's (absent) one."""
+    import multiprocessing as mp
+
+    if "fork" not in mp.get_all_start_methods():
+        pytest.skip("no fork on this platform")
+    threads.both(lambda: 1, lambda: 2)  # the parent's worker exists
+    with mp.get_context("fork").Pool(1) as pool:
+        result = pool.apply_async(_split_in_child).get(timeout=60)
+    n = 4 * threads.MIN_SPLIT_FRAMES
+    assert result == ([(0, n // 2), (n // 2, n)] if threads.cores() >= 2 else [(0, n)])
+
+
+def _split_in_child():
+    return threads.split_frames(lambda lo, hi: (lo, hi), 4 * threads.MIN_SPLIT_FRAMES)
