@@ -43,7 +43,8 @@ from .ground import Ground, PlaneGround, fit_ground
 from .motion import Motion
 
 __all__ = ["ContactConfig", "ContactSchedule", "detect_contacts", "detect_body_contacts", "detect_support",
-           "restore_missed_stance", "estimate_ground", "apply_overrides", "load_overrides", "true_runs", "com_fall"]
+           "restore_missed_stance", "estimate_ground", "apply_overrides", "load_overrides", "true_runs", "fill_gaps",
+           "com_fall"]
 
 
 @dataclass(frozen=True)
@@ -202,6 +203,16 @@ def true_runs(m: np.ndarray) -> list[tuple[int, int]]:
     return list(zip(np.flatnonzero(d == 1).tolist(), np.flatnonzero(d == -1).tolist()))
 
 
+def fill_gaps(m: np.ndarray, shorter_than: int) -> np.ndarray:
+    """A copy of the (T,) bool array ``m`` with every run of False between two runs of True set True where it is
+    shorter than ``shorter_than`` frames (runs at either end stay False)."""
+    out = np.array(m, bool, copy=True)
+    for a, b in true_runs(~out):
+        if a > 0 and b < len(out) and b - a < shorter_than:
+            out[a:b] = True
+    return out
+
+
 def com_fall(height: np.ndarray, dt: float) -> float:
     """Downward acceleration (m/s^2) of the least-squares parabola through a CoM height track ``height`` (n,) m
     sampled every ``dt`` s (n >= 3): about ``g`` in a real flight, about 0 where the body is carried."""
@@ -223,11 +234,7 @@ def _hysteresis(enter: np.ndarray, stay: np.ndarray) -> np.ndarray:
 
 
 def _clean_runs(col: np.ndarray, min_len: int, min_gap: int) -> np.ndarray:
-    col = col.copy()
-    # fill short gaps between contacts first, then drop short contacts
-    for a, b in true_runs(~col):
-        if a > 0 and b < len(col) and b - a < min_gap:
-            col[a:b] = True
+    col = fill_gaps(col, min_gap)  # fill short gaps between contacts first, then drop short contacts
     for a, b in true_runs(col):
         if b - a < min_len:
             col[a:b] = False

@@ -476,14 +476,14 @@ def test_reference_bridges_a_wild_limb_instead_of_smearing_it(walk30):
 def test_outlier_runs_close_gaps_between_nearby_flags():
     """Flags at most ``gap`` frames apart are one event (a swapped limb deviates from its low-pass mostly at its
     edges): the frames between them are flagged too; farther flags stay apart."""
-    from trajopt.clean import _close_gaps
+    from motionfix.contacts import fill_gaps
 
     m = np.zeros(40, bool)
     m[[3, 4, 12, 13, 30]] = True
-    out = _close_gaps(m, 12)
+    out = fill_gaps(m, 12)
     np.testing.assert_array_equal(np.flatnonzero(out), np.r_[3:14, 30])
-    np.testing.assert_array_equal(_close_gaps(m, 5), m)
-    assert not _close_gaps(np.zeros(5, bool), 12).any()
+    np.testing.assert_array_equal(fill_gaps(m, 5), m)
+    assert not fill_gaps(np.zeros(5, bool), 12).any()
 
 
 # ---- bad input -------------------------------------------------------------------------------------------------------

@@ -183,6 +183,7 @@ def _reference(motion: Motion, config: CleanConfig) -> Motion:
     Over the 15 bench clips at noise seeds 0-3 this lowers MPJPE from 86.18 to 85.95 mm and the acceleration error
     from 12.26 to 12.21 mm/frame^2 (residual 0.049 bw either way)."""
     from motionfix.baselines import butterworth
+    from motionfix.contacts import fill_gaps
 
     if config.reference_cutoff_hz <= 0 or motion.n_frames < 8:
         return motion
@@ -190,7 +191,7 @@ def _reference(motion: Motion, config: CleanConfig) -> Motion:
     layout = motion.skeleton.pose_layout()
     first = butterworth(_bridged(motion, {name: gap for name in layout}) if gap.any() else motion,
                         cutoff_hz=config.reference_cutoff_hz, order=4)
-    outliers = {k: _close_gaps(v == 0, _OUTLIER_GAP) for k, v in _outlier_confidence(motion, first, config).items()
+    outliers = {k: fill_gaps(v == 0, _OUTLIER_GAP) for k, v in _outlier_confidence(motion, first, config).items()
                 if not v.all()}
     if not outliers:
         return first
@@ -199,16 +200,6 @@ def _reference(motion: Motion, config: CleanConfig) -> Motion:
                           joint_rotations={k: bridged.joint_rotations[k] if k in outliers else v
                                            for k, v in first.joint_rotations.items()})
     return butterworth(mixed, cutoff_hz=config.reference_cutoff_hz, order=4, tracks=tuple(outliers))
-
-
-def _close_gaps(mask: np.ndarray, gap: int) -> np.ndarray:
-    """(T,) ``mask`` with every run of False between two True frames at most ``gap`` frames apart set True."""
-    idx = np.flatnonzero(mask)
-    out = mask.copy()
-    for a, b in zip(idx[:-1], idx[1:]):
-        if 1 < b - a <= gap:
-            out[a:b] = True
-    return out
 
 
 def _bridged(motion: Motion, skip: dict) -> Motion:
