@@ -985,9 +985,10 @@ def refit_com(motion: Motion, com_target: np.ndarray, point_targets: np.ndarray 
         raise ValueError(f"com_target must have shape ({motion.n_frames}, 3), got {target.shape}")
     layout = _dof_layout(sk)
     subtree = sk.subtree
-    if point_targets is None:
-        point_targets = motion.kinematics.foot_points if points is None else _points_world(motion, points)
-    pts_target = np.asarray(point_targets, float)
+    def pinned_world(m: Motion) -> np.ndarray:  # (T, P, 3) the pinned points of ``m``
+        return np.asarray(m.kinematics.foot_points) if points is None else _points_world(m, points)
+
+    pts_target = np.asarray(pinned_world(motion) if point_targets is None else point_targets, float)
     n_dof = layout[-1].columns.stop
     reg = np.empty(n_dof)
     P = pts_target.shape[1]
@@ -1019,7 +1020,7 @@ def refit_com(motion: Motion, com_target: np.ndarray, point_targets: np.ndarray 
     done = 0
     foot_link = sk.indices(pinned_joints)
     for done in range(1, iterations + 2):
-        feet = np.asarray(current.kinematics.foot_points) if points is None else _points_world(current, points)
+        feet = pinned_world(current)
         err = np.concatenate([target - np.asarray(current.kinematics.com),
                               (pts_target - feet).reshape(motion.n_frames, -1)], axis=1)  # (T, 3 + 3P)
         com_err = float(np.abs(err[:, :3]).max())
@@ -1575,7 +1576,9 @@ def _solve_once(motion: Motion, setup: _Setup, config: DynamicsConfig, check, t_
         # held softly (1 mm where the feet have 0.01 mm): many hard points at once conflict and the re-fit diverges
         pinned_weight = np.concatenate([pinned_weight, _BODY_POINT_WEIGHT * (1.0 - body_follow)], axis=1)
         pinned_foot = np.concatenate([pinned_foot, pinned_foot.max() + 1 + np.arange(len(touching))])
-    stiff = dict(root_rotation_sigma=config.refit_root_sigma, hanging_sigma=config.refit_hanging_sigma)
+    refit_options = dict(iterations=int(config.refit_iterations), tolerance=config.refit_tolerance, points=pinned,
+                         point_weights=pinned_weight, root_rotation_sigma=config.refit_root_sigma,
+                         hanging_sigma=config.refit_hanging_sigma)
     lifted = dict(groups=pinned_foot, deep=config.keep_depth, low=0.03 if config.rigid_feet else 0.0)
 
     current = motion
@@ -1627,9 +1630,7 @@ def _solve_once(motion: Motion, setup: _Setup, config: DynamicsConfig, check, t_
             break
         point_targets = _point_targets(pinned0, pinned_follow, np.asarray(solution.com) - com_ref, ground,
                                        **lifted)
-        current, info = refit_com(motion, solution.com, point_targets, iterations=int(config.refit_iterations),
-                                  tolerance=config.refit_tolerance,
-                                  points=pinned, point_weights=pinned_weight, **stiff)
+        current, info = refit_com(motion, solution.com, point_targets, **refit_options)
         iters = it + 1
         if info.com_error > 1e-4:
             warnings.append(f"pose re-fit left a CoM error of {info.com_error * 1000:.2f} mm")
@@ -1650,8 +1651,7 @@ def _solve_once(motion: Motion, setup: _Setup, config: DynamicsConfig, check, t_
         def refit_scaled(scale):  # from the scaled change of the full re-fit: its targets move almost linearly
             shift = scale * (com_target - com_ref)
             return refit_com(motion, com_ref + shift, _point_targets(pinned0, pinned_follow, shift, ground, **lifted),
-                             iterations=int(config.refit_iterations), tolerance=config.refit_tolerance,
-                             points=pinned, point_weights=pinned_weight, start=scale * change, **stiff)[0]
+                             start=scale * change, **refit_options)[0]
 
         out, scale, note = keep_quality(motion, out, refit_scaled, config, check)
         if note:
