@@ -18,10 +18,7 @@ shape along the ground normal, and (with a camera) pixel projections.
 from __future__ import annotations
 
 import functools
-import hashlib
 import os
-import shutil
-import subprocess
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -160,6 +157,8 @@ class Stage:
         features: :class:`FeatureLayout` of the features.
         library: path of the compiled shared library holding both functions and their loop over frames
             (:data:`_FRAMES_LOOP`), or ``None`` where they run in CasADi's virtual machine.
+        jacobian_pattern: (m, n) bool, read-only: the Jacobian's structural non-zeros (``False``: zero for every
+            input; a joint's position depends only on the root and the joints above it).
     """
 
     function: object
@@ -167,6 +166,7 @@ class Stage:
     variables: VariableLayout
     features: FeatureLayout
     library: str | None = None
+    jacobian_pattern: np.ndarray | None = None
 
 
 @functools.lru_cache(maxsize=8)
@@ -245,8 +245,11 @@ def stage_function(skeleton: Skeleton, camera: bool = False):
     # J^T is (n, m) column-major, i.e. the C-ordered (m, n) Jacobian of each frame in the mapped output buffer
     fun = ca.Function("stage", [x, pose, glob], [f, ca.densify(jac.T)], ["x", "pose", "globals"], ["f", "JT"])
     values = ca.Function("stage_values", [x, pose, glob], [f], ["x", "pose", "globals"], ["f"])
+    pattern = np.zeros(jac.shape, bool)
+    rows, cols = jac.sparsity().get_triplet()
+    pattern[rows, cols] = True
     fun, values, library = _compiled(fun, values, _CFLAGS_CAMERA if camera else _CFLAGS)
-    return Stage(fun, values, vl, FeatureLayout(slices, c, camera), library)
+    return Stage(fun, values, vl, FeatureLayout(slices, c, camera), library, _ro(pattern, bool))
 
 
 #: C compiler flags of the stage library. -O1 evaluates about 5x faster than -O0 (3-15 ms against 40-75 ms for 300
@@ -254,12 +257,6 @@ def stage_function(skeleton: Skeleton, camera: bool = False):
 #: the library is cached), so the main stage gets -O1 and the larger, rarely used camera stage -O0 (measured)
 _CFLAGS = ("-O1", "-fPIC", "-shared")
 _CFLAGS_CAMERA = ("-O0", "-fPIC", "-shared")
-
-
-def _cache_dir() -> Path:
-    base = os.environ.get("MOTIONFIX_CACHE") or os.path.join(os.environ.get("XDG_CACHE_HOME")
-                                                              or os.path.expanduser("~/.cache"), "motionfix")
-    return Path(base) / "trajopt"
 
 
 #: C source appended to the generated stage library: both functions over consecutive frames of row-major (T, k)
@@ -304,14 +301,13 @@ CASADI_SYMBOL_EXPORT int motionfix_stage_frames(casadi_int n_frames, casadi_int 
 
 def _compiled(fun, values, cflags=_CFLAGS):
     """The stage functions as C code compiled once into a shared library cached on disk (CasADi code generation;
-    about 20x faster than CasADi's SX virtual machine here) and its path, or the SX functions unchanged and ``None``
-    when no C compiler is found, compilation fails, or ``MOTIONFIX_NO_COMPILE=1``."""
+    about 20x faster than CasADi's SX virtual machine here; :func:`trajopt.native.build`) and its path, or the SX
+    functions unchanged and ``None`` when no C compiler is found, compilation fails, or ``MOTIONFIX_NO_COMPILE=1``."""
     import casadi as ca
 
-    if os.environ.get("MOTIONFIX_NO_COMPILE", "") not in ("", "0"):
-        return fun, values, None
-    cc = os.environ.get("CC") or shutil.which("gcc") or shutil.which("cc")
-    if cc is None:
+    from . import native
+
+    if not native.enabled():
         return fun, values, None
     try:
         with tempfile.TemporaryDirectory() as tmp:
@@ -319,20 +315,12 @@ def _compiled(fun, values, cflags=_CFLAGS):
             cg.add(fun)
             cg.add(values)
             cg.generate(tmp + os.sep)
-            with open(Path(tmp, "stage.c"), "a") as source:
-                source.write(_FRAMES_LOOP)
-            src = Path(tmp, "stage.c").read_bytes()
-            key = hashlib.sha1(src + ca.__version__.encode() + " ".join(cflags).encode()).hexdigest()[:16]
-            cache = _cache_dir()
-            lib = cache / f"stage_{key}.so"
-            if not lib.is_file():
-                cache.mkdir(parents=True, exist_ok=True)
-                out = cache / f".stage_{key}.{os.getpid()}.so"
-                subprocess.run([cc, *cflags, str(Path(tmp, "stage.c")), "-o", str(out)],
-                               check=True, capture_output=True, timeout=300)
-                os.replace(out, lib)
-        return ca.external(fun.name(), str(lib)), ca.external(values.name(), str(lib)), str(lib)
-    except (OSError, subprocess.SubprocessError, RuntimeError):
+            src = Path(tmp, "stage.c").read_bytes() + _FRAMES_LOOP.encode()
+        lib = native.build(src, "stage", cflags, salt=ca.__version__.encode())
+        if lib is None:
+            return fun, values, None
+        return ca.external(fun.name(), lib), ca.external(values.name(), lib), lib
+    except (OSError, RuntimeError):
         return fun, values, None
 
 
