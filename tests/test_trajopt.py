@@ -169,9 +169,10 @@ def test_banded_normal_equations_match_dense_jacobian(walk30):
     jd = np.array(rows)
     np.testing.assert_allclose(dense, jd.T @ jd, rtol=1e-9, atol=1e-9 * np.abs(dense).max())
     np.testing.assert_allclose(grad.reshape(-1), jd.T @ np.array(res), rtol=1e-9, atol=1e-9 * np.abs(grad).max())
-    # single-precision products (the solver's default): the same matrix to float32 rounding, the same gradient
+    # single-precision products (the solver's default; compiled on the Jacobian's sparsity where there is a C
+    # compiler): the same matrix to float32 rounding, the same double-precision gradient (summed in another order)
     grad32, blocks32 = S._assemble(pb, S._Structure(pb), feats, jac, lin, [], np.float32)
-    np.testing.assert_array_equal(grad32, grad)
+    np.testing.assert_allclose(grad32, grad, rtol=1e-13, atol=1e-13 * np.abs(grad).max())
     for b64, b32 in zip(blocks, blocks32):
         assert b32.dtype == np.float32
         np.testing.assert_allclose(b32, b64, rtol=0, atol=1e-6 * np.abs(b64).max())

@@ -243,16 +243,23 @@ def _row_span(rows: np.ndarray) -> slice:
 
 class _Structure:
     """Which feature rows each Hessian band needs, fixed for a problem: the variables' own rows (identity Jacobian,
-    added analytically), the rows coupled across frames (a contiguous span in the feature layout), the rest."""
+    added analytically), the rows coupled across frames (a contiguous span in the feature layout), the rest; and the
+    compiled products on the Jacobian's sparsity (:mod:`trajopt.kernels`) over the same rows, where there are."""
 
     def __init__(self, problem: Problem):
+        from .kernels import band_products
+
         fl = problem.features
         self.x = fl.slices["x"]
         n = problem.variables.size
         used = np.unique(np.concatenate([t.rows for t in problem.terms])) if problem.terms else np.zeros(0, int)
         self.other = _row_span(used[used >= n])
         coupled = [t.rows for t in problem.terms if len(t.stencil) > 1]
-        self.coupled = _row_span(np.unique(np.concatenate(coupled))) if coupled else slice(0, 0)
+        coupled_rows = np.unique(np.concatenate(coupled)) if coupled else np.zeros(0, int)
+        self.coupled = _row_span(coupled_rows)
+        identity = self.x == slice(0, n)  # the kernel adds band 0's weights of rows 0 .. n - 1 to the diagonal
+        self.kernel = band_products(getattr(problem.stage, "jacobian_pattern", None),
+                                    np.union1d(used[used >= n], coupled_rows), n) if identity else None
 
 
 def _accumulate(problem: Problem, t: int, m: int, costs, constraints, with_weights: bool = True):
@@ -309,22 +316,34 @@ def _band_products(jac: np.ndarray, q: np.ndarray, structure: _Structure, dt, lo
 def _assemble(problem: Problem, structure: _Structure, feats, jac, costs, constraints, dt=np.float64,
               threads: int = 1):
     """Gradient (T, n) and banded Gauss-Newton blocks H_d (T - d, n, n), d < K, in ``dt`` (the products
-    ``F^T diag(q) F`` are formed in it; with ``threads`` = 2 the frames are split between this thread and a worker,
-    with the same result)."""
+    ``F^T diag(q) F`` are formed in it: in single precision by the compiled kernel where there is one, else with
+    numpy; with ``threads`` = 2 the frames are split between this thread and a worker, with the same result)."""
     t, m = feats.shape
     n = jac.shape[2]
     h, q = _accumulate(problem, t, m, costs, constraints)
     blocks = [np.empty((t - d, n, n), dt) for d in range(problem.bandwidth)]
+    if structure.kernel is not None and np.dtype(dt) == np.float32:  # the products and the gradient, in C
+        grad = np.empty((t, n))
+        if threads > 1 and t >= 2 * MIN_SPLIT_FRAMES:
+            both(lambda: structure.kernel(jac, q, h, t // 2, t, blocks, grad),
+                 lambda: structure.kernel(jac, q, h, 0, t // 2, blocks, grad))
+        else:
+            structure.kernel(jac, q, h, 0, t, blocks, grad)
+        return grad, blocks
+
+    def products(lo, hi):
+        _band_products(jac, q, structure, dt, lo, hi, blocks)
+
     if threads > 1 and t >= 2 * MIN_SPLIT_FRAMES:
         mid = t // 2
 
         def first_half():
-            _band_products(jac, q, structure, dt, 0, mid, blocks)
+            products(0, mid)
             return _gradient(h, jac)
 
-        _, grad = both(lambda: _band_products(jac, q, structure, dt, mid, t, blocks), first_half)
+        _, grad = both(lambda: products(mid, t), first_half)
     else:
-        _band_products(jac, q, structure, dt, 0, t, blocks)
+        products(0, t)
         grad = _gradient(h, jac)
     return grad, blocks
 
