@@ -38,32 +38,36 @@ Cleaner = Callable[[Motion], Motion]
 
 def filter_motion(motion: Motion, signal_filter: Callable[[np.ndarray], np.ndarray], note: str,
                   tracks=None) -> Motion:
-    """Apply ``signal_filter`` ((T, D) -> (T, D), along axis 0) to every pose track of ``motion`` (or only to the
-    tracks named in ``tracks``: ``"root_position"``, ``"root_rotation"`` and joint names, as in
-    ``Skeleton.pose_layout``; the others are left as they are).
+    """Apply ``signal_filter`` ((T, D) -> (T, D), along axis 0, each column on its own) to every pose track of
+    ``motion`` (or only to the tracks named in ``tracks``: ``"root_position"``, ``"root_rotation"`` and joint names,
+    as in ``Skeleton.pose_layout``; the others are left as they are).
 
     Root positions and revolute angles are filtered as they are; quaternions (root and spherical joints) are made
-    hemisphere-consistent, filtered component-wise and renormalised. ``note`` is appended to the motion's
-    ``metadata["processing"]``.
+    hemisphere-consistent, filtered component-wise and renormalised. All chosen tracks go through one call, side by
+    side (a filter's per-call set-up, e.g. Butterworth's initial conditions, is paid once). ``note`` is appended to
+    the motion's ``metadata["processing"]``.
     """
-    def chosen(name: str) -> bool:
-        return tracks is None or name in tracks
-
-    def quat(q):
-        f = signal_filter(rot.continuous(np.asarray(q), axis=0))
-        unit, norms = rot.normalize(f)
-        # a filtered quaternion can only vanish if its neighbours cancel, which continuity excludes; guard anyway
-        return np.where(norms[:, None] > 1e-9, unit, q)
-
-    joints = {}
-    for name, v in motion.joint_rotations.items():
-        v = np.asarray(v)
-        joints[name] = v if not chosen(name) else quat(v) if v.ndim == 2 else signal_filter(v[:, None])[:, 0]
-    root_position, root_rotation = np.asarray(motion.root_position), np.asarray(motion.root_rotation)
-    out = motion.replace(root_position=signal_filter(root_position) if chosen("root_position") else root_position,
-                         root_rotation=quat(root_rotation) if chosen("root_rotation") else root_rotation,
-                         joint_rotations=joints)
-    return out.with_note("processing", note)
+    tracks_in = {"root_position": np.asarray(motion.root_position), "root_rotation": np.asarray(motion.root_rotation),
+                 **{name: np.asarray(v) for name, v in motion.joint_rotations.items()}}
+    chosen = [name for name in tracks_in if tracks is None or name in tracks]
+    quaternion = {name: name != "root_position" and tracks_in[name].ndim == 2 for name in chosen}
+    columns = [rot.continuous(tracks_in[name], axis=0) if quaternion[name] else tracks_in[name].reshape(len(
+        tracks_in[name]), -1) for name in chosen]
+    filtered = dict(tracks_in)
+    if columns:
+        out = signal_filter(np.concatenate(columns, axis=1))
+        start = 0
+        for name, col in zip(chosen, columns):
+            f = out[:, start:start + col.shape[1]]
+            start += col.shape[1]
+            if quaternion[name]:
+                unit, norms = rot.normalize(f)
+                # a filtered quaternion can only vanish if its neighbours cancel, which continuity excludes; guard
+                f = np.where(norms[:, None] > 1e-9, unit, tracks_in[name])
+            filtered[name] = f.reshape(tracks_in[name].shape)
+    result = motion.replace(root_position=filtered["root_position"], root_rotation=filtered["root_rotation"],
+                            joint_rotations={name: filtered[name] for name in motion.joint_rotations})
+    return result.with_note("processing", note)
 
 
 def identity(motion: Motion) -> Motion:
