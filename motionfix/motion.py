@@ -12,7 +12,6 @@ from typing import Any, Literal, Mapping
 
 import numpy as np
 
-from . import rotations as rot
 from .conventions import QUATERNION_NORM_TOLERANCE
 from .skeleton import Skeleton
 from .arrays import read_only as _frozen
@@ -299,11 +298,12 @@ def _unit_quaternions(name: str, q, n: int) -> np.ndarray:
     q = np.asarray(q, float)
     if q.shape != (n, 4):
         raise ValueError(f"{name}: quaternions must have shape ({n}, 4), got {q.shape}")
-    _check_finite(name, q)
-    unit, norms = rot.normalize(q)
+    norms = np.linalg.norm(q, axis=-1)  # as rotations.normalize; non-finite wherever a component is
+    if not np.all(np.isfinite(norms)):
+        _check_finite(name, q)
     if np.any(norms < 1e-9):
         raise ValueError(f"{name}: zero-norm quaternion at frame {int(np.argmin(norms))}")
-    return unit if np.any(np.abs(norms - 1) > 1e-12) else q
+    return q / norms[:, None] if np.any(np.abs(norms - 1) > 1e-12) else q
 
 
 def count_non_unit(q: np.ndarray) -> int:
