@@ -109,9 +109,32 @@ def tiled_walk(n_frames: int, seed: int = 0):
     return gt, corrupt(gt, seed=seed)
 
 
+def _cpu_times() -> np.ndarray | None:
+    """The machine's CPU time counters from ``/proc/stat`` (user, nice, system, idle, iowait, irq, softirq, steal;
+    clock ticks), or ``None`` where there is no such file (not Linux)."""
+    try:
+        with open("/proc/stat") as f:
+            fields = f.readline().split()
+    except OSError:
+        return None
+    if len(fields) < 9 or fields[0] != "cpu":
+        return None
+    return np.array([float(v) for v in fields[1:9]])
+
+
+def steal_share(before: np.ndarray | None, after: np.ndarray | None) -> float | None:
+    """Share of the CPU time between two :func:`_cpu_times` readings that the hypervisor gave to other guests
+    (``steal``: on a virtual machine, time this one wanted to run but could not); ``None`` where unknown."""
+    if before is None or after is None:
+        return None
+    d = after - before
+    return float(d[7] / d.sum()) if d.sum() > 0 else None
+
+
 def speed_table(lengths=(150, 300, 600), repeats: int = 3):
     """Wall time of ``trajopt.clean`` on the tiled noisy walk, kinematic only and with the dynamics stage, the best
-    of ``repeats`` runs each (this machine's speed wanders between runs; the best run is the least disturbed)."""
+    of ``repeats`` runs each (this machine's speed wanders between runs; the best run is the least disturbed), and
+    the share of CPU time the host stole from this virtual machine meanwhile (:func:`steal_share`)."""
     import trajopt
 
     rows = []
@@ -119,6 +142,7 @@ def speed_table(lengths=(150, 300, 600), repeats: int = 3):
     for n in lengths:
         _, noisy = tiled_walk(n)
         t_kin = t_full = np.inf
+        cpu0 = _cpu_times()
         for _ in range(repeats):
             t0 = time.perf_counter()
             kin = trajopt.clean(noisy, trajopt.CleanConfig(dynamics=False))
@@ -129,7 +153,8 @@ def speed_table(lengths=(150, 300, 600), repeats: int = 3):
                 t_full, full = time.perf_counter() - t0, run
         rows.append({"frames": n, "kinematic_s": t_kin, "full_s": t_full, "dynamics_s": full.dynamics.seconds,
                      "kinematic_fps": n / t_kin, "full_fps": n / t_full, "status": kin.status, "repeats": repeats,
-                     "dynamics_status": full.dynamics.status, "residual_bw_own": full.dynamics.mean_residual_share})
+                     "dynamics_status": full.dynamics.status, "residual_bw_own": full.dynamics.mean_residual_share,
+                     "steal_share": steal_share(cpu0, _cpu_times())})
     return rows
 
 
@@ -240,11 +265,13 @@ def main(argv=None) -> int:
               f"{speed[0]['repeats'] if speed else 0} runs; only a length's first run builds its derivative operators, "
               "about 15 ms each)", "",
               _md_table(["frames", "kinematic s", "kinematic + dynamics s", "of which dynamics s", "kinematic fps",
-                         "kinematic + dynamics fps", "dynamics stage fps", "dynamics status", "residual (bw)"],
+                         "kinematic + dynamics fps", "dynamics stage fps", "dynamics status", "residual (bw)",
+                         "CPU stolen by the host"],
                         [[r["frames"], f"{r['kinematic_s']:.2f}", f"{r['full_s']:.2f}", f"{r['dynamics_s']:.2f}",
                           f"{r['kinematic_fps']:.0f}", f"{r['full_fps']:.0f}", f"{r['frames'] / r['dynamics_s']:.0f}",
                           r["dynamics_status"],
-                          f"{r['residual_bw_own']:.3f}"] for r in speed]), ""]
+                          f"{r['residual_bw_own']:.3f}",
+                          "-" if r["steal_share"] is None else f"{100 * r['steal_share']:.0f} %"] for r in speed]), ""]
     if tracks:
         lines += ["## 5. PyBullet: `rl.track.track` mean root helper force (share of body weight)", "",
                   _md_table(["clip", "reference", "helper force (bw)", "helper torque (bw m)", "root error (m)"],
