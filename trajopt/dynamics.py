@@ -512,6 +512,36 @@ class CentroidalSolution:
     seconds: float
 
 
+@dataclass(frozen=True, eq=False)
+class _BlockGroup:
+    """The F frames of :class:`_FrameSchur` with k force variables each, and their (k, k) force blocks of ``H``.
+
+    Attributes:
+        flat: (F, k, k) positions of the blocks' entries in the flattened (T, S, S) block array.
+        blocks: (F, k, k) the blocks of ``H`` (without the diagonal ``d``).
+        diagonal: (F, k) positions in ``x`` of each block's force variables (where ``d`` adds to the diagonal).
+    """
+
+    flat: np.ndarray
+    blocks: np.ndarray
+    diagonal: np.ndarray
+
+    @classmethod
+    def of(cls, block: np.ndarray, lam_pos: np.ndarray, frames: np.ndarray, slots: np.ndarray) -> "_BlockGroup":
+        """The group of ``frames`` (F,) whose force variables sit in ``slots`` (F, k) of the (T, S, S) ``block``
+        array (``lam_pos`` (T, S): each slot's position in ``x``)."""
+        n_slots = block.shape[1]
+        flat = (frames[:, None, None] * n_slots + slots[:, :, None]) * n_slots + slots[:, None, :]
+        return cls(flat, block.ravel()[flat], lam_pos[frames[:, None], slots])
+
+    def with_diagonal(self, d: np.ndarray) -> np.ndarray:
+        """(F, k, k) the blocks of ``H + diag(d)`` (``d`` over all of ``x``)."""
+        out = self.blocks.copy()
+        k = out.shape[1]
+        out.reshape(len(out), k * k)[:, ::k + 1] += d[self.diagonal]
+        return out
+
+
 class _FrameSchur:
     """Solves ``(H + diag(d)) x = r`` for the centroidal QP by eliminating each frame's forces.
 
@@ -580,7 +610,10 @@ class _FrameSchur:
         # and the identity on its empty slots, so only the (k, k) blocks of force variables are inverted
         count = (~self.missing).sum(axis=1)
         first = np.argsort(self.missing, axis=1, kind="stable")
-        self.groups = [(np.flatnonzero(count == k), first[count == k, :k]) for k in np.unique(count[count > 0])]
+        self.groups = [_BlockGroup.of(self.block, self.lam_pos, np.flatnonzero(count == k), first[count == k, :k])
+                       for k in np.unique(count[count > 0])]
+        # the inverse of an all-empty block is the identity: every factorisation starts from it
+        self.identity = np.broadcast_to(np.eye(self.slots), self.block.shape).copy()
 
     def factor(self, d: np.ndarray):
         """A solver ``r -> x`` of ``(H + diag(d)) x = r`` (``ValueError`` for a non-finite ``d``)."""
@@ -588,15 +621,9 @@ class _FrameSchur:
 
         if not np.all(np.isfinite(d)):
             raise ValueError("non-finite diagonal")
-        dl = np.where(self.missing, 1.0, d[np.maximum(self.lam_pos, 0)])
-        inv = np.zeros_like(self.block)
-        inv[:, np.arange(self.slots), np.arange(self.slots)] = 1.0
-        for frames, slots in self.groups:  # (F,) frames with k force variables, (F, k) their slots
-            at = (frames[:, None, None], slots[:, :, None], slots[:, None, :])
-            sub = self.block[at]
-            k = slots.shape[1]
-            sub[:, np.arange(k), np.arange(k)] += dl[frames[:, None], slots]
-            inv[at] = np.linalg.inv(sub)
+        inv = self.identity.copy()
+        for group in self.groups:
+            inv.ravel()[group.flat] = np.linalg.inv(group.with_diagonal(d))
         ig = inv @ self.couple  # (T, S, 3W)
         schur = np.swapaxes(self.couple, 1, 2) @ ig
         band = self.band.copy()
