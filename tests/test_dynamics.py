@@ -236,6 +236,32 @@ def test_refit_holds_a_weighted_body_point_and_frees_an_unweighted_one(walk):
         refit_com(walk, target, points=points, point_weights=weights[:, :-1])
 
 
+def test_refit_jacobian_matches_finite_differences_of_the_pose_step(walk):
+    """The re-fit's analytic Jacobian (CoM, then every pinned point: sole points and a hand's lowest point) equals
+    central differences of :func:`trajopt.dynamics._apply_step` along every DoF, root translation and rotation,
+    ball joints and hinges alike."""
+    walk = walk.slice(0, 6)
+    sk = walk.skeleton
+    points = dyn.sole_points(sk) + dyn._body_points(walk, ["right_wrist"])
+    layout = dyn._dof_layout(sk)
+    n_dof = layout[-1].columns.stop
+    assert {d.kind for d in layout} == {"translation", "rotation", "angle"}
+    foot_link = sk.indices([j for j, _ in points])
+    jac = dyn._refit_jacobian(walk, layout, sk.subtree, foot_link, dyn._points_world(walk, points))
+    assert jac.shape == (walk.n_frames, 3 + 3 * len(points), n_dof)
+
+    def rows(m):  # (T, 3 + 3 P): the CoM, then the points
+        return np.concatenate([np.asarray(m.kinematics.com), dyn._points_world(m, points).reshape(m.n_frames, -1)],
+                              axis=1)
+
+    eps = 1e-6
+    for c in range(n_dof):
+        step = np.zeros((walk.n_frames, n_dof))
+        step[:, c] = eps
+        numeric = (rows(dyn._apply_step(walk, layout, step)) - rows(dyn._apply_step(walk, layout, -step))) / (2 * eps)
+        np.testing.assert_allclose(jac[:, :, c], numeric, atol=1e-6, err_msg=f"DoF column {c}")
+
+
 def test_refit_toward_an_unreachable_com_stays_bounded(walk):
     """A CoM target a metre off: the feet cannot let it get there; each Gauss-Newton step is capped, so the pose moves
     at most iterations x max_step per degree of freedom and stays finite."""

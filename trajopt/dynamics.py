@@ -905,24 +905,37 @@ def _refit_jacobian(motion: Motion, layout: list[_Dof], subtree: np.ndarray, foo
     sub_com = sub_masses @ link_com / np.maximum(sub_mass, 1e-12)[None, :, None]  # (T, J, 3)
     T, P = feet.shape[:2]
     n_dof = layout[-1].columns.stop
-    jac = np.zeros((T, 1 + P, 3, n_dof))  # rows: the CoM, then each point; (x, y, z) each
+    # built DoF-major, (n_dof, comp, T, 1 + P), so that each DoF's entries are written as contiguous blocks
+    jac = np.zeros((n_dof, 3, T, 1 + P))
     for d in layout:
-        j = sk.joint(d.joint)
         if d.kind == "translation":
-            jac[:, :, np.arange(3), np.arange(d.columns.start, d.columns.stop)] = 1.0
-            continue
-        origin = pos[:, j.index]  # (T, 3)
-        if d.kind == "rotation":
-            axes = np.broadcast_to(np.eye(3), (T, 3, 3))  # (T, axis, comp)
-        else:
+            jac[np.arange(d.columns.start, d.columns.stop), np.arange(3)] = 1.0
+    # a rotation about axis a moves a point at lever r by a x r: every row block the joint's subtree holds (the CoM
+    # moves by a x the subtree's mass share times its CoM's lever); all rotating joints at once, R of them
+    turning = [d for d in layout if d.kind != "translation"]
+    joints = np.array([sk.index(d.joint) for d in turning])  # (R,)
+    origin = np.moveaxis(pos[:, joints], 0, -1)  # (R, 3, T)
+    share = (sub_mass[joints] / total)[:, None, None]
+    arm = share * (np.moveaxis(sub_com[:, joints], 0, -1) - origin)  # (R, 3, T)
+    levers = np.concatenate([arm[..., None], np.moveaxis(feet, -1, 0)[None] - origin[..., None]], axis=3)  # CoM, P
+    holds = np.concatenate([np.ones((len(joints), 1), bool), subtree[joints][:, foot_link]], axis=1)  # (R, 1 + P)
+    levers = np.where(holds[:, None, None, :], levers, 0.0)  # (R, 3, T, 1 + P)
+    world = [k for k, d in enumerate(turning) if d.kind == "rotation"]  # about the world axes (3 columns each)
+    if world:  # e_k x r is column k of -skew(r) = [[0, r2, -r1], [-r2, 0, r0], [r1, -r0, 0]]
+        r0, r1, r2 = np.moveaxis(levers[world], 1, 0)  # (R_w, T, 1 + P) each
+        x_col = np.array([turning[k].columns.start for k in world])  # the columns of the x axes (y, z follow)
+        for comp, axis, value in ((0, 1, r2), (0, 2, -r1), (1, 0, -r2), (1, 2, r0), (2, 0, r1), (2, 1, -r0)):
+            jac[x_col + axis, comp] = value
+    hinges = [k for k, d in enumerate(turning) if d.kind == "angle"]  # about one joint axis (1 column each)
+    if hinges:
+        axes = []
+        for k in hinges:
+            j = sk.joint(turning[k].joint)
             frame = mat[:, j.parent_index] @ rot.to_matrix(j.origin_rotation)
-            axes = (frame @ j.axis)[:, None, :]  # (T, 1, 3)
-        arm = (sub_mass[j.index] / total) * (sub_com[:, j.index] - origin)  # (T, 3)
-        # a rotation about axis a moves a point at lever r by a x r: every row block this joint's subtree holds
-        moved = np.flatnonzero(subtree[j.index, foot_link])  # the points in this joint's subtree
-        levers = np.concatenate([arm[:, None], feet[:, moved] - origin[:, None]], axis=1)  # (T, 1 + moved, 3)
-        rows = np.concatenate([[0], 1 + moved])
-        jac[:, rows, :, d.columns] = np.swapaxes(_cross(axes[:, None], levers[:, :, None]), 2, 3)
+            axes.append(frame @ j.axis)  # (T, 3)
+        moved = _cross(np.stack(axes)[:, :, None], np.moveaxis(levers[hinges], 1, -1))  # (R_h, T, 1 + P, 3)
+        jac[[turning[k].columns.start for k in hinges]] = np.moveaxis(moved, -1, 1)
+    jac = np.ascontiguousarray(jac.transpose(2, 3, 1, 0))  # (T, 1 + P, 3, n_dof)
     return jac.reshape(T, 3 + 3 * P, n_dof)
 
 
