@@ -102,10 +102,44 @@ def test_kernel_refuses_bad_arrays(stage):
 def test_no_compile_falls_back_to_numpy(stage, monkeypatch):
     """With compiling switched off nothing is built and the solver's structure has no kernel (dense products)."""
     monkeypatch.setenv("MOTIONFIX_NO_COMPILE", "1")
-    kernels._kernel.cache_clear()
+    kernels._library.cache_clear()
     try:
         assert not native.enabled()
         assert native.build(b"int f(void) { return 0; }", "probe", ("-O0", "-fPIC", "-shared")) is None
         assert kernels.band_products(stage.jacobian_pattern, [40, 41], stage.variables.size) is None
+        blocks = [np.ones((4 - d, 2, 2), np.float32) for d in range(2)]
+        assert kernels.band_storage(blocks, 0, 4) is None
+        assert not kernels.band_matvec(blocks, np.ones((4, 2)), 0, 4, np.empty((4, 2)))
     finally:
-        kernels._kernel.cache_clear()
+        kernels._library.cache_clear()
+
+
+def test_compiled_matvec_and_band_storage_match_numpy():
+    """The compiled ``H v`` and band storage give the numpy paths' results (matvec to double rounding, storage exactly,
+    in order and reversed, over sub-ranges), and decline arrays they do not take."""
+    from trajopt import banded
+
+    rng = np.random.default_rng(3)
+    t, n, kmax = 23, 7, 3
+    blocks = [rng.normal(size=(t - d, n, n)).astype(np.float32) for d in range(kmax)]
+    v = rng.normal(size=(t, n))
+    y = np.full_like(v, np.nan)
+    if not kernels.band_matvec(blocks, v, 0, 0, y):
+        pytest.skip("no C compiler")
+    for lo, hi in ((0, 9), (9, t)):
+        assert kernels.band_matvec(blocks, v, lo, hi, y)
+    dense = np.matmul(blocks[0].astype(float), v[:, :, None])[:, :, 0]
+    for d in range(1, kmax):
+        dense[:-d] += np.matmul(blocks[d].astype(float), v[d:, :, None])[:, :, 0]
+        dense[d:] += np.matmul(blocks[d].astype(float).transpose(0, 2, 1), v[:-d, :, None])[:, :, 0]
+    np.testing.assert_allclose(y, dense, rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(S._band_matvec(blocks, v, threads=2), dense, rtol=1e-13, atol=1e-13)
+    assert not kernels.band_matvec([b.astype(float) for b in blocks], v, 0, t, y)  # float64 blocks: numpy's job
+    assert not kernels.band_matvec(blocks, v.astype(np.float32), 0, t, y)
+    for reverse in (False, True):
+        for lo, hi in ((0, t), (4, 17), (5, 5)):
+            compiled = kernels.band_storage(blocks, lo, hi, reverse)
+            assert compiled.dtype == np.float32 and compiled.flags.f_contiguous
+            np.testing.assert_array_equal(compiled, banded.band_storage(blocks, slice(lo, hi), np.float64,
+                                                                        reverse).astype(np.float32))
+    assert kernels.band_storage([b.astype(float) for b in blocks], 0, t) is None

@@ -44,10 +44,17 @@ def band_storage(blocks, frames: slice, dtype=np.float64, reverse: bool = False)
     band, and only they are written (the others alias entries of the storage that belong to other blocks). In
     reversed order the band-``d`` blocks are the transposed originals, last first. LAPACK's banded Cholesky runs
     about 1.7 times faster on the lower storage than on the upper one (measured at T = 300, n = 34, K = 3, single and
-    double precision).
+    double precision). Float32 blocks into float32 storage are copied by compiled code where there is
+    (:func:`trajopt.kernels.band_storage`: the same entries).
     """
     from numpy.lib.stride_tricks import as_strided
 
+    from .kernels import band_storage as compiled
+
+    if np.dtype(dtype) == np.float32:  # float32 blocks into float32 storage: the compiled copy, where there is one
+        ab = compiled(blocks, frames.start, frames.stop, reverse)
+        if ab is not None:
+            return ab
     kmax = len(blocks)
     n = blocks[0].shape[1]
     lo, hi = frames.start, frames.stop

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["RowGroups", "row_groups", "BandProducts", "band_products"]
+__all__ = ["RowGroups", "row_groups", "BandProducts", "band_products", "band_matvec", "band_storage"]
 
 #: SIMD width the per-group column sets are padded to (floats): 8 fills one AVX register, two SSE ones
 _LANES = 4
@@ -149,6 +149,58 @@ int motionfix_band_products(long t, long m, long n, long kmax, long lo, long hi,
   free(offset); free(padded); free(acc); free(block); free(scaled); free(active); free(packed);
   return 0;
 }
+
+/* Rows lo..hi-1 of y = H v for the symmetric block-banded H given by its single-precision upper blocks
+   blocks[d] (t - d, n, n), H[s, s + d] = blocks[d][s]; v and y (t, n) doubles, computed in double precision. */
+void motionfix_band_matvec(long t, long n, long kmax, long lo, long hi, const float* const* blocks,
+                           const double* v, double* y) {
+  long s, d, a, b;
+  for (s = lo; s < hi; ++s) {
+    double* ys = y + s * n;
+    for (a = 0; a < n; ++a) ys[a] = 0.0;
+    for (d = 0; d < kmax; ++d) {
+      if (s + d < t) { /* H[s, s + d] v[s + d] */
+        const float* h = blocks[d] + s * n * n;
+        const double* vs = v + (s + d) * n;
+        for (a = 0; a < n; ++a) {
+          double sum = 0.0;
+          for (b = 0; b < n; ++b) sum += (double) h[a * n + b] * vs[b];
+          ys[a] += sum;
+        }
+      }
+      if (d > 0 && s - d >= 0) { /* H[s - d, s]^T v[s - d] */
+        const float* h = blocks[d] + (s - d) * n * n;
+        const double* vs = v + (s - d) * n;
+        for (b = 0; b < n; ++b) {
+          double vb = vs[b];
+          const float* row = h + b * n;
+          for (a = 0; a < n; ++a) ys[a] += (double) row[a] * vb;
+        }
+      }
+    }
+  }
+}
+
+/* LAPACK lower band storage ab ((u + 1) x (f n), column-major, u = kmax n - 1, single precision) of H over frames
+   lo..hi-1 (f of them), in reversed frame order where reverse != 0: ab[i - j + j (u + 1)] = H[i, j], i >= j. */
+void motionfix_band_storage(long t, long n, long kmax, long lo, long hi, int reverse, const float* const* blocks,
+                            float* ab) {
+  long f = hi - lo, u = kmax * n - 1, p, d, a, b;
+  memset(ab, 0, (u + 1) * f * n * sizeof(float));
+  for (p = 0; p < f; ++p) {
+    for (d = 0; d < kmax && p + d < f; ++d) {
+      /* the block at positions (p, p + d): H_d[lo + p], or in reversed order H_d[hi - 1 - p - d] transposed (a
+         diagonal block as it is: its upper entries, as trajopt.banded.band_storage writes them) */
+      const float* src = reverse ? blocks[d] + (hi - 1 - p - d) * n * n : blocks[d] + (lo + p) * n * n;
+      float* col = ab + p * n * (u + 1) + d * n;
+      int flip = reverse && d > 0;
+      for (a = 0; a < n; ++a)
+        for (b = d ? 0 : a; b < n; ++b)
+          col[a * u + b] = flip ? src[b * n + a] : src[a * n + b];
+    }
+  }
+  (void) t;
+}
 """ % {"lanes": _LANES}
 
 #: -O3 for the vectorised inner loops; no -march: the cached library may be loaded on another CPU of a shared home
@@ -204,21 +256,66 @@ def row_groups(pattern: np.ndarray, rows, slack: int = 3) -> RowGroups:
 
 
 @functools.lru_cache(maxsize=1)
-def _kernel():
-    """The compiled kernel as a ``ctypes`` function, or ``None``."""
+def _library():
+    """The compiled kernels as ``ctypes`` functions ``(band_products, band_matvec, band_storage)``, or ``None``."""
     from . import native
 
     path = native.build(_SOURCE.encode(), "kernels", _CFLAGS)
     if path is None:
         return None
     try:
-        fn = ctypes.CDLL(path).motionfix_band_products
+        lib = ctypes.CDLL(path)
+        products, matvec, storage = (lib.motionfix_band_products, lib.motionfix_band_matvec,
+                                     lib.motionfix_band_storage)
     except (OSError, AttributeError):
         return None
     i, p = ctypes.c_long, ctypes.c_void_p
-    fn.argtypes = [i, i, i, i, i, i, p, p, p, i, i, p, p, p, p, p, p]
-    fn.restype = ctypes.c_int
-    return fn
+    products.argtypes = [i, i, i, i, i, i, p, p, p, i, i, p, p, p, p, p, p]
+    products.restype = ctypes.c_int
+    matvec.argtypes = [i, i, i, i, i, p, p, p]
+    matvec.restype = None
+    storage.argtypes = [i, i, i, i, i, ctypes.c_int, p, p]
+    storage.restype = None
+    return products, matvec, storage
+
+
+def _kernel():
+    lib = _library()
+    return None if lib is None else lib[0]
+
+
+def _single_blocks(blocks) -> bool:
+    """Whether ``blocks`` are the solver's C-contiguous float32 ``H_d`` (T - d, n, n)."""
+    t, n = blocks[0].shape[0], blocks[0].shape[1]
+    return all(b.dtype == np.float32 and b.flags.c_contiguous and b.shape == (t - d, n, n)
+               for d, b in enumerate(blocks))
+
+
+def band_matvec(blocks, v: np.ndarray, lo: int, hi: int, y: np.ndarray) -> bool:
+    """Rows ``lo:hi`` of ``y = H v`` (``v``, ``y``: (T, n) float64, C-contiguous) for float32 blocks ``H_d``, in
+    double precision; ``False`` (nothing done) where the kernel is not compiled or the arrays do not fit it."""
+    lib = _library()
+    t, n = v.shape
+    if (lib is None or not _single_blocks(blocks) or blocks[0].shape[:2] != (t, n) or v.dtype != np.float64
+            or y.dtype != np.float64 or not v.flags.c_contiguous or not y.flags.c_contiguous or y.shape != v.shape
+            or not 0 <= lo <= hi <= t):
+        return False
+    ptrs = (ctypes.c_void_p * len(blocks))(*[b.ctypes.data for b in blocks])
+    lib[1](t, n, len(blocks), lo, hi, ptrs, v.ctypes.data, y.ctypes.data)
+    return True
+
+
+def band_storage(blocks, lo: int, hi: int, reverse: bool = False) -> np.ndarray | None:
+    """:func:`trajopt.banded.band_storage` of float32 blocks in float32, compiled; ``None`` where the kernel is not
+    compiled or the blocks are not the solver's float32 ones."""
+    lib = _library()
+    if lib is None or not _single_blocks(blocks) or not 0 <= lo <= hi <= blocks[0].shape[0]:
+        return None
+    kmax, n = len(blocks), blocks[0].shape[1]
+    ab = np.empty((kmax * n, (hi - lo) * n), np.float32, order="F")
+    ptrs = (ctypes.c_void_p * kmax)(*[b.ctypes.data for b in blocks])
+    lib[2](blocks[0].shape[0], n, kmax, lo, hi, int(reverse), ptrs, ab.ctypes.data)
+    return ab
 
 
 class BandProducts:

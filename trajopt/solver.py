@@ -350,9 +350,20 @@ def _assemble(problem: Problem, structure: _Structure, feats, jac, costs, constr
 
 def _band_matvec(blocks, v: np.ndarray, threads: int = 1) -> np.ndarray:
     """``H v`` for the symmetric block-banded ``H`` given by its blocks H_d (T - d, n, n) and ``v`` (T, n), computed
-    in ``v``'s precision (with ``threads`` = 2 on two halves of the frames side by side, with the same result)."""
+    in ``v``'s precision (compiled for float32 blocks and a float64 ``v`` where the kernels are, see
+    :func:`trajopt.kernels.band_matvec`; with ``threads`` = 2 on two halves of the frames side by side, with the same
+    result)."""
+    from .kernels import band_matvec
+
     t = v.shape[0]
     y = np.empty_like(v)
+    # compiled, in double precision: a call over no frames checks that the kernel is there and takes these arrays
+    if band_matvec(blocks, v, 0, 0, y):
+        if threads > 1:
+            split_frames(lambda lo, hi: band_matvec(blocks, v, lo, hi, y), t)
+        else:
+            band_matvec(blocks, v, 0, t, y)
+        return y
 
     def rows(lo: int, hi: int) -> None:  # y[lo:hi], each row's terms added in the same order for any split
         out = np.matmul(blocks[0][lo:hi].astype(v.dtype), v[lo:hi, :, None])[:, :, 0]
