@@ -156,38 +156,57 @@ def _robust_weights(term: Term, v: np.ndarray, w: np.ndarray) -> np.ndarray:
         return w
     t, k = v.shape
     g = term.group
-    r2 = (w * v * v).reshape(t, k // g, g).sum(-1)
-    norm = np.sqrt(r2)
+    r2 = w * v
+    r2 *= v
+    norm = np.sqrt(r2.reshape(t, k // g, g).sum(-1))
     scale = np.where(norm > term.huber, term.huber / np.maximum(norm, 1e-300), 1.0)
     return w * np.repeat(scale, g, axis=1)
 
 
-def _hinge(term: Term, v: np.ndarray):
-    """C1 one-sided penalty of an inequality ``v >= 0`` and its derivative: ``s(v) = 0`` for ``v >= 0``,
-    ``v^2 / (2 eps)`` for ``-eps <= v < 0`` and ``-v - eps / 2`` below (a Huber-smoothed hinge of width ``eps``)."""
+def _hinge_value(term: Term, v: np.ndarray) -> np.ndarray:
+    """C1 one-sided penalty of an inequality ``v >= 0``: ``s(v) = 0`` for ``v >= 0``, ``v^2 / (2 eps)`` for
+    ``-eps <= v < 0`` and ``-v - eps / 2`` below (a Huber-smoothed hinge of width ``eps``). Few temporaries: these
+    arrays are the solver's largest, and each temporary of theirs costs an allocation and its page faults."""
     eps = term.softness
-    s = np.where(v >= 0.0, 0.0, np.where(v > -eps, v * v / (2.0 * eps), -v - 0.5 * eps))
-    ds = np.where(v >= 0.0, 0.0, np.where(v > -eps, v / eps, -1.0))
-    return s, ds
+    neg = np.minimum(v, 0.0)  # 0 where satisfied: there both branches below give 0
+    s = neg * neg
+    s /= 2.0 * eps
+    deep = neg < -eps
+    if deep.any():
+        s[deep] = -neg[deep] - 0.5 * eps
+    return s
+
+
+def _hinge(term: Term, v: np.ndarray):
+    """:func:`_hinge_value` and its derivative ``s'(v)``: 0, ``v / eps``, -1 on the three pieces."""
+    eps = term.softness
+    ds = np.minimum(v, 0.0)
+    ds /= eps
+    np.maximum(ds, -1.0, out=ds)
+    return _hinge_value(term, v), ds
 
 
 def _inequality_linearization(term: Term, v: np.ndarray):
     """Gauss-Newton weights and residual offsets of the penalty ``sum W s(v)^2``: ``W s'^2`` and ``s / s'``."""
     s, ds = _hinge(term, v)
-    safe = np.where(ds != 0.0, ds, 1.0)
-    return term.weight * ds * ds, np.where(ds != 0.0, s / safe, 0.0)
+    offset = np.divide(s, ds, out=np.zeros_like(s), where=ds != 0.0)
+    weight = term.weight * ds
+    weight *= ds
+    return weight, offset
 
 
 def _term_cost(term: Term, v: np.ndarray) -> float:
     w = term.weight
     if term.kind == "inequality":
-        s, _ = _hinge(term, v)
-        return float(np.sum(w * s * s))
+        s = _hinge_value(term, v)
+        return float(np.vdot(w * s, s))
     if term.huber is None:
-        return float(np.sum(w * v * v))
+        return float(np.vdot(w * v, v))
     t, k = v.shape
     g = term.group
-    norm = np.sqrt((w * v * v).reshape(t, k // g, g).sum(-1))
+    r2 = w * v
+    r2 *= v
+    norm = np.sqrt(r2.reshape(t, k // g, g).sum(-1))
     h = term.huber
     return float(np.sum(np.where(norm <= h, norm ** 2, 2 * h * norm - h * h)))
 
@@ -275,15 +294,26 @@ def _accumulate(problem: Problem, t: int, m: int, costs, constraints, with_weigh
         for a, ca_ in enumerate(st):
             if ca_ == 0.0:
                 continue
-            h[a:a + n_out, term.index] += ca_ * we
+            _add_scaled(h, (slice(a, a + n_out), term.index), ca_, we)
             if not with_weights:
                 continue
             for b in range(a, len(st)):
                 cb = st[b]
                 if cb == 0.0:
                     continue
-                q[b - a][a:a + n_out, term.index] += ca_ * cb * w
+                _add_scaled(q[b - a], (slice(a, a + n_out), term.index), ca_ * cb, w)
     return h, q
+
+
+def _add_scaled(out: np.ndarray, key, c: float, a: np.ndarray) -> None:
+    """``out[key] += c * a``, without the temporary ``c * a`` for the stencils' unit coefficients (the same
+    values)."""
+    if c == 1.0:
+        out[key] += a
+    elif c == -1.0:
+        out[key] -= a
+    else:
+        out[key] += c * a
 
 
 def _gradient(h: np.ndarray, jac: np.ndarray) -> np.ndarray:
