@@ -228,7 +228,12 @@ def _md_table(headers, rows):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="four clips, no PyBullet section")
+    ap.add_argument("--default-allocator", action="store_true",
+                    help="leave glibc's malloc thresholds as they are (the motionfix command line raises them)")
     args = ap.parse_args(argv)
+    from motionfix.allocator import keep_freed_memory
+
+    tuned = False if args.default_allocator else keep_freed_memory()
     t_start = time.perf_counter()
     clips = ["walk", "jump", "run", "kick"] if args.quick else None
     board, per_clip = scoreboard(clips)
@@ -241,7 +246,9 @@ def main(argv=None) -> int:
              f"Command: `OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 python benchmarks/bench_dynamics.py"
              f"{' --quick' if args.quick else ''}`; {platform.machine()}, "
              f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
-             f"total {time.perf_counter() - t_start:.0f} s. All numbers from this one run.", "",
+             f"total {time.perf_counter() - t_start:.0f} s. All numbers from this one run. Allocator: "
+             + ("glibc's trim and mmap thresholds raised, as the `motionfix` command line does "
+                "(`motionfix.allocator.keep_freed_memory`)" if tuned else "glibc's defaults") + ".", "",
              "## 1. Scoreboard (`motionfix.bench.bench`, ground truth and own contacts, level floor)", "",
              board.to_markdown(), ""]
     keys = ["dynamics_residual_bw", "dynamics_residual_labelled_bw", "mpjpe_mm", "accel_error_mm_per_frame2",

@@ -44,6 +44,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    from .allocator import keep_freed_memory
+
+    keep_freed_memory()  # a long numerical run: keep freed arrays' memory for reuse (motionfix.allocator)
     try:
         code = args.func(args)
         return 0 if code is None else int(code)

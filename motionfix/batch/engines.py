@@ -115,6 +115,9 @@ def _init_worker(queue, modules: tuple[str, ...] = ()) -> None:
     _started_queue = queue
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops the workers
     _limit_threads()
+    from ..allocator import keep_freed_memory
+
+    keep_freed_memory()  # the workers' own processes: as the command line's
     _warm(modules)
 
 
