@@ -8,10 +8,12 @@ column sets differ by a few columns share one padded set), each frame's Jacobian
 per-group blocks in single precision, and each block pair adds a rank-``rows`` update to a few dozen entries of
 ``H_d[s]``; the per-group loops are plain C that the compiler vectorises.
 
-The kernel is built once per machine (:func:`trajopt.native.build`); where it is not (no compiler,
-``MOTIONFIX_NO_COMPILE=1``), :func:`band_products` is ``None`` and the solver forms the dense products with numpy.
-It runs on a range of frames and releases the GIL (``ctypes``), so the solver gives each core half of the frames.
-The result equals the dense single-precision products to rounding (the same products, summed in another order).
+The same library has the refinement's ``H v`` (:func:`band_matvec`, in double precision from the float32 blocks) and
+the copy of the blocks into LAPACK's band storage (:func:`band_storage`). It is built once per machine
+(:func:`trajopt.native.build`); where it is not (no compiler, ``MOTIONFIX_NO_COMPILE=1``), :func:`band_products` is
+``None``, the other two decline, and the solver does the same work with numpy. The kernels run on a range of frames
+and release the GIL (``ctypes``), so the solver gives each core half of the frames. The products equal the dense
+single-precision ones to rounding (the same products, summed in another order); the band storage is the same.
 """
 from __future__ import annotations
 
@@ -23,7 +25,8 @@ import numpy as np
 
 __all__ = ["RowGroups", "row_groups", "BandProducts", "band_products", "band_matvec", "band_storage"]
 
-#: SIMD width the per-group column sets are padded to (floats): 8 fills one AVX register, two SSE ones
+#: SIMD width the per-group column sets are padded to (floats): one SSE register, what the baseline x86-64 build has
+#: (eight-wide vector types without -march=... live on the stack: the kernel ran 1.4x slower with them)
 _LANES = 4
 
 _SOURCE = r"""
