@@ -352,7 +352,8 @@ def _assemble(problem: Problem, structure: _Structure, feats, jac, costs, constr
     n = jac.shape[2]
     h, q = _accumulate(problem, t, m, costs, constraints)
     blocks = [np.empty((t - d, n, n), dt) for d in range(problem.bandwidth)]
-    if structure.kernel is not None and np.dtype(dt) == np.float32:  # the products and the gradient, in C
+    if (structure.kernel is not None and np.dtype(dt) == np.float32 and jac.dtype == np.float64
+            and jac.flags.c_contiguous):  # the products and the gradient, in C
         grad = np.empty((t, n))
         if threads > 1 and t >= 2 * MIN_SPLIT_FRAMES:
             both(lambda: structure.kernel(jac, q, h, t // 2, t, blocks, grad),
