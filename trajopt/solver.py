@@ -23,7 +23,8 @@ re-weighted at every iteration (IRLS).
 Iterations are cheap where the matrix hardly changes: near a solution, and after a multiplier update, a *chord step*
 reuses the last factorisation with the new gradient (kept only when it buys a fair share of its first-order promise);
 a rejected step is first shortened along its direction before the damping grows; the factorisation runs in single
-precision with one double-precision refinement. Only fresh steps may end the solve.
+precision, and a step the merit rejects is refined once in double precision before it is shortened. Only fresh steps
+may end the solve.
 """
 from __future__ import annotations
 
@@ -61,8 +62,9 @@ class SolverOptions:
         float32_products: form the Gauss-Newton matrix's products ``F^T diag(q) F`` in single precision (about
             twice as fast; entries within ~1e-7 of the largest). The matrix only shapes the step: the gradient, the
             merit that accepts or rejects a step and the convergence tests stay in double precision.
-        float32_factorization: factorise ``H + D`` in single precision (about twice as fast as double) and refine
-            each solution once with a double-precision residual.
+        float32_factorization: factorise ``H + D`` in single precision (about twice as fast as double); a step the
+            merit rejects is refined once with a double-precision residual before it is shortened (an accepted one
+            needs no refinement: on the bench clips it changed a step by under 1 % and the solves' outcomes not).
         penalty_growth: factor on a constraint's penalty weight when its violation did not shrink enough.
         max_penalty_growths: cap on how often a penalty may grow.
         backtrack: step lengths tried along a rejected Levenberg-Marquardt direction before the damping grows and
@@ -529,18 +531,26 @@ def solve(problem: Problem, options: SolverOptions = SolverOptions(), x0: np.nda
                 factorizations += 1
                 g = grad.reshape(-1)
                 dxv = -c.solve(g)
-                if factor_dtype != np.float64:
-                    # one step of iterative refinement in double precision
-                    r = -g - _band_matvec(blocks, dxv.reshape(t, n), threads).reshape(-1) - dvec * dxv
-                    dxv += c.solve(r)
-                # merit = sum W e^2: its Gauss-Newton model decreases by -g.dx + dx^T D dx (see the module
-                # docstring)
-                predicted = float(-g @ dxv + dxv @ (dvec * dxv))
-                dx = dxv.reshape(t, n)
-                x_new = x + dx
-                f_new, jt_new = evaluate(x_new, jacobian=False), None
-                new = merit(f_new)
-                gain = (cur - new) / predicted if predicted > 0 else -1.0
+                refined = factor_dtype == np.float64
+                while True:
+                    # merit = sum W e^2: its Gauss-Newton model decreases by -g.dx + dx^T D dx (see the module
+                    # docstring)
+                    predicted = float(-g @ dxv + dxv @ (dvec * dxv))
+                    dx = dxv.reshape(t, n)
+                    x_new = x + dx
+                    f_new, jt_new = evaluate(x_new, jacobian=False), None
+                    new = merit(f_new)
+                    gain = (cur - new) / predicted if predicted > 0 else -1.0
+                    if refined or (np.isfinite(new) and (gain > 0 or new <= cur)):
+                        break
+                    # a rejected single-precision step: refine it once in double precision before shortening it
+                    # (on an ill-conditioned system its rounding may be what failed it; on the bench clips the
+                    # refinement changed an accepted step by 0.02-0.6 % and its predicted decrease by < 1e-6)
+                    r = -g - _band_matvec(blocks, dx, threads).reshape(-1) - dvec * dxv
+                    dxv = dxv + c.solve(r)
+                    refined = True
+                    if options.verbose:
+                        print(f"  step rejected (gain {gain:.3g}): refined in double precision")
                 if np.isfinite(new) and (gain > 0 or new <= cur):
                     accepted = True
                     damping = max(options.min_damping,
