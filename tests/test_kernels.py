@@ -41,14 +41,15 @@ def test_row_groups_partition_rows_and_cover_columns(stage):
     assert g.n_groups < len(np.unique(stage.jacobian_pattern[rows], axis=0))  # the slack merged some sets
 
 
-def _layout(stage, t: int, kmax: int = 3, seed: int = 1):
-    """A random Jacobian with the stage's pattern, weights with zeros, row sums, and the dense path's structure."""
+def _layout(stage, t: int, kmax: int = 3, seed: int = 1, coupled_from: int | None = None):
+    """A random Jacobian with the stage's pattern, weights with zeros, row sums, and the dense path's structure; the
+    rows of multi-frame terms start at ``coupled_from`` (default: after the variables' own rows and the hinges)."""
     rng = np.random.default_rng(seed)
     n, m = stage.variables.size, stage.features.size
     jac = rng.normal(size=(t, m, n)) * stage.jacobian_pattern
     jac[:, :n] = np.eye(n)  # the variables' own rows
     q = rng.uniform(0.5, 2.0, (kmax, t, m)) * (rng.uniform(size=(kmax, t, m)) > 0.2)
-    coupled = np.arange(n + 4, m - 30)
+    coupled = np.arange(n + 4 if coupled_from is None else coupled_from, m - 30)
     q[1:, :, np.setdiff1d(np.arange(m), coupled)] = 0.0  # the farther bands: only rows of multi-frame terms
     h = rng.normal(size=(t, m))
 
@@ -59,12 +60,13 @@ def _layout(stage, t: int, kmax: int = 3, seed: int = 1):
     return jac, q, h, Structure, np.union1d(np.arange(n, m), coupled)
 
 
-@pytest.mark.parametrize("t", [3, 4, 37])
-def test_kernel_matches_dense_products(stage, t):
+@pytest.mark.parametrize("t, coupled_from", [(3, None), (4, None), (37, None), (37, 0)])
+def test_kernel_matches_dense_products(stage, t, coupled_from):
     """Blocks and gradient equal the dense numpy path's (single-precision products to rounding, the gradient in
-    double), computed whole and over two ranges of frames (the solver's two threads)."""
+    double), computed whole and over two ranges of frames (the solver's two threads), also where the variables' own
+    rows are in a multi-frame term (their band-0 weights on the diagonal, their farther bands as products)."""
     kmax = 3
-    jac, q, h, structure, rows = _layout(stage, t, kmax)
+    jac, q, h, structure, rows = _layout(stage, t, kmax, coupled_from=coupled_from)
     bp = kernels.band_products(stage.jacobian_pattern, rows, stage.variables.size)
     if bp is None:
         pytest.skip("no C compiler: the solver uses the numpy products")
