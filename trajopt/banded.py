@@ -44,7 +44,7 @@ def band_storage(blocks, frames: slice, dtype=np.float64, reverse: bool = False)
     band, and only they are written (the others alias entries of the storage that belong to other blocks). In
     reversed order the band-``d`` blocks are the transposed originals, last first. LAPACK's banded Cholesky runs
     about 1.7 times faster on the lower storage than on the upper one (measured at T = 300, n = 34, K = 3, single and
-    double precision). Float32 blocks into float32 storage are copied by compiled code where there is
+    double precision). Float32 blocks into float32 storage are copied by compiled code where there is such code
     (:func:`trajopt.kernels.band_storage`: the same entries).
     """
     from numpy.lib.stride_tricks import as_strided
