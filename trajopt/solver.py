@@ -33,7 +33,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from motionfix.threads import MIN_SPLIT_FRAMES, both, cores, split_frames
+from motionfix.threads import cores, split_frames
 
 from .banded import BandedMatrix
 from .problem import Problem, Term
@@ -279,8 +279,8 @@ class _Structure:
         coupled_rows = np.unique(np.concatenate(coupled)) if coupled else np.zeros(0, int)
         self.coupled = _row_span(coupled_rows)
         identity = self.x == slice(0, n)  # the kernel adds band 0's weights of rows 0 .. n - 1 to the diagonal
-        self.kernel = band_products(getattr(problem.stage, "jacobian_pattern", None),
-                                    np.union1d(used[used >= n], coupled_rows), n) if identity else None
+        self.kernel = band_products(problem.stage.jacobian_pattern, np.union1d(used[used >= n], coupled_rows),
+                                    n) if identity else None
 
 
 def _accumulate(problem: Problem, t: int, m: int, costs, constraints, with_weights: bool = True):
@@ -354,31 +354,21 @@ def _assemble(problem: Problem, structure: _Structure, feats, jac, costs, constr
     n = jac.shape[2]
     h, q = _accumulate(problem, t, m, costs, constraints)
     blocks = [np.empty((t - d, n, n), dt) for d in range(problem.bandwidth)]
-    if (structure.kernel is not None and np.dtype(dt) == np.float32 and jac.dtype == np.float64
-            and jac.flags.c_contiguous):  # the products and the gradient, in C
-        grad = np.empty((t, n))
-        if threads > 1 and t >= 2 * MIN_SPLIT_FRAMES:
-            both(lambda: structure.kernel(jac, q, h, t // 2, t, blocks, grad),
-                 lambda: structure.kernel(jac, q, h, 0, t // 2, blocks, grad))
+    compiled = (structure.kernel is not None and np.dtype(dt) == np.float32 and jac.dtype == np.float64
+                and jac.flags.c_contiguous)
+    grad = np.empty((t, n)) if compiled else None
+
+    def frames(lo: int, hi: int) -> None:  # the products (and, compiled, the gradient) of frames lo:hi
+        if compiled:
+            structure.kernel(jac, q, h, lo, hi, blocks, grad)
         else:
-            structure.kernel(jac, q, h, 0, t, blocks, grad)
-        return grad, blocks
+            _band_products(jac, q, structure, dt, lo, hi, blocks)
 
-    def products(lo, hi):
-        _band_products(jac, q, structure, dt, lo, hi, blocks)
-
-    if threads > 1 and t >= 2 * MIN_SPLIT_FRAMES:
-        mid = t // 2
-
-        def first_half():
-            products(0, mid)
-            return _gradient(h, jac)
-
-        _, grad = both(lambda: products(mid, t), first_half)
+    if threads > 1:
+        split_frames(frames, t)
     else:
-        products(0, t)
-        grad = _gradient(h, jac)
-    return grad, blocks
+        frames(0, t)
+    return (_gradient(h, jac) if grad is None else grad), blocks
 
 
 def _band_matvec(blocks, v: np.ndarray, threads: int = 1) -> np.ndarray:
