@@ -27,8 +27,10 @@ from motionfix import rotations as rot
 from motionfix.errors import FormatError
 from motionfix.fileio import atomic_write, check_input_file
 from motionfix.motion import Motion
+from motionfix.limb_ik import follow_end_effectors
 from motionfix.retarget import (JointMap, SourceSkeleton, axis_conversion, humanoid_leg_length, leg_length,
-                                retarget_rotations, source_leg_length)
+                                TRUNK_FRAMES, posed_body_frame, rest_body_frame, retarget_rotations,
+                                source_leg_length)
 from motionfix.skeleton import Skeleton
 
 __all__ = ["load", "save", "read", "dumps", "BVH", "BVHJoint", "JOINT_MAPS", "UNITS", "detect_units"]
@@ -59,6 +61,9 @@ JOINT_MAPS: dict[str, dict[str, str]] = {
     "mixamo": {"root": "mixamorig:Hips", "chest": "mixamorig:Spine2", "neck": "mixamorig:Head",
                **_side_map("{side}UpLeg", "{side}Leg", "{side}Foot", "{side}Arm", "{side}ForeArm", "{side}Hand",
                            prefix="mixamorig:")},
+    # KevinLTT/video2bvh's H36M skeleton in CMU names, without a Head joint: Neck1 is the head
+    "video2bvh": {"root": "Hips", "chest": "Spine1", "neck": "Neck1",
+                  **_side_map("{side}UpLeg", "{side}Leg", "{side}Foot", "{side}Arm", "{side}ForeArm", "{side}Hand")},
 }
 
 
@@ -358,21 +363,81 @@ def load(path: str | Path, *, units: str | None = None, joint_map: Mapping[str, 
         motion = _direct(bvh, local, rate, skeleton, meta)
     else:
         name, mp = _choose_map(bvh, joint_map)
-        source = bvh.source_skeleton()
         jm = JointMap(name, mp)
+        world = _up_convention(bvh.source_skeleton(), jm)
+        if world != "y-up":
+            assumptions.append(f"the rest pose stands along {world[0]}: read as a {world} world")
+        w = axis_conversion(world)
+        source = bvh.source_skeleton(up=w.T @ np.array([0.0, 1.0, 0.0]))
         g = source.global_rotations(local)
-        pos = bvh.positions()
+        pos = bvh.positions()  # (T, S, 3) in the file's world, metres
         scale = humanoid_leg_length(skeleton) / source_leg_length(source, jm)
         hips = 0.5 * (pos[:, source.index(mp["left_hip"])] + pos[:, source.index(mp["right_hip"])])
         assumptions.append(f"skeleton retargeted by rotation with the {name!r} joint map; positions scaled by "
                            f"{scale:.3f} (humanoid / source leg length)")
-        motion = retarget_rotations(source, jm, g, scale * hips, rate, world=axis_conversion("y-up"),
-                                    skeleton=skeleton, metadata=meta)
+        motion = retarget_rotations(source, jm, g, scale * hips @ w.T, rate, world=w, skeleton=skeleton,
+                                    metadata=meta, body=_body_frames(source, jm, g, pos, assumptions))
+        motion = _keep_end_effector_paths(motion, source, jm, scale * pos @ w.T)
     if resample_fps is not None:
         from motionfix.resample import resample
 
         motion = resample(motion, resample_fps)
     return motion
+
+
+#: angle (rad) between the rest pose's and the clip's body axes beyond which the rest pose is not trusted
+REST_POSE_MISMATCH_RAD = math.radians(30.0)
+
+
+def _up_convention(source: SourceSkeleton, mapping: JointMap) -> str:
+    """``"y-up"`` (the BVH convention) unless the rest pose's hips -> head line runs along z (``"z-up"``, as
+    video2bvh writes)."""
+    rest = source.rest_positions
+    hips = 0.5 * (rest[source.index(mapping.source("left_hip"))] + rest[source.index(mapping.source("right_hip"))])
+    up = rest[source.index(mapping.source("neck"))] - hips
+    return "z-up" if abs(up[2]) > max(abs(up[0]), abs(up[1])) and up[2] > 0 else "y-up"
+
+
+def _body_frames(source: SourceSkeleton, mapping: JointMap, g: np.ndarray, positions: np.ndarray,
+                 assumptions: list[str]) -> dict:
+    """Trunk segment -> body frame for the rotation transfer, for each segment (root, chest) whose rest pose puts
+    the body's up axis or left-right line more than :data:`REST_POSE_MISMATCH_RAD` from where the clip's poses put
+    it in that segment's frame (then the clip's median frame is used; otherwise the rest pose's, by omission)."""
+    out = {}
+    for segment in TRUNK_FRAMES:
+        rest = rest_body_frame(source, mapping, segment)
+        posed = posed_body_frame(source, mapping, g, positions, segment)
+        angles = [math.acos(float(np.clip(np.dot(a, b), -1.0, 1.0)))
+                  for a, b in ((rest.up, posed.up), (rest.hip_line, posed.hip_line))]
+        if max(angles) > REST_POSE_MISMATCH_RAD:
+            out[segment] = posed
+            assumptions.append(f"{segment}: the rest pose's body axes are {math.degrees(angles[0]):.0f} deg (up) and "
+                               f"{math.degrees(angles[1]):.0f} deg (left-right) from the clip's in its frame: aligned "
+                               "to the clip's median body frame instead")
+    return out
+
+
+#: humanoid end joints whose paths a retargeted motion keeps from the source (scaled): feet stay where the source's
+#: are (a locked source foot stays locked), hands reach what the source's reach.
+END_EFFECTORS = ("left_ankle", "right_ankle", "left_wrist", "right_wrist")
+
+
+def _keep_end_effector_paths(motion: Motion, source: SourceSkeleton, mapping: JointMap, positions: np.ndarray
+                             ) -> Motion:
+    """Correct the rotation transfer's limbs so that ankles and wrists follow the source's scaled paths.
+
+    ``positions``: (T, S, 3) source joint positions already scaled to the humanoid, metres."""
+    from motionfix.retarget import HINGE_CHAINS
+
+    hinge_of = {e: h for h, (_, _, e) in HINGE_CHAINS.items()}
+    targets = {e: positions[:, source.index(mapping.source(e))] for e in END_EFFECTORS}
+    poles = {e: positions[:, source.index(mapping.source(hinge_of[e]))] for e in END_EFFECTORS}
+    corrected, fit = follow_end_effectors(motion, targets, poles=poles)
+    summary = fit.summary()
+    return corrected.with_note(
+        "assumptions", "ankles and wrists put on the source's scaled paths by two-bone IK (mean distance "
+        + ", ".join(f"{e} {summary[e + '_before_mm']:.0f} -> {summary[e + '_after_mm']:.0f} mm" for e in END_EFFECTORS)
+        + ")")
 
 
 def _direct(bvh: BVH, local: np.ndarray, fps: float, skeleton: Skeleton, meta: dict) -> Motion:

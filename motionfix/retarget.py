@@ -37,7 +37,7 @@ from .skeleton import Skeleton
 
 __all__ = [
     "SourceSkeleton", "JointMap", "LIMB_DIRECTIONS", "HINGE_CHAINS", "IK_JOINTS", "IK_KEEP_SIDE", "body_alignment",
-    "rest_alignments", "retarget_rotations", "source_global_rotations", "positions_to_humanoid",
+    "rest_alignments", "BodyFrame", "posed_body_frame", "rest_body_frame", "TRUNK_FRAMES", "retarget_rotations", "source_global_rotations", "positions_to_humanoid",
     "rescale_to_humanoid", "leg_length", "humanoid_leg_length", "source_leg_length", "minimal_rotation",
     "axis_conversion",
 ]
@@ -206,16 +206,72 @@ def _humanoid_rest(skeleton: Skeleton) -> dict[str, np.ndarray]:
     return {n: fk.positions[0, skeleton.index(n)] for n in skeleton.names}
 
 
-def body_alignment(source: SourceSkeleton, mapping: JointMap, skeleton: Skeleton) -> np.ndarray:
+def body_alignment(source: SourceSkeleton, mapping: JointMap, skeleton: Skeleton,
+                   body: BodyFrame | None = None) -> np.ndarray:
     """(3, 3) ``B`` taking source rest-body vectors to humanoid zero-pose vectors: the source's up axis to the
-    humanoid's, its right hip -> left hip line (made horizontal) to the humanoid's."""
+    humanoid's, its left hip -> right hip line (made horizontal) to the humanoid's.
+
+    ``body`` (in the source root's frame) replaces the rest pose's :func:`rest_body_frame`: for skeletons whose root
+    is turned against the body by joints the map skips (a network's BVH with zero-length ``LHipJoint``/``RHipJoint``
+    turned 110 degrees and a root turned back), the rest pose does not show where the body is
+    (see :func:`posed_body_frame`)."""
     hum = _humanoid_rest(skeleton)
-    src = source.rest_positions
-    s_right = src[source.index(mapping.source("right_hip"))] - src[source.index(mapping.source("left_hip"))]
+    body = rest_body_frame(source, mapping, "root") if body is None else body
     h_right = hum["right_hip"] - hum["left_hip"]
-    fs = _frame(np.asarray(source.up, float), s_right)
+    fs = _frame(np.asarray(body.up, float), np.asarray(body.hip_line, float))
     fh = _frame(UP, h_right)
     return fh @ fs.T
+
+
+@dataclass(frozen=True)
+class BodyFrame:
+    """A trunk segment's up axis and left -> right line (the hips for the root, the shoulders for the chest), (3,)
+    unit vectors in that segment's source frame."""
+
+    up: np.ndarray
+    hip_line: np.ndarray
+
+
+#: trunk segment -> (lower joint, upper joint, left joint, right joint) whose positions define its body frame: ``up``
+#: from the midpoint of the lower pair (or the lower joint) to the upper joint, the line from left to right
+TRUNK_FRAMES: dict[str, tuple[str, str, str, str]] = {
+    "root": ("root", "neck", "left_hip", "right_hip"),
+    "chest": ("chest", "neck", "left_shoulder", "right_shoulder"),
+}
+
+
+def posed_body_frame(source: SourceSkeleton, mapping: JointMap, global_rotations: np.ndarray,
+                     positions: np.ndarray, segment: str = "root") -> BodyFrame:
+    """The body frame the clip's poses show for a trunk segment (:data:`TRUNK_FRAMES`), in that segment's source
+    frame (medians over frames). For the root, ``up`` runs from the hips' midpoint to the joint mapped to the
+    humanoid's ``neck`` and ``hip_line`` from the left to the right hip; for the chest, from the chest to the neck
+    and from the left to the right shoulder.
+
+    Args:
+        global_rotations: (T, S, 3, 3) world-from-joint rotations of the source.
+        positions: (T, S, 3) source joint positions (any unit).
+    """
+    def at(humanoid_joint: str) -> np.ndarray:
+        return positions[:, source.index(mapping.source(humanoid_joint))]
+
+    def local_direction(v: np.ndarray) -> np.ndarray:
+        d = np.einsum("tji,tj->ti", frame, v)
+        d = np.median(d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12), axis=0)
+        return d / max(float(np.linalg.norm(d)), 1e-12)
+
+    lower, upper, left, right = TRUNK_FRAMES[segment]
+    frame = global_rotations[:, source.index(mapping.source(segment))]
+    base = 0.5 * (at(left) + at(right)) if segment == "root" else at(lower)
+    return BodyFrame(up=local_direction(at(upper) - base), hip_line=local_direction(at(right) - at(left)))
+
+
+def rest_body_frame(source: SourceSkeleton, mapping: JointMap, segment: str = "root") -> BodyFrame:
+    """The body frame of the source's rest pose for a trunk segment: its ``up`` axis and the rest left -> right
+    line of :data:`TRUNK_FRAMES` (the hips for the root, the shoulders for the chest)."""
+    src = source.rest_positions
+    _, _, left, right = TRUNK_FRAMES[segment]
+    line = src[source.index(mapping.source(right))] - src[source.index(mapping.source(left))]
+    return BodyFrame(up=np.asarray(source.up, float), hip_line=line / np.linalg.norm(line))
 
 
 def rest_alignments(source: SourceSkeleton, mapping: JointMap, skeleton: Skeleton,
@@ -275,7 +331,8 @@ def _hinge_project(skeleton: Skeleton, name: str, local: np.ndarray):
 def retarget_rotations(source: SourceSkeleton, mapping: JointMap, global_rotations: np.ndarray,
                        root_position: np.ndarray, fps: float, *, world: np.ndarray | str = "y-up",
                        skeleton: Skeleton | None = None, confidence: np.ndarray | None = None,
-                       observations: Observations | None = None, metadata: Mapping | None = None) -> Motion:
+                       observations: Observations | None = None, metadata: Mapping | None = None,
+                       body: Mapping[str, BodyFrame] | None = None) -> Motion:
     """Map source segment orientations onto the humanoid (see the module docstring).
 
     Args:
@@ -286,6 +343,8 @@ def retarget_rotations(source: SourceSkeleton, mapping: JointMap, global_rotatio
         fps: frame rate, Hz.
         world: (3, 3) source-world -> humanoid-world rotation, or a name for :func:`axis_conversion`.
         confidence, observations, metadata: passed to the :class:`Motion`.
+        body: trunk segment (``"root"``, ``"chest"``) -> the source's body frame in that segment's frame, for its
+            :func:`body_alignment` (default: the rest pose's; other segments always use the rest pose's).
 
     Returns:
         The motion; ``metadata["fidelity"]`` holds ``hinge_swing_lost_deg`` (per hinge, (T,)), ``per_frame_deg``
@@ -298,10 +357,11 @@ def retarget_rotations(source: SourceSkeleton, mapping: JointMap, global_rotatio
     g = np.asarray(global_rotations, float)
     n = g.shape[0]
     b = body_alignment(source, mapping, skeleton)
+    b_segment = {name: body_alignment(source, mapping, skeleton, frame) for name, frame in (body or {}).items()}
     align = rest_alignments(source, mapping, skeleton, b)
 
     def target(h: str) -> np.ndarray:
-        return w @ g[:, source.index(mapping.source(h))] @ b.T @ align[h]
+        return w @ g[:, source.index(mapping.source(h))] @ b_segment.get(h, b).T @ align[h]
 
     hum = _humanoid_rest(skeleton)
     upper_of = {a: (h, e) for h, (a, _, e) in HINGE_CHAINS.items()}
