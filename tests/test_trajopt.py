@@ -12,7 +12,7 @@ from motionfix.contacts import ContactSchedule
 from motionfix.ground import PlaneGround
 from trajopt.config import CleanConfig
 from trajopt.problem import build_problem
-from trajopt.symbolic import apply_corrections, evaluate_stages, pack_globals, stage_function
+from trajopt.symbolic import Feature, apply_corrections, evaluate_stages, pack_globals, stage_function
 
 
 @pytest.fixture(scope="module")
@@ -65,9 +65,9 @@ def test_symbolic_fk_matches_numpy_fk(skeleton, walk):
     np.testing.assert_allclose(feet, fk.foot_points, atol=1e-9)
     np.testing.assert_allclose(feats[:, fl.slices["body_com"]], fk.com, atol=1e-9)
     low = np.full((walk.n_frames, len(skeleton.joints)), np.inf)
-    for key in fl.keys("shape_low:"):
-        j = skeleton.index(key.split(":")[1])
-        low[:, j] = np.minimum(low[:, j], feats[:, fl.slices[key]][:, 0])
+    for name in fl.names(Feature.SHAPE_LOW):
+        j = skeleton.index(name.split(":")[0])
+        low[:, j] = np.minimum(low[:, j], feats[:, fl.slice_of(Feature.SHAPE_LOW, name)][:, 0])
     np.testing.assert_allclose(low, fk.lowest_points, atol=1e-9)
     for name in skeleton.revolute:
         np.testing.assert_allclose(feats[:, fl.slices[f"hinge:{name}"]][:, 0], moved.joint_rotations[name], atol=1e-12)
@@ -262,7 +262,7 @@ def _sole_heights_in_contact(r) -> np.ndarray:
 def test_sole_keeps_its_reference_tilt_in_contact(walk30):
     """A foot in contact rests on the lower corner of its sole edge, with the sideways tilt of the (noise-free)
     input: the contact point (the edge's centre) sits half that tilt above the ground, and the pose is unchanged."""
-    from trajopt.problem import _edge_corner_keys, build_problem
+    from trajopt.problem import _edge_corners, build_problem
 
     m = walk30.slice(0, 30)
     config = K(ground_height=0.0, place_on_floor=False, reference_cutoff_hz=0.0)  # the input is its own reference
@@ -284,7 +284,7 @@ def test_sole_keeps_its_reference_tilt_in_contact(walk30):
     cleaned = evaluate_stages(pb.stage, x, r.motion.to_array(), pb.globals, jacobian=False)
     np.testing.assert_allclose(cleaned[:, fc.rows][np.repeat(on, 2, axis=1)],
                                fc.target[np.repeat(on, 2, axis=1)], atol=1e-4)
-    assert set(_edge_corner_keys(m.skeleton, m.skeleton.foot_points[0])) <= set(fl.keys("shape_low:"))
+    assert set(_edge_corners(m.skeleton, m.skeleton.foot_points[0])) <= set(fl.names(Feature.SHAPE_LOW))
 
 
 def test_lowered_motion_comes_back_onto_the_ground(walk30):

@@ -23,7 +23,11 @@ Term catalogue (name: residual, unit):
   point height above the ground, m), ``flat_contact`` (heights of the two sole corners at a stance point's heel or toe
   edge, m: the edge keeps the tilt it has in the reference, its lower corner on the ground; the stance point's
   ``ground_contact`` height is then half that tilt), ``penetration`` (lowest point of every collision shape above
-  the ground, m, inequality), ``joint_limits`` (hinge angles inside their limits, rad, inequality).
+  the ground, m, inequality), ``joint_limits_lower`` / ``joint_limits_upper`` (hinge angle minus its lower limit /
+  upper limit minus hinge angle, rad, inequality).
+
+Terms are made with :func:`cost`, :func:`equality` and :func:`inequality` (or :class:`Term` by keyword); their rows
+are chosen through :meth:`trajopt.symbolic.FeatureLayout.rows_of` by :class:`~trajopt.symbolic.Feature` kind.
 """
 from __future__ import annotations
 
@@ -36,9 +40,10 @@ import numpy as np
 from motionfix.motion import Motion
 
 from .config import CleanConfig
-from .symbolic import Stage, evaluate_stages, pack_globals, stage_function
+from .symbolic import Feature, Stage, evaluate_stages, pack_globals, shape_point, stage_function
 
-__all__ = ["Term", "Problem", "build_problem", "contact_tilt_of", "ground_plane"]
+__all__ = ["Term", "Problem", "cost", "equality", "inequality", "build_problem", "contact_tilt_of", "ground_plane",
+           "JOINT_LIMITS_LOWER", "JOINT_LIMITS_UPPER", "INEQUALITY_SOFTNESS"]
 
 TermKind = Literal["cost", "equality", "inequality"]
 
@@ -46,14 +51,22 @@ TermKind = Literal["cost", "equality", "inequality"]
 _PENALTY_RELATIVE = 300.0
 #: inequality penalty weights relative to the equality penalty (no multipliers: their stiffness alone keeps them)
 _INEQUALITY_RELATIVE = 10.0
-#: width (m or rad) of the quadratic start of the inequalities' smoothed hinge (a sharp hinge, measured, costs many
-#: rejected steps as shapes enter and leave the active set)
-_SOFTNESS = 1e-3
+#: width of the quadratic start of an inequality's smoothed hinge, in the residual's unit (m or rad): a sharp hinge
+#: costs rejected steps as shapes enter and leave the active set
+INEQUALITY_SOFTNESS = 1e-3
+#: anchor weights relative to 1 / scale^2 of each variable: pinned frames barely move
+_ANCHOR_RELATIVE = 1e4
+#: names of the two sides of the joint limits: ``angle - lower >= 0`` and ``upper - angle >= 0``
+JOINT_LIMITS_LOWER = "joint_limits_lower"
+JOINT_LIMITS_UPPER = "joint_limits_upper"
+#: cost terms left out of the stiffest-cost reference of the constraint penalties (they are not data terms)
+_NOT_STIFFNESS_REFERENCE = ("anchor", "regularization")
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, kw_only=True)
 class Term:
-    """One named residual block.
+    """One named residual block over feature rows (construct by keyword, or with :func:`cost`, :func:`equality`,
+    :func:`inequality`).
 
     For output frame ``t`` the residual rows are ``sum_a stencil[a] * features[t + a, rows] - target[t]``.
 
@@ -69,6 +82,10 @@ class Term:
         group: rows per robust group (3 for a point or rotation vector).
         unit: unit of the residual, for reports.
         softness: width of an inequality's smooth one-sided penalty, in the residual's unit.
+
+    Raises:
+        ValueError: ``target`` and ``weight`` are not both (T', k) for the k rows, or k is not a multiple of
+            ``group``.
     """
 
     name: str
@@ -80,7 +97,7 @@ class Term:
     huber: float | None = None
     group: int = 1
     unit: str = ""
-    softness: float = 1e-3
+    softness: float = INEQUALITY_SOFTNESS
 
     def __post_init__(self):
         k = len(self.rows)
@@ -98,6 +115,32 @@ class Term:
         if r.size and np.array_equal(r, np.arange(r[0], r[0] + r.size)):
             return slice(int(r[0]), int(r[0]) + r.size)
         return r
+
+
+def _term(kind: TermKind, name: str, rows, weight, target, stencil, **extra) -> Term:
+    weight = np.asarray(weight, float)
+    target = np.zeros_like(weight) if target is None else np.asarray(target, float)
+    return Term(name=name, kind=kind, rows=rows, stencil=tuple(stencil), target=target, weight=weight, **extra)
+
+
+def cost(name: str, rows, weight, *, target=None, stencil=(1.0,), huber: float | None = None, group: int = 1,
+         unit: str = "") -> Term:
+    """A cost term ``sum weight * residual^2`` (robust beyond ``huber`` per ``group`` of rows); ``target`` defaults to
+    zeros of ``weight``'s shape. See :class:`Term` for the arguments' shapes and units."""
+    return _term("cost", name, rows, weight, target, stencil, huber=huber, group=group, unit=unit)
+
+
+def equality(name: str, rows, weight, *, target=None, stencil=(1.0,), unit: str = "") -> Term:
+    """An equality constraint ``residual = 0`` where ``weight > 0`` (``weight``: the initial penalty, 1/unit^2);
+    ``target`` defaults to zeros."""
+    return _term("equality", name, rows, weight, target, stencil, unit=unit)
+
+
+def inequality(name: str, rows, weight, *, target=None, stencil=(1.0,), unit: str = "",
+               softness: float = INEQUALITY_SOFTNESS) -> Term:
+    """An inequality constraint ``residual >= 0`` where ``weight > 0``, kept by the stiff smoothed-hinge penalty
+    ``weight * s(residual)^2`` of width ``softness``; ``target`` defaults to zeros."""
+    return _term("inequality", name, rows, weight, target, stencil, unit=unit, softness=softness)
 
 
 @dataclass(frozen=True, eq=False)
@@ -125,14 +168,17 @@ class Problem:
 
     @property
     def n_frames(self) -> int:
+        """T."""
         return self.poses.shape[0]
 
     @property
     def variables(self):
+        """The stage's :class:`~trajopt.symbolic.VariableLayout`."""
         return self.stage.variables
 
     @property
     def features(self):
+        """The stage's :class:`~trajopt.symbolic.FeatureLayout`."""
         return self.stage.features
 
     @property
@@ -141,6 +187,7 @@ class Problem:
         return max((len(t.stencil) for t in self.terms), default=1)
 
     def term(self, name: str) -> Term:
+        """The first term called ``name``; ``KeyError`` listing the terms if there is none."""
         for t in self.terms:
             if t.name == name:
                 return t
@@ -158,9 +205,9 @@ def ground_plane(ground) -> tuple[np.ndarray, float]:
     return n, float(n @ p)
 
 
-def _edge_corner_keys(skeleton, foot_point) -> list[str]:
-    """Feature keys of the two bottom corners of a foot box along the edge through ``foot_point`` (its heel or toe
-    edge), ``[]`` if the foot has no box."""
+def _edge_corners(skeleton, foot_point) -> list[str]:
+    """:attr:`Feature.SHAPE_LOW` item names of the two bottom corners of a foot box along the edge through
+    ``foot_point`` (its heel or toe edge), ``[]`` if the foot has no box."""
     from .symbolic import _support_candidates
 
     joint = skeleton.joint(foot_point.joint)
@@ -170,7 +217,7 @@ def _edge_corner_keys(skeleton, foot_point) -> list[str]:
         corners = np.array([p for p, _ in _support_candidates(shape)])
         dist = np.linalg.norm(corners - np.asarray(foot_point.offset, float), axis=1)
         nearest = np.argsort(dist)[:2]
-        return [f"shape_low:{joint.name}:{k}:{i}" for i in sorted(nearest)]
+        return [shape_point(joint.name, k, int(i)) for i in sorted(nearest)]
     return []
 
 
@@ -183,12 +230,12 @@ def contact_tilt_of(motion: Motion, mask: np.ndarray, normal=(0.0, 1.0, 0.0)) ->
     from motionfix.contacts import true_runs
 
     sk = motion.skeleton
-    edges = [_edge_corner_keys(sk, fp) for fp in sk.foot_points]
+    edges = [_edge_corners(sk, fp) for fp in sk.foot_points]
     t = motion.n_frames
     if not all(edges):
         return np.zeros((t, len(edges)))
     stage = stage_function(sk)
-    rows = stage.features.rows([k for e in edges for k in e])
+    rows = stage.features.rows_of(Feature.SHAPE_LOW, [k for e in edges for k in e])
     feats = evaluate_stages(stage, np.zeros((t, stage.variables.size)), motion.to_array(), pack_globals(normal),
                             jacobian=False)
     h = feats[:, rows].reshape(t, len(edges), 2)
@@ -244,20 +291,43 @@ def build_problem(motion: Motion, config: CleanConfig, contacts, ground, *, com_
             two likelihoods (a soft lock where the contact labels are uncertain).
         contact_tilt: optional (T, P) sideways tilt (m) of each foot point's sole edge that the ``flat_contact``
             constraint keeps, from :func:`contact_tilt_of` (default: that of ``motion`` itself).
+
+    Returns:
+        The :class:`Problem`: its terms in the order data fidelity, observations, smoothness, hooks, constraints
+        (the module docstring lists them); the constraints' initial penalties are ``_PENALTY_RELATIVE`` times the
+        stiffest data cost weight.
+
+    Raises:
+        ValueError: ``com_target``, ``contact_likelihood`` or ``contact_tilt`` has the wrong shape.
+        KeyError: an observed 3D point names no joint or foot point.
     """
     obs = motion.observations
     camera = bool(obs.keypoints2d) and obs.camera is not None
     stage = stage_function(motion.skeleton, camera=camera)
-    vl, fl = stage.variables, stage.features
-    sk = motion.skeleton
-    t = motion.n_frames
-    fps = motion.fps
-    conf = np.asarray(motion.confidence, float)
     normal, offset = ground_plane(ground)
-    terms: list[Term] = []
-    x_rows = np.arange(fl.size)[fl.slices["x"]]
+    terms = _fidelity_terms(motion, config, stage, joint_confidence)
+    terms += _observation_terms(motion, config, stage, camera)
+    terms += _smoothness_terms(motion, config, stage, reference)
+    terms += _hook_terms(motion, stage, com_target, com_sigma, anchor)
+    stiff = max(float(np.max(tm.weight)) for tm in terms
+                if tm.kind == "cost" and tm.weight.size and tm.name not in _NOT_STIFFNESS_REFERENCE)
+    penalty = _PENALTY_RELATIVE * stiff
+    fp_names = [fp.name for fp in motion.skeleton.foot_points]
+    mask = contacts.mask_of(fp_names) if contacts is not None else np.zeros((motion.n_frames, len(fp_names)), bool)
+    terms += _contact_terms(motion, config, stage, mask, penalty, contact_likelihood, contact_tilt, normal, offset)
+    terms += _inequality_terms(motion, config, stage, penalty, offset)
+    poses = motion.to_array()
+    return Problem(stage, poses, pack_globals(normal, obs.camera if camera else None), tuple(terms),
+                   config.constraint_tolerance, offset, config.inequality_tolerance)
 
-    # ---- data fidelity -----------------------------------------------------------------------------------------
+
+def _fidelity_terms(motion: Motion, config: CleanConfig, stage: Stage, joint_confidence) -> list[Term]:
+    """``rotation_fidelity``, ``hinge_fidelity``, ``translation_fidelity`` and ``regularization``."""
+    vl, fl, sk = stage.variables, stage.features, motion.skeleton
+    t = motion.n_frames
+    conf = np.asarray(motion.confidence, float)
+    x_rows = fl.rows_of(Feature.VARIABLES)
+    terms = []
     rot_blocks = ["root_rotation", *sk.spherical]
     rows = np.concatenate([x_rows[vl.slices[b]] for b in rot_blocks])
     sig = np.concatenate([np.full(3, config.root_rotation_sigma if b == "root_rotation" else config.rotation_sigma)
@@ -271,42 +341,57 @@ def build_problem(motion: Motion, config: CleanConfig, contacts, ground, *, com_
                                for b in blocks], axis=1)
 
     w = conf[:, None] / sig[None] ** 2 * joint_weights(rot_blocks, 3)
-    terms.append(Term("rotation_fidelity", "cost", rows, (1.0,), np.zeros((t, len(rows))), w, config.huber, 3, "rad"))
+    terms.append(cost("rotation_fidelity", rows, w, huber=config.huber, group=3, unit="rad"))
     if sk.revolute:
         rows = np.concatenate([x_rows[vl.slices[n]] for n in sk.revolute])
         w = _per_frame(conf, len(rows)) / config.rotation_sigma ** 2 * joint_weights(sk.revolute, 1)
-        terms.append(Term("hinge_fidelity", "cost", rows, (1.0,), np.zeros_like(w), w, config.huber, 1, "rad"))
+        terms.append(cost("hinge_fidelity", rows, w, huber=config.huber, unit="rad"))
     rows = x_rows[vl.slices["root_translation"]]
     w = _per_frame(conf, 3) / config.translation_sigma ** 2
-    terms.append(Term("translation_fidelity", "cost", rows, (1.0,), np.zeros_like(w), w, config.huber, 3, "m"))
+    terms.append(cost("translation_fidelity", rows, w, huber=config.huber, group=3, unit="m"))
     if config.regularization > 0:
         w = np.repeat((config.regularization / np.asarray(vl.scales) ** 2)[None], t, axis=0)
-        terms.append(Term("regularization", "cost", x_rows, (1.0,), np.zeros_like(w), w, None, 1, "rad|m"))
+        terms.append(cost("regularization", x_rows, w, unit="rad|m"))
+    return terms
 
-    # ---- observations ------------------------------------------------------------------------------------------
+
+def _observation_terms(motion: Motion, config: CleanConfig, stage: Stage, camera: bool) -> list[Term]:
+    """``points3d`` (observed 3D joint or foot point positions) and, with a camera, ``keypoints2d``."""
+    obs, fl, sk = motion.observations, stage.features, motion.skeleton
+    t = motion.n_frames
     foot_names = {fp.name for fp in sk.foot_points}
+    terms = []
 
-    def point_key(name: str) -> str:
+    def point_rows(name: str) -> np.ndarray:
         if name in foot_names:
-            return f"foot:{name}"
-        sk.index(name)
-        return f"position:{name}"
+            return fl.rows_of(Feature.FOOT, [name])
+        sk.index(name)  # a joint, or KeyError naming the joints
+        return fl.rows_of(Feature.POSITION, [name])
 
     if obs.points3d:
         names = sorted(obs.points3d)
-        rows = fl.rows([point_key(n) for n in names])
+        rows = np.concatenate([point_rows(n) for n in names])
         target, c = _observed_targets(obs.points3d, obs.points3d_confidence, names, t)
-        terms.append(Term("points3d", "cost", rows, (1.0,), target, c / config.point_sigma ** 2, config.huber, 3, "m"))
+        terms.append(cost("points3d", rows, c / config.point_sigma ** 2, target=target, huber=config.huber, group=3,
+                          unit="m"))
     if camera:
         names = sorted(obs.keypoints2d)
-        rows = fl.rows([f"uv:{n}" for n in names])
+        rows = fl.rows_of(Feature.UV, names)
         target, c = _observed_targets(obs.keypoints2d, obs.keypoints2d_confidence, names, t)
-        terms.append(Term("keypoints2d", "cost", rows, (1.0,), target, c / config.keypoint_sigma ** 2, config.huber, 2,
-                          "px"))
+        terms.append(cost("keypoints2d", rows, c / config.keypoint_sigma ** 2, target=target, huber=config.huber,
+                          group=2, unit="px"))
+    return terms
 
-    # ---- smoothness ------------------------------------------------------------------------------------------------
-    markers = fl.keys("position:") + fl.keys("com:") + fl.keys("foot:")
-    mrows = fl.rows(markers)
+
+def _second_difference(a: np.ndarray) -> np.ndarray:
+    return a[:-2] - 2.0 * a[1:-1] + a[2:]
+
+
+def _smoothness_terms(motion: Motion, config: CleanConfig, stage: Stage, reference: Motion | None) -> list[Term]:
+    """``acceleration`` and ``hinge_acceleration`` (relative to ``reference``'s where one is given) and ``jerk``."""
+    fl, sk = stage.features, motion.skeleton
+    t, fps = motion.n_frames, motion.fps
+    mrows = np.concatenate([fl.rows_of(Feature.POSITION), fl.rows_of(Feature.LINK_COM), fl.rows_of(Feature.FOOT)])
     ref_markers = ref_hinges = None
     if reference is not None and t >= 3:
         rk = reference.kinematics
@@ -316,48 +401,55 @@ def build_problem(motion: Motion, config: CleanConfig, contacts, ground, *, com_
             if sk.revolute else np.zeros((t, 0))
         if ref_markers.shape[1] != len(mrows):
             raise ValueError("reference marker layout does not match the stage's")  # pragma: no cover
-
-    def second_difference(a):
-        return a[:-2] - 2.0 * a[1:-1] + a[2:]
-
+    terms = []
     if t >= 3:
         w = np.full((t - 2, len(mrows)), fps ** 4 / config.accel_sigma ** 2)
-        target = np.zeros_like(w) if ref_markers is None else second_difference(ref_markers)
-        terms.append(Term("acceleration", "cost", mrows, (1.0, -2.0, 1.0), target, w, None, 1, "m/s^2"))
-        hrows = fl.rows(fl.keys("hinge:"))
+        target = None if ref_markers is None else _second_difference(ref_markers)
+        terms.append(cost("acceleration", mrows, w, target=target, stencil=(1.0, -2.0, 1.0), unit="m/s^2"))
+        hrows = fl.rows_of(Feature.HINGE)
         if len(hrows):
             w = np.full((t - 2, len(hrows)), fps ** 4 / config.hinge_accel_sigma ** 2)
-            target = np.zeros_like(w) if ref_hinges is None else second_difference(ref_hinges)
-            terms.append(Term("hinge_acceleration", "cost", hrows, (1.0, -2.0, 1.0), target, w, None, 1,
-                              "rad/s^2"))
+            target = None if ref_hinges is None else _second_difference(ref_hinges)
+            terms.append(cost("hinge_acceleration", hrows, w, target=target, stencil=(1.0, -2.0, 1.0),
+                              unit="rad/s^2"))
     if t >= 4 and config.jerk_sigma > 0:
         w = np.full((t - 3, len(mrows)), fps ** 6 / config.jerk_sigma ** 2)
-        terms.append(Term("jerk", "cost", mrows, (-1.0, 3.0, -3.0, 1.0), np.zeros_like(w), w, None, 1, "m/s^3"))
+        terms.append(cost("jerk", mrows, w, stencil=(-1.0, 3.0, -3.0, 1.0), unit="m/s^3"))
+    return terms
 
-    # ---- hooks: CoM targets and window anchors ------------------------------------------------------------------
+
+def _hook_terms(motion: Motion, stage: Stage, com_target, com_sigma: float, anchor) -> list[Term]:
+    """``com_target`` (the dynamics stage's hook) and ``anchor`` (frames pinned by a previous window)."""
+    vl, fl = stage.variables, stage.features
+    t = motion.n_frames
+    terms = []
     if com_target is not None:
         ct = np.asarray(com_target, float)
         if ct.shape != (t, 3):
             raise ValueError(f"com_target must have shape ({t}, 3), got {ct.shape}")
         bad = ~np.isfinite(ct)
         w = np.where(bad, 0.0, 1.0 / com_sigma ** 2)
-        terms.append(Term("com_target", "cost", fl.rows(["body_com"]), (1.0,), np.where(bad, 0.0, ct), w, None, 3, "m"))
+        terms.append(cost("com_target", fl.rows_of(Feature.BODY_COM), w, target=np.where(bad, 0.0, ct), group=3,
+                          unit="m"))
     if anchor is not None:
         mask, xa = anchor
-        w = np.where(np.asarray(mask, bool)[:, None], 1e4 / np.asarray(vl.scales)[None] ** 2, 0.0)
-        terms.append(Term("anchor", "cost", x_rows, (1.0,), np.asarray(xa, float), w, None, 1, "rad|m"))
+        w = np.where(np.asarray(mask, bool)[:, None], _ANCHOR_RELATIVE / np.asarray(vl.scales)[None] ** 2, 0.0)
+        terms.append(cost("anchor", fl.rows_of(Feature.VARIABLES), w, target=np.asarray(xa, float), unit="rad|m"))
+    return terms
 
-    # ---- constraints -------------------------------------------------------------------------------------------
-    stiff = max(float(np.max(tm.weight)) for tm in terms
-                if tm.kind == "cost" and tm.weight.size and tm.name not in ("anchor", "regularization"))
-    penalty = _PENALTY_RELATIVE * stiff
+
+def _contact_terms(motion: Motion, config: CleanConfig, stage: Stage, mask: np.ndarray, penalty: float,
+                   contact_likelihood, contact_tilt, normal, offset: float) -> list[Term]:
+    """``stance``, ``soft_stance`` (a cost), ``ground_contact`` and ``flat_contact`` for the contact ``mask`` (T, P)
+    over the foot points; ``penalty``: the equalities' initial weight, 1/m^2."""
+    fl, sk = stage.features, motion.skeleton
+    t, fps = motion.n_frames, motion.fps
     fp_names = [fp.name for fp in sk.foot_points]
-    mask = contacts.mask_of(fp_names) if contacts is not None else np.zeros((t, len(fp_names)), bool)
+    terms = []
     if config.stance and t >= 2 and mask.any():
         both = mask[1:] & mask[:-1]  # consecutive frames of the same interval
         w = np.repeat(np.where(both, penalty, 0.0), 3, axis=1)
-        rows = fl.rows([f"foot:{n}" for n in fp_names])
-        terms.append(Term("stance", "equality", rows, (-1.0, 1.0), np.zeros_like(w), w, None, 1, "m"))
+        terms.append(equality("stance", fl.rows_of(Feature.FOOT, fp_names), w, stencil=(-1.0, 1.0), unit="m"))
     if config.soft_stance_sigma > 0 and contact_likelihood is not None and t >= 2:
         lk = np.asarray(contact_likelihood, float)
         if lk.shape != (t, len(fp_names)):
@@ -367,11 +459,11 @@ def build_problem(motion: Motion, config: CleanConfig, contacts, ground, *, com_
             from motionfix.conventions import HORIZONTAL_AXES
 
             axes = list(HORIZONTAL_AXES)
-            rows = np.concatenate([fl.rows([f"foot:{n}"])[axes] for n in fp_names])
+            rows = np.concatenate([fl.rows_of(Feature.FOOT, [n])[axes] for n in fp_names])
             w = np.repeat(pair, len(axes), axis=1) * (fps ** 2 / config.soft_stance_sigma ** 2)
-            terms.append(Term("soft_stance", "cost", rows, (-1.0, 1.0), np.zeros_like(w), w, None, 1, "m"))
+            terms.append(cost("soft_stance", rows, w, stencil=(-1.0, 1.0), unit="m"))
     if config.ground_contact and mask.any():
-        edges = [_edge_corner_keys(sk, fp) for fp in sk.foot_points]
+        edges = [_edge_corners(sk, fp) for fp in sk.foot_points]
         flat = config.flat_contact and all(edges)
         centre = np.full(mask.shape, offset)
         if flat:
@@ -380,34 +472,40 @@ def build_problem(motion: Motion, config: CleanConfig, contacts, ground, *, com_
             tilt = contact_tilt_of(motion, mask, normal) if contact_tilt is None else np.asarray(contact_tilt, float)
             if tilt.shape != mask.shape:
                 raise ValueError(f"contact_tilt must have shape {mask.shape}, got {tilt.shape}")
-            corner_rows = fl.rows([k for e in edges for k in e])
+            corner_rows = fl.rows_of(Feature.SHAPE_LOW, [k for e in edges for k in e])
             corners = offset + np.stack([np.maximum(tilt, 0.0), np.maximum(-tilt, 0.0)], axis=-1)
             centre = offset + 0.5 * np.abs(tilt)
-        rows = fl.rows([f"foot_height:{n}" for n in fp_names])
+        rows = fl.rows_of(Feature.FOOT_HEIGHT, fp_names)
         w = np.where(mask, penalty, 0.0)
-        terms.append(Term("ground_contact", "equality", rows, (1.0,), centre, w, None, 1, "m"))
+        terms.append(equality("ground_contact", rows, w, target=centre, unit="m"))
         if flat:
             w = np.repeat(np.where(mask, penalty, 0.0), 2, axis=1)
-            terms.append(Term("flat_contact", "equality", corner_rows, (1.0,), corners.reshape(t, -1), w, None, 1,
-                              "m"))
+            terms.append(equality("flat_contact", corner_rows, w, target=corners.reshape(t, -1), unit="m"))
+    return terms
+
+
+def _inequality_terms(motion: Motion, config: CleanConfig, stage: Stage, penalty: float, offset: float
+                      ) -> list[Term]:
+    """``penetration`` and the two sides of the joint limits, at ``_INEQUALITY_RELATIVE`` times ``penalty``."""
+    fl, sk = stage.features, motion.skeleton
+    t = motion.n_frames
+    terms = []
     if config.penetration:
-        rows = fl.rows(fl.keys("shape_low:"))
+        rows = fl.rows_of(Feature.SHAPE_LOW)
         w = np.full((t, len(rows)), _INEQUALITY_RELATIVE * penalty)
         target = np.full(w.shape, offset + config.penetration_margin)
-        terms.append(Term("penetration", "inequality", rows, (1.0,), target, w, None, 1, "m", softness=_SOFTNESS))
+        terms.append(inequality("penetration", rows, w, target=target, unit="m"))
     if config.joint_limits:
         lim = [(n, sk.joint(n).limits) for n in sk.revolute if sk.joint(n).limits is not None]
         if lim:
-            rows = fl.rows([f"hinge:{n}" for n, _ in lim])
+            rows = fl.rows_of(Feature.HINGE, [n for n, _ in lim])
             lo = np.array([l[0] for _, l in lim])
             hi = np.array([l[1] for _, l in lim])
             w = np.full((t, len(rows)), _INEQUALITY_RELATIVE * penalty)
             # the penalty admits violations up to the tolerance: aim that far inside, so that none remains
             margin = config.inequality_tolerance
-            terms.append(Term("joint_limits", "inequality", rows, (1.0,), np.repeat(lo[None] + margin, t, 0), w, None,
-                              1, "rad", softness=_SOFTNESS))
-            terms.append(Term("joint_limits", "inequality", rows, (-1.0,), np.repeat(-hi[None] + margin, t, 0),
-                              w.copy(), None, 1, "rad", softness=_SOFTNESS))
-    poses = motion.to_array()
-    return Problem(stage, poses, pack_globals(normal, obs.camera if camera else None), tuple(terms),
-                   config.constraint_tolerance, offset, config.inequality_tolerance)
+            terms.append(inequality(JOINT_LIMITS_LOWER, rows, w, target=np.repeat(lo[None] + margin, t, 0),
+                                    unit="rad"))
+            terms.append(inequality(JOINT_LIMITS_UPPER, rows, w.copy(), target=np.repeat(-hi[None] + margin, t, 0),
+                                    stencil=(-1.0,), unit="rad"))
+    return terms

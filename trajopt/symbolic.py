@@ -17,6 +17,7 @@ shape along the ground normal, and (with a camera) pixel projections.
 """
 from __future__ import annotations
 
+import enum
 import functools
 import os
 import tempfile
@@ -30,7 +31,7 @@ from motionfix import rotations as rot
 from motionfix.skeleton import Skeleton
 from motionfix.arrays import read_only as _ro
 
-__all__ = ["Stage", "VariableLayout", "FeatureLayout", "stage_function", "evaluate_stages",
+__all__ = ["Stage", "VariableLayout", "Feature", "FeatureLayout", "shape_point", "stage_function", "evaluate_stages",
            "evaluate_stages_buffered", "GLOBALS_SIZE",
            "pack_globals", "apply_corrections"]
 
@@ -93,34 +94,80 @@ def _bone_axis(skeleton: Skeleton, name: str) -> int:
     return int(np.argmax(np.abs(v)))
 
 
+class Feature(str, enum.Enum):
+    """The kinds of feature rows of a stage function, each with its per-item row count and unit.
+
+    ``VARIABLES`` (the n variables themselves, one item), ``HINGE`` (absolute revolute angle per revolute joint, 1
+    row, rad), ``POSITION`` (world joint position per joint, 3 rows, m), ``LINK_COM`` (world link centre of mass per
+    joint, 3 rows, m), ``FOOT`` (world foot point per foot point, 3 rows, m), ``BODY_COM`` (whole-body CoM, one item,
+    3 rows, m), ``FOOT_HEIGHT`` (foot point's height along the ground normal, before subtracting the plane's offset,
+    1 row, m), ``SHAPE_LOW`` (per support candidate of every collision shape, named by :func:`shape_point`: its
+    height along the ground normal minus its radius, 1 row, m; a shape's lowest point is the smallest of its
+    candidates), ``UV`` (with a camera: pixel projection per joint and foot point, 2 rows, px).
+    """
+
+    VARIABLES = "x"
+    HINGE = "hinge"
+    POSITION = "position"
+    LINK_COM = "com"
+    FOOT = "foot"
+    BODY_COM = "body_com"
+    FOOT_HEIGHT = "foot_height"
+    SHAPE_LOW = "shape_low"
+    UV = "uv"
+
+    def key(self, name: str | None = None) -> str:
+        """The :attr:`FeatureLayout.slices` key of item ``name`` of this kind (``None`` for the single-item kinds
+        ``VARIABLES`` and ``BODY_COM``): ``"position:left_ankle"``, ``"body_com"``."""
+        return self.value if name is None else f"{self.value}:{name}"
+
+
+def shape_point(joint: str, shape: int, candidate: int) -> str:
+    """The :attr:`Feature.SHAPE_LOW` item name of support candidate ``candidate`` of the ``shape``-th collision shape
+    of link ``joint`` (candidates as :func:`_support_candidates` lists them)."""
+    return f"{joint}:{shape}:{candidate}"
+
+
 @dataclass(frozen=True)
 class FeatureLayout:
-    """Names and slices of the rows of a stage function's ``features`` (m,).
+    """Names and slices of the rows of a stage function's ``features`` (m,), by :class:`Feature` kind.
 
-    Keys: ``"x"`` (the n variables), ``"hinge:<joint>"`` (absolute revolute angle, rad), ``"position:<joint>"``
-    (world joint position, m, (3,)), ``"com:<joint>"`` (world link CoM, (3,)), ``"foot:<point>"`` (world foot point,
-    (3,)), ``"body_com"`` (whole-body CoM, (3,)), ``"foot_height:<point>"`` (foot point's height along the ground
-    normal, before subtracting the plane's offset, m), ``"shape_low:<joint>:<k>:<i>"`` (height along the ground normal
-    of the i-th support candidate of the link's k-th collision shape, minus its radius, m: the shape's lowest point is
-    the smallest of them), and with a camera ``"uv:<joint or point>"`` (pixels, (2,)).
+    Rows are chosen through :meth:`rows_of` (``fl.rows_of(Feature.FOOT, ["left_heel"])``), :meth:`slice_of` and
+    :meth:`names`; :attr:`slices` is the flat key -> slice map behind them (keys as :meth:`Feature.key` spells them).
 
     Attributes:
-        slices: key -> slice.
+        slices: key -> slice, in layout order.
         size: m.
-        camera: whether the ``uv`` rows exist.
+        camera: whether the ``UV`` rows exist.
+        items: kind -> item names of that kind, in layout order (``()`` for a kind with no rows, ``(None,)`` for the
+            single-item kinds present).
     """
 
     slices: Mapping[str, slice]
     size: int
     camera: bool
+    items: Mapping[Feature, tuple]
 
-    def rows(self, keys) -> np.ndarray:
-        """Concatenated row indices of several keys."""
-        return np.concatenate([np.arange(self.size)[self.slices[k]] for k in keys]) if keys else np.zeros(0, int)
+    def names(self, kind: Feature) -> tuple:
+        """Item names of ``kind`` in layout order (``()`` where the stage has none)."""
+        return tuple(self.items.get(kind, ()))
 
-    def keys(self, prefix: str) -> list[str]:
-        """Keys starting with ``prefix`` (e.g. ``"position:"``), in layout order."""
-        return [k for k in self.slices if k.startswith(prefix)]
+    def slice_of(self, kind: Feature, name: str | None = None) -> slice:
+        """The rows of one item (``name`` ``None`` for ``VARIABLES`` and ``BODY_COM``); ``KeyError`` naming the key if
+        the stage has no such item."""
+        key = kind.key(name)
+        try:
+            return self.slices[key]
+        except KeyError:
+            raise KeyError(f"the stage has no feature {key!r}") from None
+
+    def rows_of(self, kind: Feature, names=None) -> np.ndarray:
+        """Concatenated row indices (int) of the items ``names`` of ``kind``, in the order given (default: all of
+        them, in layout order); empty for no names."""
+        names = self.names(kind) if names is None else tuple(names)
+        if not names:
+            return np.zeros(0, int)
+        return np.concatenate([np.arange(self.size)[self.slice_of(kind, n)] for n in names])
 
 
 # ---- CasADi helpers -------------------------------------------------------------------------------------------------
@@ -209,22 +256,22 @@ def stage_function(skeleton: Skeleton, camera: bool = False):
         pos[j.name] = pos[p] + ca.mtimes(mat[p], ca.DM(j.offset))
         mat[j.name] = ca.mtimes(mat[p], local)
 
-    rows: list[tuple[str, object]] = [("x", x)]
-    rows += [(f"hinge:{name}", a) for name, a in hinge_rows]
-    rows += [(f"position:{j.name}", pos[j.name]) for j in skeleton.joints]
+    rows: list[tuple[Feature, str | None, object]] = [(Feature.VARIABLES, None, x)]
+    rows += [(Feature.HINGE, name, a) for name, a in hinge_rows]
+    rows += [(Feature.POSITION, j.name, pos[j.name]) for j in skeleton.joints]
     coms = {j.name: pos[j.name] + ca.mtimes(mat[j.name], ca.DM(j.com)) for j in skeleton.joints}
-    rows += [(f"com:{n}", c) for n, c in coms.items()]
+    rows += [(Feature.LINK_COM, n, c) for n, c in coms.items()]
     feet = {fp.name: pos[fp.joint] + ca.mtimes(mat[fp.joint], ca.DM(fp.offset)) for fp in skeleton.foot_points}
-    rows += [(f"foot:{n}", p) for n, p in feet.items()]
+    rows += [(Feature.FOOT, n, p) for n, p in feet.items()]
     total = skeleton.total_mass
     body_com = sum((j.mass / total) * coms[j.name] for j in skeleton.joints)
-    rows.append(("body_com", body_com))
-    rows += [(f"foot_height:{n}", ca.dot(normal, p)) for n, p in feet.items()]
+    rows.append((Feature.BODY_COM, None, body_com))
+    rows += [(Feature.FOOT_HEIGHT, n, ca.dot(normal, p)) for n, p in feet.items()]
     for j in skeleton.joints:
         for k, shape in enumerate(j.shapes):
             for i, (point, radius) in enumerate(_support_candidates(shape)):
                 world = pos[j.name] + ca.mtimes(mat[j.name], ca.DM(point))
-                rows.append((f"shape_low:{j.name}:{k}:{i}", ca.dot(normal, world) - radius))
+                rows.append((Feature.SHAPE_LOW, shape_point(j.name, k, i), ca.dot(normal, world) - radius))
     if camera:
         fx, fy, cx, cy = glob[3], glob[4], glob[5], glob[6]
         r_cam = ca.reshape(glob[7:16], 3, 3).T  # row-major in the vector
@@ -232,15 +279,17 @@ def stage_function(skeleton: Skeleton, camera: bool = False):
         points = {**{j.name: pos[j.name] for j in skeleton.joints}, **feet}
         for n, p in points.items():
             pc = ca.mtimes(r_cam, p) + t_cam
-            rows.append((f"uv:{n}", ca.vertcat(fx * pc[0] / pc[2] + cx, fy * pc[1] / pc[2] + cy)))
+            rows.append((Feature.UV, n, ca.vertcat(fx * pc[0] / pc[2] + cx, fy * pc[1] / pc[2] + cy)))
 
     slices = {}
+    items: dict[Feature, list] = {}
     c = 0
-    for name, expr in rows:
+    for kind, name, expr in rows:
         k = expr.shape[0]
-        slices[name] = slice(c, c + k)
+        slices[kind.key(name)] = slice(c, c + k)
+        items.setdefault(kind, []).append(name)
         c += k
-    f = ca.vertcat(*[e for _, e in rows])
+    f = ca.vertcat(*[e for _, _, e in rows])
     jac = ca.jacobian(f, x)
     # J^T is (n, m) column-major, i.e. the C-ordered (m, n) Jacobian of each frame in the mapped output buffer
     fun = ca.Function("stage", [x, pose, glob], [f, ca.densify(jac.T)], ["x", "pose", "globals"], ["f", "JT"])
@@ -249,7 +298,8 @@ def stage_function(skeleton: Skeleton, camera: bool = False):
     rows, cols = jac.sparsity().get_triplet()
     pattern[rows, cols] = True
     fun, values, library = _compiled(fun, values, _CFLAGS_CAMERA if camera else _CFLAGS)
-    return Stage(fun, values, vl, FeatureLayout(slices, c, camera), library, _ro(pattern, bool))
+    feature_layout = FeatureLayout(slices, c, camera, {kind: tuple(names) for kind, names in items.items()})
+    return Stage(fun, values, vl, feature_layout, library, _ro(pattern, bool))
 
 
 #: C compiler flags of the stage library. -O1 evaluates about 5x faster than -O0 (3-15 ms against 40-75 ms for 300
