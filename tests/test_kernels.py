@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from trajopt import kernels, native
-from trajopt import solver as S
+from trajopt import transcription as S
 from trajopt.symbolic import evaluate_stages, pack_globals, stage_function
 
 

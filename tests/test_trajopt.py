@@ -131,7 +131,7 @@ def test_camera_projection_rows(skeleton, walk):
 
 # ---- the banded Gauss-Newton system --------------------------------------------------------------------------------
 def test_banded_normal_equations_match_dense_jacobian(walk30):
-    from trajopt import solver as S
+    from trajopt import transcription as S
     from trajopt.symbolic import evaluate_stages_buffered
 
     m = walk30.slice(0, 8)
@@ -186,13 +186,14 @@ def test_banded_normal_equations_match_dense_jacobian(walk30):
 def test_two_threads_give_the_one_thread_solution(noisy_walk):
     """The products split over frames are bit-identical; the factorisation split at a separator differs by float32
     rounding only: the same iterations and the same cleaned motion to well under a millimetre."""
-    from trajopt import solver as S
+    from trajopt import transcription as S
     from trajopt.solver import SolverOptions
+    from trajopt.symbolic import evaluate_stages_buffered
 
     clip = noisy_walk.slice(0, 120)
     contacts = mf.contacts.detect_contacts(clip, PlaneGround.flat(0.0))
     pb = build_problem(clip, K(), contacts, PlaneGround.flat(0.0))
-    ev = S.evaluate_stages_buffered(pb.stage, pb.n_frames)
+    ev = evaluate_stages_buffered(pb.stage, pb.n_frames)
     feats, jac = ev(np.random.default_rng(3).normal(0, 0.01, (pb.n_frames, pb.variables.size)), pb.poses, pb.globals)
     lin = [(tm, S._inequality_linearization(tm, S._term_values(tm, feats)) if tm.kind == "inequality"
             else (tm.weight, S._term_values(tm, feats))) for tm in pb.terms]
