@@ -129,6 +129,70 @@ def test_camera_projection_rows(skeleton, walk):
     np.testing.assert_allclose(uv, cam.project(walk.kinematics.position("left_wrist")), atol=1e-8)
 
 
+def test_feature_accessor_names_the_rows(skeleton):
+    """Rows are chosen by kind and name; every row belongs to exactly one item, in layout order."""
+    fl = stage_function(skeleton).features
+    assert fl.names(Feature.POSITION) == tuple(skeleton.names)
+    assert fl.names(Feature.FOOT) == tuple(fp.name for fp in skeleton.foot_points)
+    assert fl.names(Feature.UV) == ()
+    np.testing.assert_array_equal(fl.rows_of(Feature.VARIABLES), np.arange(stage_function(skeleton).variables.size))
+    heel = skeleton.foot_points[0].name
+    assert fl.slice_of(Feature.FOOT, heel) == fl.slices[Feature.FOOT.key(heel)]
+    np.testing.assert_array_equal(fl.rows_of(Feature.BODY_COM), np.arange(fl.size)[fl.slice_of(Feature.BODY_COM)])
+    every = np.concatenate([fl.rows_of(kind) for kind in Feature])
+    np.testing.assert_array_equal(every, np.arange(fl.size))
+    with pytest.raises(KeyError, match="foot:nose"):
+        fl.rows_of(Feature.FOOT, ["nose"])
+
+
+def test_terms_by_keyword_and_builders():
+    from trajopt.problem import Term, cost, equality, inequality
+
+    rows = np.arange(3)
+    w = np.ones((5, 3))
+    c = cost("c", rows, w, huber=1.5, group=3, unit="m")
+    assert (c.kind, c.stencil, c.huber, c.group) == ("cost", (1.0,), 1.5, 3)
+    np.testing.assert_array_equal(c.target, np.zeros((5, 3)))
+    e = equality("e", rows, w[:-1], stencil=(-1.0, 1.0))
+    assert e.kind == "equality" and e.stencil == (-1.0, 1.0)
+    i = inequality("i", rows, w, target=np.full((5, 3), 0.1), softness=2e-3)
+    assert i.kind == "inequality" and i.softness == 2e-3
+    with pytest.raises(TypeError):
+        Term("t", "cost", rows, (1.0,), w, w)  # keywords only
+    with pytest.raises(ValueError, match="term bad"):
+        cost("bad", rows, np.ones((5, 2)))
+
+
+def test_joint_limit_sides_have_their_own_names(walk30):
+    from trajopt.problem import JOINT_LIMITS_LOWER, JOINT_LIMITS_UPPER
+
+    m = walk30.slice(0, 10)
+    pb = build_problem(m, K(), None, PlaneGround.flat(0.0))
+    lower, upper = pb.term(JOINT_LIMITS_LOWER), pb.term(JOINT_LIMITS_UPPER)
+    np.testing.assert_array_equal(lower.rows, upper.rows)
+    assert lower.stencil == (1.0,) and upper.stencil == (-1.0,)
+    knee = list(pb.features.names(Feature.HINGE)).index("left_knee")
+    lo, hi = m.skeleton.joint("left_knee").limits
+    margin = K().inequality_tolerance
+    assert lower.target[0, knee] == lo + margin and upper.target[0, knee] == -hi + margin
+
+
+def test_solver_options_are_documented_and_checked():
+    import dataclasses
+
+    from motionfix.options import describe
+    from trajopt.solver import SolverOptions
+
+    for f in dataclasses.fields(SolverOptions):
+        assert describe(f)
+    assert SolverOptions(backtrack=[0.5, 0.1]).backtrack == (0.5, 0.1)
+    for bad in ({"max_iterations": -1}, {"tolerance": -1e-3}, {"backtrack": (0.5, 2.0)}, {"threads": 0},
+                {"penalty_growth": 0.5}):
+        name = next(iter(bad))
+        with pytest.raises(ValueError, match=f"SolverOptions.{name}"):
+            SolverOptions(**bad)
+
+
 # ---- the banded Gauss-Newton system --------------------------------------------------------------------------------
 def test_banded_normal_equations_match_dense_jacobian(walk30):
     from trajopt import transcription as S

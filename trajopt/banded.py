@@ -18,8 +18,7 @@ two (a nested dissection with one separator), the ``K - 1`` frames in the middle
   worker costs about as much as it would save).
 
 The factorisation is the same matrix's Cholesky in another variable order, so the solution is the same to rounding.
-The two threads run the two halves side by side on two cores (measured on the tiled 300-frame walk's system,
-T = 300, n = 34, K = 3, single precision: 12.3 ms against 21.4 ms for the factorisation).
+The two threads run the two halves side by side on two cores (timings: ``benchmarks/solver_design.md``).
 """
 from __future__ import annotations
 
@@ -42,9 +41,8 @@ def band_storage(blocks, frames: slice, dtype=np.float64, reverse: bool = False)
     ``H[(s + d) n + b, s n + a]``, lies at flat offset ``d n + s n (u + 1) + a u + b``: each band of blocks is one
     strided view, written without index arrays. Of a diagonal block only the entries with ``b >= a`` map into the
     band, and only they are written (the others alias entries of the storage that belong to other blocks). In
-    reversed order the band-``d`` blocks are the transposed originals, last first. LAPACK's banded Cholesky runs
-    about 1.7 times faster on the lower storage than on the upper one (measured at T = 300, n = 34, K = 3, single and
-    double precision). Float32 blocks into float32 storage are copied by compiled code where there is such code
+    reversed order the band-``d`` blocks are the transposed originals, last first. Lower storage because LAPACK's banded Cholesky is faster
+    on it than on the upper one (``benchmarks/solver_design.md``). Float32 blocks into float32 storage are copied by compiled code where there is such code
     (:func:`trajopt.kernels.band_storage`: the same entries).
     """
     from numpy.lib.stride_tricks import as_strided

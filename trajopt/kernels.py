@@ -26,7 +26,7 @@ import numpy as np
 __all__ = ["RowGroups", "row_groups", "BandProducts", "band_products", "band_matvec", "band_storage"]
 
 #: SIMD width the per-group column sets are padded to (floats): one SSE register, what the baseline x86-64 build has
-#: (eight-wide vector types without -march=... live on the stack: the kernel ran 1.4x slower with them)
+#: (wider vector types without -march=... live on the stack and are slower: ``benchmarks/solver_design.md``)
 _LANES = 4
 
 _SOURCE = r"""

@@ -302,9 +302,9 @@ def stage_function(skeleton: Skeleton, camera: bool = False):
     return Stage(fun, values, vl, feature_layout, library, _ro(pattern, bool))
 
 
-#: C compiler flags of the stage library. -O1 evaluates about 5x faster than -O0 (3-15 ms against 40-75 ms for 300
-#: frames here, a large share of an iteration) but compiles 3-5x longer (15-45 s against 4-10 s, once per machine:
-#: the library is cached), so the main stage gets -O1 and the larger, rarely used camera stage -O0 (measured)
+#: C compiler flags of the stage library: -O1 for the main stage (it evaluates several times faster than -O0 and
+#: compiles once per machine), -O0 for the larger, rarely used camera stage (it compiles several times faster);
+#: timings in ``benchmarks/solver_design.md``
 _CFLAGS = ("-O1", "-fPIC", "-shared")
 _CFLAGS_CAMERA = ("-O0", "-fPIC", "-shared")
 
@@ -351,7 +351,7 @@ CASADI_SYMBOL_EXPORT int motionfix_stage_frames(casadi_int n_frames, casadi_int 
 
 def _compiled(fun, values, cflags=_CFLAGS):
     """The stage functions as C code compiled once into a shared library cached on disk (CasADi code generation;
-    about 20x faster than CasADi's SX virtual machine here; :func:`trajopt.native.build`) and its path, or the SX
+    much faster than CasADi's SX virtual machine; :func:`trajopt.native.build`) and its path, or the SX
     functions unchanged and ``None`` when no C compiler is found, compilation fails, or ``MOTIONFIX_NO_COMPILE=1``."""
     import casadi as ca
 

@@ -96,6 +96,8 @@ def _inequality_linearization(term: Term, v: np.ndarray):
 
 
 def _term_cost(term: Term, v: np.ndarray) -> float:
+    """The term's share of the objective at its values ``v`` (T', k): ``sum W v^2``, robust (Huber, per group) where
+    the term is, ``sum W s(v)^2`` for an inequality (:func:`_hinge_value`)."""
     w = term.weight
     if term.kind == "inequality":
         s = _hinge_value(term, v)
@@ -112,6 +114,7 @@ def _term_cost(term: Term, v: np.ndarray) -> float:
 
 
 def _row_span(rows: np.ndarray) -> slice:
+    """The smallest slice holding all of ``rows`` (``slice(0, 0)`` for none)."""
     return slice(int(rows.min()), int(rows.max()) + 1) if rows.size else slice(0, 0)
 
 
@@ -261,6 +264,7 @@ def _band_matvec(blocks, v: np.ndarray, threads: int = 1) -> np.ndarray:
 
 
 def _inequality_violation(term: Term, v: np.ndarray) -> float:
+    """The largest ``max(0, -v)`` of an inequality term over its switched-on entries (0 for none), in its unit."""
     on = term.weight > 0
     return float(np.max(np.where(on, np.maximum(0.0, -v), 0.0))) if v.size else 0.0
 
