@@ -186,6 +186,15 @@ def test_solver_options_are_documented_and_checked():
     for f in dataclasses.fields(SolverOptions):
         assert describe(f)
     assert SolverOptions(backtrack=[0.5, 0.1]).backtrack == (0.5, 0.1)
+    assert SolverOptions.from_dict(SolverOptions().to_dict()) == SolverOptions()
+    assert SolverOptions.from_dict({"reuse": 0, "tolerance": 1, "backtrack": [0.5]}) == \
+        SolverOptions(reuse=0, tolerance=1.0, backtrack=(0.5,))
+    with pytest.raises(ValueError, match="unknown solver options \\['reuse_gian'\\]"):
+        SolverOptions.from_dict({"reuse_gian": 0.3})
+    with pytest.raises(ValueError, match="'threads' must be like 2"):
+        SolverOptions.from_dict({"threads": 1.5})
+    with pytest.raises(ValueError, match="my.toml: SolverOptions.reuse_gain"):
+        SolverOptions.from_dict({"reuse_gain": -1}, "my.toml")
     for bad in ({"max_iterations": -1}, {"tolerance": -1e-3}, {"backtrack": (0.5, 2.0)}, {"threads": 0},
                 {"penalty_growth": 0.5}):
         name = next(iter(bad))

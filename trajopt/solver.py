@@ -27,7 +27,8 @@ Then the multipliers or the inequality penalties may be updated (:meth:`_Solve.u
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
+from typing import Any, Mapping
 
 import numpy as np
 
@@ -64,8 +65,8 @@ _TINY = 1e-300
 
 @dataclass(frozen=True)
 class SolverOptions:
-    """Levenberg-Marquardt / augmented-Lagrangian settings (every field settable from the config file; none is a
-    command-line flag).
+    """Levenberg-Marquardt / augmented-Lagrangian settings, each field with its help (:mod:`motionfix.options`);
+    a config file's solver table sets any of them (:meth:`from_dict`); none is a command-line flag.
 
     Raises:
         ValueError: a field out of its range, named with its value.
@@ -111,8 +112,9 @@ class SolverOptions:
     def __post_init__(self):
         object.__setattr__(self, "backtrack", tuple(float(a) for a in self.backtrack))
         for name in ("max_iterations", "max_penalty_growths", "reuse"):
-            if int(getattr(self, name)) != getattr(self, name) or getattr(self, name) < 0:
-                raise ValueError(f"SolverOptions.{name} must be a non-negative integer, got {getattr(self, name)!r}")
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
+                raise ValueError(f"SolverOptions.{name} must be a non-negative integer, got {v!r}")
         for name in ("tolerance", "multiplier_tolerance", "step_tolerance", "damping", "damping_reset",
                      "min_damping", "reuse_below", "reuse_gain", "damping_decrease"):
             if not getattr(self, name) >= 0:
@@ -123,6 +125,44 @@ class SolverOptions:
             raise ValueError(f"SolverOptions.backtrack must hold step lengths in (0, 1], got {self.backtrack!r}")
         if self.threads < 1:
             raise ValueError(f"SolverOptions.threads must be >= 1, got {self.threads!r}")
+
+    def to_dict(self) -> dict:
+        """Field name -> value (``backtrack`` as a list), ready for a TOML or JSON config file's solver table."""
+        return {f.name: (list(v) if isinstance(v, tuple) else v)
+                for f in fields(self) for v in (getattr(self, f.name),)}
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], source: str = "config") -> "SolverOptions":
+        """Options from a config file's solver table (missing fields keep their defaults).
+
+        Raises:
+            ValueError: an unknown key, or a value of the wrong type or out of range, named with ``source``.
+        """
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ValueError(f"{source}: unknown solver options {unknown}; known: {', '.join(sorted(known))}")
+        defaults, values = cls(), {}
+        for k, v in data.items():
+            d = getattr(defaults, k)
+            if isinstance(d, bool):
+                ok = isinstance(v, bool)
+            elif isinstance(d, int):
+                ok = isinstance(v, (int, float)) and not isinstance(v, bool) and float(v).is_integer()
+                v = int(v) if ok else v
+            elif isinstance(d, float):
+                ok = isinstance(v, (int, float)) and not isinstance(v, bool)
+                v = float(v) if ok else v
+            else:  # backtrack: a list of step lengths
+                ok = isinstance(v, (list, tuple)) and all(isinstance(a, (int, float)) and not isinstance(a, bool)
+                                                          for a in v)
+            if not ok:
+                raise ValueError(f"{source}: solver option {k!r} must be like {d!r}, got {v!r}")
+            values[k] = v
+        try:
+            return cls(**values)
+        except ValueError as e:
+            raise ValueError(f"{source}: {e}") from None
 
 
 @dataclass
