@@ -49,8 +49,10 @@ _MAX_FACTOR_TRIES = 12
 #: the damping's floor term, relative to the damping: ``D = damping (diag(H) + _SCALE_DAMPING / scale^2)`` keeps
 #: ``H + D`` positive definite where a variable has no curvature
 _SCALE_DAMPING = 1e-9
-#: Nielsen's damping growth factor: reset to this after a good step, doubled after every failed or rejected one
+#: Nielsen's damping growth factor ``nu``: reset to ``_NU_START`` after a good step, multiplied by ``_NU_GROWTH``
+#: after every failed or rejected one (the damping grows by ``nu`` each time)
 _NU_START = 2.0
+_NU_GROWTH = 2.0
 #: the damping grows from at least this after a rejected step (a damping of zero would never grow)
 _MIN_DAMPING_ON_REJECT = 1e-9
 #: a shortened step of length ``alpha`` is accepted when it buys this share of ``alpha`` times the predicted decrease
@@ -323,7 +325,7 @@ class _Solve:
         g = _gradient(h, self.jac).reshape(-1)
         dxv = -self.factor.solve(g)
         promised = float(-g @ dxv)
-        if promised <= 0:
+        if not promised > 0:  # (also NaN)
             return None
         x_new = self.x + dxv.reshape(t, n)
         f_new = self.evaluate(x_new, jacobian=False)
@@ -351,7 +353,7 @@ class _Solve:
             try:
                 c = matrix.factor(dvec)
             except LinAlgError:
-                self.damping, self.nu = self.damping * self.nu, self.nu * 2.0
+                self.damping, self.nu = self.damping * self.nu, self.nu * _NU_GROWTH
                 continue
             self.factorizations += 1
             step, dx, gain, predicted = self.refined_step(c, blocks, g, dvec)
@@ -362,7 +364,7 @@ class _Solve:
                 self.factor, self.factor_age = c, 0
                 return step
             step = self.line_search(dx, predicted, gain)
-            self.damping, self.nu = max(self.damping, _MIN_DAMPING_ON_REJECT) * self.nu, self.nu * 2.0
+            self.damping, self.nu = max(self.damping, _MIN_DAMPING_ON_REJECT) * self.nu, self.nu * _NU_GROWTH
             if step is not None:
                 self.factor, self.factor_age = c, 0
                 return step
