@@ -12,7 +12,7 @@ from motionfix.contacts import ContactSchedule
 from motionfix.ground import PlaneGround
 from trajopt.config import CleanConfig
 from trajopt.problem import build_problem
-from trajopt.symbolic import apply_corrections, evaluate_stages, pack_globals, stage_function
+from trajopt.symbolic import Feature, apply_corrections, evaluate_stages, pack_globals, stage_function
 
 
 @pytest.fixture(scope="module")
@@ -65,9 +65,9 @@ def test_symbolic_fk_matches_numpy_fk(skeleton, walk):
     np.testing.assert_allclose(feet, fk.foot_points, atol=1e-9)
     np.testing.assert_allclose(feats[:, fl.slices["body_com"]], fk.com, atol=1e-9)
     low = np.full((walk.n_frames, len(skeleton.joints)), np.inf)
-    for key in fl.keys("shape_low:"):
-        j = skeleton.index(key.split(":")[1])
-        low[:, j] = np.minimum(low[:, j], feats[:, fl.slices[key]][:, 0])
+    for name in fl.names(Feature.SHAPE_LOW):
+        j = skeleton.index(name.split(":")[0])
+        low[:, j] = np.minimum(low[:, j], feats[:, fl.slice_of(Feature.SHAPE_LOW, name)][:, 0])
     np.testing.assert_allclose(low, fk.lowest_points, atol=1e-9)
     for name in skeleton.revolute:
         np.testing.assert_allclose(feats[:, fl.slices[f"hinge:{name}"]][:, 0], moved.joint_rotations[name], atol=1e-12)
@@ -129,9 +129,82 @@ def test_camera_projection_rows(skeleton, walk):
     np.testing.assert_allclose(uv, cam.project(walk.kinematics.position("left_wrist")), atol=1e-8)
 
 
+def test_feature_accessor_names_the_rows(skeleton):
+    """Rows are chosen by kind and name; every row belongs to exactly one item, in layout order."""
+    fl = stage_function(skeleton).features
+    assert fl.names(Feature.POSITION) == tuple(skeleton.names)
+    assert fl.names(Feature.FOOT) == tuple(fp.name for fp in skeleton.foot_points)
+    assert fl.names(Feature.UV) == ()
+    np.testing.assert_array_equal(fl.rows_of(Feature.VARIABLES), np.arange(stage_function(skeleton).variables.size))
+    heel = skeleton.foot_points[0].name
+    assert fl.slice_of(Feature.FOOT, heel) == fl.slices[Feature.FOOT.key(heel)]
+    np.testing.assert_array_equal(fl.rows_of(Feature.BODY_COM), np.arange(fl.size)[fl.slice_of(Feature.BODY_COM)])
+    every = np.concatenate([fl.rows_of(kind) for kind in Feature])
+    np.testing.assert_array_equal(every, np.arange(fl.size))
+    with pytest.raises(KeyError, match="foot:nose"):
+        fl.rows_of(Feature.FOOT, ["nose"])
+
+
+def test_terms_by_keyword_and_builders():
+    from trajopt.problem import Term, cost, equality, inequality
+
+    rows = np.arange(3)
+    w = np.ones((5, 3))
+    c = cost("c", rows, w, huber=1.5, group=3, unit="m")
+    assert (c.kind, c.stencil, c.huber, c.group) == ("cost", (1.0,), 1.5, 3)
+    np.testing.assert_array_equal(c.target, np.zeros((5, 3)))
+    e = equality("e", rows, w[:-1], stencil=(-1.0, 1.0))
+    assert e.kind == "equality" and e.stencil == (-1.0, 1.0)
+    i = inequality("i", rows, w, target=np.full((5, 3), 0.1), softness=2e-3)
+    assert i.kind == "inequality" and i.softness == 2e-3
+    with pytest.raises(TypeError):
+        Term("t", "cost", rows, (1.0,), w, w)  # keywords only
+    with pytest.raises(ValueError, match="term bad"):
+        cost("bad", rows, np.ones((5, 2)))
+
+
+def test_joint_limit_sides_have_their_own_names(walk30):
+    from trajopt.problem import JOINT_LIMITS_LOWER, JOINT_LIMITS_UPPER
+
+    m = walk30.slice(0, 10)
+    pb = build_problem(m, K(), None, PlaneGround.flat(0.0))
+    lower, upper = pb.term(JOINT_LIMITS_LOWER), pb.term(JOINT_LIMITS_UPPER)
+    np.testing.assert_array_equal(lower.rows, upper.rows)
+    assert lower.stencil == (1.0,) and upper.stencil == (-1.0,)
+    knee = list(pb.features.names(Feature.HINGE)).index("left_knee")
+    lo, hi = m.skeleton.joint("left_knee").limits
+    margin = K().inequality_tolerance
+    assert lower.target[0, knee] == lo + margin and upper.target[0, knee] == -hi + margin
+
+
+def test_solver_options_are_documented_and_checked():
+    import dataclasses
+
+    from motionfix.options import describe
+    from trajopt.solver import SolverOptions
+
+    for f in dataclasses.fields(SolverOptions):
+        assert describe(f)
+    assert SolverOptions(backtrack=[0.5, 0.1]).backtrack == (0.5, 0.1)
+    assert SolverOptions.from_dict(SolverOptions().to_dict()) == SolverOptions()
+    assert SolverOptions.from_dict({"reuse": 0, "tolerance": 1, "backtrack": [0.5]}) == \
+        SolverOptions(reuse=0, tolerance=1.0, backtrack=(0.5,))
+    with pytest.raises(ValueError, match="unknown solver options \\['reuse_gian'\\]"):
+        SolverOptions.from_dict({"reuse_gian": 0.3})
+    with pytest.raises(ValueError, match="'threads' must be like 2"):
+        SolverOptions.from_dict({"threads": 1.5})
+    with pytest.raises(ValueError, match="my.toml: SolverOptions.reuse_gain"):
+        SolverOptions.from_dict({"reuse_gain": -1}, "my.toml")
+    for bad in ({"max_iterations": -1}, {"tolerance": -1e-3}, {"backtrack": (0.5, 2.0)}, {"threads": 0},
+                {"penalty_growth": 0.5}):
+        name = next(iter(bad))
+        with pytest.raises(ValueError, match=f"SolverOptions.{name}"):
+            SolverOptions(**bad)
+
+
 # ---- the banded Gauss-Newton system --------------------------------------------------------------------------------
 def test_banded_normal_equations_match_dense_jacobian(walk30):
-    from trajopt import solver as S
+    from trajopt import transcription as S
     from trajopt.symbolic import evaluate_stages_buffered
 
     m = walk30.slice(0, 8)
@@ -186,13 +259,14 @@ def test_banded_normal_equations_match_dense_jacobian(walk30):
 def test_two_threads_give_the_one_thread_solution(noisy_walk):
     """The products split over frames are bit-identical; the factorisation split at a separator differs by float32
     rounding only: the same iterations and the same cleaned motion to well under a millimetre."""
-    from trajopt import solver as S
+    from trajopt import transcription as S
     from trajopt.solver import SolverOptions
+    from trajopt.symbolic import evaluate_stages_buffered
 
     clip = noisy_walk.slice(0, 120)
     contacts = mf.contacts.detect_contacts(clip, PlaneGround.flat(0.0))
     pb = build_problem(clip, K(), contacts, PlaneGround.flat(0.0))
-    ev = S.evaluate_stages_buffered(pb.stage, pb.n_frames)
+    ev = evaluate_stages_buffered(pb.stage, pb.n_frames)
     feats, jac = ev(np.random.default_rng(3).normal(0, 0.01, (pb.n_frames, pb.variables.size)), pb.poses, pb.globals)
     lin = [(tm, S._inequality_linearization(tm, S._term_values(tm, feats)) if tm.kind == "inequality"
             else (tm.weight, S._term_values(tm, feats))) for tm in pb.terms]
@@ -262,7 +336,7 @@ def _sole_heights_in_contact(r) -> np.ndarray:
 def test_sole_keeps_its_reference_tilt_in_contact(walk30):
     """A foot in contact rests on the lower corner of its sole edge, with the sideways tilt of the (noise-free)
     input: the contact point (the edge's centre) sits half that tilt above the ground, and the pose is unchanged."""
-    from trajopt.problem import _edge_corner_keys, build_problem
+    from trajopt.problem import _edge_corners, build_problem
 
     m = walk30.slice(0, 30)
     config = K(ground_height=0.0, place_on_floor=False, reference_cutoff_hz=0.0)  # the input is its own reference
@@ -284,7 +358,7 @@ def test_sole_keeps_its_reference_tilt_in_contact(walk30):
     cleaned = evaluate_stages(pb.stage, x, r.motion.to_array(), pb.globals, jacobian=False)
     np.testing.assert_allclose(cleaned[:, fc.rows][np.repeat(on, 2, axis=1)],
                                fc.target[np.repeat(on, 2, axis=1)], atol=1e-4)
-    assert set(_edge_corner_keys(m.skeleton, m.skeleton.foot_points[0])) <= set(fl.keys("shape_low:"))
+    assert set(_edge_corners(m.skeleton, m.skeleton.foot_points[0])) <= set(fl.names(Feature.SHAPE_LOW))
 
 
 def test_lowered_motion_comes_back_onto_the_ground(walk30):
