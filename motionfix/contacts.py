@@ -278,15 +278,31 @@ def _contact_runs(enter: np.ndarray, stay: np.ndarray, config: ContactConfig, fp
     return np.stack([_clean_runs(mask[:, j], min_len, min_gap) for j in range(mask.shape[1])], axis=1)
 
 
-def _detect(motion: Motion, ground: Ground, config: ContactConfig) -> tuple[np.ndarray, np.ndarray]:
+def _detect(motion: Motion, ground: Ground, config: ContactConfig, probabilities: np.ndarray | None = None,
+            evidence=None) -> tuple[np.ndarray, np.ndarray]:
+    """(T, P) contact mask and label confidence; ``probabilities`` (T, P) from an estimator (``nan``: none) are
+    soft evidence as :class:`motionfix.contact_evidence.ContactEvidence` describes."""
     _, h, speed = _point_heights_speeds(motion, ground, config.derivative_method)
     sole = _sole_gaps(motion, ground, h) <= config.sole_gap
     enter = (h < config.height_on) & (speed < config.speed_on) & sole
     stay = (h < config.height_off) & (speed < config.speed_off) & sole
-    mask = _contact_runs(enter, stay, config, motion.fps)
     ch = np.clip(1.0 - np.maximum(h, 0.0) / config.height_off, 0.0, 1.0)
     cs = np.clip(1.0 - speed / config.speed_off, 0.0, 1.0)
-    conf = np.where(mask, np.sqrt(ch * cs), 1.0 - np.sqrt(ch * cs)) * motion.confidence[:, None]
+    likelihood = np.sqrt(ch * cs)
+    if probabilities is not None:
+        from .contact_evidence import ContactEvidence
+
+        ev = evidence or ContactEvidence()
+        p = np.asarray(probabilities, float)
+        known = np.isfinite(p)
+        p0 = np.where(known, p, 0.5)
+        reachable = (h < ev.max_height) & sole
+        enter = np.where(known, (enter & (p0 >= ev.veto)) | ((p0 >= ev.enter) & reachable & (speed < config.speed_off)),
+                         enter)
+        stay = np.where(known, (stay & (p0 >= ev.veto)) | ((p0 >= ev.stay) & reachable), stay)
+        likelihood = np.where(known, 0.5 * (likelihood + p0), likelihood)
+    mask = _contact_runs(enter, stay, config, motion.fps)
+    conf = np.where(mask, likelihood, 1.0 - likelihood) * motion.confidence[:, None]
     return mask, conf
 
 
@@ -340,16 +356,32 @@ def _body_pushes(motion: Motion, h: np.ndarray, speed: np.ndarray, config: Conta
     return _pushes(h, speed, config) | resting
 
 
-def detect_contacts(motion: Motion, ground: Ground | None = None, config: ContactConfig = ContactConfig()
-                    ) -> ContactSchedule:
-    """Detect the contact schedule of ``motion``'s foot points against ``ground`` (estimated if ``None``)."""
+def detect_contacts(motion: Motion, ground: Ground | None = None, config: ContactConfig = ContactConfig(), *,
+                    probabilities: np.ndarray | None = None, evidence=None) -> ContactSchedule:
+    """Detect the contact schedule of ``motion``'s foot points against ``ground`` (estimated if ``None``).
+
+    Args:
+        probabilities: (T, P) estimator contact probabilities over :attr:`Skeleton.foot_points` (``nan`` where
+            there is none; :func:`motionfix.contact_evidence.load_contact_probabilities` reads them from a file),
+            combined with the geometric test as ``evidence`` (a
+            :class:`~motionfix.contact_evidence.ContactEvidence`, default thresholds) says.
+    """
     notes: list[str] = []
+    points = tuple(p.name for p in motion.skeleton.foot_points)
+    if probabilities is not None and np.shape(probabilities) != (motion.n_frames, len(points)):
+        raise ValueError(f"contact probabilities must have shape ({motion.n_frames}, {len(points)}), got "
+                         f"{np.shape(probabilities)}")
     if ground is None:
         ground, notes = estimate_ground(motion, config)
-    mask, conf = _detect(motion, ground, config)
+    mask, conf = _detect(motion, ground, config, probabilities, evidence)
+    source = "detected"
+    if probabilities is not None:
+        source = "detected+probabilities"
+        notes.append(f"estimator contact probabilities used as evidence for "
+                     f"{int(np.isfinite(np.asarray(probabilities)).any(axis=0).sum())} of {len(points)} foot points")
     if not mask.any():
         notes.append("no foot contact detected (flight, swimming or the feet far from the ground)")
-    return ContactSchedule(tuple(p.name for p in motion.skeleton.foot_points), mask, conf, "detected", tuple(notes))
+    return ContactSchedule(points, mask, conf, source, tuple(notes))
 
 
 #: over a standing foot the lowest point of the shin is about 5 cm up; a foot point less than this far below every
