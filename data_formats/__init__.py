@@ -21,6 +21,12 @@ FORMATS: dict[str, tuple[str, tuple[str, ...]]] = {
     "smpl": ("data_formats.smpl", (".npz", ".pkl")),
     "videopose3d": ("data_formats.videopose3d", (".npy", ".npz")),
     "openpose": ("data_formats.openpose", ("/",)),
+    # writers (a plain ``.npz`` is written as AMASS, a ``.pkl`` as MimicKit, unless ``format`` says otherwise)
+    "amass": ("data_formats.amass", (".npz",)),
+    "mimickit": ("data_formats.mimickit", (".pkl",)),
+    "isaaclab": ("data_formats.isaaclab", (".npz",)),
+    "glb": ("data_formats.gltf", (".glb",)),
+    "fbx": ("data_formats.fbx", (".fbx",)),
 }
 
 
@@ -57,6 +63,8 @@ def reader_for(path: str | Path, format: str | None = None) -> ModuleType:
     with ``MOTION_READER = False``, e.g. OpenPose 2D keypoint folders) raise a FormatError saying what to do."""
     name = find_format(path, format=format)
     module = _module(name)
+    if not hasattr(module, "load"):
+        raise FormatError(path, f"{name} files are written, not read, by motionfix")
     if not getattr(module, "MOTION_READER", True):
         raise FormatError(path, f"{name} data holds 2D keypoints, not a motion: read it with "
                                 f"{module.__name__}.load and attach it to a motion from another reader with "
@@ -65,7 +73,13 @@ def reader_for(path: str | Path, format: str | None = None) -> ModuleType:
 
 
 def writer_for(path: str | Path, format: str | None = None) -> ModuleType:
-    return _module(find_format(path, for_writing=True, format=format))
+    name = find_format(path, for_writing=True, format=format)
+    module = _module(name)
+    if not hasattr(module, "save"):
+        writable = sorted(n for n in FORMATS if hasattr(_module(n), "save"))
+        raise FormatError(path, f"motionfix reads {name} files but does not write them; writable formats: "
+                                f"{', '.join(writable)}")
+    return module
 
 
 def npz_members(path: str | Path) -> set[str]:
