@@ -274,10 +274,42 @@ def load(path: str | Path, *, fps: float | None = None, up: str | None = None, g
         motion = motion.with_note("assumptions", f"positions scaled by {k:.3f} (humanoid / neutral SMPL leg length); "
                                                  "body shape (betas) not used")
     ground = ground or ("file" if amass else "lowest")
+    h = 0.0
     if ground == "lowest":
         motion, h = _ground_shift(motion)
         motion = motion.with_note("assumptions", f"floor not stated: shifted by {-h:+.3f} m to put the lowest foot "
                                                  "point at y = 0")
     elif ground != "file":
         raise ValueError(f"ground must be 'file' or 'lowest', got {ground!r}")
-    return motion
+    return keep_source_parameters(motion, d, poses, trans, up=up, scale=scale, ground_shift=h)
+
+
+def keep_source_parameters(motion: Motion, d: Mapping[str, Any], poses: np.ndarray, trans: np.ndarray, *, up: str,
+                           scale: float | None, ground_shift: float) -> Motion:
+    """``motion`` with the SMPL parameters it was retargeted from in ``metadata["smpl"]``, so that the AMASS writer
+    (:mod:`data_formats.amass`) gives back what the humanoid does not have (spine split, collars, feet, hands,
+    betas, gender) and changes only what was changed on the humanoid.
+
+    Keys: ``poses`` (T, 72) axis-angle, ``trans`` (T, 3) metres in the file's world, ``up`` (``"y"``/``"z"``),
+    ``scale`` (the position factor used), ``ground_shift`` (metres subtracted from the humanoid's height),
+    ``fps``, ``betas`` (the file's, or absent), ``gender`` (str, or absent)."""
+    if scale is None:
+        scale = humanoid_leg_length(motion.skeleton) / source_leg_length(source_skeleton(), joint_map())
+    kept: dict[str, Any] = {"poses": np.asarray(poses, float)[:, :72], "trans": np.asarray(trans, float),
+                            "up": up, "scale": float(scale), "ground_shift": float(ground_shift),
+                            "fps": float(motion.fps)}
+    if "betas" in d:
+        try:
+            betas = np.asarray(d["betas"], float)
+        except (TypeError, ValueError):
+            betas = None
+        if betas is not None and betas.size and np.all(np.isfinite(betas)):
+            kept["betas"] = betas
+    if "gender" in d:
+        g = np.asarray(d["gender"]).ravel()
+        if g.size == 1:
+            v = g[0]
+            kept["gender"] = v.decode("utf-8", "replace") if isinstance(v, bytes) else str(v)
+    meta = motion.metadata_dict()
+    meta["smpl"] = kept
+    return motion.replace(metadata=meta)
