@@ -43,7 +43,11 @@ def resolve(path: str | Path) -> Path:
 def save(motion: Motion, path: str | Path, format: str | None = None, **options) -> Path:
     """Write ``motion`` to ``path`` atomically, choosing the writer by ``format`` or extension.
 
-    Never overwrites the motion's own source file.
+    ``format``: ``"deepmimic"`` (``.txt``), ``"bvh"``, ``"amass"`` (SMPL parameters, ``.npz``), ``"mimickit"``
+    (``.pkl``), ``"isaaclab"`` (``humanoid_amp`` ``.npz``), ``"glb"`` (glTF 2.0) or ``"fbx"`` (through Blender); by
+    extension ``.npz`` is ``amass`` and ``.pkl`` is ``mimickit``. ``options`` go to the writer (e.g. ``units=`` for
+    BVH). Never overwrites the motion's own source file. Raises ``ValueError`` for an unknown ``format`` and
+    :class:`~motionfix.errors.FormatError` (naming the file) for what a format cannot hold or a missing tool.
     """
     from data_formats import writer_for
 
