@@ -71,8 +71,9 @@ def _from_input(motion: Motion, kept: Mapping[str, Any]) -> tuple[np.ndarray, np
     local_in = smpl.pose_matrices(poses_in)
     glob_in = source.global_rotations(local_in)
     # the humanoid as the reader made it, and the SMPL rotations each humanoid pose stands for
+    # (without the floor shift a reader may have applied: the output stands where the humanoid stands, on AMASS's
+    # floor z = 0, so that reading it back gives this motion)
     as_read = smpl.to_humanoid(poses_in, trans_in, motion.fps, world=w_in, scale=scale, skeleton=motion.skeleton)
-    as_read = as_read.translated([0.0, -float(kept.get("ground_shift", 0.0)), 0.0])
     now = source_global_rotations(motion, source, mapping, w_in)
     then = source_global_rotations(as_read, source, mapping, w_in)
     glob = np.empty_like(glob_in)

@@ -291,7 +291,7 @@ def keep_source_parameters(motion: Motion, d: Mapping[str, Any], poses: np.ndarr
     betas, gender) and changes only what was changed on the humanoid.
 
     Keys: ``poses`` (T, 72) axis-angle, ``trans`` (T, 3) metres in the file's world, ``up`` (``"y"``/``"z"``),
-    ``scale`` (the position factor used), ``ground_shift`` (metres subtracted from the humanoid's height),
+    ``scale`` (the position factor used), ``ground_shift`` (metres the reader moved the humanoid down to its floor),
     ``fps``, ``betas`` (the file's, or absent), ``gender`` (str, or absent)."""
     if scale is None:
         scale = humanoid_leg_length(motion.skeleton) / source_leg_length(source_skeleton(), joint_map())

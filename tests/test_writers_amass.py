@@ -91,3 +91,28 @@ def test_no_root_trajectory_is_refused_naming_the_file(tmp_path):
     with pytest.raises(mf.FormatError, match=r"rootless\.npz.*no root trajectory"):
         mf.save(rootless, tmp_path / "rootless.npz")
     assert not (tmp_path / "rootless.npz").exists()
+
+
+def test_smpl_pickle_y_up_comes_out_z_up_on_the_floor(tmp_path):
+    """A y-up SMPL pickle (floor not stated: the reader puts the lowest foot on the floor) is written in AMASS's z-up
+    world where the humanoid stands: the input's joints turned to z up and moved by the reader's floor shift."""
+    import pickle
+
+    poses, trans, _ = synthetic_amass(tmp_path / "tmp.npz")
+    # the same body in a y-up world: turn the pelvis and the translation from z-up to y-up
+    z_to_y = np.array([[1.0, 0, 0], [0, 0, 1], [0, -1, 0]])
+    p_y = poses.copy()
+    p_y[:, :3] = rot.to_rotvec(rot.from_matrix(z_to_y @ rot.to_matrix(rot.from_rotvec(poses[:, :3]))))
+    t_y = (trans + smpl.REST_POSITIONS[0]) @ z_to_y.T - smpl.REST_POSITIONS[0]
+    (tmp_path / "in.pkl").write_bytes(pickle.dumps({"smpl_poses": p_y, "smpl_trans": t_y}))
+    motion = mf.load(tmp_path / "in.pkl", fps=60)
+    out = mf.save(motion, tmp_path / "out.npz")
+    with np.load(out) as z:
+        p_out = smpl_joint_positions(z["poses"], z["trans"])
+        assert str(z["gender"]) == "neutral"  # the pickle had none
+    shift = motion.metadata["smpl"]["ground_shift"] / motion.metadata["smpl"]["scale"]
+    err = np.linalg.norm(p_out - (smpl_joint_positions(poses, trans) - [0, 0, shift]), axis=-1)
+    print(f"SMPL y-up pickle -> AMASS joint position error: max {1e3 * err.max():.2e} mm")
+    assert err.max() < 1e-3
+    back = mf.load(out)
+    assert np.abs(back.kinematics.positions - motion.kinematics.positions).max() < 1e-3
