@@ -11,7 +11,7 @@ from types import ModuleType
 
 from motionfix.errors import FormatError
 
-__all__ = ["FORMATS", "find_format", "reader_for", "writer_for", "npz_members"]
+__all__ = ["FORMATS", "find_format", "reader_for", "writer_for", "writable_formats", "npz_members"]
 
 #: name -> (module, extensions). Formats sharing an extension are told apart by their module's ``sniff(path)``.
 FORMATS: dict[str, tuple[str, tuple[str, ...]]] = {
@@ -76,10 +76,14 @@ def writer_for(path: str | Path, format: str | None = None) -> ModuleType:
     name = find_format(path, for_writing=True, format=format)
     module = _module(name)
     if not hasattr(module, "save"):
-        writable = sorted(n for n in FORMATS if hasattr(_module(n), "save"))
         raise FormatError(path, f"motionfix reads {name} files but does not write them; writable formats: "
-                                f"{', '.join(writable)}")
+                                f"{', '.join(writable_formats())}")
     return module
+
+
+def writable_formats() -> dict[str, str]:
+    """Format name -> its usual extension, for every format with a writer (e.g. the command line's ``--to``)."""
+    return {n: exts[0] for n, (_, exts) in FORMATS.items() if hasattr(_module(n), "save")}
 
 
 def npz_members(path: str | Path) -> set[str]:

@@ -131,6 +131,10 @@ def test_format_choice():
     assert find_format("a.pkl", for_writing=True) == "mimickit"
     assert find_format("a.glb", for_writing=True) == "glb" and find_format("a.fbx", for_writing=True) == "fbx"
     assert writer_for("a.npz", format="isaaclab").__name__ == "data_formats.isaaclab"
+    from data_formats import writable_formats
+
+    assert writable_formats() == {"deepmimic": ".txt", "bvh": ".bvh", "amass": ".npz", "mimickit": ".pkl",
+                                  "isaaclab": ".npz", "glb": ".glb", "fbx": ".fbx"}
     with pytest.raises(ValueError, match="unknown format"):
         writer_for("a.npz", format="gltf2")
     with pytest.raises(mf.FormatError, match="does not write them"):
