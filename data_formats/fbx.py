@@ -45,7 +45,8 @@ def blender_environment() -> dict[str, str]:
     then its glTF importer finds no numpy."""
     import sys
 
-    own = {str(Path(p).resolve()) for p in {sys.prefix, sys.base_prefix, sys.exec_prefix}}
+    system = {"/", "/usr", "/usr/local"}  # a system interpreter's own folders are Blender's too
+    own = {str(Path(p).resolve()) for p in {sys.prefix, sys.base_prefix, sys.exec_prefix}} - system
     keep = [d for d in os.environ.get("PATH", "").split(os.pathsep)
             if d and not any(str(Path(d).resolve()).startswith(o + os.sep) for o in own)]
     return {**os.environ, "PATH": os.pathsep.join(keep)}
