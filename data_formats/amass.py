@@ -26,7 +26,7 @@ import numpy as np
 from motionfix.errors import FormatError
 from motionfix.fileio import atomic_write
 from motionfix.motion import Motion
-from motionfix.retarget import axis_conversion, source_global_rotations
+from motionfix.retarget import axis_conversion, retarget_rotations, source_global_rotations
 
 from . import smpl
 
@@ -36,6 +36,9 @@ EXTENSIONS = (".npz",)
 
 #: Number of shape coefficients of a neutral body.
 NEUTRAL_BETAS = 10
+#: Fixed-point steps (at most) and tolerance (rotation matrix entries) fitting the driven SMPL segments so that the
+#: file retargets to the motion written.
+_FIT_STEPS, _FIT_TOLERANCE = 8, 1e-9
 
 
 def load(path, **options) -> Motion:
@@ -76,13 +79,35 @@ def _from_input(motion: Motion, kept: Mapping[str, Any]) -> tuple[np.ndarray, np
     as_read = smpl.to_humanoid(poses_in, trans_in, motion.fps, world=w_in, scale=scale, skeleton=motion.skeleton)
     now = source_global_rotations(motion, source, mapping, w_in)
     then = source_global_rotations(as_read, source, mapping, w_in)
-    glob = np.empty_like(glob_in)
-    for i, name in enumerate(smpl.JOINTS):
-        if name in now:  # the humanoid's change of this segment, in the input world, applied to the input
-            glob[:, i] = now[name] @ np.swapaxes(then[name], -1, -2) @ glob_in[:, i]
-        else:
+
+    def compose(driven: Mapping[str, np.ndarray]) -> np.ndarray:
+        """(T, 24, 3, 3) SMPL globals: the driven joints' given, the others' input locals on their parents."""
+        glob = np.empty_like(glob_in)
+        for i, name in enumerate(smpl.JOINTS):
             pa = smpl.PARENTS[i]
-            glob[:, i] = local_in[:, i] if pa < 0 else glob[:, pa] @ local_in[:, i]
+            if name in driven:
+                glob[:, i] = driven[name]
+            else:
+                glob[:, i] = local_in[:, i] if pa < 0 else glob[:, pa] @ local_in[:, i]
+        return glob
+
+    def t(m: np.ndarray) -> np.ndarray:
+        return np.swapaxes(m, -1, -2)
+
+    # each driven SMPL segment turns by the humanoid's change of it (in the input world), applied to the input
+    driven = {n: now[n] @ t(then[n]) @ glob_in[:, smpl.JOINTS.index(n)] for n in now}
+    glob = compose(driven)
+    # the humanoid retargeting is not linear in the segments (hinge projection, upper-limb twist compensation): a
+    # few fixed-point steps make the file retarget to exactly this motion (no step at all for an unchanged one)
+    for _ in range(_FIT_STEPS):
+        got = source_global_rotations(retarget_rotations(source, mapping, glob, motion.root_position, motion.fps,
+                                                         world=w_in, skeleton=motion.skeleton),
+                                      source, mapping, w_in)
+        worst = max(float(np.abs(got[n] - now[n]).max()) for n in now)
+        if worst < _FIT_TOLERANCE:
+            break
+        driven = {n: now[n] @ t(got[n]) @ driven[n] for n in now}
+        glob = compose(driven)
     rest0 = source.rest_positions[0]
     hips_in = _hip_midpoint(source, source.positions(glob_in, trans_in + rest0))
     hips = hips_in + (motion.root_position - as_read.root_position) @ w_in / scale

@@ -116,3 +116,19 @@ def test_smpl_pickle_y_up_comes_out_z_up_on_the_floor(tmp_path):
     assert err.max() < 1e-3
     back = mf.load(out)
     assert np.abs(back.kinematics.positions - motion.kinematics.positions).max() < 1e-3
+
+
+def test_cleaned_smpl_written_as_amass_reads_back_as_the_cleaned_motion(tmp_path):
+    """The real workflow: AMASS in, ``trajopt.clean``, AMASS out: the file retargets to exactly the cleaned humanoid
+    and keeps the input's body (betas, gender)."""
+    import trajopt
+
+    _, _, betas = synthetic_amass(tmp_path / "in.npz", n=60, fps=30.0)
+    cleaned = trajopt.clean(mf.load(tmp_path / "in.npz")).motion
+    out = mf.save(cleaned, tmp_path / "out.npz")
+    with np.load(out) as z:
+        np.testing.assert_allclose(z["betas"], betas)
+        assert str(z["gender"]) == "female"
+    err = np.linalg.norm(mf.load(out).kinematics.positions - cleaned.kinematics.positions, axis=-1)
+    print(f"cleaned SMPL -> AMASS -> humanoid joint position error: max {1e3 * err.max():.2e} mm")
+    assert err.max() < 1e-3
