@@ -24,6 +24,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from .agent import Agent
 from .reward import TERMS
 
 __all__ = ["Rollout", "Collector", "CollectorPool", "rollout_seed", "resolve_workers"]
@@ -174,8 +175,6 @@ def _worker(conn, env_fns, seed: int, agent_args: tuple) -> None:
     rng_seed)`` with ``("ok", rollout)`` until ``("close",)``; any error is sent back as ``("error", traceback)``."""
     collector = None
     try:
-        from .ppo import Agent
-
         torch.set_num_threads(1)
         collector = Collector(env_fns, seed)
         agent = Agent(int(np.prod(collector.observation_space.shape)), int(np.prod(collector.action_space.shape)),
