@@ -41,7 +41,7 @@ def angular_speed_table(clips, cleaners, seed: int = 0) -> str:
 
 
 def main(argv=None) -> int:
-    from motionfix import bench
+    from motionfix.app import bench
     from motionfix.baselines import BASELINES
     from motionfix.fileio import atomic_write
 

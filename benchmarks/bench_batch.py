@@ -100,14 +100,14 @@ def warm_up(cleaner: str, path: Path) -> None:
 
 def run_engine(label: str, inputs, out: Path, args):
     """Clean ``inputs`` into ``out`` with the engine ``label``; returns (result, wall s, load before, load after)."""
-    from motionfix.batch import clean_many
+    from motionfix.app.batch import clean_many
 
     engine, workers = ("ray", 2) if label.startswith("ray2") else ("local", int(label.removeprefix("local")))
     ray = None
     if label == "ray2up":  # a cluster that is already running (as with --ray-address): its start is not timed
         import ray
 
-        from motionfix.batch.engines import THREAD_ENV
+        from motionfix.app.batch.engines import THREAD_ENV
 
         os.environ.update(THREAD_ENV)
         ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False, logging_level="warning")

@@ -56,7 +56,7 @@ def main(argv=None) -> int:
     ap.add_argument("--clips", nargs="*", default=None)
     ap.add_argument("--out", default=str(HERE / "bench_clean_quality"))
     args = ap.parse_args(argv)
-    from motionfix.bench import bench, register_cleaner
+    from motionfix.app.bench import bench, register_cleaner
 
     register_cleaner("trajopt_kinematic", _kinematic)
     result = bench(cleaners=list(CLEANERS), clips=args.clips, seeds=args.seeds)

@@ -3,7 +3,7 @@
 Run: ``OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 python benchmarks/bench_dynamics.py`` (writes ``bench_dynamics.md``
 and ``bench_dynamics.json`` beside this file; ``--quick`` uses four clips and skips the PyBullet section).
 
-1. **Scoreboard** (:func:`motionfix.bench.bench`, ground-truth mode: every shipped clip at 30 fps, corrupted with
+1. **Scoreboard** (:func:`motionfix.app.bench.bench`, ground-truth mode: every shipped clip at 30 fps, corrupted with
    ``motionfix.noise.corrupt`` seed 0, scored against the clean clip with contacts detected on it): the noisy input,
    the kinematic stage alone (``CleanConfig(dynamics=False)``) and kinematic + dynamics (the default), with the clean
    clips' own row. Targets: mean ``dynamics_residual_bw`` of the cleaned motion <= 0.05; kinematic metrics kept.
@@ -75,7 +75,7 @@ def _cleaners(per_clip: list):
 
 
 def scoreboard(clips):
-    from motionfix.bench import bench
+    from motionfix.app.bench import bench
 
     per_clip: list = []
     result = bench(_cleaners(per_clip), clips=clips, seeds=1)
@@ -160,7 +160,7 @@ def speed_table(lengths=(150, 300, 600), repeats: int = 3):
 
 def track_table(names):
     import trajopt
-    from motionfix.bench import load_clips
+    from motionfix.app.bench import load_clips
     from motionfix.noise import corrupt
     from rl.track import track
 
@@ -190,7 +190,7 @@ def gate_table(clips):
     import dataclasses
 
     import trajopt
-    from motionfix.bench import bench, get_cleaner
+    from motionfix.app.bench import bench, get_cleaner
     from trajopt.dynamics import apply_to_clean, config_from_clean
 
     own: dict[str, list] = {}
@@ -249,7 +249,7 @@ def main(argv=None) -> int:
              f"total {time.perf_counter() - t_start:.0f} s. All numbers from this one run. Allocator: "
              + ("glibc's trim and mmap thresholds raised, as the `motionfix` command line does "
                 "(`motionfix.allocator.keep_freed_memory`)" if tuned else "glibc's defaults") + ".", "",
-             "## 1. Scoreboard (`motionfix.bench.bench`, ground truth and own contacts, level floor)", "",
+             "## 1. Scoreboard (`motionfix.app.bench.bench`, ground truth and own contacts, level floor)", "",
              board.to_markdown(), ""]
     keys = ["dynamics_residual_bw", "dynamics_residual_labelled_bw", "mpjpe_mm", "accel_error_mm_per_frame2",
             "foot_skating_mm_per_frame", "penetration_mean_mm"]

@@ -11,6 +11,8 @@ from types import ModuleType
 
 from motionfix.errors import FormatError
 
+from .npz import npz_members
+
 __all__ = ["FORMATS", "find_format", "reader_for", "writer_for", "npz_members"]
 
 #: name -> (module, extensions). Formats sharing an extension are told apart by their module's ``sniff(path)``.
@@ -66,14 +68,3 @@ def reader_for(path: str | Path, format: str | None = None) -> ModuleType:
 
 def writer_for(path: str | Path, format: str | None = None) -> ModuleType:
     return _module(find_format(path, for_writing=True, format=format))
-
-
-def npz_members(path: str | Path) -> set[str]:
-    """Array names stored in an ``.npz`` archive (without opening any array); empty if it is not a zip archive."""
-    import zipfile
-
-    try:
-        with zipfile.ZipFile(path) as z:
-            return {n[:-4] if n.endswith(".npy") else n for n in z.namelist()}
-    except (zipfile.BadZipFile, OSError):
-        return set()

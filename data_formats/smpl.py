@@ -25,7 +25,7 @@ from motionfix.retarget import (JointMap, SourceSkeleton, axis_conversion, human
                                 source_global_rotations, source_leg_length)
 from motionfix.skeleton import Skeleton
 
-from . import npz_members
+from .npz import npz_members
 
 __all__ = ["load", "sniff", "JOINTS", "PARENTS", "REST_POSITIONS", "TO_HUMANOID", "source_skeleton", "joint_map",
            "to_humanoid", "from_humanoid", "pose_matrices"]

@@ -26,7 +26,7 @@ from motionfix.retarget import (axis_conversion, humanoid_leg_length, leg_length
                                 rescale_to_humanoid)
 from motionfix.skeleton import Skeleton
 
-from . import npz_members
+from .npz import npz_members
 
 from .openpose import BODY_25B, Keypoints2D
 

@@ -1,5 +1,6 @@
+"""``python -m motionfix``: the command line (:mod:`motionfix.app.cli`; part of the application floor)."""
 import sys
 
-from .cli import main
+from motionfix.app.cli import main
 
 sys.exit(main())

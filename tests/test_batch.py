@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 
 import motionfix as mf
-from motionfix.batch import REASONS, Manifest, clean_many, read_records
+from motionfix.app.batch import REASONS, Manifest, clean_many, read_records
 from motionfix.noise import corrupt
 
 FAST = "motionfix.baselines:savgol"
@@ -229,7 +229,7 @@ def test_a_pool_that_breaks_between_clips_is_rebuilt(tmp_path, monkeypatch):
     from concurrent.futures import ProcessPoolExecutor
     from concurrent.futures.process import BrokenProcessPool
 
-    from motionfix.batch import engines
+    from motionfix.app.batch import engines
 
     pools = []
 
@@ -400,7 +400,7 @@ def test_ctrl_c_leaves_no_partial_files_and_the_rerun_finishes(tmp_path):
 
 
 def test_cli_help_and_errors(tmp_path, capsys):
-    from motionfix.cli import main
+    from motionfix.app.cli import main
 
     with pytest.raises(SystemExit) as e:
         main(["batch", "--help"])
@@ -442,7 +442,7 @@ def test_script_without_main_guard_gets_a_clear_error_not_an_endless_respawn(tmp
     while starting. The run stops after a few such pools with an error that says what to do."""
     make_clips(tmp_path / "in", ("walk",))
     script = tmp_path / "unguarded.py"
-    script.write_text("from motionfix.batch import clean_many\n"
+    script.write_text("from motionfix.app.batch import clean_many\n"
                       f"clean_many({str(tmp_path / 'in')!r}, {str(tmp_path / 'out')!r}, engine='local', workers=2, "
                       f"show_progress=False, cleaner={FAST!r})\n")
     proc = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120)
@@ -454,7 +454,7 @@ def test_config_digest_follows_the_contents_of_files_the_config_names(tmp_path):
     """Editing a contact-override file (same name) makes earlier outputs out of date; so does creating it."""
     from trajopt import CleanConfig
 
-    from motionfix.batch.tasks import config_digest
+    from motionfix.app.batch.tasks import config_digest
 
     f = tmp_path / "contacts.json"
     cfg = CleanConfig(contacts_file=str(f))
@@ -468,11 +468,11 @@ def test_config_digest_follows_the_contents_of_files_the_config_names(tmp_path):
 
 
 def test_cli_batch_with_reports(tmp_path, capsys):
-    from motionfix.cli import main
+    from motionfix.app.cli import main
 
     from trajopt import CleanConfig
 
-    from motionfix.batch.tasks import config_digest
+    from motionfix.app.batch.tasks import config_digest
 
     make_clips(tmp_path / "in", ("run",))
     (tmp_path / "in" / "junk.txt").write_text("[]")

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 import motionfix as mf
-from motionfix.batch import clean_many, read_records
+from motionfix.app.batch import clean_many, read_records
 from motionfix.noise import corrupt
 
 ray = pytest.importorskip("ray")

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 import motionfix as mf
-from motionfix import bench
-from motionfix.cli import main
+from motionfix.app import bench
+from motionfix.app.cli import main
 from motionfix.metrics import METRICS
 
 
@@ -88,7 +88,7 @@ def test_failing_cleaners_are_reported_not_scored():
 
 def test_trajopt_is_registered_lazily():
     assert "trajopt" in bench.CLEANERS
-    code = "import motionfix.bench, sys; print('trajopt' in sys.modules, 'torch' in sys.modules)"
+    code = "import motionfix.app.bench, sys; print('trajopt' in sys.modules, 'torch' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
     assert out == ["False", "False"]
 

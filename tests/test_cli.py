@@ -6,7 +6,7 @@ import sys
 import pytest
 
 import motionfix as mf
-from motionfix.cli import main
+from motionfix.app.cli import main
 
 
 def run_cli(*args):
@@ -44,7 +44,7 @@ def test_errors_are_one_line_without_traceback(tmp_path):
 def test_usage_errors_exit_2_and_every_command_has_help():
     assert run_cli().returncode == 2
     assert run_cli("info").returncode == 2
-    from motionfix.cli import build_parser
+    from motionfix.app.cli import build_parser
 
     sub = next(a for a in build_parser()._actions if a.dest == "command")
     assert {"info", "convert"} <= set(sub.choices)

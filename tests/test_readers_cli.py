@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import motionfix as mf
-from motionfix.cli import main
+from motionfix.app.cli import main
 
 DATA = Path(__file__).parent / "data"
 

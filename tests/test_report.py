@@ -199,7 +199,7 @@ def test_line_plot_keeps_spikes_and_breaks_at_nan():
 
 
 def test_report_command(tmp_path, walk, capsys):
-    from motionfix.cli import main
+    from motionfix.app.cli import main
 
     before = tmp_path / "before.txt"
     mf.save(corrupt(walk, seed=5), before)
@@ -287,7 +287,7 @@ def test_failed_clean_result_shows_the_input_and_why(tmp_path, cleaned):
 
 
 def test_report_command_embeds_the_video(tmp_path, walk):
-    from motionfix.cli import main
+    from motionfix.app.cli import main
 
     before = tmp_path / "before.txt"
     mf.save(corrupt(walk.slice(0, 12), seed=1), before)
@@ -301,7 +301,7 @@ def test_report_command_embeds_the_video(tmp_path, walk):
 
 
 def test_clean_command_writes_the_report(tmp_path, walk):
-    from motionfix.cli import main
+    from motionfix.app.cli import main
 
     src = tmp_path / "noisy.txt"
     mf.save(corrupt(walk.slice(0, 24), seed=7), src)
@@ -316,7 +316,7 @@ def test_clean_command_writes_the_report(tmp_path, walk):
 
 
 def test_clean_command_reports_an_unconverged_solve(tmp_path, walk, capsys):
-    from motionfix.cli import main
+    from motionfix.app.cli import main
 
     src = tmp_path / "noisy.txt"
     mf.save(corrupt(walk.slice(0, 24), seed=7), src)
@@ -357,7 +357,7 @@ def test_dynamics_stage_plots(tmp_path, cleaned):
 
 
 def test_report_command_reads_the_clean_summary(tmp_path, walk):
-    from motionfix.cli import main
+    from motionfix.app.cli import main
     from motionfix.contacts import ContactSchedule, estimate_ground
     from motionfix.errors import FormatError
 

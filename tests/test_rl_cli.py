@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import motionfix as mf
-from motionfix.cli import main
+from motionfix.app.cli import main
 from rl import TrackConfig, track
 
 

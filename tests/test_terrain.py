@@ -137,7 +137,7 @@ def test_stair_penetration_is_measured_against_the_steps():
 def test_clean_cli_with_terrain(tmp_path, capsys):
     import json
 
-    from motionfix.cli import main
+    from motionfix.app.cli import main
 
     flat = tmp_path / "floor.obj"
     slope(0.0, size=30.0).export(flat)

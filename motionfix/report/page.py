@@ -610,7 +610,7 @@ def imitation_html(run_dir: str | Path) -> str:
 def render_html(c: ReportContent, *, title: str | None = None, video: str | Path | None = None,
                 imitation: str | Path | None = None) -> str:
     """The page as one HTML string (``imitation``: a ``motionfix imitate`` run folder whose learning curves to show)."""
-    from .. import __version__
+    from .._version import __version__
 
     src = c.before.metadata.get("source") or "input"
     title = title or f"motionfix report: {Path(str(src)).name}"

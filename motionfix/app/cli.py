@@ -1,4 +1,4 @@
-"""The ``motionfix`` command line. Each subcommand lives in its own module of :mod:`motionfix.commands`, found
+"""The ``motionfix`` command line. Each subcommand lives in its own module of :mod:`motionfix.app.commands`, found
 automatically: the module defines ``ORDER`` (an int, its place in ``--help``) and ``add_parser(subparsers)``, which
 registers the subcommand with ``set_defaults(func=run)``; ``run(args)`` returns an exit code. Modules import heavy
 dependencies inside ``run`` so that ``--help`` stays fast.
@@ -16,7 +16,7 @@ __all__ = ["main", "build_parser", "command_modules"]
 
 
 def command_modules() -> list:
-    """The subcommand modules of :mod:`motionfix.commands`, in ``ORDER``."""
+    """The subcommand modules of :mod:`motionfix.app.commands`, in ``ORDER``."""
     import pkgutil
 
     from . import commands
@@ -31,7 +31,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="motionfix",
         description="Clean estimated human motion into physically consistent DeepMimic reference motion.")
     parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
-    from . import __version__
+    from motionfix import __version__
 
     parser.add_argument("--version", action="version", version=f"motionfix {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
@@ -44,7 +44,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    from .allocator import keep_freed_memory
+    from motionfix.allocator import keep_freed_memory
 
     keep_freed_memory()  # a long numerical run: keep freed arrays' memory for reuse (motionfix.allocator)
     try:

@@ -36,7 +36,7 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    from motionfix.batch import clean_many
+    from motionfix.app.batch import clean_many
 
     if args.engine != "ray" and args.ray_address:
         raise ValueError("--ray-address needs --engine ray")

@@ -1,12 +1,12 @@
 """Clean whole datasets: :func:`clean_many` on all local cores (a process pool) or on a Ray cluster.
 
->>> from motionfix.batch import clean_many
+>>> from motionfix.app.batch import clean_many
 >>> result = clean_many("clips/", "cleaned/", config=None, engine="local")   # doctest: +SKIP
 >>> print(result.summary())                                                   # doctest: +SKIP
 
 One clip per task; each clip's outputs are written atomically by the parent process and recorded in a JSON-lines
-manifest (:mod:`motionfix.batch.manifest`), so a rerun skips what is done, a failing or hanging clip is recorded as
-failed while the others go on, and a killed worker's clip is run again. See :mod:`motionfix.batch.engines`.
+manifest (:mod:`motionfix.app.batch.manifest`), so a rerun skips what is done, a failing or hanging clip is recorded as
+failed while the others go on, and a killed worker's clip is run again. See :mod:`motionfix.app.batch.engines`.
 """
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Engines run :func:`~motionfix.batch.tasks.clean_clip` over a batch's clips and hand every outcome to the parent.
+"""Engines run :func:`~motionfix.app.batch.tasks.clean_clip` over a batch's clips and hand every outcome to the parent.
 
 An engine's :meth:`run` calls ``commit(task, outcome)`` in the calling process exactly once per task, in completion
 order; the caller writes the outputs and the manifest. Engines:
@@ -115,7 +115,7 @@ def _init_worker(queue, modules: tuple[str, ...] = ()) -> None:
     _started_queue = queue
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops the workers
     _limit_threads()
-    from ..allocator import keep_freed_memory
+    from motionfix.allocator import keep_freed_memory
 
     keep_freed_memory()  # the workers' own processes: as the command line's
     _warm(modules)

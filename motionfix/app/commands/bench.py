@@ -28,7 +28,7 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     import json
 
-    from motionfix import bench
+    from motionfix.app import bench
     from motionfix.fileio import atomic_write, check_output_path
 
     for out in (args.json, args.markdown):

@@ -8,7 +8,7 @@ length, so the manifest never holds a partial record. Reading tolerates a partia
 Record fields:
     input: absolute input path. output: output motion file name (in the output directory), or ``null``.
     files: output kind -> file name. outputs_sha256: output kind -> SHA-256 of the written file.
-    status: ``"ok"`` | ``"failed"``. reason: failure reason (:data:`motionfix.batch.tasks.REASONS`) or ``null``.
+    status: ``"ok"`` | ``"failed"``. reason: failure reason (:data:`motionfix.app.batch.tasks.REASONS`) or ``null``.
     error: one-line message or ``null``. clean_status: the cleaner's status. metrics: ``{"before": {}, "after": {}}``.
     seconds: wall time of the clip, s. cpu_seconds: its worker's CPU time, s. frames: input frames.
     attempts: times the clip was started.

@@ -142,7 +142,7 @@ def _jsonable(v):
 def config_digest(config, cleaner: str = DEFAULT_CLEANER, report: bool = False) -> str:
     """SHA-256 of everything besides the input that decides a clip's outputs: cleaner, its config, report flag and the
     motionfix version. A change of any of them makes earlier outputs out of date."""
-    from motionfix import __version__
+    from motionfix._version import __version__
 
     doc = {"cleaner": cleaner, "config": _jsonable(config), "config_type": type(config).__qualname__,
            "report": bool(report), "motionfix": __version__, "files": _config_file_digests(config)}
@@ -192,14 +192,15 @@ def clean_clip(task: ClipTask) -> ClipOutcome:
 
 
 def _clean_clip(task: ClipTask, t0: float) -> ClipOutcome:
-    import motionfix as mf
     from motionfix.errors import FormatError, SolveError
+    from motionfix.io import load
+    from motionfix.motion import Motion
 
     def elapsed():
         return time.perf_counter() - t0
 
     try:
-        motion = mf.load(task.input)
+        motion = load(task.input)
     except FormatError as e:
         return ClipOutcome.failure("format_error", str(e), seconds=elapsed())
     except OSError as e:
@@ -218,7 +219,7 @@ def _clean_clip(task: ClipTask, t0: float) -> ClipOutcome:
     except (ValueError, RuntimeError, ArithmeticError) as e:
         return ClipOutcome.failure("solve_error", f"{task.input}: {type(e).__name__}: {e}", seconds=elapsed(),
                                    frames=frames)
-    if isinstance(result, mf.Motion):
+    if isinstance(result, Motion):
         cleaned, status, contacts, ground, warnings = result, "converged", None, None, ()
     else:
         cleaned, status = result.motion, result.status
@@ -270,23 +271,23 @@ def _diagnostic_report(task: ClipTask, motion, result) -> dict[str, bytes]:
 
 def _report_bytes(tmp: Path, task: ClipTask, motion, cleaned, result) -> bytes:
     """The clip's HTML report (``cleaned`` ``None``: the report of a failed result), made in ``tmp``."""
-    import motionfix as mf
     from motionfix import report
+    from motionfix.motion import Motion
 
     rp = tmp / task.file_names()["report"]
-    report.write(motion, cleaned, rp, result=None if isinstance(result, mf.Motion) else result)
+    report.write(motion, cleaned, rp, result=None if isinstance(result, Motion) else result)
     return rp.read_bytes()
 
 
 def _render_files(task: ClipTask, motion, cleaned, result) -> dict[str, bytes]:
     """The cleaned motion file (and the report) as bytes, made in a private temporary directory."""
-    import motionfix as mf
+    from motionfix.io import save
 
     names = task.file_names()
     files: dict[str, bytes] = {}
     with tempfile.TemporaryDirectory(prefix="motionfix-batch-") as tmp:
         out = Path(tmp) / names["motion"]
-        mf.save(cleaned, out)
+        save(cleaned, out)
         files["motion"] = out.read_bytes()
         if task.report:
             files["report"] = _report_bytes(Path(tmp), task, motion, cleaned, result)

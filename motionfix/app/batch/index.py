@@ -165,7 +165,7 @@ rect.b{fill:#999}rect.a{fill:#2a6fdb}line.axis{stroke:#444}svg text{font-size:10
 
 
 def render_index(result) -> str:
-    """The dataset page of a :class:`~motionfix.batch.BatchResult` as one self-contained HTML document."""
+    """The dataset page of a :class:`~motionfix.app.batch.BatchResult` as one self-contained HTML document."""
     info = _metric_info()
     recs = result.records
     ok = [r for r in recs if r.get("status") == "ok"]

@@ -28,8 +28,8 @@ from typing import Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
-from .metrics import METRICS, evaluate
-from .motion import Motion
+from motionfix.metrics import METRICS, evaluate
+from motionfix.motion import Motion
 
 __all__ = ["CLEANERS", "Cleaner", "RunRecord", "CleanerRow", "BenchResult", "bench", "bench_estimates",
            "get_cleaner", "register_cleaner", "load_clips", "run_cleaner", "CleanerFailure", "BENCH_FPS",
@@ -56,7 +56,7 @@ def _trajopt(motion: Motion) -> Motion:
     """``trajopt.clean(motion).motion``; raises :class:`~motionfix.errors.SolveError` unless it converged."""
     import trajopt
 
-    from .errors import SolveError
+    from motionfix.errors import SolveError
 
     result = trajopt.clean(motion)
     if result.status != "converged":
@@ -65,7 +65,7 @@ def _trajopt(motion: Motion) -> Motion:
 
 
 def _baseline_cleaners() -> dict[str, Cleaner]:
-    from .baselines import BASELINES
+    from motionfix.baselines import BASELINES
 
     return dict(BASELINES)
 
@@ -162,7 +162,7 @@ class BenchResult:
 
     def calibration_line(self) -> str:
         """The noise model's calibration as achieved here (identity row vs. the targets), or ``""``."""
-        from .noise import CALIBRATION
+        from motionfix.noise import CALIBRATION
 
         if self.mode != "ground_truth":
             return ""
@@ -313,8 +313,8 @@ def _score(out: Motion, **kwargs) -> dict[str, float]:
 
 def load_clips(clips: Iterable[str | Path] | None = None, fps: float | None = BENCH_FPS) -> list[tuple[str, Motion]]:
     """``(name, motion)`` for shipped clip names (``walk``, ``example:walk``) or files, resampled to ``fps``."""
-    from .io import example_clips, example_path, load
-    from .resample import resample
+    from motionfix.io import example_clips, example_path, load
+    from motionfix.resample import resample
 
     names = list(example_clips()) if clips is None else [str(c) for c in clips]
     shipped = set(example_clips())
@@ -342,7 +342,7 @@ def _aggregate(name: str, runs: list[RunRecord]) -> CleanerRow:
 
 
 def _cleaners(cleaners: Sequence[str] | Mapping[str, Cleaner] | None) -> dict[str, Cleaner]:
-    from .baselines import BASELINES
+    from motionfix.baselines import BASELINES
 
     if cleaners is None:
         return dict(BASELINES)
@@ -365,10 +365,10 @@ def bench(cleaners: Sequence[str] | Mapping[str, Cleaner] | None = None, clips=N
         reference: add the ``(clean reference)`` row.
         show_progress: show a progress bar on a terminal.
     """
-    from .contacts import detect_contacts
-    from .ground import PlaneGround
-    from .noise import corrupt
-    from .progress import Progress
+    from motionfix.contacts import detect_contacts
+    from motionfix.ground import PlaneGround
+    from motionfix.noise import corrupt
+    from motionfix.progress import Progress
 
     if seeds < 1:
         raise ValueError(f"seeds must be >= 1, got {seeds}")
@@ -407,9 +407,9 @@ def bench_estimates(files: Sequence[str | Path], cleaners: Sequence[str] | Mappi
     The ground is estimated once per input (:func:`motionfix.contacts.estimate_ground`) and shared by all cleaners;
     contacts are detected on each cleaned motion against it.
     """
-    from .contacts import estimate_ground
-    from .io import load
-    from .progress import Progress
+    from motionfix.contacts import estimate_ground
+    from motionfix.io import load
+    from motionfix.progress import Progress
 
     table = _cleaners(cleaners)
     if not files:

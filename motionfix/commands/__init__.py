@@ -1,1 +1,0 @@
-"""Subcommands of the ``motionfix`` CLI, one module each (see :mod:`motionfix.cli`)."""
