@@ -7,45 +7,15 @@ the motion's metadata say so.
 """
 from __future__ import annotations
 
-import argparse
 import json
-from dataclasses import fields
 from pathlib import Path
+
+from motionfix.app.flags import add_config_flags, apply_flags, config_flags
 
 ORDER = 30
 
-#: help text of each CleanConfig field's option (``--field-name``)
-_HELP = {
-    "rotation_sigma": "fidelity scale of joint rotations, rad",
-    "root_rotation_sigma": "fidelity scale of the root orientation, rad",
-    "twist_sigma": "fidelity scale of twist about each bone, rad",
-    "translation_sigma": "fidelity scale of the root position, m",
-    "point_sigma": "fidelity scale of observed 3D points, m",
-    "keypoint_sigma": "fidelity scale of observed 2D keypoints, px",
-    "huber": "robust-loss threshold, in sigmas",
-    "regularization": "confidence-independent pull towards the input (relative)",
-    "accel_sigma": "acceleration scale of body points, m/s^2 (smaller is smoother)",
-    "jerk_sigma": "jerk scale of body points, m/s^3 (0: off)",
-    "hinge_accel_sigma": "angular acceleration scale of knees and elbows, rad/s^2",
-    "stance": "keep stance points fixed during contacts",
-    "ground_contact": "keep stance points on the ground",
-    "penetration": "keep every collision shape above the ground",
-    "joint_limits": "keep hinge angles within the URDF limits",
-    "constraint_tolerance": "largest stance/contact violation accepted, m",
-    "inequality_tolerance": "largest penetration (m) / joint-limit excess (rad) accepted",
-    "penetration_margin": "clearance kept above the ground, m",
-    "ground_height": "known level floor height, m (default: estimated from stance points)",
-    "place_on_floor": "move the input so that its estimated ground is the floor y = 0",
-    "flight_fall": "a detected flight whose CoM falls slower than this share of g is a missed stance (0: off)",
-    "contacts_file": "contact overrides file (JSON/TOML frame ranges)",
-    "max_iterations": "Gauss-Newton iterations per window",
-    "window": "frames per solver window",
-    "overlap": "frames shared by consecutive windows",
-    "dynamics": "run the physically consistent stage after the kinematic solve (--no-dynamics skips it)",
-    "friction": "friction coefficient of the contact cones (dynamics stage)",
-    "dynamics_time_limit": "time limit of the dynamics stage, s",
-    "terrain": "terrain mesh file (OBJ, STL, PLY, GLB) to use as the ground",
-}
+#: more spellings of generated options, by field
+ALIASES = {"contacts_file": ["--contacts"]}
 
 
 def add_parser(sub) -> None:
@@ -55,33 +25,20 @@ def add_parser(sub) -> None:
         "clean", help="clean a motion: smooth, foot-locked, on the ground, within joint limits",
         description="Run the trajectory optimizer on IN and write OUT (format by extension), the resolved config "
                     "(OUT.config.toml) and a summary (OUT.clean.json). Options override --config, which overrides "
-                    "the defaults.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                    "the defaults.")
     p.add_argument("input", help="input motion file (or example:NAME)")
     p.add_argument("-o", "--output", required=True, help="output motion file")
-    p.add_argument("--config", default=None, help="clean configuration file (TOML or JSON)")
-    p.add_argument("--contacts", dest="contacts_file_cli", default=None, metavar="FILE",
-                   help="contact overrides file (same as --contacts-file)")
+    p.add_argument("--config", default=None, metavar="FILE",
+                   help="clean configuration file (TOML or JSON; the keys are the options below, without --)")
     p.add_argument("--allow-unconverged", action="store_true",
                    help="write the result even if the solve did not converge (marked in its metadata)")
     p.add_argument("--quiet", action="store_true", help="print nothing on success")
     p.add_argument("--report", default=None, metavar="REPORT_HTML",
                    help="also write the HTML quality report, and its metrics JSON beside it (REPORT.metrics.json); "
                         "written for an unconverged or failed solve too, saying why")
-    group = p.add_argument_group("optimizer options (trajopt.CleanConfig)")
-    defaults = CleanConfig()
-    for f in fields(CleanConfig):
-        flag = "--" + f.name.replace("_", "-")
-        d = getattr(defaults, f.name)
-        help_ = _HELP.get(f.name, f.name) + f" (default {d})"
-        if isinstance(d, bool):
-            group.add_argument(flag, dest=f.name, action=argparse.BooleanOptionalAction, default=None, help=help_)
-        elif f.name in ("ground_height",):
-            group.add_argument(flag, dest=f.name, type=float, default=None, help=help_)
-        elif f.name in ("contacts_file", "terrain"):
-            group.add_argument(flag, dest=f.name, default=None, help=help_)
-        else:
-            group.add_argument(flag, dest=f.name, type=type(d), default=None, help=help_)
+    group = p.add_argument_group("optimizer options (trajopt.CleanConfig; a nested table's options are "
+                                 "--TABLE-OPTION)")
+    add_config_flags(group, CleanConfig, aliases=ALIASES)
     p.set_defaults(func=run)
 
 
@@ -90,10 +47,7 @@ def resolve_config(args):
     from trajopt.config import CleanConfig
 
     config = CleanConfig.load(args.config) if args.config else CleanConfig()
-    changes = {f.name: getattr(args, f.name) for f in fields(CleanConfig) if getattr(args, f.name, None) is not None}
-    if getattr(args, "contacts_file_cli", None):
-        changes["contacts_file"] = args.contacts_file_cli
-    return config.replace(**changes) if changes else config
+    return apply_flags(config, config_flags(CleanConfig), args)
 
 
 def sidecar_paths(output: str | Path) -> tuple[Path, Path]:
