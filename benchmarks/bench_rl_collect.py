@@ -40,7 +40,8 @@ def _learner_seconds(obs_dim: int, act_dim: int, threads: int, repeats: int = 2)
     """Best wall time of one PPO update (EPOCHS x MINIBATCHES on BATCH random samples) on ``threads`` threads."""
     import torch
 
-    from rl.ppo import Agent, ppo_loss
+    from rl.agent import Agent
+    from rl.ppo import ppo_loss
 
     torch.set_num_threads(threads)
     agent = Agent(obs_dim, act_dim, (256, 256), -1.6)
@@ -72,9 +73,9 @@ def main() -> dict:
     from bench_rl_learning import references
     from motionfix.fileio import atomic_write
     from data_formats import deepmimic
+    from rl.agent import Agent
     from rl.config import EnvConfig
     from rl.imitate import EnvFactory
-    from rl.ppo import Agent
     from rl.rollout import Collector, CollectorPool, rollout_seed
 
     work = Path(os.environ.get("TMPDIR", "/tmp")) / "motionfix_bench_rl_collect"

@@ -112,7 +112,7 @@ class Collector:
         self.ep_return, self.ep_length = np.zeros(n), np.zeros(n, dtype=int)
 
     def collect(self, agent, steps: int, gamma: float, generator: torch.Generator) -> Rollout:
-        """Step every environment ``steps`` times with ``agent`` (an :class:`rl.ppo.Agent`; its observation
+        """Step every environment ``steps`` times with ``agent`` (an :class:`rl.agent.Agent`; its observation
         statistics are not updated here)."""
         n = self.envs.num_envs
         obs_dim = int(np.prod(self.observation_space.shape))
@@ -208,7 +208,7 @@ class CollectorPool:
         env_fns: environment factories (picklable when there are workers).
         workers: :attr:`PPOConfig.workers <rl.config.PPOConfig.workers>`.
         seed: the first environment's reset seed (environment ``i`` gets ``seed + i``).
-        agent_args: ``(hidden, init_log_std, normalize_obs)`` of the :class:`rl.ppo.Agent` the workers rebuild.
+        agent_args: ``(hidden, init_log_std, normalize_obs)`` of the :class:`rl.agent.Agent` the workers rebuild.
     """
 
     def __init__(self, env_fns: Sequence[Callable[[], gym.Env]], workers: int, seed: int, agent_args: tuple):

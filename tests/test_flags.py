@@ -40,7 +40,7 @@ class Outer:
     sizes: tuple[int, ...] = option((256, 256), "hidden layer sizes")
     secret: float = option(2.0, "only in the config file", cli=False)
     legacy: float = 5.0
-    inner: Inner = option(default_factory=Inner, help="the inner stage's options")
+    inner: Inner = option(default_factory=lambda: Inner(tolerance=2e-3), help="the inner stage's options")
 
 
 def _parser():
@@ -56,7 +56,7 @@ def test_flags_from_metadata_and_docstring():
     text = p.format_help()
     assert "fidelity scale of joint rotations (rad) [default: 0.1]" in " ".join(text.split())
     assert "a field documented only here, over two lines [default: 5]" in " ".join(text.split())
-    assert "--inner-tolerance X" in text and "largest residual accepted (m) [default: 0.001]" in text
+    assert "--inner-tolerance X" in text and "largest residual accepted (m) [default: 0.002]" in text
     assert "--smooth, --no-smooth" in text and "[default: on]" in text
     assert "--secret" not in text
     assert "known floor height (none: estimated) (m)\n" in text  # no default shown for None
@@ -73,6 +73,7 @@ def test_parse_and_apply():
     cfg = apply_flags(base, flags, args)
     assert (cfg.sigma, cfg.smooth, cfg.height, cfg.path, cfg.sizes) == (0.2, False, -0.5, "c.json", (64, 32))
     assert cfg.inner == Inner(tolerance=0.01, mode="exact") and cfg.steps == 400
+    assert apply_flags(base, flags, p.parse_args(["--inner-mode", "exact"])).inner == Inner(2e-3, "exact")
     assert p.parse_args(["--path", "d.json"]).path == "d.json"  # --contacts and --path: one option
     with pytest.raises(SystemExit):
         p.parse_args(["--inner-mode", "slow"])

@@ -11,8 +11,8 @@ import torch
 
 from motionfix.errors import FormatError
 from rl.config import PPOConfig, RunConfig, to_dict
-from rl.ppo import (Agent, RunningMeanStd, adapt_learning_rate, compute_gae, load_checkpoint, ppo_loss,
-                    save_checkpoint, train)
+from rl.agent import Agent, RunningMeanStd
+from rl.ppo import adapt_learning_rate, compute_gae, load_checkpoint, ppo_loss, save_checkpoint, train
 
 
 # ---- an easy task: match the action to a linear function of the observation --------------------------------------
@@ -138,6 +138,12 @@ def test_running_mean_std_matches_numpy():
         rms.update(torch.as_tensor(b))
     all_ = np.concatenate(batches)
     assert np.allclose(rms.mean.numpy(), all_.mean(0)) and np.allclose(rms.var.numpy(), all_.var(0))
+
+
+def test_the_network_is_re_exported_from_rl_ppo():
+    import rl.ppo
+
+    assert rl.ppo.Agent is Agent and rl.ppo.RunningMeanStd is RunningMeanStd
 
 
 def test_ppo_config_is_checked():

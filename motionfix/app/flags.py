@@ -106,11 +106,12 @@ def undocumented(cls) -> list[str]:
     return out
 
 
-def config_flags(cls, *, prefix: tuple[str, ...] = ()) -> list[Flag]:
-    """The :class:`Flag` of every command-line field of the config dataclass ``cls`` (nested ones included)."""
+def config_flags(cls, *, prefix: tuple[str, ...] = (), defaults=None) -> list[Flag]:
+    """The :class:`Flag` of every command-line field of the config dataclass ``cls`` (nested ones included, with the
+    defaults of the enclosing config's own default instance)."""
     hints = typing.get_type_hints(cls)
     doc = docstring_help(cls)
-    defaults = cls()
+    defaults = cls() if defaults is None else defaults
     out = []
     for f in dataclasses.fields(cls):
         info = option_info(f)
@@ -119,7 +120,7 @@ def config_flags(cls, *, prefix: tuple[str, ...] = ()) -> list[Flag]:
         tp, _ = _strip_none(hints[f.name])
         path = (*prefix, f.name)
         if dataclasses.is_dataclass(tp) and isinstance(tp, type):
-            out.extend(config_flags(tp, prefix=path))
+            out.extend(config_flags(tp, prefix=path, defaults=getattr(defaults, f.name)))
             continue
         name = "-".join(p.replace("_", "-") for p in path)
         out.append(Flag(path, (f"--{name}",), _NEST.join(path), _help_of(f, cls, doc), getattr(defaults, f.name), tp))
