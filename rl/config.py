@@ -1,15 +1,18 @@
 """Typed configuration of the imitation stage: environment, PD gains, helper wrench and PPO.
 
-Every config is a frozen dataclass whose fields are documented with units; ``to_dict``/``from_dict`` round-trip it
-through JSON (the run folder keeps ``config.json``). Gains are addressed by joint name, never by index.
+Every config is a frozen dataclass whose fields declare their help and unit (:func:`motionfix.options.option`, from
+which the command line's flags are generated); ``to_dict``/``from_dict`` round-trip it through JSON (the run folder
+keeps ``config.json``). Gains are addressed by joint name, never by index.
 """
 from __future__ import annotations
 
 import dataclasses
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
+
+from motionfix.options import option
 
 __all__ = ["JointGains", "default_gains", "EnvConfig", "TrackConfig", "PPOConfig", "to_dict", "from_dict",
            "RunConfig"]
@@ -17,18 +20,11 @@ __all__ = ["JointGains", "default_gains", "EnvConfig", "TrackConfig", "PPOConfig
 
 @dataclass(frozen=True)
 class JointGains:
-    """Stable-PD gains of one joint (applied to every rotational degree of freedom of the joint).
+    """Stable-PD gains of one joint (applied to every rotational degree of freedom of the joint)."""
 
-    Attributes:
-        kp: position gain, N m / rad.
-        kd: velocity gain, N m s / rad.
-        max_force: torque limit per degree of freedom, N m.
-    """
-
-    kp: float
-    kd: float
-    max_force: float
-
+    kp: float = option(help="position gain", unit="N m/rad")
+    kd: float = option(help="velocity gain", unit="N m s/rad")
+    max_force: float = option(help="torque limit per degree of freedom", unit="N m")
 
 def default_gains() -> dict[str, JointGains]:
     """DeepMimic's humanoid gains (``humanoid3d`` character file, as PyBullet's port uses them), by joint name."""
@@ -45,40 +41,31 @@ def default_gains() -> dict[str, JointGains]:
 
 @dataclass(frozen=True)
 class EnvConfig:
-    """The imitation environment.
+    """The imitation environment (each field's help and unit are declared with it, :mod:`motionfix.options`)."""
 
-    Attributes:
-        sim_hz: physics rate, Hz (PyBullet ``setTimeStep(1 / sim_hz)``).
-        policy_hz: control rate, Hz; ``sim_hz`` must be a multiple of it.
-        episode_seconds: time limit of an episode, s (an episode also ends where a non-looping reference ends).
-        random_start: reference state initialisation at a random phase (else every episode starts at frame 0).
-        residual_actions: actions are offsets on the reference pose (else absolute PD targets).
-        velocity_targets: the PD's target velocities are the reference's joint velocities at the next control step
-            (feed-forward); else 0, DeepMimic's choice, whose damping ``kd = kp / 10`` then pulls every joint toward
-            rest and makes it lag the reference by about ``kd / kp = 0.1 s`` unless the policy leads it.
-        action_scale: rotation (rad) that an action of 1 means: rotation-vector length for spherical joints, angle
-            for revolute joints.
-        gains: joint name -> :class:`JointGains`; joints not listed get :func:`default_gains`.
-        self_collision: collide the humanoid's links with each other (non-adjacent pairs), as DeepMimic does.
-        friction: lateral friction coefficient of the ground and the links.
-        solver_iterations: PyBullet constraint solver iterations.
-        ground_tolerance: how far (m) the reference's first frame may reach below the ground before it is rejected.
-        early_termination: end the episode (``terminated``) when a link other than the feet touches the ground.
-    """
-
-    sim_hz: float = 240.0
-    policy_hz: float = 30.0
-    episode_seconds: float = 10.0
-    random_start: bool = True
-    residual_actions: bool = True
-    velocity_targets: bool = False
-    action_scale: float = 0.5
-    gains: Mapping[str, JointGains] = field(default_factory=dict)
-    self_collision: bool = True
-    friction: float = 0.9
-    solver_iterations: int = 10
-    ground_tolerance: float = 0.05
-    early_termination: bool = True
+    sim_hz: float = option(240.0, "physics rate (PyBullet setTimeStep(1 / sim_hz))", unit="Hz")
+    policy_hz: float = option(30.0, "control rate; sim_hz must be a multiple of it", unit="Hz")
+    episode_seconds: float = option(10.0, "time limit of an episode (an episode also ends where a non-looping "
+                                          "reference ends)", unit="s")
+    random_start: bool = option(True, "reference state initialisation at a random phase (else every episode starts "
+                                      "at frame 0)")
+    residual_actions: bool = option(True, "actions are offsets on the reference pose (else absolute PD targets)")
+    velocity_targets: bool = option(False, "the PD's target velocities are the reference's joint velocities at the "
+                                           "next control step (feed-forward); else 0, DeepMimic's choice, whose "
+                                           "damping kd = kp / 10 then pulls every joint toward rest and makes it lag "
+                                           "the reference by about kd / kp = 0.1 s unless the policy leads it")
+    action_scale: float = option(0.5, "rotation that an action of 1 means: rotation-vector length for spherical "
+                                      "joints, angle for revolute joints", unit="rad")
+    gains: Mapping[str, JointGains] = option(default_factory=dict, cli=False,
+                                             help="joint name -> JointGains; joints not listed get default_gains()")
+    self_collision: bool = option(True, "collide the humanoid's links with each other (non-adjacent pairs), as "
+                                        "DeepMimic does")
+    friction: float = option(0.9, "lateral friction coefficient of the ground and the links")
+    solver_iterations: int = option(10, "PyBullet constraint solver iterations")
+    ground_tolerance: float = option(0.05, "how far the reference's first frame may reach below the ground before "
+                                           "it is rejected", unit="m")
+    early_termination: bool = option(True, "end the episode (terminated) when a link other than the feet touches "
+                                           "the ground")
 
     def __post_init__(self):
         for name in ("sim_hz", "policy_hz", "episode_seconds", "action_scale", "friction"):
@@ -112,25 +99,22 @@ class TrackConfig:
 
     The helper is a PD controller on the root toward the reference, applied at the base each simulation step:
     ``F = m (kp_pos (p_ref - p) + kd_pos (v_ref - v))`` and ``tau = m (kp_rot * rotvec(q_ref q^-1) + kd_rot (w_ref - w))``
-    (gains per unit body mass, so the helper is as stiff for any body).
-
-    Attributes:
-        env: the simulation settings (rates, joint gains, collisions).
-        seconds: how long to track, s (default: one pass through the clip, at least 2 s for loops).
-        kp_pos: 1/s^2; kd_pos: 1/s; kp_rot: N m / kg / rad; kd_rot: N m s / kg / rad. The wrench acts on the
-            pelvis, whose own mass and inertia are small, so its damping must stay low for the explicit (once per
-            simulation step) wrench to be stable: ``kd_pos = 40`` already chatters on some clips.
-        track_velocity: give the joint PD the reference joint velocities as velocity targets (else 0, as DeepMimic's
-            policy PD does); tracking without a policy follows the clip much more closely with them.
+    (gains per unit body mass, so the helper is as stiff for any body). The wrench acts on the pelvis, whose own mass
+    and inertia are small, so its damping must stay low for the explicit (once per simulation step) wrench to be
+    stable: ``kd_pos = 40`` already chatters on some clips.
     """
 
-    env: EnvConfig = field(default_factory=lambda: EnvConfig(random_start=False, early_termination=False))
-    seconds: float | None = None
-    kp_pos: float = 400.0
-    kd_pos: float = 20.0
-    kp_rot: float = 10.0
-    kd_rot: float = 0.1
-    track_velocity: bool = True
+    env: EnvConfig = option(default_factory=lambda: EnvConfig(random_start=False, early_termination=False),
+                            help="the simulation settings (rates, joint gains, collisions)")
+    seconds: float | None = option(None, "how long to track (default: one pass through the clip, at least 2 s for "
+                                         "loops)", unit="s")
+    kp_pos: float = option(400.0, "helper position gain per kg of body mass", unit="1/s^2")
+    kd_pos: float = option(20.0, "helper velocity gain per kg of body mass", unit="1/s")
+    kp_rot: float = option(10.0, "helper orientation gain per kg of body mass", unit="N m/kg/rad")
+    kd_rot: float = option(0.1, "helper angular velocity gain per kg of body mass", unit="N m s/kg/rad")
+    track_velocity: bool = option(True, "give the joint PD the reference joint velocities as velocity targets (else "
+                                        "0, as DeepMimic's policy PD does); tracking without a policy follows the "
+                                        "clip much more closely with them")
 
     def __post_init__(self):
         if isinstance(self.env, Mapping):
@@ -144,57 +128,43 @@ class TrackConfig:
 
 @dataclass(frozen=True)
 class PPOConfig:
-    """Proximal policy optimisation (Schulman et al. 2017), cleanrl's continuous-action recipe.
+    """Proximal policy optimisation (Schulman et al. 2017), cleanrl's continuous-action recipe (each field's help is
+    declared with it, :mod:`motionfix.options`).
 
-    Attributes:
-        total_steps: environment (control) steps to collect, summed over the workers.
-        num_envs: parallel environments, split over the ``workers``.
-        workers: rollout worker processes, each stepping its environments with a copy of the policy
-            (:class:`rl.rollout.CollectorPool`): 0 = one per core (at most one per environment); 1 = none, all in
-            this process; n = n (at most one per environment).
-        rollout_steps: steps per environment per update (batch = ``num_envs * rollout_steps``).
-        epochs: optimisation passes over each batch; minibatches: minibatches per pass.
-        learning_rate: Adam step size; anneal_lr: decay it linearly to 0 (ignored with ``desired_kl``).
-        desired_kl: adapt the step size to keep each epoch's mean approximate KL near this value (divide it by 1.5
-            above twice the value, multiply by 1.5 below half of it, within ``learning_rate`` x [1e-3, 10]); ``None``:
-            the fixed or annealed step size. A small action noise makes the KL of a given change of the mean large
-            (it grows with 1/std^2), which a fixed step size ignores.
-        gamma, gae_lambda: discount and GAE parameter (DeepMimic: 0.95 and 0.95).
-        clip_coef: PPO ratio clip; clip_vloss: clip the value loss as well.
-        ent_coef, vf_coef: entropy bonus and value loss weights; max_grad_norm: gradient clip.
-        target_kl: stop an update's epochs early above this approximate KL (None: never).
-        hidden: hidden layer sizes of the actor and critic MLPs.
-        init_log_std: initial log standard deviation of the Gaussian policy.
-        normalize_obs: running observation normalisation (its statistics are part of the checkpoint).
-        seed: seeds torch, numpy and the environments.
-        checkpoint_every: updates between checkpoints.
-        torch_threads: intra-op threads of torch in the learner, 0 = one per core (the rollout workers, one thread
-            each, wait while it learns; an ``OMP_NUM_THREADS`` set in the environment caps it).
+    With ``desired_kl`` the step size is divided by 1.5 when an epoch's mean approximate KL is above twice the value
+    and multiplied by 1.5 below half of it, within ``learning_rate`` x [1e-3, 10]: a small action noise makes the KL
+    of a given change of the mean large (it grows with 1/std^2), which a fixed step size ignores.
     """
 
-    total_steps: int = 100_000
-    num_envs: int = 2
-    workers: int = 0
-    rollout_steps: int = 512
-    epochs: int = 10
-    minibatches: int = 8
-    learning_rate: float = 3e-4
-    anneal_lr: bool = True
-    gamma: float = 0.95
-    gae_lambda: float = 0.95
-    clip_coef: float = 0.2
-    clip_vloss: bool = False
-    ent_coef: float = 0.0
-    vf_coef: float = 0.5
-    max_grad_norm: float = 0.5
-    target_kl: float | None = None
-    desired_kl: float | None = None
-    hidden: tuple[int, ...] = (256, 256)
-    init_log_std: float = -1.0
-    normalize_obs: bool = True
-    seed: int = 0
-    checkpoint_every: int = 10
-    torch_threads: int = 0
+    total_steps: int = option(100_000, "environment (control) steps to collect, summed over the workers")
+    num_envs: int = option(2, "parallel environments, split over the workers")
+    workers: int = option(0, "rollout worker processes, each stepping its environments with a copy of the policy "
+                             "(rl.rollout.CollectorPool): 0 = one per core (at most one per environment); 1 = none, "
+                             "all in this process; n = n (at most one per environment)")
+    rollout_steps: int = option(512, "steps per environment per update (batch = num_envs * rollout_steps)")
+    epochs: int = option(10, "optimisation passes over each batch")
+    minibatches: int = option(8, "minibatches per pass")
+    learning_rate: float = option(3e-4, "Adam step size")
+    anneal_lr: bool = option(True, "decay the step size linearly to 0 (ignored with desired_kl)")
+    gamma: float = option(0.95, "discount factor (DeepMimic: 0.95)")
+    gae_lambda: float = option(0.95, "GAE parameter (DeepMimic: 0.95)")
+    clip_coef: float = option(0.2, "PPO probability-ratio clip")
+    clip_vloss: bool = option(False, "clip the value loss as well")
+    ent_coef: float = option(0.0, "entropy bonus weight")
+    vf_coef: float = option(0.5, "value loss weight")
+    max_grad_norm: float = option(0.5, "gradient norm clip")
+    target_kl: float | None = option(None, "stop an update's epochs early above this approximate KL (none: never)")
+    desired_kl: float | None = option(None, "adapt the step size to keep each epoch's mean approximate KL near this "
+                                            "value (none: the fixed or annealed step size)")
+    hidden: tuple[int, ...] = option((256, 256), "hidden layer sizes of the actor and critic MLPs")
+    init_log_std: float = option(-1.0, "initial log standard deviation of the Gaussian policy")
+    normalize_obs: bool = option(True, "running observation normalisation (its statistics are part of the "
+                                       "checkpoint)")
+    seed: int = option(0, "seeds torch, numpy and the environments")
+    checkpoint_every: int = option(10, "updates between checkpoints")
+    torch_threads: int = option(0, "intra-op threads of torch in the learner, 0 = one per core (the rollout workers, "
+                                   "one thread each, wait while it learns; an OMP_NUM_THREADS set in the environment "
+                                   "caps it)")
 
     def __post_init__(self):
         object.__setattr__(self, "hidden", tuple(int(h) for h in self.hidden))
@@ -247,8 +217,8 @@ class PPOConfig:
 class RunConfig:
     """What a training run folder's ``config.json`` holds: the environment and the learner."""
 
-    env: EnvConfig = field(default_factory=EnvConfig)
-    ppo: PPOConfig = field(default_factory=PPOConfig)
+    env: EnvConfig = option(default_factory=EnvConfig, help="the imitation environment")
+    ppo: PPOConfig = option(default_factory=PPOConfig, help="the learner")
 
     def save(self, path: str | Path) -> Path:
         from motionfix.fileio import atomic_write

@@ -172,3 +172,26 @@ def test_every_clean_option_is_declared_with_option():
     if not any(option_info(f) for f in dataclasses.fields(CleanConfig)):
         pytest.xfail("trajopt.CleanConfig does not declare its fields with motionfix.options.option yet")
     assert not undocumented(CleanConfig)
+
+
+def test_rl_configs_declare_every_field():
+    from rl.config import EnvConfig, JointGains, PPOConfig, RunConfig, TrackConfig
+
+    for cls in (EnvConfig, JointGains, PPOConfig, RunConfig, TrackConfig):
+        assert not undocumented(cls), cls
+
+
+def test_track_flags_from_track_config():
+    from motionfix.app.cli import build_parser
+    from rl.config import EnvConfig, TrackConfig
+
+    p = build_parser()
+    args = p.parse_args(["track", "m.txt", "--seconds", "0.5", "--kp-pos", "300", "--no-track-velocity",
+                         "--env-friction", "0.5"])
+    flags = config_flags(TrackConfig)
+    cfg = apply_flags(TrackConfig(), flags, args)
+    assert cfg == TrackConfig(seconds=0.5, kp_pos=300.0, track_velocity=False,
+                              env=EnvConfig(random_start=False, early_termination=False, friction=0.5))
+    assert apply_flags(TrackConfig(), flags, p.parse_args(["track", "m.txt"])) == TrackConfig()
+    # the nested simulation settings default to TrackConfig's own (no random start, no early termination)
+    assert {f.dest: f.default for f in flags}["env__random_start"] is False

@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import json
 
+from motionfix.app.flags import add_config_flags, apply_flags, config_flags
+
 ORDER = 70
 
 
@@ -13,24 +15,20 @@ def add_parser(sub) -> None:
                     "the root keeps the character on the reference. Prints the mean helper force as a share of body "
                     "weight (a physical-plausibility score: lower is better) and the mean helper torque.")
     p.add_argument("motion", help="motion file (any supported format) or example:NAME")
-    p.add_argument("--seconds", type=float, default=None,
-                   help="simulated time, s (default: the clip, at least 2 s for looping clips)")
-    p.add_argument("--kp-pos", type=float, default=None, help="helper position gain per kg, 1/s^2 (default 400)")
-    p.add_argument("--kd-pos", type=float, default=None, help="helper velocity gain per kg, 1/s (default 20)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
+    from rl.config import TrackConfig
+
+    add_config_flags(p.add_argument_group("tracking options (rl.TrackConfig; the simulation's are --env-OPTION)"),
+                     TrackConfig)
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
-    import dataclasses
-
     from motionfix import load
     from rl.config import TrackConfig
     from rl.track import track
 
-    cfg = TrackConfig(seconds=args.seconds)
-    changes = {k: v for k, v in (("kp_pos", args.kp_pos), ("kd_pos", args.kd_pos)) if v is not None}
-    cfg = dataclasses.replace(cfg, **changes)
+    cfg = apply_flags(TrackConfig(), config_flags(TrackConfig), args)
     result = track(load(args.motion), cfg)
     d = result.as_dict()
     if args.json:
