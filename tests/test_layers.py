@@ -276,6 +276,19 @@ def test_checker_fails_on_other_crossings_and_cycles(tmp_path):
     assert edges["rl.env"] == {"motionfix.a"}
 
 
+def test_the_app_floor_keeps_its_old_names():
+    import motionfix as mf
+    import motionfix.app.batch
+    import motionfix.app.bench
+    from motionfix import batch, bench
+
+    assert mf.batch is batch is motionfix.app.batch and mf.bench is bench is motionfix.app.bench
+    assert mf.batch.clean_many is motionfix.app.batch.clean_many and callable(mf.bench.bench)
+    assert {"batch", "bench"} <= set(dir(mf))
+    with pytest.raises(AttributeError, match="no attribute 'cli'"):
+        mf.cli  # noqa: B018 - the command line is motionfix.app.cli (and ``python -m motionfix``)
+
+
 # ---- the core stays light ----------------------------------------------------------------------------------------
 def test_core_imports_without_torch_or_pybullet():
     code = textwrap.dedent("""

@@ -1,7 +1,8 @@
 """The ``motionfix`` command line. Each subcommand lives in its own module of :mod:`motionfix.app.commands`, found
 automatically: the module defines ``ORDER`` (an int, its place in ``--help``) and ``add_parser(subparsers)``, which
-registers the subcommand with ``set_defaults(func=run)``; ``run(args)`` returns an exit code. Modules import heavy
-dependencies inside ``run`` so that ``--help`` stays fast.
+registers the subcommand with ``set_defaults(func=run)``; ``run(args)`` returns an exit code. Options that set a
+config dataclass's fields are generated from its documented fields (:mod:`motionfix.app.flags`). Modules import heavy
+dependencies inside ``run`` (only the config dataclasses at parser time) so that ``--help`` stays fast.
 
 Exit codes: 0 success, 1 failure (one line on stderr; ``--debug`` shows the traceback), 2 usage error.
 """
