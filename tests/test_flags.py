@@ -15,6 +15,7 @@ from motionfix.options import option
 
 @dataclass(frozen=True)
 class Inner:
+    enabled: bool = option(True, "run the inner stage")
     tolerance: float = option(1e-3, "largest residual accepted", unit="m")
     mode: Literal["fast", "exact"] = option("fast", "how hard to try")
 
@@ -52,12 +53,13 @@ def _parser():
 def test_flags_from_metadata_and_docstring():
     p, flags = _parser()
     assert [".".join(f.path) for f in flags] == ["sigma", "steps", "smooth", "height", "path", "sizes", "legacy",
-                                                 "inner.tolerance", "inner.mode"]
+                                                 "inner.enabled", "inner.tolerance", "inner.mode"]
     text = p.format_help()
     assert "fidelity scale of joint rotations (rad) [default: 0.1]" in " ".join(text.split())
     assert "a field documented only here, over two lines [default: 5]" in " ".join(text.split())
     assert "--inner-tolerance X" in text and "largest residual accepted (m) [default: 0.002]" in text
     assert "--smooth, --no-smooth" in text and "[default: on]" in text
+    assert "--inner, --no-inner" in text and "--inner-enabled" not in text
     assert "--secret" not in text
     assert "known floor height (none: estimated) (m)\n" in text  # no default shown for None
     assert "(default" not in text and "None" not in text
@@ -73,7 +75,8 @@ def test_parse_and_apply():
     cfg = apply_flags(base, flags, args)
     assert (cfg.sigma, cfg.smooth, cfg.height, cfg.path, cfg.sizes) == (0.2, False, -0.5, "c.json", (64, 32))
     assert cfg.inner == Inner(tolerance=0.01, mode="exact") and cfg.steps == 400
-    assert apply_flags(base, flags, p.parse_args(["--inner-mode", "exact"])).inner == Inner(2e-3, "exact")
+    assert apply_flags(base, flags, p.parse_args(["--inner-mode", "exact"])).inner == Inner(True, 2e-3, "exact")
+    assert apply_flags(base, flags, p.parse_args(["--no-inner"])).inner == Inner(False, 2e-3)
     assert p.parse_args(["--path", "d.json"]).path == "d.json"  # --contacts and --path: one option
     with pytest.raises(SystemExit):
         p.parse_args(["--inner-mode", "slow"])

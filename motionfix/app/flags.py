@@ -1,7 +1,8 @@
 """Command-line flags generated from a config dataclass's documented fields (:mod:`motionfix.options`).
 
 One flag per field: ``--field-name``; a nested config dataclass (a field whose type is a dataclass, such as a
-``[dynamics]`` table of the config file) contributes its own fields as ``--table-field-name``. The help line is the
+``[dynamics]`` table of the config file) contributes its own fields as ``--table-field-name``, its boolean
+``enabled`` as ``--table/--no-table``. The help line is the
 field's :func:`~motionfix.options.describe` text (help and unit) with its default stated once, ``[default: 25]``
 (nothing for a ``None`` default: the help says what ``None`` means). Booleans are ``--x/--no-x``; ``T | None`` fields
 take a ``T``; ``Literal`` fields their choices; ``tuple[T, ...]`` fields one or more ``T``. Fields declared with
@@ -122,7 +123,9 @@ def config_flags(cls, *, prefix: tuple[str, ...] = (), defaults=None) -> list[Fl
         if dataclasses.is_dataclass(tp) and isinstance(tp, type):
             out.extend(config_flags(tp, prefix=path, defaults=getattr(defaults, f.name)))
             continue
-        name = "-".join(p.replace("_", "-") for p in path)
+        # a nested table's on/off switch ``enabled`` is spelled after the table: --dynamics / --no-dynamics
+        spelled = path[:-1] if prefix and f.name == "enabled" and tp is bool else path
+        name = "-".join(p.replace("_", "-") for p in spelled)
         out.append(Flag(path, (f"--{name}",), _NEST.join(path), _help_of(f, cls, doc), getattr(defaults, f.name), tp))
     return out
 
