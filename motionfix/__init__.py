@@ -13,7 +13,6 @@ from .kinematics import Kinematics, forward_kinematics
 from .motion import Camera, Motion, Observations
 from .skeleton import Skeleton
 
-
 __all__ = [
     "Motion", "Observations", "Camera", "Skeleton", "Kinematics", "forward_kinematics",
     "load", "save", "example_path", "example_clips",
