@@ -11,6 +11,8 @@ from types import ModuleType
 
 from motionfix.errors import FormatError
 
+from .npz import npz_members
+
 __all__ = ["FORMATS", "find_format", "reader_for", "writer_for", "writable_formats", "npz_members"]
 
 #: name -> (module, extensions). Formats sharing an extension are told apart by their module's ``sniff(path)``.
@@ -85,13 +87,3 @@ def writable_formats() -> dict[str, str]:
     """Format name -> its usual extension, for every format with a writer (e.g. the command line's ``--to``)."""
     return {n: exts[0] for n, (_, exts) in FORMATS.items() if hasattr(_module(n), "save")}
 
-
-def npz_members(path: str | Path) -> set[str]:
-    """Array names stored in an ``.npz`` archive (without opening any array); empty if it is not a zip archive."""
-    import zipfile
-
-    try:
-        with zipfile.ZipFile(path) as z:
-            return {n[:-4] if n.endswith(".npy") else n for n in z.namelist()}
-    except (zipfile.BadZipFile, OSError):
-        return set()

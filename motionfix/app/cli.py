@@ -1,7 +1,8 @@
-"""The ``motionfix`` command line. Each subcommand lives in its own module of :mod:`motionfix.commands`, found
+"""The ``motionfix`` command line. Each subcommand lives in its own module of :mod:`motionfix.app.commands`, found
 automatically: the module defines ``ORDER`` (an int, its place in ``--help``) and ``add_parser(subparsers)``, which
-registers the subcommand with ``set_defaults(func=run)``; ``run(args)`` returns an exit code. Modules import heavy
-dependencies inside ``run`` so that ``--help`` stays fast.
+registers the subcommand with ``set_defaults(func=run)``; ``run(args)`` returns an exit code. Options that set a
+config dataclass's fields are generated from its documented fields (:mod:`motionfix.app.flags`). Modules import heavy
+dependencies inside ``run`` (only the config dataclasses at parser time) so that ``--help`` stays fast.
 
 Exit codes: 0 success, 1 failure (one line on stderr; ``--debug`` shows the traceback), 2 usage error.
 """
@@ -16,7 +17,7 @@ __all__ = ["main", "build_parser", "command_modules"]
 
 
 def command_modules() -> list:
-    """The subcommand modules of :mod:`motionfix.commands`, in ``ORDER``."""
+    """The subcommand modules of :mod:`motionfix.app.commands`, in ``ORDER``."""
     import pkgutil
 
     from . import commands
@@ -31,7 +32,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="motionfix",
         description="Clean estimated human motion into physically consistent DeepMimic reference motion.")
     parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
-    from . import __version__
+    from motionfix import __version__
 
     parser.add_argument("--version", action="version", version=f"motionfix {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
@@ -44,7 +45,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    from .allocator import keep_freed_memory
+    from motionfix.allocator import keep_freed_memory
 
     keep_freed_memory()  # a long numerical run: keep freed arrays' memory for reuse (motionfix.allocator)
     try:
