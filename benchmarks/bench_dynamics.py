@@ -191,14 +191,14 @@ def gate_table(clips):
 
     import trajopt
     from motionfix.bench import bench, get_cleaner
-    from trajopt.dynamics import apply_to_clean, config_from_clean
+    from trajopt.pipeline import apply_to_clean
 
     own: dict[str, list] = {}
 
     def cleaner(label, pose, accel, ballistic):
         def run(m):
             kin = trajopt.clean(m, trajopt.CleanConfig(dynamics=False))
-            cfg = dataclasses.replace(config_from_clean(kin.config), ballistic=ballistic)
+            cfg = dataclasses.replace(kin.config.dynamics_options, ballistic=ballistic)
             if pose is not None:
                 cfg = dataclasses.replace(cfg, max_pose_change=pose, max_accel_change=accel)
             out = apply_to_clean(kin, cfg)

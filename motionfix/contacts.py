@@ -44,7 +44,7 @@ from .motion import Motion
 
 __all__ = ["ContactConfig", "ContactSchedule", "detect_contacts", "detect_body_contacts", "detect_support",
            "restore_missed_stance", "estimate_ground", "apply_overrides", "load_overrides", "true_runs", "fill_gaps",
-           "com_fall"]
+           "com_fall", "GroundNote"]
 
 
 @dataclass(frozen=True)
@@ -290,11 +290,24 @@ def _detect(motion: Motion, ground: Ground, config: ContactConfig) -> tuple[np.n
     return mask, conf
 
 
+class GroundNote(str):
+    """A note of :func:`estimate_ground`: the human-readable text (it is a ``str``) and a machine-readable ``kind``,
+    ``"no_stance"`` (no stance frames: a level floor assumed under the lowest foot point) or ``"fitted"`` (the ground
+    fitted to stance points). Callers test ``note.kind``, never the wording."""
+
+    kind: str
+
+    def __new__(cls, text: str, kind: str = "") -> "GroundNote":
+        note = super().__new__(cls, text)
+        note.kind = kind
+        return note
+
+
 def estimate_ground(motion: Motion, config: ContactConfig = ContactConfig()) -> tuple[PlaneGround, list[str]]:
     """Estimate the floor from the motion itself (two passes; see the module docstring).
 
-    Returns ``(ground, notes)``. Falls back to a level floor under the lowest foot point, with a note, when no stance
-    frames are found (a swimmer, a flip).
+    Returns ``(ground, notes)``, the notes :class:`GroundNote` strings. Falls back to a level floor under the lowest
+    foot point, with a ``"no_stance"`` note, when no stance frames are found (a swimmer, a flip).
     """
     pts, h, speed = _point_heights_speeds(motion, PlaneGround.flat(0.0), config.derivative_method)
     notes = []
@@ -307,7 +320,7 @@ def estimate_ground(motion: Motion, config: ContactConfig = ContactConfig()) -> 
         floor0 = float(np.quantile(np.asarray(motion.kinematics.lowest_points).min(axis=1), 0.05))
     mask, conf = _detect(motion, PlaneGround.flat(floor0), config)
     if not mask.any():
-        notes.append(f"no stance frames found; ground assumed level at y={floor0:.3f} m")
+        notes.append(GroundNote(f"no stance frames found; ground assumed level at y={floor0:.3f} m", "no_stance"))
         return PlaneGround.flat(floor0), notes
     if config.fit_tilt:
         g = fit_ground(pts[mask], weights=np.maximum(conf[mask], 1e-3), level=None)
@@ -315,7 +328,7 @@ def estimate_ground(motion: Motion, config: ContactConfig = ContactConfig()) -> 
         # stance heights deviate one way (heel or toe lifting at the ends of a stance), so a low quantile, not a
         # symmetric fit, finds the floor the soles rest on
         g = PlaneGround.flat(float(np.quantile(pts[mask][:, 1], 0.25)))
-    notes.append(f"ground fitted to {int(mask.sum())} stance points: {g!r}")
+    notes.append(GroundNote(f"ground fitted to {int(mask.sum())} stance points: {g!r}", "fitted"))
     return g, notes
 
 

@@ -100,6 +100,18 @@ class Observations:
     def empty(self) -> bool:
         return not self.points3d and not self.keypoints2d
 
+    def translated(self, offset) -> "Observations":
+        """The observations of a world moved rigidly by ``offset`` (3,), metres: 3D points move with it, and the
+        camera's translation changes so that every world point projects to the same pixel as before (``x_cam = R x
+        + t`` with ``x = x' - offset``); 2D keypoints and confidences are unchanged."""
+        offset = np.asarray(offset, float)
+        cam = self.camera
+        if cam is not None:
+            cam = Camera(cam.intrinsics, cam.rotation, np.asarray(cam.translation) - np.asarray(cam.rotation) @ offset,
+                         cam.width, cam.height)
+        return Observations({k: np.asarray(v) + offset for k, v in self.points3d.items()}, self.points3d_confidence,
+                            self.keypoints2d, self.keypoints2d_confidence, cam)
+
 
 class Motion:
     """A motion of a skeleton, sampled uniformly in time.
@@ -266,8 +278,14 @@ class Motion:
                             confidence=self.confidence[sl], observations=self.observations.slice(sl), loop="none")
 
     def translated(self, offset) -> "Motion":
-        """The motion moved rigidly by ``offset`` (3,), metres."""
-        return self.replace(root_position=self.root_position + np.asarray(offset, float))
+        """The motion moved rigidly by ``offset`` (3,), metres, with its observations
+        (:meth:`Observations.translated`: 3D points moved, the camera moved so that 2D keypoints stay where they
+        are in the image); rotations, confidence and metadata unchanged."""
+        offset = np.asarray(offset, float)
+        obs = self.observations
+        if obs.empty and obs.camera is None:
+            return self.replace(root_position=self.root_position + offset)
+        return self.replace(root_position=self.root_position + offset, observations=obs.translated(offset))
 
     def allclose(self, other: "Motion", atol: float = 1e-8) -> bool:
         """Same skeleton, fps, frames and pose values (quaternion sign ignored) within ``atol``."""

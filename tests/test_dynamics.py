@@ -17,6 +17,7 @@ from motionfix.contacts import ContactSchedule, detect_contacts
 from motionfix.conventions import G
 from motionfix.ground import PlaneGround
 from trajopt import dynamics as dyn
+from trajopt import pipeline
 from trajopt.dynamics import (CLEAN_MAX_ACCEL_CHANGE, CLEAN_MAX_POSE_CHANGE, DynamicsConfig, box_qp,
                               difference_operator, pose_change, refit_com, solve_dynamics)
 
@@ -629,7 +630,7 @@ def test_a_refused_ik_refit_keeps_the_kinematic_result_with_its_flight_made_ball
     from motionfix.resample import resample
 
     kin = trajopt.clean(corrupt(resample(mf.load("example:jump"), 30.0), seed=0), trajopt.CleanConfig(dynamics=False))
-    real, solve, seen = dyn._ik_violation, dyn.solve_dynamics, []
+    real, solve, seen = pipeline.ik_violation, pipeline.solve_dynamics, []
 
     def solved(*args, **kwargs):  # the stage's own checks (inside its quality gate) are real ones
         out = solve(*args, **kwargs)
@@ -643,9 +644,9 @@ def test_a_refused_ik_refit_keeps_the_kinematic_result_with_its_flight_made_ball
         seen.append(motion)
         return real(motion, result)
 
-    monkeypatch.setattr(dyn, "_ik_violation", refuse_the_refit)
-    monkeypatch.setattr(dyn, "solve_dynamics", solved)
-    d = dyn.apply_to_clean(kin).dynamics
+    monkeypatch.setattr(pipeline, "ik_violation", refuse_the_refit)
+    monkeypatch.setattr(pipeline, "solve_dynamics", solved)
+    d = pipeline.apply_to_clean(kin).dynamics
     assert len(seen[seen.index("solved"):]) == 3 and "the kinematic result is kept, its flight made ballistic" in \
         d.warnings[-1]
     # the kinematic result, its root moved in the flight frames only
@@ -797,7 +798,7 @@ def test_a_correction_the_gate_shrinks_is_solved_again_priced_higher():
     from motionfix.resample import resample
 
     kin = trajopt.clean(corrupt(resample(mf.load("example:kick"), 30.0), seed=0), trajopt.CleanConfig(dynamics=False))
-    gated = dataclasses.replace(dyn.config_from_clean(kin.config), max_accel_change=1.0)
+    gated = dataclasses.replace(kin.config.dynamics_options, max_accel_change=1.0)
     plain = dyn.solve_dynamics(kin.motion, kin.contacts, kin.ground, dataclasses.replace(gated, tighten=False))
     assert 0 < plain.correction_scale < 1 and not any("solved again" in w for w in plain.warnings)
     tight = dyn.solve_dynamics(kin.motion, kin.contacts, kin.ground, gated)
@@ -817,30 +818,30 @@ def test_ik_refit_check_catches_penetration_sliding_and_limits():
 
     gt = resample(mf.load("example:walk"), 30.0)
     kin = trajopt.clean(corrupt(gt, seed=0), trajopt.CleanConfig(dynamics=False))
-    assert dyn._ik_violation(kin.motion, kin) == ""
+    assert pipeline.ik_violation(kin.motion, kin) == ""
     sunk = kin.motion.replace(root_position=np.asarray(kin.motion.root_position) - np.array([0.0, 0.01, 0.0]))
-    assert "into the ground" in dyn._ik_violation(sunk, kin)
+    assert "into the ground" in pipeline.ik_violation(sunk, kin)
     name = kin.contacts.points[0]
     a, b = kin.contacts.intervals(name)[0]
     drift = np.zeros((kin.motion.n_frames, 3))
     drift[a:b, 0] = np.linspace(0.0, 0.005, b - a)
     slid = kin.motion.replace(root_position=np.asarray(kin.motion.root_position) + drift + [0.0, 0.002, 0.0])
-    assert "slide" in dyn._ik_violation(slid, kin)
+    assert "slide" in pipeline.ik_violation(slid, kin)
     knee = next(j for j in kin.motion.skeleton.revolute if kin.motion.skeleton.joint(j).limits is not None)
     lo, hi = kin.motion.skeleton.joint(knee).limits
     bent = kin.motion.replace(joint_rotations={**kin.motion.joint_rotations,
                                                knee: np.full(kin.motion.n_frames, hi + 0.1)})
-    assert "beyond its limits" in dyn._ik_violation(bent, kin) or "ground" in dyn._ik_violation(bent, kin)
+    assert "beyond its limits" in pipeline.ik_violation(bent, kin) or "ground" in pipeline.ik_violation(bent, kin)
     # the default stage inside trajopt.clean keeps the kinematic guarantees (or the kinematic result itself)
-    full = dyn.apply_to_clean(dataclasses.replace(kin))
-    assert dyn._ik_violation(full.motion, kin) == ""
+    full = pipeline.apply_to_clean(dataclasses.replace(kin))
+    assert pipeline.ik_violation(full.motion, kin) == ""
     # the kinematic re-solve to the dynamics CoM (refit="kinematic") passes the same gate or keeps the kinematic result
-    hooked = dyn.apply_to_clean(kin, refit="kinematic")
+    hooked = pipeline.apply_to_clean(kin, refit="kinematic")
     moved, accel = pose_change(hooked.motion, kin.motion)
     assert moved <= CLEAN_MAX_POSE_CHANGE and accel <= CLEAN_MAX_ACCEL_CHANGE
-    assert dyn._penetration(hooked.motion, kin.ground) <= kin.config.inequality_tolerance
+    assert dyn.penetration(hooked.motion, kin.ground) <= kin.config.inequality_tolerance
     with pytest.raises(ValueError, match="refit"):
-        dyn.apply_to_clean(kin, refit="none")
+        pipeline.apply_to_clean(kin, refit="none")
 
 
 def test_a_body_lying_still_is_held_up_by_its_body_contacts(skeleton):

@@ -451,7 +451,7 @@ def test_reference_bridges_a_wild_limb_instead_of_smearing_it(walk30):
     reference has it; a plain low-pass of the same input lifts it by decimetres."""
     from motionfix.baselines import butterworth
     from motionfix.resample import tile
-    from trajopt.clean import _reference
+    from trajopt.kinematic import _reference
 
     walk = tile(walk30, 90)
     k = [p.name for p in walk.skeleton.foot_points].index("right_heel")
@@ -554,7 +554,7 @@ def test_wrong_inputs(walk30):
 
 # ---- soft stance (likely but unlabelled contacts) -------------------------------------------------------------------
 def test_contact_likelihood_is_one_at_rest_on_the_ground_and_zero_high_or_fast(skeleton, walk30):
-    from trajopt.clean import _contact_likelihood
+    from trajopt.kinematic import _contact_likelihood
 
     cfg = K()
     rest = _static(skeleton, walk30, 12)  # the right foot flat on y = 0, the left one in the air

@@ -9,15 +9,20 @@ ground and within joint limits while staying close to the input. The pieces, sep
 * :mod:`trajopt.solver`: its transcription into a banded least-squares system, solved by Levenberg-Marquardt with an
   augmented Lagrangian;
 * :mod:`trajopt.banded`: the banded Cholesky of its Gauss-Newton matrix (whole, or split over two threads);
-* :mod:`trajopt.clean`: ground, contacts, windows and the result.
+* :mod:`trajopt.kinematic`: the kinematic stage (ground, contacts, windows and its result);
+* :mod:`trajopt.dynamics`: the dynamics stage (centroidal QP, pose re-fit, ballistic flight);
+* :mod:`trajopt.pipeline`: :func:`clean`, the kinematic stage then the dynamics stage (neither stage imports the
+  other or the pipeline);
+* :mod:`trajopt.result`: :class:`CleanResult`, :class:`SolveStats`.
 
 CasADi is imported when a stage is built, not at ``import trajopt``.
 """
 from __future__ import annotations
 
-from .clean import SOLVER_NAME, STATUSES, CleanResult, SolveStats, clean
 from .config import CleanConfig
+from .pipeline import clean
 from .problem import Problem, Term, build_problem
+from .result import SOLVER_NAME, STATUSES, CleanResult, SolveStats
 from .solver import SolveReport, SolverOptions, solve
 
 __all__ = ["clean", "CleanConfig", "CleanResult", "SolveStats", "STATUSES", "SOLVER_NAME", "Problem", "Term",

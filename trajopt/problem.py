@@ -35,7 +35,8 @@ import numpy as np
 
 from motionfix.motion import Motion
 
-from .config import CleanConfig
+# CleanConfig (trajopt.config, the type of build_problem's config) is not imported: trajopt.config imports
+# trajopt.solver for its nested solver options, and trajopt.solver imports this module
 from .symbolic import Stage, evaluate_stages, pack_globals, stage_function
 
 __all__ = ["Term", "Problem", "build_problem", "contact_tilt_of", "ground_plane"]

@@ -131,17 +131,19 @@ def _check_compatible(name: str, a: Motion, ref: Motion) -> None:
                          f"{ref.n_frames} at {ref.fps:g} fps: resample it to compare")
 
 
-#: The note trajopt records in the cleaned motion's assumptions when it moved the input onto the floor y = 0.
-_MOVED_NOTE = "input moved by "
+#: The key under the cleaned motion's ``metadata["clean"]`` where trajopt records the vertical shift (m) it applied
+#: to put the input onto the floor y = 0 (0.0: not moved; ``trajopt.result.INPUT_MOVED_KEY``).
+_MOVED_KEY = "input_moved_m"
 
 
 def _moved_onto_floor(after: Motion, result) -> bool:
     """Whether the cleaner moved the input vertically onto the floor: a result read back from a summary file says so
-    (:attr:`SavedClean.input_moved`); an in-memory trajopt result leaves its note in the motion's assumptions."""
+    (:attr:`SavedClean.input_moved`); an in-memory trajopt result records the shift in the motion's metadata."""
     moved = getattr(result, "input_moved", None)
     if moved is not None:
         return bool(moved)
-    return any(str(a).startswith(_MOVED_NOTE) for a in after.metadata.get("assumptions", ()) or ())
+    clean_meta = after.metadata.get("clean") or {}
+    return bool(clean_meta.get(_MOVED_KEY, 0.0))
 
 
 def gather(before: Motion, after: Motion | None, result=None, ground_truth: Motion | None = None) -> ReportContent:
