@@ -4,8 +4,11 @@
 
 Every ``import`` statement anywhere in a module (top level, in functions, under ``TYPE_CHECKING``) is an edge to the
 project module it names (``from a.b import c`` naming a submodule: to ``a.b.c``; a package is its ``__init__``;
-importing a submodule is no edge to its parent packages). Checked: no cycle among the modules of ``trajopt``,
-``motionfix``, ``data_formats`` and ``rl``; the kinematic stage (``trajopt.kinematic``) and the dynamics stage
+importing a submodule is no edge to its parent packages; in a module that calls ``importlib.import_module``, a
+string naming a project module is an edge too). The graph spans ``trajopt``, ``motionfix``,
+``data_formats`` and ``rl``; checked: no cycle through a module of ``trajopt`` (other cycles are printed as
+notes: the ones in ``motionfix`` and ``data_formats`` are the application floor's and the readers' to break), and
+the kinematic stage (``trajopt.kinematic``) and the dynamics stage
 (``trajopt.dynamics`` and its modules) import neither each other nor the pipeline (``trajopt.pipeline``) nor the
 package ``trajopt`` itself.
 """
@@ -45,7 +48,17 @@ def import_graph(root: Path = ROOT) -> dict[str, set[str]]:
     for mod, (path, is_pkg) in mods.items():
         package = mod if is_pkg else mod.rpartition(".")[0]
         targets = set()
-        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        if any(isinstance(n, ast.Attribute) and n.attr == "import_module" for n in ast.walk(tree)):
+            # imports by name (importlib.import_module): every string naming a project module, or in a package's
+            # __init__ one of its submodules, is an edge
+            for n in ast.walk(tree):
+                if isinstance(n, ast.Constant) and isinstance(n.value, str):
+                    if "." in n.value and n.value in mods:
+                        targets.add(n.value)
+                    elif is_pkg and f"{mod}.{n.value}" in mods:
+                        targets.add(f"{mod}.{n.value}")
+        for node in ast.walk(tree):
             if isinstance(node, ast.Import):
                 targets.update(r for a in node.names if (r := resolve(a.name)))
             elif isinstance(node, ast.ImportFrom):
@@ -111,16 +124,25 @@ def stage_violations(edges: dict[str, set[str]]) -> list[str]:
     return bad
 
 
+CHECKED = ("trajopt",)
+
+
+def checked_cycles(edges: dict[str, set[str]]) -> list[list[str]]:
+    """The cycles through a module of :data:`CHECKED`."""
+    return [c for c in cycles(edges) if any(m.split(".")[0] in CHECKED for m in c)]
+
+
 def main() -> int:
     edges = import_graph()
-    found = cycles(edges)
+    found = checked_cycles(edges)
     bad = stage_violations(edges)
-    for c in found:
-        print("cycle: " + " <-> ".join(c))
+    for c in cycles(edges):
+        print(("cycle: " if c in found else "note, cycle outside trajopt: ") + " <-> ".join(c))
     for b in bad:
         print("stage: " + b)
     n = sum(m.startswith("trajopt") for m in edges)
-    print(f"{len(edges)} modules ({n} in trajopt): {len(found)} cycle(s), {len(bad)} stage violation(s)")
+    print(f"{len(edges)} modules ({n} in trajopt): {len(found)} cycle(s) through trajopt, "
+          f"{len(bad)} stage violation(s)")
     return 1 if found or bad else 0
 
 

@@ -346,8 +346,8 @@ def _reference(motion: Motion, config: CleanConfig) -> Motion:
     copy: a wild or swapped limb for a few frames; flags of one track up to ``_OUTLIER_GAP`` frames apart are one
     event) are bridged from their neighbours before the filter, so that the filter does not smear them into the frames
     around (a wild hip would lift a stance foot there); only the tracks with outliers are filtered a second time.
-    Over the 15 bench clips at noise seeds 0-3 this lowers MPJPE from 86.18 to 85.95 mm and the acceleration error
-    from 12.26 to 12.21 mm/frame^2 (residual 0.049 bw either way)."""
+    Returns ``motion`` itself where the reference is off (``reference_cutoff_hz`` 0) or the clip is shorter than 8
+    frames."""
     from motionfix.baselines import butterworth
     from motionfix.contacts import fill_gaps
 

@@ -76,7 +76,7 @@ class _FrameSchur:
     to the CoM of the frames within the derivative stencil; eliminating them leaves a banded system in the CoM
     (3T unknowns, half-bandwidth < 3 * window). Per factorisation: batched inverses of the force blocks (frames
     grouped by their number of force variables, so a frame with one point in contact inverts a 4 x 4 block, not a
-    4P x 4P one: the QP on the tiled 300-frame walk runs 16 % faster) and one banded Cholesky, linear in frames.
+    4P x 4P one; ``benchmarks/tuning_notes.md``) and one banded Cholesky, linear in frames.
     """
 
     def __init__(self, qp: "_QP", n_frames: int, n_points: int, reach: int = 3):
@@ -174,8 +174,7 @@ class _FrameSchur:
 
         def solve(r: np.ndarray) -> np.ndarray:
             # the elimination loses digits to the force blocks' conditioning: a step of iterative refinement against
-            # the full matrix recovers them (a second step, measured, changes no bench clip's residual, MPJPE or
-            # status at noise seed 0 in 4 digits, and costs ~10 % of the stage)
+            # the full matrix recovers them (one step is enough: benchmarks/tuning_notes.md)
             x = eliminated(r)
             return x + eliminated(r - (self.h @ x + d * x))
 
@@ -277,8 +276,7 @@ def box_qp(h, g: np.ndarray, lb: np.ndarray, ub: np.ndarray, *, max_iter: int = 
     return x, status, it
 
 
-#: the interior-point QP's tolerance (scaled dual residual and complementarity): 1e-9 takes 7 % more iterations on
-#: the bench clips for the same motions (residual, MPJPE and statuses equal in 4 digits at noise seed 0)
+#: the interior-point QP's tolerance (scaled dual residual and complementarity; ``benchmarks/tuning_notes.md``)
 _QP_TOLERANCE = 1e-7
 
 
