@@ -67,16 +67,10 @@ def solve_kinematic(motion: Motion, config: CleanConfig = CleanConfig(), contact
     """
     start = time.perf_counter()
     warnings = _check_input(motion, com_target)
-    options = options or _solver_options(config)
+    options = options or config.solver
     prepared = _prepare(motion, config, contacts, ground, warnings)
     solved = _solve_windows(prepared, config, options, com_target, com_sigma)
     return _result(motion, prepared, solved, config, warnings, start)
-
-
-def _solver_options(config: CleanConfig) -> SolverOptions:
-    """The solver options of ``config``: ``config.solver`` where the config has one, with ``config.max_iterations``."""
-    nested = getattr(config, "solver", None)
-    return nested if nested is not None else SolverOptions(max_iterations=config.max_iterations)
 
 
 def _check_input(motion: Motion, com_target) -> list[str]:
@@ -462,6 +456,10 @@ def _drop_sliding(contacts, motion: Motion, config: CleanConfig, warnings: list[
 
 
 def _resolve_contacts(motion: Motion, config: CleanConfig, contacts, ground, warnings: list[str], reference=None):
+    """The contact schedule (T frames of ``motion``): ``contacts`` as given, or detected on ``reference`` (else
+    ``motion``) with ``config``'s thresholds, missed stances restored (``flight_fall``) and sliding intervals dropped
+    (``max_stance_slide``); then ``config.contacts_file``'s overrides. What the user should know goes to
+    ``warnings``. Raises ``ValueError`` for a given schedule of another length or contradictory overrides."""
     from motionfix.contacts import ContactConfig, apply_overrides, detect_contacts, restore_missed_stance
 
     if contacts is None:

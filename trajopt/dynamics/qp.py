@@ -282,7 +282,18 @@ _QP_TOLERANCE = 1e-7
 
 def solve_centroidal(problem: CentroidalProblem, config: DynamicsConfig = DynamicsConfig(),
                      time_limit: float | None = None) -> CentroidalSolution:
-    """Transcribe and solve ``problem`` with the configured QP solver (:data:`QP_SOLVERS`)."""
+    """Transcribe ``problem`` (:func:`transcribe`) and solve it with ``config.solver`` (:data:`QP_SOLVERS`).
+
+    ``time_limit`` (s, from now; ``None``: none) bounds the interior-point solve; ``config.max_qp_iterations`` its
+    iterations (at most 200 for ``"ipm"``, whose frame-wise Schur elimination falls back to a sparse factorisation
+    where force smoothness couples frames, or where its rounding stalls the solve).
+
+    Returns:
+        :class:`CentroidalSolution`; ``success`` false (with the solver's status) where the solver did not finish.
+
+    Raises:
+        RuntimeError: a CasADi plugin error (``"osqp"``, ``"piqp"``).
+    """
     t0 = time.perf_counter()
     qp = transcribe(problem, config)
     if config.solver == "ipm":
@@ -327,6 +338,8 @@ def solve_centroidal(problem: CentroidalProblem, config: DynamicsConfig = Dynami
 
 def _solution(problem: CentroidalProblem, qp: _QP, x: np.ndarray, ok: bool, status: str, iters: int,
               t0: float) -> CentroidalSolution:
+    """The :class:`CentroidalSolution` of the QP's solution ``x``: its CoM, and the pyramid weights (clipped at 0)
+    times the edges as forces in N at every allowed (frame, point) pair (zero elsewhere)."""
     com = x[qp.index["com"]]
     lam = np.maximum(x[qp.index["lambda"]], 0.0)
     forces = np.zeros(problem.points.shape)

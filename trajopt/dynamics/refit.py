@@ -27,6 +27,8 @@ class _Dof:
 
 
 def _dof_layout(skeleton) -> list[_Dof]:
+    """The re-fit's DoF blocks in column order: root translation (3), root rotation (3, world axes), then each
+    movable joint's rotation (3, world axes) or hinge angle (1)."""
     out, c = [], 0
     root = skeleton.root.name
     out.append(_Dof(root, "translation", slice(c, c + 3)))
@@ -318,4 +320,5 @@ def _point_targets(feet: np.ndarray, follow: np.ndarray, shift: np.ndarray, grou
 
 
 def _heights(ground: Ground, points: np.ndarray) -> np.ndarray:
+    """(...,) signed heights of ``points`` (..., 3) above ``ground``, m (``ValueError`` over no terrain face)."""
     return np.asarray(ground.signed_distance(points), float)

@@ -35,6 +35,7 @@ def _timing_candidates(schedule: ContactSchedule, heights: np.ndarray, shift: in
 
 
 def _shift_note(mask: np.ndarray, used: np.ndarray, optional: np.ndarray) -> str:
+    """The note counting the point-frames the QP added to the schedule ``mask`` and the optional ones it dropped."""
     added = int((used & ~mask).sum())
     removed = int((mask & optional & ~used).sum())
     return f"contact timing shifts: {added} point-frames added, {removed} removed"
