@@ -166,14 +166,13 @@ def test_clean_unknown_config_key_is_a_clear_error(tmp_path, capsys):
 
 def test_every_clean_option_is_declared_with_option():
     """Each CleanConfig field (nested tables included) declares its help and unit with ``motionfix.options.option``
-    (not just in the class docstring). Expected to fail only while that conversion has not started."""
+    (not just in the class docstring)."""
     import dataclasses
 
     from motionfix.options import option_info
     from trajopt.config import CleanConfig
 
-    if not any(option_info(f) for f in dataclasses.fields(CleanConfig)):
-        pytest.xfail("trajopt.CleanConfig does not declare its fields with motionfix.options.option yet")
+    assert all(option_info(f) for f in dataclasses.fields(CleanConfig))
     assert not undocumented(CleanConfig)
 
 

@@ -51,11 +51,6 @@ ALLOWED = {
     "app": {"core", "data_formats", "trajopt", "rl"},
 }
 
-#: cycles another change of issue #25 removes (the dynamics stage's own package); listed so that this test names
-#: them instead of failing on them, and reported by :func:`test_pending_cycles_are_gone` (xfail) until they are gone.
-PENDING_CYCLES = {frozenset({"trajopt.clean", "trajopt.dynamics"})}
-
-
 # ---- the checker -------------------------------------------------------------------------------------------------
 def project_modules(root: Path) -> dict[str, tuple[Path, bool]]:
     """Dotted module name -> (file, is_package) of every module of :data:`PACKAGES` under ``root``."""
@@ -211,14 +206,8 @@ def test_layers(graph):
 
 
 def test_no_import_cycles(graph):
-    cycles = [c for c in import_cycles(graph[0]) if frozenset(c) not in PENDING_CYCLES]
+    cycles = import_cycles(graph[0])
     assert not cycles, "import cycles (lazy imports included): " + "; ".join(" <-> ".join(c) for c in cycles)
-
-
-@pytest.mark.xfail(reason="trajopt.clean <-> trajopt.dynamics is removed by the dynamics package change (#25)",
-                   strict=False)
-def test_pending_cycles_are_gone(graph):
-    assert not [c for c in import_cycles(graph[0]) if frozenset(c) in PENDING_CYCLES]
 
 
 def test_only_the_app_floor_imports_trajopt_or_rl(graph):
@@ -241,11 +230,11 @@ def test_checker_fails_when_core_imports_trajopt(tmp_path):
     target.write_text(target.read_text(encoding="utf-8") + textwrap.dedent("""
 
         def _lazy():
-            from trajopt import clean  # a lazy import counts
-            return clean
+            from trajopt import pipeline  # a lazy import counts
+            return pipeline
         """), encoding="utf-8")
     edges, aliases = import_graph(tmp_path)
-    assert layer_violations(edges, aliases) == ["motionfix.kinematics (core) imports trajopt.clean (trajopt)"]
+    assert layer_violations(edges, aliases) == ["motionfix.kinematics (core) imports trajopt.pipeline (trajopt)"]
 
 
 def test_checker_fails_on_other_crossings_and_cycles(tmp_path):
