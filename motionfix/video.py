@@ -202,6 +202,35 @@ def _source_panel(frame: np.ndarray | None, size: tuple[int, int], observed: np.
     return panel
 
 
+def _open_source(source_video: str | Path | None, before: Motion, after: Motion | None):
+    """``(capture, observed keypoints (T, K, 2) or None, camera, source fps)`` of the source video, all ``None``
+    without one. Raises ``FileNotFoundError`` for a missing or unreadable video, ``ValueError`` without a camera."""
+    import cv2
+
+    if source_video is None:
+        return None, None, None, None
+    src = Path(source_video)
+    if not src.is_file():
+        raise FileNotFoundError(f"{src}: no such video file")
+    cap = cv2.VideoCapture(str(src))
+    if not cap.isOpened():
+        raise FileNotFoundError(f"{src}: OpenCV cannot read this video")
+    src_fps = cap.get(cv2.CAP_PROP_FPS) or before.fps
+    ref = after if after is not None else before
+    camera = ref.observations.camera or before.observations.camera
+    if camera is None:
+        cap.release()
+        raise ValueError(f"{src}: the motion has no camera (observations.camera), so its joints cannot be "
+                         "reprojected onto the source video")
+    observed = None
+    kp = ref.observations.keypoints2d or before.observations.keypoints2d
+    if kp:
+        observed = np.full((before.n_frames, len(kp), 2), np.nan)
+        for k, arr in enumerate(kp.values()):
+            observed[:, k] = np.asarray(arr)[: before.n_frames]
+    return cap, observed, camera, src_fps
+
+
 def write_video(before: Motion, after: Motion | None, path: str | Path, *, source_video: str | Path | None = None,
                 config: VideoConfig = VideoConfig(), show_progress: bool = True) -> Path:
     """Render the before / after skeletons side by side (and the source video with keypoints) to ``path``.
@@ -231,27 +260,7 @@ def write_video(before: Motion, after: Motion | None, path: str | Path, *, sourc
     inputs = [m.metadata.get("source") for m in (before, after) if m is not None] + [source_video]
     check_output_path(path, inputs)
 
-    cap, observed, camera, src_fps = None, None, None, None
-    if source_video is not None:
-        src = Path(source_video)
-        if not src.is_file():
-            raise FileNotFoundError(f"{src}: no such video file")
-        cap = cv2.VideoCapture(str(src))
-        if not cap.isOpened():
-            raise FileNotFoundError(f"{src}: OpenCV cannot read this video")
-        src_fps = cap.get(cv2.CAP_PROP_FPS) or before.fps
-        ref = after if after is not None else before
-        camera = ref.observations.camera or before.observations.camera
-        if camera is None:
-            cap.release()
-            raise ValueError(f"{src}: the motion has no camera (observations.camera), so its joints cannot be "
-                             "reprojected onto the source video")
-        kp = ref.observations.keypoints2d or before.observations.keypoints2d
-        if kp:
-            observed = np.full((before.n_frames, len(kp), 2), np.nan)
-            for k, arr in enumerate(kp.values()):
-                observed[:, k] = np.asarray(arr)[: before.n_frames]
-
+    cap, observed, camera, src_fps = _open_source(source_video, before, after)
     pw, ph = config.panel_size
     n_panels = 2 + (cap is not None) - (after is None)
     fps = config.fps or before.fps

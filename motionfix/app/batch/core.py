@@ -224,42 +224,8 @@ def clean_many(paths: str | Path | Sequence[str | Path], out_dir: str | Path, co
         writer.previous = latest
         result = BatchResult(out_dir, manifest_path, None, [], engine=eng.name, workers=eng.workers)
 
-        by_name: dict[str, list[int]] = {}
-        for i, p in enumerate(inputs):
-            by_name.setdefault(_stem(p).casefold(), []).append(i)
-        to_run: list[ClipTask] = []
-        immediate: list[tuple[ClipTask, ClipOutcome]] = []
-        for i, p in enumerate(inputs):
-            task = ClipTask(i, input_strs[i], _stem(p), config, report, cleaner)
-            writer.sweep(task)
-            same = [inputs[j] for j in by_name[_stem(p).casefold()] if j != i]
-            if same:
-                names = task.file_names()["motion"]
-                immediate.append((task, ClipOutcome.failure(
-                    "duplicate_output", f"{p}: its output name {names} is also the output name of "
-                    f"{', '.join(map(str, same))}; rename one of them")))
-                continue
-            if out_problem:
-                immediate.append((task, ClipOutcome.failure("output_not_writable", f"{p}: {out_problem}")))
-                continue
-            try:
-                st = p.stat()
-                if not stat.S_ISREG(st.st_mode):  # a directory, FIFO or device would block or mislead the reader
-                    raise OSError(errno.EINVAL, "not a regular file")
-                fp = {"input_size": st.st_size, "input_mtime_ns": st.st_mtime_ns, "input_sha256": file_digest(p)}
-            except OSError as e:
-                immediate.append((task, ClipOutcome.failure("read_error", f"{p}: {e.strerror or e}")))
-                continue
-            prev = latest.get(task.input)
-            if prev is not None and _up_to_date(prev, fp, cfg, out_dir, task.file_names()):
-                result.skipped.append(task.input)
-                continue
-            if (prev is not None and prev.get("status") != "ok" and not retry_failed
-                    and prev.get("input_sha256") == fp["input_sha256"] and prev.get("config_sha256") == cfg):
-                result.skipped_failed.append(task.input)
-                continue
-            writer.fingerprints[task.index] = fp
-            to_run.append(task)
+        to_run, immediate = _plan(inputs, input_strs, writer, result, _Run(config, report, cleaner, cfg, out_dir,
+                                                                          out_problem, retry_failed, latest))
 
         from motionfix.progress import Progress
 
@@ -280,6 +246,65 @@ def clean_many(paths: str | Path | Sequence[str | Path], out_dir: str | Path, co
 
             result.index = write_index(result, out_dir / INDEX_NAME)
     return result
+
+
+@dataclass(frozen=True)
+class _Run:
+    """What :func:`_plan` decides each clip by: the run's config, its digest, the outputs' folder and the manifest's
+    latest records."""
+
+    config: Any
+    report: bool
+    cleaner: str
+    digest: str
+    out_dir: Path
+    out_problem: str | None
+    retry_failed: bool
+    latest: dict
+
+
+def _plan(inputs: list[Path], input_strs: list[str], writer: "_Writer", result: BatchResult, run: _Run
+          ) -> tuple[list[ClipTask], list[tuple[ClipTask, ClipOutcome]]]:
+    """Split the inputs into clips to run and clips recorded at once (duplicate output names, an unwritable output
+    folder, unreadable inputs); up-to-date clips and, unless ``retry_failed``, unchanged failures are added to
+    ``result``'s skipped lists and fingerprints of the clips to run to ``writer``."""
+    by_name: dict[str, list[int]] = {}
+    for i, p in enumerate(inputs):
+        by_name.setdefault(_stem(p).casefold(), []).append(i)
+    to_run: list[ClipTask] = []
+    immediate: list[tuple[ClipTask, ClipOutcome]] = []
+    for i, p in enumerate(inputs):
+        task = ClipTask(i, input_strs[i], _stem(p), run.config, run.report, run.cleaner)
+        writer.sweep(task)
+        same = [inputs[j] for j in by_name[_stem(p).casefold()] if j != i]
+        if same:
+            names = task.file_names()["motion"]
+            immediate.append((task, ClipOutcome.failure(
+                "duplicate_output", f"{p}: its output name {names} is also the output name of "
+                f"{', '.join(map(str, same))}; rename one of them")))
+            continue
+        if run.out_problem:
+            immediate.append((task, ClipOutcome.failure("output_not_writable", f"{p}: {run.out_problem}")))
+            continue
+        try:
+            st = p.stat()
+            if not stat.S_ISREG(st.st_mode):  # a directory, FIFO or device would block or mislead the reader
+                raise OSError(errno.EINVAL, "not a regular file")
+            fp = {"input_size": st.st_size, "input_mtime_ns": st.st_mtime_ns, "input_sha256": file_digest(p)}
+        except OSError as e:
+            immediate.append((task, ClipOutcome.failure("read_error", f"{p}: {e.strerror or e}")))
+            continue
+        prev = run.latest.get(task.input)
+        if prev is not None and _up_to_date(prev, fp, run.digest, run.out_dir, task.file_names()):
+            result.skipped.append(task.input)
+            continue
+        if (prev is not None and prev.get("status") != "ok" and not run.retry_failed
+                and prev.get("input_sha256") == fp["input_sha256"] and prev.get("config_sha256") == run.digest):
+            result.skipped_failed.append(task.input)
+            continue
+        writer.fingerprints[task.index] = fp
+        to_run.append(task)
+    return to_run, immediate
 
 
 @contextlib.contextmanager
