@@ -42,6 +42,10 @@ Without ground truth:
   residual with the labelled motion's contacts alone; ``dynamics_residual_feet_bw``: with the feet alone (both
   motions' foot points; a crawl or a getup is impossible there).
 * ``contact_share``: share of frames with at least one foot point in contact (context for the above).
+* ``foot_skating_label_free_mm_per_frame``: skating without any contact labels (:func:`foot_skating_label_free`):
+  wherever a heel or toe point is below 2.5 cm above the ground in two consecutive frames, the horizontal
+  displacement between those two frames, averaged over all such point-frame pairs, mm/frame. It depends on the
+  motion and the ground only, so it scores a cleaner without trusting the cleaner's own contact labels.
 
 :func:`evaluate` detects contacts with :func:`motionfix.contacts.detect_contacts` on the ground truth when it is given
 (else on the motion) against the ground (level ``y = 0`` unless given). The contact-based metrics (skating, dynamics
@@ -66,12 +70,15 @@ __all__ = [
     "mpjpe", "pa_mpjpe", "acceleration_error", "velocity_error", "jitter", "foot_skating", "penetration",
     "bone_length_variation", "point_bone_lengths", "joint_limit_violations", "angular_speeds", "angular_velocity_histograms",
     "procrustes_align", "keypoints", "lowest_signed_distances", "SKATING_THRESHOLD_M", "PENETRATION_THRESHOLD_M",
+    "foot_skating_label_free", "LABEL_FREE_SKATING_HEIGHT_M", "label_free", "LABEL_FREE",
 ]
 
 #: Sliding speed above which a contact frame counts as skating, metres per frame (2.5 mm).
 SKATING_THRESHOLD_M: float = 0.0025
 #: Depth below which a frame counts as penetrating, metres (1 cm).
 PENETRATION_THRESHOLD_M: float = 0.01
+#: Height above the ground below which a foot point counts as on the ground for the label-free skating metric, m.
+LABEL_FREE_SKATING_HEIGHT_M: float = 0.025
 
 
 @dataclass(frozen=True)
@@ -114,6 +121,9 @@ METRICS: dict[str, MetricInfo] = {
     "dynamics_residual_feet_bw": MetricInfo("Dyn. res. feet", "body weight", True,
                                             "the residual with contacts at the feet only"),
     "contact_share": MetricInfo("Contact", "share", False, "share of frames with a foot point in contact"),
+    "foot_skating_label_free_mm_per_frame": MetricInfo(
+        "Skating (label-free)", "mm/frame", True,
+        "horizontal foot-point displacement between consecutive frames both below 2.5 cm, no contact labels"),
 }
 
 
@@ -341,6 +351,47 @@ def foot_skating(motion: Motion, contacts, *, threshold_m: float = SKATING_THRES
     if k == 0:
         return FootSkating(0.0, 0.0, per_point, 0, threshold_m * 1000.0)
     s = slide[mask]
+    return FootSkating(float(s.mean() * 1000.0), float(np.mean(s > threshold_m)), per_point, k, threshold_m * 1000.0)
+
+
+def foot_skating_label_free(motion: Motion, ground=None, *, height_m: float = LABEL_FREE_SKATING_HEIGHT_M,
+                            threshold_m: float = SKATING_THRESHOLD_M) -> FootSkating:
+    """Skating without contact labels: wherever a heel or toe point is below ``height_m`` (2.5 cm) above ``ground``
+    (default level ``y = 0``) in two consecutive frames ``t`` and ``t + 1``, the horizontal (ground-tangent)
+    displacement of that point from ``t`` to ``t + 1``; the mean over all such pairs, mm/frame.
+
+    The displacement between the two frames is the definition of the metric (as WHAM's per-frame foot sliding and
+    HuMoR's height-thresholded contact frames are defined on raw frames), not an estimate of a velocity, so it is
+    the plain difference of the two frames rather than a :mod:`motionfix.derivatives` derivative.
+
+    Returns a :class:`FootSkating` whose ``contact_frames`` counts the point-frame *pairs* scored (0: the feet never
+    stay below ``height_m`` for two frames; the mean is then 0) and ``share_above_threshold`` the share of them
+    sliding more than ``threshold_m`` per frame.
+    """
+    names = [fp.name for fp in motion.skeleton.foot_points]
+    pts = np.asarray(motion.kinematics.foot_points)  # (T, P, 3)
+    if ground is None:
+        from .ground import PlaneGround
+
+        ground = PlaneGround.flat(0.0)
+    height = np.asarray(ground.signed_distance(pts.reshape(-1, 3))).reshape(pts.shape[:2])
+    low = height < height_m
+    if pts.shape[0] < 2:
+        return FootSkating(0.0, 0.0, {n: float("nan") for n in names}, 0, threshold_m * 1000.0)
+    pair = low[1:] & low[:-1]  # (T - 1, P)
+    step = pts[1:] - pts[:-1]  # displacement from frame t to t + 1, m
+    if getattr(ground, "is_level", False):
+        tangential = step[..., list(HORIZONTAL_AXES)]
+    else:
+        n = np.asarray(ground.normal(pts[:-1, :, [0, 2]]))
+        tangential = step - np.sum(step * n, axis=-1, keepdims=True) * n
+    slide = np.linalg.norm(tangential, axis=-1)
+    per_point = {name: float(slide[pair[:, i], i].mean() * 1000.0) if pair[:, i].any() else float("nan")
+                 for i, name in enumerate(names)}
+    k = int(pair.sum())
+    if k == 0:
+        return FootSkating(0.0, 0.0, per_point, 0, threshold_m * 1000.0)
+    s = slide[pair]
     return FootSkating(float(s.mean() * 1000.0), float(np.mean(s > threshold_m)), per_point, k, threshold_m * 1000.0)
 
 
@@ -595,4 +646,40 @@ def evaluate(motion: Motion, ground_truth: Motion | None = None, *, contacts=Non
     out["dynamics_residual_labelled_bw"] = labelled_only.mean_force_share
     out["dynamics_residual_feet_bw"] = dynamics_residual(motion, support, ground, state=state).mean_force_share
     out["contact_share"] = float(mask.any(axis=1).mean())
+    out["foot_skating_label_free_mm_per_frame"] = foot_skating_label_free(motion, ground).mean_mm_per_frame
     return out
+
+
+#: The names :func:`label_free` returns (units in the names, as in :data:`METRICS`).
+LABEL_FREE: tuple[str, ...] = ("foot_skating_label_free_mm_per_frame", "penetration_mean_mm", "penetration_max_mm",
+                               "dynamics_residual_bw", "jitter_m_per_s3")
+
+
+def label_free(motion: Motion, ground=None) -> dict[str, float]:
+    """The metrics that need neither ground truth nor anybody's contact labels, as ``{name: value}``
+    (:data:`LABEL_FREE`), so that an estimate, each filter of it and a cleaned motion are scored alike:
+
+    * ``foot_skating_label_free_mm_per_frame``: :func:`foot_skating_label_free` (foot points below 2.5 cm in two
+      consecutive frames).
+    * ``penetration_mean_mm``, ``penetration_max_mm``: :func:`penetration`.
+    * ``dynamics_residual_bw``: :func:`motionfix.centroidal.dynamics_residual` with the contacts the scored motion
+      itself shows (:func:`motionfix.contacts.detect_contacts` and :func:`~motionfix.contacts.detect_support` on
+      it, plus the body links touching the ground, :func:`~motionfix.contacts.detect_body_contacts`): a foot may push
+      where it is on the ground and slow, whatever a cleaner labelled.
+    * ``jitter_m_per_s3``: :func:`jitter`.
+
+    ``ground``: the motion's ground (default level ``y = 0``).
+    """
+    from .centroidal import dynamics_residual
+    from .contacts import detect_body_contacts, detect_support
+    from .ground import PlaneGround
+
+    if ground is None:
+        ground = PlaneGround.flat(0.0)
+    pen = penetration(motion, ground)
+    support = detect_support(motion, ground)
+    body = detect_body_contacts(motion, ground)
+    dyn = dynamics_residual(motion, support, ground, body_contacts=body)
+    return {"foot_skating_label_free_mm_per_frame": foot_skating_label_free(motion, ground).mean_mm_per_frame,
+            "penetration_mean_mm": pen.mean_mm, "penetration_max_mm": pen.max_mm,
+            "dynamics_residual_bw": dyn.mean_force_share, "jitter_m_per_s3": jitter(motion).mean_m_per_s3}

@@ -21,7 +21,7 @@ from ..errors import FormatError
 from ..motion import Motion
 from . import plots
 from .plots import Band, Series
-from .verdict import Verdict, judge
+from .verdict import Verdict, change
 
 __all__ = ["ReportContent", "gather", "render_html", "player_data", "TRACK_COLORS"]
 
@@ -47,6 +47,8 @@ class ReportContent:
             report itself, each once.
         before_ground: the ground the input (and the ground truth) is scored against: ``ground``, or, where the
             cleaner moved the input onto the floor, the ground fitted to the input in its own frame.
+        figures: the :class:`motionfix.figures.Figures` every number above comes from (``OUT.clean.json`` holds
+            the same under ``"figures"``).
     """
 
     before: Motion
@@ -61,6 +63,7 @@ class ReportContent:
     ground: Any
     notes: list = field(default_factory=list)
     before_ground: Any = None
+    figures: Any = None
 
     def to_json(self) -> dict:
         """The metrics JSON written beside the report for pipelines."""
@@ -81,6 +84,8 @@ class ReportContent:
                                      ("ground_truth", self.ground_truth))},
             "notes": [{"origin": o, "kind": k, "text": t} for o, k, t in self.notes],
         }
+        if self.figures is not None:
+            out["figures"] = self.figures.to_json()
         stats = getattr(self.result, "stats", None)
         if stats is not None:
             out["solver"] = _jsonable(_fields(stats))
@@ -123,89 +128,14 @@ def _fields(obj) -> dict:
 
 
 # ---- gathering ------------------------------------------------------------------------------------------------------
-def _check_compatible(name: str, a: Motion, ref: Motion) -> None:
-    if a.skeleton != ref.skeleton:
-        raise ValueError(f"{name} motion is on skeleton {a.skeleton.name!r}, the input on {ref.skeleton.name!r}")
-    if a.n_frames != ref.n_frames or abs(a.fps - ref.fps) > 1e-6:
-        raise ValueError(f"{name} motion has {a.n_frames} frames at {a.fps:g} fps, the input "
-                         f"{ref.n_frames} at {ref.fps:g} fps: resample it to compare")
-
-
-#: The note trajopt records in the cleaned motion's assumptions when it moved the input onto the floor y = 0.
-_MOVED_NOTE = "input moved by "
-
-
-def _moved_onto_floor(after: Motion, result) -> bool:
-    """Whether the cleaner moved the input vertically onto the floor: a result read back from a summary file says so
-    (:attr:`SavedClean.input_moved`); an in-memory trajopt result leaves its note in the motion's assumptions."""
-    moved = getattr(result, "input_moved", None)
-    if moved is not None:
-        return bool(moved)
-    return any(str(a).startswith(_MOVED_NOTE) for a in after.metadata.get("assumptions", ()) or ())
-
-
 def gather(before: Motion, after: Motion | None, result=None, ground_truth: Motion | None = None) -> ReportContent:
-    """Compute what the report shows (metrics, verdict, contacts, notes) from the motions and the cleaner's result."""
-    from ..contacts import detect_contacts, estimate_ground
-    from ..metrics import METRICS, evaluate
+    """What the report shows: the shared figures (:func:`motionfix.figures.compute`: metrics, label-free figures,
+    plausibility checks, verdict, contacts, ground), plus every reader's and the cleaner's notes."""
+    from ..figures import compute
 
-    if not isinstance(before, Motion):
-        raise TypeError(f"before must be a Motion, got {type(before).__name__}")
-    status = getattr(result, "status", None) if result is not None else None
-    failure = None
-    if after is None and result is not None:
-        after = getattr(result, "motion", None)
-    if status == "failed":
-        # a failed solve's motion is not a result (trajopt returns the input): show the input only, and say why
-        failure = "the cleaner's status is 'failed'"
-        warnings = tuple(getattr(result, "warnings", ()) or ())
-        if warnings:
-            failure += " (" + "; ".join(warnings) + ")"
-        after = None
-    elif after is None:
-        failure = "no cleaned motion was given" if result is None else "the cleaner returned no motion"
-    elif after is before:
-        failure = "the cleaner returned its input unchanged"
-        after = None
-    if after is not None:
-        _check_compatible("the cleaned", after, before)
-    if ground_truth is not None:
-        _check_compatible("the ground-truth", ground_truth, before)
-
-    notes: list[tuple[str, str, str]] = []
-    contacts = getattr(result, "contacts", None) if result is not None else None
-    ground = getattr(result, "ground", None) if result is not None else None
-    # contacts and ground, when the cleaner gave none: from the ground truth if given (as metrics.evaluate does),
-    # else from the cleaned motion, else from the input; one schedule scores every motion
-    reference, ref_label = next((m, label) for m, label in ((ground_truth, "ground-truth"), (after, "cleaned"),
-                                                            (before, "input")) if m is not None)
-    if ground is None:
-        ground, gnotes = estimate_ground(reference)
-        notes += [("report", "assumption", f"{n} (estimated by the report from the {ref_label} motion)")
-                  for n in gnotes]
-    if contacts is None:
-        contacts = detect_contacts(reference, ground)
-        notes.append(("report", "assumption", f"contacts detected by the report on the {ref_label} motion; the same "
-                                              "schedule scores every motion"))
-    notes += [("contacts", "assumption", n) for n in getattr(contacts, "notes", ())]
-    before_ground = ground
-    if after is not None and _moved_onto_floor(after, result):
-        # the cleaner moved the input so that the ground it fitted to it became y = 0: score the input against that
-        # same fitted ground in the input's own frame (the fit is deterministic), not against the moved floor
-        before_ground, _ = estimate_ground(before)
-        scored = "the input and the ground truth (in the input's frame) are" if ground_truth is not None else \
-            "the input is"
-        notes.append(("report", "assumption", f"{scored} scored against the ground fitted to the input "
-                                              f"({before_ground!r}); the cleaned motion against {ground!r}, where "
-                                              "the cleaner moved it"))
-
-    metrics = {"before": evaluate(before, ground_truth, contacts=contacts, ground=before_ground),
-               "after": None if after is None else evaluate(after, ground_truth, contacts=contacts, ground=ground),
-               "ground_truth": None if ground_truth is None else evaluate(ground_truth, contacts=contacts,
-                                                                            ground=before_ground)}
-    verdict = judge(metrics["before"], metrics["after"], METRICS, status=status, failure=failure,
-                    ground_truth=metrics["ground_truth"])
-
+    figs = compute(before, after, result=result, ground_truth=ground_truth)
+    after = figs.after
+    notes: list[tuple[str, str, str]] = list(figs.notes)
     for label, m in (("input", before), ("cleaned", after), ("ground truth", ground_truth)):
         if m is None:
             continue
@@ -228,8 +158,8 @@ def gather(before: Motion, after: Motion | None, result=None, ground_truth: Moti
         if n[1:] not in seen:
             seen.add(n[1:])
             unique.append(n)
-    return ReportContent(before, after, ground_truth, result, metrics, verdict, status, failure, contacts, ground,
-                         unique, before_ground)
+    return ReportContent(before, after, ground_truth, result, dict(figs.metrics), figs.verdict, figs.status,
+                         figs.failure, figs.contacts, figs.ground, unique, figs.before_ground, figs)
 
 
 # ---- player data ----------------------------------------------------------------------------------------------------
@@ -316,22 +246,59 @@ def _metrics_html(c: ReportContent) -> str:
         if mg is not None:
             cells.append(f"<td>{_fmt(mg.get(n))}</td>")
         cells += [f"<td>{_fmt(b)}</td>"]
-        cls, change = "", "&ndash;"
+        cls, change_s = "", "&ndash;"
         if a is not None and b is not None and math.isfinite(a) and math.isfinite(b):
             diff = a - b
-            scale = max(abs(a), abs(b), 1e-12)
-            if abs(diff) / scale >= 0.03:
-                cls = "better" if (diff < 0) == bool(lower) else "worse"
-            change = ("+" if diff > 0 else "") + _fmt(diff) + (f" ({diff / abs(b) * 100:+.0f}%)" if abs(b) > 1e-9
-                                                                else "")
-        cells += [f'<td class="{cls}">{_fmt(a)}</td>', f'<td class="{cls}">{change}</td>',
+            cls = change(n, b, a, METRICS) or ""  # the verdict's own rule: unchanged metrics are neither colour
+            if not cls:
+                change_s = "unchanged" if abs(diff) < 1e-12 or _fmt(a) == _fmt(b) else (
+                    ("+" if diff > 0 else "") + _fmt(diff))
+            else:
+                change_s = ("+" if diff > 0 else "") + _fmt(diff) + (
+                    f" ({diff / abs(b) * 100:+.0f}%)" if abs(b) > 1e-9 else "")
+        cells += [f'<td class="{cls}">{_fmt(a)}</td>', f'<td class="{cls}">{change_s}</td>',
                   f'<td class="desc">{escape(getattr(info, "description", "") or "")}</td>']
         rows.append("<tr>" + "".join(cells) + "</tr>")
     rows.append("</tbody></table>")
     note = ("Ground-truth column: the reference motion's own values. Metrics against the ground truth (errors) are "
             "those of each motion compared with it." if mg is not None else "No ground truth given: the table shows "
             "reference-free metrics only.")
-    return "".join(rows) + f'<p class="legend-note">{note} Green: better, red: worse (by 3% or more).</p>'
+    return ("".join(rows) + f'<p class="legend-note">{note} Green: better, red: worse (by 3% or more, and by more '
+            'than the unit\'s smallest shown change).</p>' + _label_free_html(c))
+
+
+def _label_free_html(c: ReportContent) -> str:
+    """The label-free figures (nobody's contact labels) and the plausibility checks, from :attr:`figures`."""
+    from ..metrics import LABEL_FREE, METRICS
+
+    f = c.figures
+    if f is None:
+        return ""
+    fb, fa = f.label_free.get("before"), f.label_free.get("after")
+    rows = ["<h3>Label-free figures</h3><table><thead><tr><th>figure</th><th>unit</th><th>before</th><th>after</th>"
+            "</tr></thead><tbody>"]
+    for n in LABEL_FREE:
+        info = METRICS[n]
+        label = info.label + (" (own contacts)" if n == "dynamics_residual_bw" else "")
+        rows.append(f'<tr><td title="label_free.{escape(n)}">{escape(label)}</td><td><span class="unit">'
+                    f'{escape(info.unit)}</span></td><td>{_fmt(fb.get(n))}</td>'
+                    f'<td>{_fmt(None if fa is None else fa.get(n))}</td></tr>')
+    ds = f.dynamics_stage
+    if ds is not None:
+        rows.append('<tr><td title="dynamics_stage.residual_bw">Dyn. residual as the dynamics stage measured it'
+                    f'</td><td><span class="unit">body weight</span></td><td>{_fmt(ds.get("input_residual_bw"))}'
+                    f'</td><td>{_fmt(ds.get("residual_bw"))}</td></tr>')
+    rows.append("</tbody></table>")
+    note = ("Scored without anybody's contact labels: skating where a foot point is below 2.5 cm in two consecutive "
+            "frames; the dynamics residual with the contacts each motion itself shows.")
+    if ds is not None:
+        note += (" The dynamics stage's own residual uses its contacts and forces; the verdict judges the metric, "
+                 "computed alike for every motion.")
+    items = "".join(f'<li class="{"good" if ch.passed else "bad"}">{escape(ch.text)}</li>'
+                    for ch in f.plausibility.checks)
+    who = "the cleaned motion against the input" if c.after is not None else "the input on its own"
+    return ("".join(rows) + f'<p class="legend-note">{escape(note)}</p>'
+            f'<h3>Plausibility checks ({escape(who)})</h3><ul class="findings">{items}</ul>')
 
 
 def _foot_plots(c: ReportContent) -> list[str]:

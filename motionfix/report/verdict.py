@@ -11,7 +11,8 @@ import math
 from dataclasses import dataclass
 from typing import Mapping
 
-__all__ = ["THRESHOLDS", "GT_FACTOR", "GT_SLACK", "PRIMARY", "RELATIVE_CHANGE", "Finding", "Verdict", "judge"]
+__all__ = ["THRESHOLDS", "GT_FACTOR", "GT_SLACK", "PRIMARY", "RELATIVE_CHANGE", "ABSOLUTE_CHANGE", "Finding",
+           "Verdict", "judge", "change"]
 
 #: metric name -> the value a cleaned motion should stay below (units of the metric). Metrics not listed are only
 #: judged by their change.
@@ -35,6 +36,12 @@ PRIMARY: tuple[str, ...] = ("mpjpe_mm", "accel_error_mm_per_frame2", "jitter_m_p
 
 #: A relative change smaller than this counts as "unchanged".
 RELATIVE_CHANGE: float = 0.03
+
+#: Per unit, an absolute change smaller than this counts as "unchanged" too (whatever its relative size: 0 -> 1e-9 mm
+#: is no change), as does a change that the shown three significant digits do not show.
+ABSOLUTE_CHANGE: dict[str, float] = {"mm": 0.05, "mm/frame": 0.05, "mm/frame^2": 0.05, "m/s^2": 0.005,
+                                     "m/s^3": 0.05, "share": 0.002, "rad": 1e-4, "rad/s": 0.01,
+                                     "body weight": 0.002, "N": 0.5, "N m": 0.1}
 
 
 @dataclass(frozen=True)
@@ -68,9 +75,24 @@ def _fmt(v: float) -> str:
     return f"{v:.3g}" if a < 1000 else f"{v:,.0f}"
 
 
+def change(name: str, before: float, after: float, infos: Mapping) -> str | None:
+    """``"better"``, ``"worse"`` or ``None`` (unchanged: below :data:`RELATIVE_CHANGE` relatively, below the unit's
+    :data:`ABSOLUTE_CHANGE`, or equal at the three significant digits shown, or not finite) for metric ``name``."""
+    b, a = float(before), float(after)
+    if not (math.isfinite(a) and math.isfinite(b)):
+        return None
+    scale = max(abs(b), abs(a), 1e-12)
+    if abs(a - b) / scale < RELATIVE_CHANGE or abs(a - b) < ABSOLUTE_CHANGE.get(_unit(infos, name), 0.0):
+        return None
+    if _fmt(a) == _fmt(b):
+        return None
+    lower = bool(getattr(infos.get(name), "lower_is_better", True))
+    return "better" if (a < b) == lower else "worse"
+
+
 def judge(before: Mapping[str, float], after: Mapping[str, float] | None, infos: Mapping, *, status: str | None,
           failure: str | None = None, thresholds: Mapping[str, float] = THRESHOLDS,
-          ground_truth: Mapping[str, float] | None = None) -> Verdict:
+          ground_truth: Mapping[str, float] | None = None, plausibility=None) -> Verdict:
     """Compare metric dicts (``before``, ``after`` from :func:`motionfix.metrics.evaluate`) and say what it means.
 
     Args:
@@ -80,8 +102,12 @@ def judge(before: Mapping[str, float], after: Mapping[str, float] | None, infos:
         failure: why the clean failed, when it did.
         ground_truth: the ground truth's own metric values: reference-free metrics in :data:`GT_SLACK` (jitter,
             angular speed) should come within :data:`GT_FACTOR` of them.
+        plausibility: a :class:`motionfix.plausibility.Plausibility` of the cleaned motion against its input (or of
+            the input alone when nothing was cleaned): each failed check is a finding with its reason in words, and
+            any one of them makes the verdict CHECK (``"warn"``) at best, whatever the metrics say.
     """
     findings: list[Finding] = []
+    implausible = [] if plausibility is None else list(plausibility.failed)
     if after is None or failure is not None:
         reason = failure or f"the cleaner's status is {status!r}"
         findings.append(Finding("bad", f"No cleaned motion to judge: {reason}."))
@@ -91,6 +117,7 @@ def judge(before: Mapping[str, float], after: Mapping[str, float] | None, infos:
                 unit = _unit(infos, name)
                 findings.append(Finding("bad", f"The input's {_label(infos, name)} is {_fmt(v)} {unit}, above the "
                                                f"{_fmt(t)} {unit} threshold.".replace("  ", " ")))
+        findings += [Finding("bad", "Input: " + c.text) for c in implausible]
         return Verdict("bad", "Cleaning failed", tuple(findings))
 
     improved, worse, still = [], [], []
@@ -101,15 +128,13 @@ def judge(before: Mapping[str, float], after: Mapping[str, float] | None, infos:
         if not (math.isfinite(a) and math.isfinite(b)):
             continue
         lower = bool(getattr(infos[name], "lower_is_better", True))
-        scale = max(abs(b), abs(a), 1e-12)
-        rel = (a - b) / scale
         label, unit = _label(infos, name), _unit(infos, name)
-        change = f"{_fmt(b)} \u2192 {_fmt(a)} {unit}".rstrip()
-        if abs(rel) >= RELATIVE_CHANGE:
-            better = (a < b) == lower
+        moved = f"{_fmt(b)} \u2192 {_fmt(a)} {unit}".rstrip()
+        kind = change(name, b, a, infos)
+        if kind is not None:
             pct = abs(a - b) / max(abs(b), 1e-12) * 100
             pct_s = f" ({'-' if a < b else '+'}{pct:.0f}%)" if abs(b) > 1e-12 else ""
-            (improved if better else worse).append((name, f"{label} {change}{pct_s}"))
+            (improved if kind == "better" else worse).append((name, f"{label} {moved}{pct_s}"))
         t = thresholds.get(name)
         if t is not None and lower and a > t:
             still.append(f"{label} is {_fmt(a)} {unit}, above the {_fmt(t)} {unit} threshold".replace("  ", " "))
@@ -129,6 +154,8 @@ def judge(before: Mapping[str, float], after: Mapping[str, float] | None, infos:
     if not improved and not worse:
         findings.append(Finding("info", "No metric changed by more than "
                                         f"{RELATIVE_CHANGE * 100:.0f}%: the motion is essentially unchanged."))
+    for c in implausible:
+        findings.append(Finding("bad", c.text))
     if still:
         findings.append(Finding("bad", "Still wrong: " + "; ".join(still) + "."))
     else:
@@ -140,11 +167,20 @@ def judge(before: Mapping[str, float], after: Mapping[str, float] | None, infos:
         level, head = "bad", "Clean infeasible: the result violates its constraints"
     elif status is not None and status != "converged":
         level, head = "warn", f"Cleaned, but the solver did not converge ({status})"
+    elif implausible:
+        level, head = "warn", ("Cleaned, but implausible: " + ", ".join(_CHECK_WORDS.get(c.name, c.name)
+                                                                         for c in implausible))
     elif still or worse:
         level, head = "warn", "Cleaned, with remaining problems"
     else:
         level, head = "ok", "Cleaned: the motion is within every threshold"
     return Verdict(level, head, tuple(findings))
+
+
+#: Headline words of the failed plausibility checks (:mod:`motionfix.plausibility`).
+_CHECK_WORDS = {"flight": "flight the input does not support", "apex": "flight apex above the input's",
+                "hovering": "feet hovering in stance", "root_speed": "root speed", "root_height": "root height",
+                "pose_change": "large pose change from the input"}
 
 
 def _listing(items: list[tuple[str, str]]) -> str:
