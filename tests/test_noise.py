@@ -120,3 +120,45 @@ def test_white_rotation_noise_is_what_makes_acceleration_error(walk):
 def test_tiny_clips(walk):
     for n in (1, 2, 3):
         assert corrupt(walk.slice(0, n), seed=0).n_frames == n
+
+
+def test_independent_model_is_seeded_and_shaped(walk):
+    """The second noise model (issue 26): seeded, level 0 is the clean motion, sunk, unmarked outliers, twist."""
+    from motionfix.noise import IndependentNoiseConfig, bone_axes, corrupt_independent, get_noise_model
+
+    a, b, c = corrupt_independent(walk, seed=4), corrupt_independent(walk, seed=4), corrupt_independent(walk, seed=5)
+    assert a.allclose(b, atol=0.0) and not a.allclose(c, atol=1e-3)
+    assert a.metadata["noise"]["model"] == "motionfix.noise.corrupt_independent"
+    assert corrupt_independent(walk, seed=1, level=0.0).allclose(walk, atol=1e-12)
+    assert np.all(a.confidence == 1.0)  # outliers are not marked
+    sink = a.metadata["noise"]["sink_m"]
+    assert 0.02 <= sink <= 0.07
+    # twist only: rotations about each spherical joint's bone axis leave the bone's direction alone
+    twist = corrupt_independent(walk, seed=2, config=IndependentNoiseConfig(
+        swing_white_rad=0, swing_ou_rad=0, hinge_white_rad=0, hinge_ou_rad=0, root_rotation_white_rad=0,
+        root_rotation_ou_rad=0, root_drift_m=0, root_vertical_drift_m=0, root_white_m=0, outlier_share=0,
+        sink_m=(0.0, 0.0)))
+    fk0, fk1 = walk.kinematics, twist.kinematics
+    hip, knee = walk.skeleton.index("left_hip"), walk.skeleton.index("left_knee")
+    np.testing.assert_allclose(fk1.positions[:, knee], fk0.positions[:, knee], atol=1e-9)  # hip twist: knee stays
+    assert not np.allclose(fk1.rotations[:, hip], fk0.rotations[:, hip], atol=1e-3)
+    assert np.allclose(bone_axes(walk.skeleton)["left_hip"], [0.0, -1.0, 0.0])
+    assert get_noise_model("independent") is corrupt_independent
+    with pytest.raises(ValueError, match="unknown noise model"):
+        get_noise_model("pink")
+    with pytest.raises(ValueError, match="outlier_share"):
+        IndependentNoiseConfig(outlier_share=2.0)
+
+
+def test_independent_model_error_scale(all_clips):
+    """Its errors land on the published scale the docstring states (five clips at 30 fps, seeds 0-2)."""
+    from motionfix.noise import corrupt_independent
+
+    out = []
+    for name in ("walk", "run", "jump", "kick", "dance_a"):
+        gt = resample(all_clips[name], 30.0)
+        for seed in range(3):
+            noisy = corrupt_independent(gt, seed=seed)
+            out.append((metrics.mpjpe(noisy, gt).mean_mm, metrics.acceleration_error(noisy, gt, 30.0).mm_per_frame2))
+    mp, acc = np.mean(out, axis=0)
+    assert 80 < mp < 105 and 22 < acc < 36
