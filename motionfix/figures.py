@@ -121,6 +121,8 @@ def _jsonable(v):
 
 def _dynamics_stage(result) -> dict | None:
     dyn = getattr(result, "dynamics", None) if result is not None else None
+    if dyn is None:  # a summary read back from OUT.clean.json keeps the stage's own summary
+        dyn = getattr(result, "dynamics_summary", None) if result is not None else None
     if dyn is None:
         return None
     if isinstance(dyn, Mapping):
@@ -134,7 +136,10 @@ def _dynamics_stage(result) -> dict | None:
     before = get("mean_input_residual_share", None)
     if before is None:
         before = get("input_residual_bw", None)
+    flights = get("flight", None)
+    flights = len(flights) if flights is not None else get("flight_phases", None)
     return {"status": get("status", None), "residual_bw": residual, "input_residual_bw": before,
+            "flight_phases": flights,
             "note": "as the dynamics stage measured its own solution (its contacts and QP forces); the "
                     "dynamics_residual_bw metric is computed the same way for every motion"}
 

@@ -139,7 +139,7 @@ def test_report_and_clean_summary_share_one_computation(tmp_path, walk):
     from motionfix.noise import corrupt
 
     noisy = corrupt(walk.slice(0, 24), seed=7)
-    result = trajopt.clean(noisy, trajopt.CleanConfig(dynamics=False))
+    result = trajopt.clean(noisy)
     figs = figures.compute(noisy, result.motion, result).to_json()
     report.write(noisy, result.motion, tmp_path / "r.html", result=result, json_path=tmp_path / "r.json")
     js = json.loads((tmp_path / "r.json").read_text())
@@ -157,6 +157,9 @@ def test_report_and_clean_summary_share_one_computation(tmp_path, walk):
               "foot_skating_label_free_mm_per_frame"):
         assert again["metrics"]["after"][k] == pytest.approx(figs["metrics"]["after"][k], rel=1e-3, abs=1e-3), k
     assert again["verdict"]["level"] == figs["verdict"]["level"]
+    if figs["dynamics_stage"] is not None:  # the stage's own residual, kept apart from the metric by name
+        assert again["dynamics_stage"]["residual_bw"] == pytest.approx(figs["dynamics_stage"]["residual_bw"])
+    assert saved.figures == figs
 
 
 def test_score_estimate_side_by_side(walk):

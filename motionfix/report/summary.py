@@ -30,6 +30,11 @@ class SavedClean:
         input_moved: the cleaner moved the input so that the ground it fitted became the floor ``y = 0`` (the CLI
             does this unless ``--ground-height`` or ``--no-place-on-floor`` is given).
         source: the summary file.
+        dynamics_summary: the dynamics stage's own summary (``"dynamics"`` in the file: status, its residual), or
+            ``None``; :func:`motionfix.figures.compute` reports it as ``dynamics_stage``.
+        figures: the shared figures the clean wrote (``"figures"``, :meth:`motionfix.figures.Figures.to_json`), or
+            ``None`` for a summary written before they existed. The report recomputes them with the same function
+            from the files (equal up to the motion file's rounding).
     """
 
     status: str
@@ -43,6 +48,8 @@ class SavedClean:
     dynamics: Any = None
     motion: Any = None
     assumptions: tuple[str, ...] = field(default=())
+    dynamics_summary: Mapping[str, Any] | None = None
+    figures: Mapping[str, Any] | None = None
 
 
 def summary_path_for(output: str | Path) -> Path:
@@ -98,7 +105,11 @@ def load_clean_summary(path: str | Path, n_frames: int) -> SavedClean:
     config = d.get("config") or {}
     moved = bool(config.get("place_on_floor", False)) and config.get("ground_height") is None and (
         ground is not None and ground.is_level and abs(ground.level_height) < 1e-12)
+    dyn = d.get("dynamics")
+    figs = d.get("figures")
     return SavedClean(status=status, stats=stats, objective={k: float(v) for k, v in objective.items()},
                       warnings=tuple(str(w) for w in d.get("warnings", ()) or ()), contacts=contacts, ground=ground,
                       input_moved=moved, source=str(p),
-                      assumptions=(f"solver information, contacts and ground read from {p.name}",))
+                      assumptions=(f"solver information, contacts and ground read from {p.name}",),
+                      dynamics_summary=dyn if isinstance(dyn, dict) else None,
+                      figures=figs if isinstance(figs, dict) else None)
