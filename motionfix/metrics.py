@@ -360,9 +360,16 @@ def foot_skating_label_free(motion: Motion, ground=None, *, height_m: float = LA
     (default level ``y = 0``) in two consecutive frames ``t`` and ``t + 1``, the horizontal (ground-tangent)
     displacement of that point from ``t`` to ``t + 1``; the mean over all such pairs, mm/frame.
 
-    The displacement between the two frames is the definition of the metric (as WHAM's per-frame foot sliding and
-    HuMoR's height-thresholded contact frames are defined on raw frames), not an estimate of a velocity, so it is
-    the plain difference of the two frames rather than a :mod:`motionfix.derivatives` derivative.
+    The definition is issue 26's. Of the peers' definitions in ``shared/notes/field-notes.md`` ("Metric definitions
+    peers use"), the closest is WHAM's foot sliding, "per-frame displacement of foot points on frames where ground
+    truth moves < 1 cm/frame": the same per-frame displacement, but gated by the ground truth's speed, which a real
+    estimate does not have; HuMoR thresholds toe height too, but for penetration frequency (0/3/6/9/12/15 cm), not
+    sliding. Here the gate is the scored motion's own foot height (below 2.5 cm in both frames), so no contact label
+    and no ground truth enters; a swing foot skimming the floor counts as well (the shipped walk's mocap scores
+    about 10 mm/frame), so the value compares motions of one clip and is not thresholded in the verdict.
+
+    The displacement between the two frames is the definition of the metric, not an estimate of a velocity, so it
+    is the plain difference of the two frames rather than a :mod:`motionfix.derivatives` derivative.
 
     Returns a :class:`FootSkating` whose ``contact_frames`` counts the point-frame *pairs* scored (0: the feet never
     stay below ``height_m`` for two frames; the mean is then 0) and ``share_above_threshold`` the share of them

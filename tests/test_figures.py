@@ -176,3 +176,17 @@ def test_score_estimate_side_by_side(walk):
     json.dumps(s2.to_json(), allow_nan=False)
     with pytest.raises(ValueError, match="unknown filter"):
         figures.score_estimate(noisy, filters=("kalman",))
+
+
+def test_a_failed_plausibility_check_is_never_ok():
+    before = {"jitter_m_per_s3": 40.0, "penetration_mean_mm": 5.0}
+    after = {"jitter_m_per_s3": 10.0, "penetration_mean_mm": 0.0}
+    fail = plausibility.Plausibility((plausibility.Check("hovering", False, 0.3, 0.05, "share", 0.0,
+                                                         "Feet hovering in stance: ..."),))
+    assert judge(before, after, metrics.METRICS, status="converged").level == "ok"
+    v = judge(before, after, metrics.METRICS, status="converged", plausibility=fail)
+    assert v.level == "warn" and "hovering" in v.headline
+    assert any(f.kind == "bad" and f.text.startswith("Feet hovering") for f in v.findings)
+    # nothing cleaned: the input's failed checks are listed among the reasons
+    failed = judge(before, None, metrics.METRICS, status="failed", failure="x", plausibility=fail)
+    assert failed.level == "bad" and any("Feet hovering" in f.text for f in failed.findings)

@@ -11,6 +11,12 @@ before / after (/ ground truth) skeletons overlaid, written in plain JavaScript 
 
 A failed clean (``after=None``, or a result whose status is ``"failed"`` / ``"infeasible"``) still renders: the page
 shows the input, says that and why the clean failed, and judges the input against the thresholds.
+
+Every number the page and its JSON show comes from one call, :func:`motionfix.figures.compute` (the metrics, the
+label-free figures, the plausibility checks of the output against the input, the verdict); ``motionfix clean``
+writes the same :meth:`~motionfix.figures.Figures.to_json` into ``OUT.clean.json``. A failed plausibility check
+(flight or an apex the input does not support, feet hovering in stance, implausible root speed or height, a large
+pose change) makes the verdict CHECK with its reason in words, whatever the metrics say.
 """
 from __future__ import annotations
 
