@@ -26,7 +26,8 @@ import numpy as np
 
 from .motion import Motion
 
-__all__ = ["Figures", "compute", "EstimateScores", "score_estimate", "FILTERS", "SAVGOL_WINDOWS", "SCHEMA"]
+__all__ = ["Figures", "compute", "clean_summary", "EstimateScores", "score_estimate", "FILTERS", "SAVGOL_WINDOWS",
+           "SCHEMA"]
 
 #: ``Figures.to_json()["schema"]``.
 SCHEMA = "motionfix.figures/1"
@@ -225,6 +226,21 @@ def compute(before: Motion, after: Motion | None, result=None, ground_truth: Mot
                     ground_truth=metrics["ground_truth"], plausibility=plaus)
     return Figures(after, metrics, free, plaus, verdict, status, failure, contacts, ground, before_ground,
                    _dynamics_stage(result), tuple(notes))
+
+
+def clean_summary(before: Motion, result, figures: Figures | None = None) -> dict:
+    """``OUT.clean.json``'s content: ``result.summary()`` (status, solver statistics, objective, contacts, ground,
+    config, the dynamics stage's own summary) plus ``"figures"``: :meth:`Figures.to_json` of
+    ``compute(before, result.motion, result)`` (or of ``figures``, computed by the caller for the same arguments),
+    the numbers the report shows.
+
+    ``motionfix clean`` calls ``figs = compute(motion, result.motion, result)``, passes ``figures=figs`` to
+    :func:`motionfix.report.write` and writes ``clean_summary(motion, result, figs)``.
+    """
+    figs = compute(before, getattr(result, "motion", None), result) if figures is None else figures
+    out = dict(result.summary())
+    out["figures"] = figs.to_json()
+    return out
 
 
 # ---- real estimates: label-free scores of the input, the filters and a cleaned motion --------------------------------

@@ -144,12 +144,17 @@ def test_report_and_clean_summary_share_one_computation(tmp_path, walk):
     report.write(noisy, result.motion, tmp_path / "r.html", result=result, json_path=tmp_path / "r.json")
     js = json.loads((tmp_path / "r.json").read_text())
     assert js["figures"] == figs
+    given = figures.compute(noisy, result.motion, result)  # computed once by the caller, passed on
+    report.write(noisy, result.motion, tmp_path / "r2.html", result=result, json_path=tmp_path / "r2.json",
+                 figures=given)
+    assert json.loads((tmp_path / "r2.json").read_text())["figures"] == figs
     assert js["after"] == figs["metrics"]["after"] and js["verdict"] == figs["verdict"]
     # the summary as `motionfix clean` should write it, then `motionfix report IN OUT` from the files
     src, out = tmp_path / "in.txt", tmp_path / "out.txt"
     mf.save(noisy, src)
     mf.save(result.motion, out)
-    summary = {**result.summary(), "figures": figs}
+    summary = figures.clean_summary(noisy, result)
+    assert summary["figures"] == figs and summary["status"] == result.status
     (tmp_path / "out.txt.clean.json").write_text(json.dumps(summary, default=str))
     saved = report.load_clean_summary(tmp_path / "out.txt.clean.json", 24)
     again = figures.compute(mf.load(src), mf.load(out), saved).to_json()

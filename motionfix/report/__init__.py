@@ -35,15 +35,15 @@ __all__ = ["write", "render", "gather", "ReportContent", "Verdict", "judge", "TH
 
 def render(before: Motion, after: Motion | None, result=None, ground_truth: Motion | None = None, *,
            title: str | None = None, video: str | Path | None = None,
-           imitation: str | Path | None = None) -> tuple[str, ReportContent]:
-    """The report page as an HTML string, and the :class:`ReportContent` it shows."""
-    content = gather(before, after, result=result, ground_truth=ground_truth)
+           imitation: str | Path | None = None, figures=None) -> tuple[str, ReportContent]:
+    """The report page as an HTML string, and the :class:`ReportContent` it shows (``figures``: see :func:`write`)."""
+    content = gather(before, after, result=result, ground_truth=ground_truth, figures=figures)
     return render_html(content, title=title, video=video, imitation=imitation), content
 
 
 def write(before: Motion, after: Motion | None, path: str | Path, result=None, ground_truth: Motion | None = None,
           *, json_path: str | Path | None = None, video: str | Path | None = None, title: str | None = None,
-          imitation: str | Path | None = None) -> Path:
+          imitation: str | Path | None = None, figures=None) -> Path:
     """Write the report for ``before`` -> ``after`` to ``path`` (atomically) and return ``path``.
 
     Args:
@@ -59,6 +59,8 @@ def write(before: Motion, after: Motion | None, path: str | Path, result=None, g
         title: page title (default from the input's source file).
         imitation: a ``motionfix imitate`` run folder (of the cleaned motion): its learning curves and tracking
             reward terms are shown (read from its ``log.json``).
+        figures: the :class:`motionfix.figures.Figures` of exactly these arguments, when the caller computed them
+            already (``motionfix clean`` computes them once for its summary and its report); ``None`` computes them.
     """
     from ..fileio import atomic_write, check_output_path
 
@@ -73,7 +75,7 @@ def write(before: Motion, after: Motion | None, path: str | Path, result=None, g
     if video is not None:  # the page links the video relative to itself
         video = Path(os.path.relpath(Path(video).resolve(), path.resolve().parent))
     html, content = render(before, after, result=result, ground_truth=ground_truth, title=title, video=video,
-                           imitation=imitation)
+                           imitation=imitation, figures=figures)
     atomic_write(path, html, inputs=inputs)
     if json_path is not None:
         atomic_write(json_path, json.dumps(content.to_json(), indent=2, allow_nan=False) + "\n",

@@ -128,12 +128,14 @@ def _fields(obj) -> dict:
 
 
 # ---- gathering ------------------------------------------------------------------------------------------------------
-def gather(before: Motion, after: Motion | None, result=None, ground_truth: Motion | None = None) -> ReportContent:
+def gather(before: Motion, after: Motion | None, result=None, ground_truth: Motion | None = None, *,
+           figures=None) -> ReportContent:
     """What the report shows: the shared figures (:func:`motionfix.figures.compute`: metrics, label-free figures,
-    plausibility checks, verdict, contacts, ground), plus every reader's and the cleaner's notes."""
+    plausibility checks, verdict, contacts, ground), plus every reader's and the cleaner's notes. ``figures``: those
+    figures, when the caller computed them for exactly these arguments already."""
     from ..figures import compute
 
-    figs = compute(before, after, result=result, ground_truth=ground_truth)
+    figs = compute(before, after, result=result, ground_truth=ground_truth) if figures is None else figures
     after = figs.after
     notes: list[tuple[str, str, str]] = list(figs.notes)
     for label, m in (("input", before), ("cleaned", after), ("ground truth", ground_truth)):
