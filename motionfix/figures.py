@@ -248,11 +248,12 @@ def clean_summary(before: Motion, result, figures: Figures | None = None) -> dic
 SAVGOL_WINDOWS: tuple[int, ...] = (9, 15, 21, 31, 45, 61)
 
 
-def _filters() -> dict[str, Callable[[Motion], Motion]]:
+def _filter(name: str) -> Callable[[Motion], Motion]:
+    """The baseline filter ``name`` at its default settings (Savitzky-Golay is run per window instead)."""
     from . import baselines
 
     return {"butterworth": baselines.butterworth, "gaussian": baselines.gaussian,
-            "one_euro": baselines.one_euro, "savgol": None}  # type: ignore[dict-item]
+            "one_euro": baselines.one_euro}[name]
 
 
 #: The baseline filters :func:`score_estimate` runs (Savitzky-Golay over :data:`SAVGOL_WINDOWS`).
@@ -305,7 +306,7 @@ def score_estimate(estimate: Motion, cleaned: Motion | None = None, result=None,
     against the input. The input and the filters are scored against ``ground`` (default: the ground fitted to the
     input, :func:`motionfix.contacts.estimate_ground`; the filters keep the input's frame); the cleaned motion against
     ``result.ground`` where a result is given (the cleaner may have moved the input onto ``y = 0``), else the same
-    ground. Savitzky-Golay is run with each window of :data:`SAVGOL_WINDOWS` and reported with its best one.
+    ground (and then with the contacts detected on the cleaned motion, for the verdict). Savitzky-Golay is run with each window of :data:`SAVGOL_WINDOWS` and reported with its best one.
 
     ``motionfix bench --estimates FILE ...`` calls this per file, e.g.
     ``score_estimate(m, result=trajopt.clean(m)).to_json()``.
@@ -345,13 +346,17 @@ def score_estimate(estimate: Motion, cleaned: Motion | None = None, result=None,
                 continue
             window, rows["savgol"] = best
         else:
-            rows[name] = row(_filters()[name](estimate), g, estimate)
+            rows[name] = row(_filter(name)(estimate), g, estimate)
     names = [n for n in filters if n in rows]
     best_filter = min(names, key=lambda n: _rank(rows[n], base)) if names else "input"
     if cleaned is None and result is not None:
         cleaned = getattr(result, "motion", None)
     ratios, level = None, None
     if cleaned is not None:
+        if result is None:  # no cleaner's ground: score the cleaned motion against the input's ground too
+            from types import SimpleNamespace
+
+            result = SimpleNamespace(status=None, contacts=None, ground=g, motion=cleaned)
         figs = compute(estimate, cleaned, result)
         level = figs.verdict.level
         rows["cleaned"] = dict(figs.label_free["after"])
