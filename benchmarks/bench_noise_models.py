@@ -24,7 +24,7 @@ COLUMNS = ("mpjpe_mm", "accel_error_mm_per_frame2", "foot_skating_mm_per_frame",
 def main(argv=None) -> int:
     import motionfix as mf
     import trajopt
-    from motionfix import baselines, figures, metrics
+    from motionfix import baselines, figures, metrics, plausibility
     from motionfix.contacts import detect_contacts, estimate_ground
     from motionfix.noise import NOISE_MODELS
     from motionfix.resample import resample
@@ -56,8 +56,13 @@ def main(argv=None) -> int:
                     row = {"clip": clip, "model": model, "seed": seed, "cleaner": cleaner,
                            **{k: err[k] if k in err else s[k] for k in COLUMNS}}
                     if cleaner == "trajopt":
+                        # the same checks against the ground truth: does the clean invent what the truth lacks?
+                        # (pose change against the truth is the MPJPE column: left out)
+                        vs_gt = plausibility.check(m, gt, ground=result.ground, before_ground=ground)
                         row.update(status=result.status, seconds=seconds, verdict=figs.verdict.level,
-                                   implausible=[c.name for c in figs.plausibility.failed])
+                                   implausible=[c.name for c in figs.plausibility.failed],
+                                   implausible_vs_ground_truth=[c.name for c in vs_gt.failed
+                                                                if c.name != "pose_change"])
                     rows.append(row)
                 print(f"{clip} {model} seed {seed}: {result.status} in {seconds:.1f} s, verdict "
                       f"{figs.verdict.level}, implausible {[c.name for c in figs.plausibility.failed]}", flush=True)
@@ -72,20 +77,26 @@ def markdown(rows, seeds: int) -> str:
              "Errors against the ground truth (root-aligned MPJPE, acceleration error); skating on the ground "
              "truth's contacts and label-free; penetration; dynamics residual. `CHECK`: clips whose verdict "
              "(`motionfix.figures.compute`) is not OK; `implausible`: clips failing a plausibility check against "
-             "the noisy input.", "",
-             "| noise model | cleaner | " + " | ".join(COLUMNS) + " | CHECK / implausible |",
-             "|---|---|" + "---:|" * len(COLUMNS) + "---|"]
+             "the noisy input (what the report sees), and, last column, the same checks of the cleaned motion "
+             "against the ground truth instead, pose change left out (that is the MPJPE column; a clip in both "
+             "columns: the clean invented something the truth lacks too).", "",
+             "| noise model | cleaner | " + " | ".join(COLUMNS) + " | CHECK / implausible vs input | "
+             "implausible vs ground truth |",
+             "|---|---|" + "---:|" * len(COLUMNS) + "---|---|"]
     for model in dict.fromkeys(r["model"] for r in rows):
         for cleaner in ("input", "butterworth", "trajopt"):
             sel = [r for r in rows if r["model"] == model and r["cleaner"] == cleaner]
             if not sel:
                 continue
             vals = " | ".join(f"{np.mean([r[k] for r in sel]):.3g}" for k in COLUMNS)
-            extra = ""
+            extra = " | "
             if cleaner == "trajopt":
-                bad = sorted({r["clip"] for r in sel if r.get("implausible")})
+                bad = sorted({f"{r['clip']}: {'+'.join(r['implausible'])}" for r in sel if r.get("implausible")})
+                gt = sorted({f"{r['clip']}: {'+'.join(r['implausible_vs_ground_truth'])}" for r in sel
+                             if r.get("implausible_vs_ground_truth")})
                 extra = (f"{sum(r['verdict'] != 'ok' for r in sel)} / {len(bad)}"
-                         + (f" ({', '.join(bad)})" if bad else ""))
+                         + (f" ({', '.join(bad)})" if bad else "") + f" | {len(gt)}"
+                         + (f" ({', '.join(gt)})" if gt else ""))
             lines.append(f"| {model} | {cleaner} | {vals} | {extra} |")
     return "\n".join(lines) + "\n"
 

@@ -11,7 +11,9 @@ own ground, speeds, pose differences):
   :data:`FLIGHT_SHARE_SLACK` (5 %) of the frames beyond the input's share (and on at least 0.1 s more): a motion
   whose input never leaves the ground does not get flights.
 * ``apex``: the largest clearance of the body over the ground. Fails where it exceeds the input's by more than
-  :data:`APEX_SLACK_M` (10 cm).
+  :data:`APEX_SLACK_M` (10 cm) or :data:`APEX_SLACK_SHARE` (20 %) of the input's apex, whichever is larger (an
+  estimate's error in a high jump's apex grows with the jump: the calibrated noise lowers the spinkick's 65 cm apex
+  to 59 cm, and a clean that restores 70 cm is no invention).
 * ``hovering``: frames in which the whole body is more than :data:`HOVER_CLEARANCE_M` (3 cm) above the ground while
   its lowest foot point stands still (slower than :data:`HOVER_SPEED_M_PER_S`, 0.3 m/s): a foot in stance that does
   not touch the floor. Fails above :data:`HOVER_SHARE` (5 %) of the frames and above the input's share by as much.
@@ -40,9 +42,9 @@ from . import derivatives
 from .motion import Motion
 
 __all__ = ["Check", "Plausibility", "check", "clearance", "FLIGHT_CLEARANCE_M", "FLIGHT_SHARE_SLACK",
-           "APEX_SLACK_M", "HOVER_CLEARANCE_M", "HOVER_SPEED_M_PER_S", "HOVER_SHARE", "ROOT_SPEED_LIMITS_M_PER_S",
-           "ROOT_HEIGHT_CHANGE_M", "ROOT_HEIGHT_MAX_M", "POSE_CHANGE_MEAN_MM", "POSE_CHANGE_FRAME_MM",
-           "POSE_CHANGE_FRAME_SHARE"]
+           "APEX_SLACK_M", "APEX_SLACK_SHARE", "HOVER_CLEARANCE_M", "HOVER_SPEED_M_PER_S", "HOVER_SHARE",
+           "ROOT_SPEED_LIMITS_M_PER_S", "ROOT_HEIGHT_CHANGE_M", "ROOT_HEIGHT_MAX_M", "POSE_CHANGE_MEAN_MM",
+           "POSE_CHANGE_FRAME_MM", "POSE_CHANGE_FRAME_SHARE"]
 
 #: A frame is in flight where no body point is within this distance of the ground, m.
 FLIGHT_CLEARANCE_M: float = 0.05
@@ -50,8 +52,10 @@ FLIGHT_CLEARANCE_M: float = 0.05
 FLIGHT_SHARE_SLACK: float = 0.05
 #: ... and on at least this many seconds' frames more before the check fails.
 FLIGHT_MIN_EXTRA_S: float = 0.1
-#: The output's body may rise this much higher above the ground than the input's, m.
+#: The output's body may rise this much higher above the ground than the input's, m ...
 APEX_SLACK_M: float = 0.10
+#: ... or this share of the input's apex, whichever is larger.
+APEX_SLACK_SHARE: float = 0.20
 #: Hovering: the whole body above the ground by more than this, m ...
 HOVER_CLEARANCE_M: float = 0.03
 #: ... while the lowest foot point is slower than this, m/s ...
@@ -186,13 +190,14 @@ def _flight(after, before, ca, cb) -> list[Check]:
                 f"({_pct(sb)}).")
     checks = [Check("flight", ok, sa, limit, "share", sb, text)]
     apex_a, apex_b = float(np.max(ca)), float(np.max(cb))
-    ok = apex_a <= apex_b + APEX_SLACK_M
+    apex_limit = apex_b + max(APEX_SLACK_M, APEX_SLACK_SHARE * max(apex_b, 0.0))
+    ok = apex_a <= apex_limit
     if ok:
         text = f"Apex: the body rises at most {_cm(apex_a)} above the ground, the input {_cm(apex_b)}."
     else:
         text = (f"Flight apex the input does not support: the output's body rises {_cm(apex_a)} above the ground "
                 f"(frame {int(np.argmax(ca))}), the input's at most {_cm(apex_b)}.")
-    checks.append(Check("apex", ok, apex_a, apex_b + APEX_SLACK_M, "m", apex_b, text))
+    checks.append(Check("apex", ok, apex_a, apex_limit, "m", apex_b, text))
     return checks
 
 
