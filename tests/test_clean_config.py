@@ -133,7 +133,7 @@ def test_translated_moves_the_observations():
 
 def test_ground_notes_are_typed_and_the_floor_shift_is_a_field():
     from motionfix.contacts import estimate_ground
-    from motionfix.report.page import _moved_onto_floor
+    from motionfix.figures import _moved_onto_floor
 
     walk = mf.load("example:walk")
     _, notes = estimate_ground(walk)
