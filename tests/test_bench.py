@@ -156,3 +156,29 @@ def test_short_clip_adaptations_are_shown(tmp_path):
     md = res.to_markdown()
     assert "- savgol: savgol: window 31 -> 11" in md
     assert "- butterworth: butterworth: edge padding" in md
+
+
+def test_independent_noise_model_and_its_header():
+    res = bench.bench(["identity"], ["walk"], seeds=1, noise="independent")
+    assert res.noise == "independent" and res.calibration_line() == ""
+    calibrated = bench.bench(["identity"], ["walk"], seeds=1)
+    a, b = res.row("identity").metrics, calibrated.row("identity").metrics
+    assert a["mpjpe_mm"] > 20 and a["mpjpe_mm"] != b["mpjpe_mm"]  # another noise, not the calibrated one
+    assert "independent noise model" in res.to_markdown()
+    with pytest.raises(ValueError, match="unknown noise model"):
+        bench.bench(["identity"], ["walk"], noise="pink")
+
+
+def test_cli_estimates_scores_filters_and_the_cleaner(tmp_path, capsys):
+    """``bench --estimates``: the input, every baseline filter and the cleaned motion side by side, with the
+    best-filter / cleaned ratios and the verdict."""
+    out = tmp_path / "e.json"
+    assert main(["bench", "--estimates", "example:walk", "--json", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "| example:walk | input |" in printed and "| example:walk | cleaned |" in printed
+    doc = json.loads(out.read_text())
+    (clip,) = doc.values()
+    assert set(clip["rows"]) >= {"input", "butterworth", "savgol", "gaussian", "one_euro", "cleaned"}
+    assert clip["best_filter"] in clip["rows"] and clip["status"] == "converged"
+    assert clip["verdict"]["level"] in ("ok", "warn", "bad")
+    assert main(["bench", "--estimates", "example:walk", "--cleaners", "identity"]) == 1

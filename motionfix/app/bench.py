@@ -149,6 +149,7 @@ class BenchResult:
     level: float
     fps: float | None
     seconds: float
+    noise: str = "calibrated"
 
     def row(self, cleaner: str) -> CleanerRow:
         for r in self.rows:
@@ -164,7 +165,7 @@ class BenchResult:
         """The noise model's calibration as achieved here (identity row vs. the targets), or ``""``."""
         from motionfix.noise import CALIBRATION
 
-        if self.mode != "ground_truth":
+        if self.mode != "ground_truth" or self.noise != "calibrated":
             return ""
         try:
             ident = self.row("identity")
@@ -187,7 +188,8 @@ class BenchResult:
             fps = "-" if r.cleaner == REFERENCE_ROW or not r.ok else _fmt(r.frames_per_s)
             mem = "-" if r.cleaner == REFERENCE_ROW or not r.ok else f"{r.peak_mb:.1f}"
             lines.append("| " + " | ".join([r.cleaner, r.status.replace("|", "/")] + vals + [fps, mem]) + " |")
-        what = (f"{len(self.clips)} clips x {self.seeds} seed(s), noise level {self.level:g}, {self.fps:g} fps"
+        what = (f"{len(self.clips)} clips x {self.seeds} seed(s), {self.noise} noise model at level {self.level:g}, "
+                f"{self.fps:g} fps"
                 if self.mode == "ground_truth" else f"{len(self.clips)} estimate file(s), no ground truth")
         out = [f"motionfix bench ({self.mode}): {what}; {self.seconds:.1f} s", "", *lines]
         cal = self.calibration_line()
@@ -205,7 +207,8 @@ class BenchResult:
     def to_dict(self) -> dict:
         """JSON-ready dict: settings, rows (aggregates), runs (every clip), metric descriptions."""
         return {
-            "mode": self.mode, "clips": self.clips, "seeds": self.seeds, "level": self.level, "fps": self.fps,
+            "mode": self.mode, "noise": self.noise, "clips": self.clips, "seeds": self.seeds, "level": self.level,
+            "fps": self.fps,
             "seconds": self.seconds, "calibration": self.calibration_line(),
             "metrics": {k: {"label": METRICS[k].label, "unit": METRICS[k].unit,
                             "lower_is_better": METRICS[k].lower_is_better,
@@ -352,8 +355,8 @@ def _cleaners(cleaners: Sequence[str] | Mapping[str, Cleaner] | None) -> dict[st
 
 
 def bench(cleaners: Sequence[str] | Mapping[str, Cleaner] | None = None, clips=None, seeds: int = 1,
-          level: float = 1.0, fps: float = BENCH_FPS, *, reference: bool = True, show_progress: bool = False
-          ) -> BenchResult:
+          level: float = 1.0, fps: float = BENCH_FPS, *, noise: str = "calibrated", reference: bool = True,
+          show_progress: bool = False) -> BenchResult:
     """Ground-truth mode (see the module docstring).
 
     Args:
@@ -362,14 +365,17 @@ def bench(cleaners: Sequence[str] | Mapping[str, Cleaner] | None = None, clips=N
         seeds: number of noise seeds per clip (seeds ``0 .. seeds-1``).
         level: noise level (:func:`motionfix.noise.corrupt`).
         fps: resample every clip to this rate first.
+        noise: the noise model (:data:`motionfix.noise.NOISE_MODELS`: ``"calibrated"``, the one calibrated to
+            VIBE's errors, or ``"independent"``, a second one of another structure).
         reference: add the ``(clean reference)`` row.
         show_progress: show a progress bar on a terminal.
     """
     from motionfix.contacts import detect_contacts
     from motionfix.ground import PlaneGround
-    from motionfix.noise import corrupt
+    from motionfix.noise import get_noise_model
     from motionfix.progress import Progress
 
+    corrupt = get_noise_model(noise)
     if seeds < 1:
         raise ValueError(f"seeds must be >= 1, got {seeds}")
     table = _cleaners(cleaners)
@@ -397,7 +403,7 @@ def bench(cleaners: Sequence[str] | Mapping[str, Cleaner] | None = None, clips=N
     rows = ([_aggregate(REFERENCE_ROW, ref_runs)] if reference else []) + [_aggregate(n, r) for n, r in runs.items()]
     all_runs = ref_runs + [r for rs in runs.values() for r in rs]
     return BenchResult("ground_truth", rows, all_runs, [c for c, _ in loaded], seeds, float(level), float(fps),
-                       time.perf_counter() - t_start)
+                       time.perf_counter() - t_start, noise)
 
 
 def bench_estimates(files: Sequence[str | Path], cleaners: Sequence[str] | Mapping[str, Cleaner] | None = None,

@@ -18,10 +18,17 @@ def add_parser(sub) -> None:
                    help="shipped clip names (walk, run, ...) or clean motion files (default: all 15 shipped clips)")
     p.add_argument("--seeds", type=int, default=1, help="noise seeds per clip (default 1)")
     p.add_argument("--level", type=float, default=1.0, help="noise level (1 = calibrated to VIBE on 3DPW)")
+    p.add_argument("--noise", choices=("calibrated", "independent"), default="calibrated",
+                   help="noise model: 'calibrated' (calibrated to VIBE's errors) or 'independent' (another structure: "
+                        "correlated swing and twist noise, root drift, unmarked outlier frames, a sunk root)")
     p.add_argument("--estimates", nargs="+", metavar="FILE", default=None,
-                   help="score these estimate files (any readable format) without ground truth instead")
+                   help="instead: clean these estimate files (any readable format) and score the raw input, every "
+                        "baseline filter and the cleaned motion on label-free figures, with plausibility checks")
     p.add_argument("--json", metavar="OUT.json", default=None, help="also write every run and aggregate as JSON")
     p.add_argument("--markdown", metavar="OUT.md", default=None, help="also write the table to a file")
+    from ._reader_options import add_reader_arguments
+
+    add_reader_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -29,6 +36,8 @@ def run(args) -> int:
     import json
 
     from motionfix.app import bench
+
+    from ._reader_options import reader_options
     from motionfix.fileio import atomic_write, check_output_path
 
     for out in (args.json, args.markdown):
@@ -37,13 +46,19 @@ def run(args) -> int:
     if args.estimates:
         if args.clips:
             raise ValueError("--clips and --estimates are exclusive: ground-truth clips or estimates, not both")
-        result = bench.bench_estimates(args.estimates, args.cleaners, show_progress=True)
+        if args.cleaners:
+            raise ValueError("--cleaners does not apply to --estimates (every baseline filter and trajopt are scored)")
+        from motionfix.app.estimates import estimates_markdown, score_estimates
+
+        scores = score_estimates(args.estimates, reader_options=reader_options(args))
+        text, doc = estimates_markdown(scores), scores
     else:
-        result = bench.bench(args.cleaners, args.clips, seeds=args.seeds, level=args.level, show_progress=True)
-    text = result.to_markdown()
+        result = bench.bench(args.cleaners, args.clips, seeds=args.seeds, level=args.level, noise=args.noise,
+                             show_progress=True)
+        text, doc = result.to_markdown(), result.to_dict()
     print(text, end="")
     if args.markdown:
         atomic_write(args.markdown, text)
     if args.json:
-        atomic_write(args.json, json.dumps(result.to_dict(), indent=1))
+        atomic_write(args.json, json.dumps(doc, indent=1))
     return 0

@@ -71,15 +71,19 @@ def run(args) -> int:
     s = result.stats
     line = (f"{result.status}: {s.iterations} iterations, {s.windows} window(s), {s.seconds:.2f} s; "
             + ", ".join(f"{k} {v:.2g}" for k, v in s.violations.items()))
+    from motionfix.figures import clean_summary, compute
+
+    figures = compute(motion, result.motion, result)  # one computation for the report and OUT.clean.json
     if report is not None:  # before the convergence check: the report of a failed or unconverged solve says why
         from motionfix.report import write as write_report
 
-        write_report(motion, result.motion, report, result=result, json_path=report.with_suffix(".metrics.json"))
+        write_report(motion, result.motion, report, result=result, json_path=report.with_suffix(".metrics.json"),
+                     figures=figures)
     if result.status != "converged" and not args.allow_unconverged:
         written = "no motion written" + (f" (the report {report} says why)" if report is not None else "")
         raise SolveError(f"the solve did not converge ({line}); {written}; use --allow-unconverged to write it "
                          "anyway", status=result.status, result=result)
-    summary = result.summary()
+    summary = clean_summary(motion, result, figures)
     summary.update({"input": str(args.input), "output": str(out), "frames": motion.n_frames, "fps": motion.fps,
                     "written_unconverged": result.status != "converged"})
     cleaned = result.motion
