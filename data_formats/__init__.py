@@ -17,9 +17,18 @@ __all__ = ["FORMATS", "find_format", "reader_for", "writer_for", "npz_members"]
 FORMATS: dict[str, tuple[str, tuple[str, ...]]] = {
     "deepmimic": ("data_formats.deepmimic", (".txt",)),
     "bvh": ("data_formats.bvh", (".bvh",)),
+    "wham": ("data_formats.wham", (".pkl",)),
+    "phalp": ("data_formats.phalp", (".pkl",)),
     "vibe": ("data_formats.vibe", (".pkl",)),
     "smpl": ("data_formats.smpl", (".npz", ".pkl")),
+    "gvhmr": ("data_formats.gvhmr", (".pt",)),
+    "tram": ("data_formats.tram", (".npy",)),
+    "hybrik": ("data_formats.hybrik", (".pk",)),
+    "motionbert": ("data_formats.motionbert", (".npy",)),
+    "mhformer": ("data_formats.mhformer", (".npz",)),
     "videopose3d": ("data_formats.videopose3d", (".npy", ".npz")),
+    "trc": ("data_formats.trc", (".trc",)),
+    "alphapose": ("data_formats.alphapose", (".json",)),
     "openpose": ("data_formats.openpose", ("/",)),
 }
 

@@ -52,7 +52,7 @@ def sniff(path: Path) -> bool:
     """``.npy`` files are VideoPose3D's; ``.npz`` files if they hold ``positions_2d`` or ``keypoints`` + ``boxes``."""
     p = Path(path)
     if p.suffix.lower() == ".npy":
-        return True
+        return True  # after TRAM (a pickled dict) and MotionBERT (X3D*.npy) in FORMATS
     keys = npz_members(p)
     return "positions_2d" in keys or {"keypoints", "boxes"} <= keys
 
@@ -124,11 +124,21 @@ def load(path: str | Path, *, fps: float = 30.0, skeleton: Skeleton | None = Non
         raise FormatError(path, f"unreadable .npy (truncated or corrupt): {e}") from None
     if x.ndim != 3 or x.shape[1:] != (17, 3) or x.shape[0] < 1:
         raise FormatError(path, f"wrong shape {x.shape}, expected (N, 17, 3) Human3.6M joints")
+    return from_h36m(path, x, fps, fmt="videopose3d", skeleton=skeleton,
+                     assumptions=["no translation in the file: the root stays above the origin"])
+
+
+def from_h36m(path: Path, x: np.ndarray, fps: float, *, fmt: str, assumptions: list[str] | None = None,
+              skeleton: Skeleton | None = None) -> Motion:
+    """Humanoid motion from (N, 17, 3) Human3.6M-17 joints in camera axes (x right, y down, z forward; any unit):
+    gaps filled, bones rescaled to the humanoid's, rotations by inverse kinematics, the root held above the origin
+    with the lowest foot point on y = 0 (``metadata["root"] == "absent"``: 3D-keypoint lifters give no trustworthy
+    root trajectory). Shared by the VideoPose3D, MotionBERT and MHFormer/PoseFormer readers."""
     x = np.asarray(x, float)
     x, conf = _fill_gaps(path, x)
     sk = skeleton or Skeleton.humanoid()
     w = axis_conversion("camera")
-    world = x @ w.T
+    world = (x - x[:, :1]) @ w.T  # root-relative: a lifter's root position is no trajectory
     named = {TO_HUMANOID[n]: world[:, i] for i, n in enumerate(H36M_JOINTS) if n in TO_HUMANOID}
     scale = humanoid_leg_length(sk) / leg_length(named)
     named = {k: v * scale for k, v in named.items()}
@@ -137,12 +147,12 @@ def load(path: str | Path, *, fps: float = 30.0, skeleton: Skeleton | None = Non
     assumptions = [f"{fps:g} fps (the file stores none)",
                    "camera axes (x right, y down, z forward) turned 180 degrees about x to y-up; camera assumed level",
                    f"bone lengths rescaled to the humanoid's (overall scale {scale:.3f})",
-                   "no translation in the file: the root stays above the origin",
+                   *(assumptions or []),
                    "no foot keypoints in Human3.6M-17: ankles keep the shank's orientation"]
     warnings = []
     if (conf == 0).any():
         warnings.append(f"{int((conf == 0).sum())} frames without detections interpolated (confidence 0)")
-    meta = {"source": str(path), "format": "videopose3d", "assumptions": assumptions, "warnings": warnings}
+    meta = {"source": str(path), "format": fmt, "root": "absent", "assumptions": assumptions, "warnings": warnings}
     motion = positions_to_humanoid(fitted, fps, skeleton=sk, confidence=conf, metadata=meta)
     low = motion.kinematics.foot_points[..., 1].min(axis=1)
     h = -float(np.percentile(low[conf > 0], 1.0))
