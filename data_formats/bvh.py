@@ -345,7 +345,7 @@ def load(path: str | Path, *, units: str | None = None, joint_map: Mapping[str, 
     bvh = read(path, units=units, joint_map=joint_map)
     assumptions = [f"lengths in {bvh.unit_name} ({bvh.unit:g} m per unit)"
                    + (" detected from the leg length" if units is None else " (given)")]
-    meta = {"source": str(path), "format": "bvh", "assumptions": assumptions, "warnings": []}
+    meta = {"source": str(path), "format": "bvh", "root": "world", "assumptions": assumptions, "warnings": []}
     rate = bvh.fps
     printed = bvh.frame_time_text.split(".")[-1] if "." in bvh.frame_time_text else ""
     resolution = 0.5 * 10.0 ** -len(printed) if printed.isdigit() else 0.0

@@ -123,7 +123,7 @@ def load(path: str | Path, skeleton: Skeleton | None = None) -> Motion:
                             f"norm {norms[off[0]]:.4f})")
         quats[name] = _wxyz_to_xyzw(q / norms[:, None])
     joints = {n: (quats[n] if n in quats else a[:, cols[n]][:, 0]) for n in COLUMN_JOINTS}
-    meta = {"source": str(path), "format": "deepmimic", "assumptions": [], "warnings": warnings}
+    meta = {"source": str(path), "format": "deepmimic", "root": "world", "assumptions": [], "warnings": warnings}
     if loop == "clamp":
         meta["warnings"].append("loop mode 'clamp' read as 'none'")
     motion = Motion(skeleton, 1.0 / dt, a[:, cols["root_position"]], quats["root_rotation"], joints,

@@ -265,8 +265,8 @@ def load(path: str | Path, *, fps: float | None = None, up: str | None = None, g
     if up not in ("y", "z"):
         raise ValueError(f"up must be 'y' or 'z', got {up!r}")
     assumptions.append(f"file world is {up}-up" + ("" if amass or up != "y" else " (not stated in the file)"))
-    meta = {"source": str(path), "format": "amass" if amass else "smpl", "assumptions": assumptions,
-            "warnings": []}
+    meta = {"source": str(path), "format": "amass" if amass else "smpl", "root": "world",
+            "assumptions": assumptions, "warnings": []}
     motion = to_humanoid(poses, trans, rate, world=f"{up}-up", scale=scale, skeleton=skeleton, metadata=meta)
     if scale is None:
         sk = motion.skeleton

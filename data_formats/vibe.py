@@ -183,7 +183,7 @@ def load(path: str | Path, *, track: Any = None, fps: float = 30.0, focal_length
     scale = humanoid_leg_length(sk) / source_leg_length(smpl.source_skeleton(), smpl.joint_map())
     assumptions.append(f"positions scaled by {scale:.3f} about the camera (humanoid / neutral SMPL leg length); "
                        "the image is unchanged")
-    meta = {"source": str(path), "format": "vibe", "track": str(track), "assumptions": assumptions,
+    meta = {"source": str(path), "format": "vibe", "root": "camera", "track": str(track), "assumptions": assumptions,
             "warnings": warnings, "focal_length_px": focal_length, "image_size_px": [width, height]}
     motion = smpl.to_humanoid(pose, trans, fps, world="camera", scale=scale, skeleton=sk, metadata=meta)
     fidelity = motion.metadata_dict()["fidelity"]

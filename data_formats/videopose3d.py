@@ -4,12 +4,14 @@
   Human3.6M-17 order (:data:`H36M_JOINTS`). Frames that are all zeros or hold NaN (no detection) are gaps: filled by
   linear interpolation and given confidence 0. The joints become humanoid rotations by
   :func:`motionfix.retarget.positions_to_humanoid`, after the skeleton is rescaled to the humanoid's bone lengths;
-  the root stays above the origin (the file has no translation) with the lowest foot point on y = 0.
+  the root stays above the origin (the file has no translation) with the lowest foot point on y = 0
+  (``metadata["root"] == "absent"``).
 * 2D (:func:`load_2d`, returns :class:`~data_formats.openpose.Keypoints2D` in COCO order): ``data_2d_custom_*.npz``
   (``positions_2d = {video: {"custom": [(N, 17, 2)]}}`` and ``metadata``) and Detectron2 ``.npz`` from
   ``infer_video_d2.py`` (``boxes`` per frame (n, 5) with scores, ``keypoints`` per frame (n, 4, 17): x, y, logit,
-  probability; ``metadata`` with ``w``, ``h``); the most confident box per frame is the person. Their pickled fields
-  are read with :mod:`data_formats.safe_pickle`. ``motionfix.load`` of a 2D file explains how to attach it.
+  probability; each frame's entry Detectron1-style per-class lists ``[[], person]`` as that script writes them, or
+  the person's array itself; ``metadata`` with ``w``, ``h``); the most confident box per frame is the person.
+  Their pickled fields are read with :mod:`data_formats.safe_pickle`. ``motionfix.load`` of a 2D file explains how to attach it.
 """
 from __future__ import annotations
 
@@ -214,11 +216,15 @@ def load_2d(path: str | Path, *, video: str | None = None, fps: float = 30.0) ->
         pts = np.full((n, 17, 2), np.nan)
         conf = np.zeros((n, 17))
         for t in range(n):
-            b, k = boxes[t], kps[t]
+            b, k = _person_class(boxes[t]), _person_class(kps[t])
             if b is None or k is None or len(b) == 0 or len(k) == 0:
                 continue
-            b = np.asarray(b, float).reshape(len(b), -1)
-            k = np.asarray(k, float)
+            try:
+                b = np.asarray(b, float).reshape(len(b), -1)
+                k = np.asarray(k, float)
+            except (TypeError, ValueError):
+                raise FormatError(path, "boxes/keypoints are not numeric arrays", field="keypoints",
+                                  frame=t) from None
             if k.ndim != 3 or k.shape[1:] != (4, 17):
                 raise FormatError(path, f"wrong keypoint shape {k.shape}, expected (n, 4, 17)", field="keypoints",
                                   frame=t)
@@ -238,6 +244,20 @@ def load_2d(path: str | Path, *, video: str | None = None, fps: float = 30.0) ->
                             "warnings": [f"{missing} frames without detections"] if missing else []})
     raise FormatError(path, f"neither a data_2d_custom file (positions_2d) nor a Detectron2 file (keypoints, "
                             f"boxes); members are {sorted(keys)}")
+
+
+def _person_class(entry):
+    """A Detectron2 frame entry as ``infer_video_d2.py`` writes it, Detectron1-style per-class lists
+    ``[[], person_array]`` (class 1 is the person), or already the person's array."""
+    if entry is None:
+        return None
+    if isinstance(entry, (list, tuple)) or (isinstance(entry, np.ndarray) and entry.dtype == object):
+        items = list(entry)
+        if len(items) == 2 and (items[0] is None or np.size(items[0]) == 0):
+            return items[1]
+        if not items:
+            return None
+    return entry
 
 
 def export_from_motion(motion: Motion) -> np.ndarray:
