@@ -8,7 +8,9 @@ Run from the repository root::
 For each of PyBullet's 15 humanoid clips it writes the file a perfect estimator would produce (AMASS ``.npz`` in
 z-up, VIBE pickle through a camera 5 m away, VideoPose3D ``.npy``, BVH in cm), reads it back with ``motionfix.load``
 and reports the largest joint-angle error (degrees), root path error (cm) and, for VideoPose3D's inverse kinematics,
-the mean joint position error relative to the root (mm). The VIBE row with the default focal length shows what a
+the mean joint position error relative to the root (mm). The estimator readers of issue 27 get the same treatment
+(WHAM, GVHMR, TRAM, 4D-Humans/PHALP and HybrIK files through their ``synthesize`` helpers, a TRC of the clip's joint
+positions), and the real samples of ``tests/data`` are read with their root trust, floor and speed. The VIBE row with the default focal length shows what a
 wrong focal-length assumption does to the root path (depth scales with it). Writes ``benchmarks/bench_readers.md``
 and ``benchmarks/bench_readers.json``.
 """
@@ -58,7 +60,14 @@ def main() -> int:
     import motionfix as mf
     from data_formats import bvh, smpl, vibe, videopose3d
 
-    rows, timing = [], {k: [] for k in ("deepmimic", "amass", "vibe", "videopose3d", "bvh")}
+    from data_formats import gvhmr, hybrik, phalp, tram, trc, wham
+
+    try:
+        import torch
+    except ImportError:  # GVHMR files cannot be written without torch (reading needs none)
+        torch = None
+    new = ("wham", "gvhmr", "tram", "phalp", "hybrik", "trc")
+    rows, timing = [], {k: [] for k in ("deepmimic", "amass", "vibe", "videopose3d", "bvh") + new}
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         for name in mf.example_clips():
@@ -103,6 +112,39 @@ def main() -> int:
             m, t = timed(lambda: mf.load(p))
             timing["bvh"].append(t / n)
             row["bvh_exact"] = bool(m.allclose(gt, atol=1e-9))
+            # estimator layouts (issue 27): pose and root path (up to the rigid shift the floor choice makes)
+            files = {"wham": tmp / f"{name}_wham.pkl", "tram": tmp / name / "hps_track_0.npy",
+                     "phalp": tmp / f"{name}_phalp.pkl", "hybrik": tmp / f"{name}_res.pk",
+                     "gvhmr": tmp / f"{name}_hmr4d_results.pt", "trc": tmp / f"{name}.trc"}
+            joblib.dump({0: wham.synthesize(gt)}, files["wham"], compress=3)
+            hps, cam = tram.synthesize(gt)
+            (tmp / name).mkdir()
+            np.save(files["tram"], hps, allow_pickle=True)
+            np.save(tmp / name / "camera.npy", cam, allow_pickle=True)
+            joblib.dump(phalp.synthesize(gt), files["phalp"], compress=3)
+            joblib.dump(hybrik.synthesize(gt), files["hybrik"])
+            if torch is not None:
+                g = gvhmr.synthesize(gt)
+                torch.save({k: ({kk: torch.tensor(vv) for kk, vv in v.items()} if isinstance(v, dict)
+                                else torch.tensor(v)) for k, v in g.items()}, files["gvhmr"])
+            else:
+                del files["gvhmr"]
+            fk = gt.kinematics
+            foot = {fp.name: i for i, fp in enumerate(gt.skeleton.foot_points)}
+            markers = {"Neck": fk.position("neck")}
+            for side, s_ in (("right", "R"), ("left", "L")):
+                for j in ("hip", "knee", "ankle", "shoulder", "elbow", "wrist"):
+                    markers[f"{s_}{j.capitalize()}"] = fk.position(f"{side}_{j}")
+                markers[f"{s_}Heel"] = fk.foot_points[:, foot[f"{side}_heel"]]
+                markers[f"{s_}BigToe"] = fk.foot_points[:, foot[f"{side}_toe"]]
+            trc.save_markers(files["trc"], markers, gt.fps, units="mm")
+            for fmt, p in files.items():
+                m, t = timed(lambda: mf.load(p, fps=gt.fps))
+                timing[fmt].append(t / n)
+                d = m.root_position - gt.root_position
+                row[f"{fmt}_deg"] = angle_errors(gt, m) if fmt != "trc" else float(np.degrees(max(
+                    np.abs(m.joint_rotations[h] - gt.joint_rotations[h]).max() for h in gt.skeleton.revolute)))
+                row[f"{fmt}_root_cm"] = 100 * float(np.abs(d - d.mean(axis=0)).max())
             rows.append(row)
             print(name, {k: (round(v, 4) if isinstance(v, float) else v) for k, v in row.items()}, flush=True)
 
@@ -119,6 +161,31 @@ def main() -> int:
     real["cmu_walk"].update(speed_m_per_s=float(np.linalg.norm(horiz[-1] - horiz[0]) / c.duration),
                             median_lowest_foot_cm=100 * float(np.median(fk.foot_points[..., 1].min(axis=1))),
                             median_root_height_m=float(np.median(c.root_position[:, 1])))
+
+    for label, path in (("motionbert_cycling", DATA / "motionbert_cycling" / "X3D_unsmoothed.npy"),
+                        ("mhformer_turnbody", DATA / "mhformer_turnbody" / "output_keypoints_3d.npz"),
+                        ("opencap_walk", DATA / "opencap_walk" / "walk_first120.trc"),
+                        ("pose2sim_balancing", DATA / "pose2sim_balancing" / "S00_P00_T01_BalancingTrial_0-100.trc"),
+                        ("estimator_layouts/wham", DATA / "estimator_layouts" / "wham_output.pkl"),
+                        ("estimator_layouts/gvhmr", DATA / "estimator_layouts" / "hmr4d_results.pt"),
+                        ("estimator_layouts/tram", DATA / "estimator_layouts" / "tram" / "hps" / "hps_track_0.npy"),
+                        ("estimator_layouts/phalp", DATA / "estimator_layouts" / "demo_walk.pkl"),
+                        ("estimator_layouts/hybrik", DATA / "estimator_layouts" / "res.pk")):
+        m, t = timed(lambda: mf.load(path))
+        fk = m.kinematics
+        horiz = m.root_position[:, [0, 2]]
+        real[label] = {"format": m.metadata["format"], "root": m.metadata["root"], "frames": m.n_frames,
+                       "read_ms": round(1000 * t, 2),
+                       "median_lowest_foot_cm": round(100 * float(np.median(fk.foot_points[..., 1].min(axis=1))), 2),
+                       "median_root_height_m": round(float(np.median(m.root_position[:, 1])), 3),
+                       "speed_m_per_s": round(float(np.linalg.norm(horiz[-1] - horiz[0]) / m.duration), 3),
+                       "clamped_frames": dict(m.metadata["fidelity"]["clamped_frames"])}
+    from data_formats import alphapose
+
+    k, t = timed(lambda: alphapose.load(DATA / "alphapose_halpe" / "alphapose-results.json"))
+    real["alphapose_halpe"] = {"model": k.model, "frames": k.n_frames, "read_ms": round(1000 * t, 2),
+                               "frames_with_person": int((k.confidence.sum(axis=1) > 0).sum()),
+                               "tracks": k.metadata["tracks"]}
 
     ratios = {k: float(np.mean(v) / np.mean(timing["deepmimic"])) for k, v in timing.items()}
     per_frame_us = {k: 1e6 * float(np.mean(v)) for k, v in timing.items()}
@@ -137,6 +204,16 @@ def main() -> int:
              "| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
     for r in rows:
         lines.append("| " + " | ".join(f"{r[c]:.3g}" if isinstance(r[c], float) else str(r[c]) for c in cols) + " |")
+    cols2 = ["clip"] + [f"{f}_{q}" for f in new for q in ("deg", "root_cm") if f"{f}_{q}" in rows[0]]
+    lines += ["", "Estimator layouts (issue 27), perfect files from the same clips: largest angle error (degrees; TRC:",
+              "largest hinge error after IK) and largest root path error after removing the mean offset (cm; the",
+              "readers put the floor under the lowest foot point and camera-frame readers place the body relative",
+              "to the camera). The degrees on dance_b, getup_facedown, spin and spinkick are those clips' own hinge",
+              "angles beyond the humanoid's limits, clamped by every reader (the AMASS column above shows the same).",
+              "", "| " + " | ".join(cols2) + " |", "|" + "---|" * len(cols2)]
+    for r in rows:
+        lines.append("| " + " | ".join(f"{r[c]:.3g}" if isinstance(r[c], float) else str(r[c]) for c in cols2)
+                     + " |")
     lines += ["", "Read time per frame, measured side by side in this run (best of 3 per file), and as a ratio to the",
               "DeepMimic `.txt` reader:", "", "| reader | us per frame | ratio to deepmimic |", "|---|---:|---:|"]
     lines += [f"| {k} | {per_frame_us[k]:.0f} | {ratios[k]:.2f} |" for k in timing]

@@ -86,6 +86,15 @@ def _first(d: Mapping, *keys):
 
 
 def _from_mapping(path, d: Mapping, name: str, units_scale: float = 1.0) -> tuple[Camera, dict]:
+    try:
+        return _from_mapping_checked(path, d, name, units_scale)
+    except (TypeError, ValueError) as e:
+        if isinstance(e, FormatError):
+            raise
+        raise FormatError(path, f"non-numeric or misshapen camera values ({e})", field=name) from None
+
+
+def _from_mapping_checked(path, d: Mapping, name: str, units_scale: float) -> tuple[Camera, dict]:
     k = _first(d, "K", "intrinsics", "camera_matrix", "matrix", "intrinsic")
     if k is None:
         raise FormatError(path, "missing intrinsics (K, intrinsics, camera_matrix or matrix)", field=name)

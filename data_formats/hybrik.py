@@ -50,8 +50,11 @@ def load(path: str | Path, *, fps: float = 30.0, ground: str = "lowest", skeleto
         raise FormatError(path, f"expected a dict of per-frame arrays, got {type(d).__name__}")
     if "pred_thetas" not in d:
         raise FormatError(path, "missing field (expected (N, 216) rotation matrices)", field="pred_thetas")
-    raw = np.asarray(d["pred_thetas"]) if not isinstance(d["pred_thetas"], (list, tuple)) else \
-        np.asarray(d["pred_thetas"], dtype=float)
+    try:
+        raw = np.asarray(d["pred_thetas"], dtype=float)
+    except (TypeError, ValueError):
+        raise FormatError(path, "not a numeric array (expected (N, 216) rotation matrices)",
+                          field="pred_thetas") from None
     width = raw.shape[1:] if raw.ndim > 1 else ()
     if width in ((216,), (24, 3, 3)):
         th = sf.field(path, d, "pred_thetas", (None,) + width, "(N, 216) rotation matrices")

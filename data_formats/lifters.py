@@ -14,6 +14,8 @@ Neither stores a frame rate (30 fps assumed, ``fps=``). The root trajectory is a
 """
 from __future__ import annotations
 
+import zipfile
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -89,7 +91,7 @@ def load_mhformer(path: str | Path, *, fps: float = 30.0, skeleton: Skeleton | N
     except ValueError as e:
         raise FormatError(path, f"unreadable member (object arrays are refused): {e}", field="reconstruction") \
             from None
-    except (OSError, EOFError) as e:
+    except (OSError, EOFError, zipfile.BadZipFile, zlib.error) as e:
         raise FormatError(path, f"not a readable .npz (truncated or corrupt): {e}") from None
     x = _check(path, x, "reconstruction")
     return from_h36m(path, x, fps, fmt="mhformer", skeleton=skeleton,

@@ -82,6 +82,8 @@ def load(path: str | Path, *, track: Any = None, fps: float = 30.0, ground: str 
         if ids is None:
             raise FormatError(path, "missing field (expected a list of track ids)", field=f"{t}.tracked_ids")
         for i in np.atleast_1d(np.asarray(ids, dtype=object)).tolist():
+            if not isinstance(i, (int, float, str)) or isinstance(i, bool):
+                raise FormatError(path, f"track id {i!r:.40} is not a number or a name", field=f"{t}.tracked_ids")
             counts[i] = counts.get(i, 0) + 1
     if not counts:
         raise FormatError(path, "nobody tracked in any frame (tracked_ids all empty)", field="tracked_ids")

@@ -28,20 +28,65 @@ __all__ = ["load", "sniff", "read_tracks", "synthesize"]
 
 EXTENSIONS = (".pkl",)
 _SKIP_TAIL = (6890, 3)  # SMPL vertices: the bulk of the file, never used
+_LZMA_ALONE = b"]\x00\x00"  # joblib's compress="lzma" container (raw .lzma, not .xz)
 
 
 def sniff(path: Path) -> bool:
-    """True if the (decompressed) pickle's first bytes name WHAM's world-frame fields."""
-    from .safe_pickle import head
+    """True if the (decompressed) pickle names WHAM's world-frame fields within its first 32 MB (the key follows
+    the camera-frame ``pose`` and ``trans`` arrays, so it is searched for chunk by chunk; nothing is unpickled)."""
+    return _stream_contains(path, (b"pose_world", b"trans_world"))
 
-    start = head(path)
-    return b"pose_world" in start or b"trans_world" in start
+
+def _stream_contains(path: Path, needles: tuple[bytes, ...], limit: int = 32 << 20) -> bool:
+    import bz2
+    import gzip
+    import lzma
+    import zlib
+
+    try:
+        with open(path, "rb") as fh:
+            magic = fh.read(6)
+            fh.seek(0)
+            if magic[:1] == b"x" and len(magic) > 1 and (magic[0] * 256 + magic[1]) % 31 == 0:
+                z = zlib.decompressobj()
+
+                def chunks():
+                    while True:
+                        raw = fh.read(1 << 20)
+                        if not raw:
+                            return
+                        yield z.decompress(raw)
+            else:
+                stream = (gzip.GzipFile(fileobj=fh) if magic.startswith(b"\x1f\x8b") else
+                          bz2.BZ2File(fh) if magic.startswith(b"BZh") else
+                          lzma.LZMAFile(fh) if magic.startswith(b"\xfd7zXZ") else
+                          lzma.LZMAFile(fh, format=lzma.FORMAT_ALONE) if magic.startswith(_LZMA_ALONE) else fh)
+
+                def chunks():
+                    while True:
+                        b = stream.read(1 << 20)
+                        if not b:
+                            return
+                        yield b
+            tail, seen = b"", 0
+            for b in chunks():
+                buf = tail + b
+                if any(n in buf for n in needles):
+                    return True
+                seen += len(b)
+                if seen >= limit:
+                    return False
+                tail = buf[-32:]
+    except (OSError, EOFError, zlib.error, lzma.LZMAError):
+        return False
+    return False
 
 
 def read_tracks(path: str | Path) -> dict[Any, dict[str, Any]]:
     """``{track_id: {field: array}}`` through the restricted unpickler, with vertex arrays skipped (``None``)."""
-    import io
+    import lzma
     import pickle
+    import zlib
 
     from . import safe_pickle as sp
 
@@ -83,12 +128,15 @@ def read_tracks(path: str | Path) -> dict[Any, dict[str, Any]]:
         magic = fh.read(6)
         fh.seek(0)
         try:
-            stream = sp._decompressed(magic, fh)
+            if magic.startswith(_LZMA_ALONE):
+                stream = lzma.LZMAFile(fh, format=lzma.FORMAT_ALONE)
+            else:
+                stream = sp._decompressed(magic, fh)
             d = _Unpickler(stream, str(p)).load()
         except (UnsafePickleError, FormatError):
             raise
         except (pickle.UnpicklingError, EOFError, ValueError, TypeError, IndexError, KeyError, AttributeError,
-                OSError, MemoryError) as e:
+                OSError, MemoryError, LookupError, zlib.error, lzma.LZMAError) as e:
             raise FormatError(p, f"not a readable pickle (truncated or corrupt): {type(e).__name__}: {e}") from None
     if not isinstance(d, Mapping):
         raise FormatError(p, f"expected a dict of tracks, got {type(d).__name__}")

@@ -253,3 +253,15 @@ def test_clean_converges_on_the_estimate():
     r = trajopt.clean(m, trajopt.CleanConfig(dynamics=False))
     assert r.status == "converged"
     assert_upright_on_ground(r.motion)
+
+
+@pytest.mark.parametrize("compress", [0, 3, ("gzip", 3), ("lzma", 3), ("xz", 3), ("bz2", 3)])
+def test_wham_long_tracks_are_sniffed_in_every_joblib_container(tmp_path, compress):
+    """``pose_world`` follows the camera-frame arrays: beyond the first 64 KB of a long track."""
+    import joblib
+
+    m = mf.load("example:cartwheel")  # 164 frames: pose and trans alone fill 97 KB
+    p = tmp_path / "wham_output.pkl"
+    joblib.dump({0: wham.synthesize(m)}, p, compress=compress)
+    assert find_format(p) == "wham"
+    assert mf.load(p, fps=m.fps).n_frames == m.n_frames
