@@ -33,10 +33,7 @@ EXTENSIONS = (".pkl",)
 
 
 def sniff(path: Path) -> bool:
-    from .safe_pickle import head
-
-    start = head(path)
-    return b"tracked_ids" in start
+    return sf.stream_contains(path, (b"tracked_ids",), limit=4 << 20)
 
 
 def _frames(path: Path, d: Any) -> list[tuple[int, Mapping]]:

@@ -18,9 +18,11 @@ from motionfix.skeleton import Skeleton
 
 from . import smpl
 
-__all__ = ["field", "check_fps", "matrices_to_poses", "quaternions_wxyz_to_poses", "to_frame", "choose_track",
-           "build"]
+__all__ = ["field", "check_fps", "stream_contains", "matrices_to_poses", "quaternions_wxyz_to_poses", "to_frame",
+           "choose_track", "build"]
 
+#: joblib's ``compress="lzma"`` container (raw .lzma, not .xz) starts with these bytes.
+LZMA_ALONE = b"]\x00\x00"
 #: Root trajectory trust levels recorded as ``metadata["root"]``.
 ROOT_TRUST = ("world", "camera", "absent")
 
@@ -189,3 +191,50 @@ def upright_world(poses: np.ndarray) -> np.ndarray:
     go = rot.to_matrix(rot.from_rotvec(poses[:, :3]))
     up = np.median(go[:, 1, 1])
     return np.eye(3) if up >= 0 else np.diag([1.0, -1.0, -1.0])
+
+
+def stream_contains(path: Path, needles: tuple[bytes, ...], limit: int = 32 << 20) -> bool:
+    """True if the (decompressed: zlib, gzip, bz2, xz or raw lzma, as joblib writes them) stream of ``path``
+    contains one of ``needles`` within its first ``limit`` bytes, searched chunk by chunk; nothing is unpickled."""
+    import bz2
+    import gzip
+    import lzma
+    import zlib
+
+    try:
+        with open(path, "rb") as fh:
+            magic = fh.read(6)
+            fh.seek(0)
+            if magic[:1] == b"x" and len(magic) > 1 and (magic[0] * 256 + magic[1]) % 31 == 0:
+                z = zlib.decompressobj()
+
+                def chunks():
+                    while True:
+                        raw = fh.read(1 << 20)
+                        if not raw:
+                            return
+                        yield z.decompress(raw)
+            else:
+                stream = (gzip.GzipFile(fileobj=fh) if magic.startswith(b"\x1f\x8b") else
+                          bz2.BZ2File(fh) if magic.startswith(b"BZh") else
+                          lzma.LZMAFile(fh) if magic.startswith(b"\xfd7zXZ") else
+                          lzma.LZMAFile(fh, format=lzma.FORMAT_ALONE) if magic.startswith(LZMA_ALONE) else fh)
+
+                def chunks():
+                    while True:
+                        b = stream.read(1 << 20)
+                        if not b:
+                            return
+                        yield b
+            tail, seen = b"", 0
+            for b in chunks():
+                buf = tail + b
+                if any(n in buf for n in needles):
+                    return True
+                seen += len(b)
+                if seen >= limit:
+                    return False
+                tail = buf[-32:]
+    except (OSError, EOFError, zlib.error, lzma.LZMAError):
+        return False
+    return False

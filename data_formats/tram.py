@@ -33,13 +33,14 @@ EXTENSIONS = (".npy",)
 
 
 def sniff(path: Path) -> bool:
-    """A pickled ``.npy`` whose first bytes name TRAM's ``pred_rotmat``."""
+    """A pickled ``.npy`` naming TRAM's ``pred_rotmat`` (searched past the tensors stored before it)."""
     try:
         with open(path, "rb") as f:
-            start = f.read(1 << 14)
+            if not f.read(6).startswith(b"\x93NUMPY"):
+                return False
     except OSError:
         return False
-    return start.startswith(b"\x93NUMPY") and b"pred_rotmat" in start
+    return sf.stream_contains(path, (b"pred_rotmat",))
 
 
 def find_camera(path: Path) -> Path | None:

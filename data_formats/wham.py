@@ -28,58 +28,13 @@ __all__ = ["load", "sniff", "read_tracks", "synthesize"]
 
 EXTENSIONS = (".pkl",)
 _SKIP_TAIL = (6890, 3)  # SMPL vertices: the bulk of the file, never used
-_LZMA_ALONE = b"]\x00\x00"  # joblib's compress="lzma" container (raw .lzma, not .xz)
+_LZMA_ALONE = sf.LZMA_ALONE
 
 
 def sniff(path: Path) -> bool:
     """True if the (decompressed) pickle names WHAM's world-frame fields within its first 32 MB (the key follows
     the camera-frame ``pose`` and ``trans`` arrays, so it is searched for chunk by chunk; nothing is unpickled)."""
-    return _stream_contains(path, (b"pose_world", b"trans_world"))
-
-
-def _stream_contains(path: Path, needles: tuple[bytes, ...], limit: int = 32 << 20) -> bool:
-    import bz2
-    import gzip
-    import lzma
-    import zlib
-
-    try:
-        with open(path, "rb") as fh:
-            magic = fh.read(6)
-            fh.seek(0)
-            if magic[:1] == b"x" and len(magic) > 1 and (magic[0] * 256 + magic[1]) % 31 == 0:
-                z = zlib.decompressobj()
-
-                def chunks():
-                    while True:
-                        raw = fh.read(1 << 20)
-                        if not raw:
-                            return
-                        yield z.decompress(raw)
-            else:
-                stream = (gzip.GzipFile(fileobj=fh) if magic.startswith(b"\x1f\x8b") else
-                          bz2.BZ2File(fh) if magic.startswith(b"BZh") else
-                          lzma.LZMAFile(fh) if magic.startswith(b"\xfd7zXZ") else
-                          lzma.LZMAFile(fh, format=lzma.FORMAT_ALONE) if magic.startswith(_LZMA_ALONE) else fh)
-
-                def chunks():
-                    while True:
-                        b = stream.read(1 << 20)
-                        if not b:
-                            return
-                        yield b
-            tail, seen = b"", 0
-            for b in chunks():
-                buf = tail + b
-                if any(n in buf for n in needles):
-                    return True
-                seen += len(b)
-                if seen >= limit:
-                    return False
-                tail = buf[-32:]
-    except (OSError, EOFError, zlib.error, lzma.LZMAError):
-        return False
-    return False
+    return sf.stream_contains(path, (b"pose_world", b"trans_world"))
 
 
 def read_tracks(path: str | Path) -> dict[Any, dict[str, Any]]:

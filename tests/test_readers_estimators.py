@@ -265,3 +265,14 @@ def test_wham_long_tracks_are_sniffed_in_every_joblib_container(tmp_path, compre
     joblib.dump({0: wham.synthesize(m)}, p, compress=compress)
     assert find_format(p) == "wham"
     assert mf.load(p, fps=m.fps).n_frames == m.n_frames
+
+
+def test_tram_is_sniffed_past_tensors_stored_before_pred_rotmat(tmp_path):
+    """TRAM's VIMO writes pred_cam and pred_pose before pred_rotmat: the key lies far beyond the first bytes."""
+    h, c = tram.synthesize(mf.load("example:walk"))
+    big = {"pred_cam": np.zeros((4000, 3)), "pred_pose": np.zeros((4000, 24, 3, 3)), **h}
+    (tmp_path / "hps").mkdir()
+    np.save(tmp_path / "hps" / "hps_track_0.npy", big, allow_pickle=True)
+    np.save(tmp_path / "camera.npy", c, allow_pickle=True)
+    assert find_format(tmp_path / "hps" / "hps_track_0.npy") == "tram"
+    assert mf.load(tmp_path / "hps" / "hps_track_0.npy").metadata["root"] == "world"
