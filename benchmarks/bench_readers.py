@@ -8,11 +8,11 @@ Run from the repository root::
 For each of PyBullet's 15 humanoid clips it writes the file a perfect estimator would produce (AMASS ``.npz`` in
 z-up, VIBE pickle through a camera 5 m away, VideoPose3D ``.npy``, BVH in cm), reads it back with ``motionfix.load``
 and reports the largest joint-angle error (degrees), root path error (cm) and, for VideoPose3D's inverse kinematics,
-the mean joint position error relative to the root (mm). The estimator readers of issue 27 get the same treatment
-(WHAM, GVHMR, TRAM, 4D-Humans/PHALP and HybrIK files through their ``synthesize`` helpers, a TRC of the clip's joint
-positions), and the real samples of ``tests/data`` are read with their root trust, floor and speed. The VIBE row with the default focal length shows what a
-wrong focal-length assumption does to the root path (depth scales with it). Writes ``benchmarks/bench_readers.md``
-and ``benchmarks/bench_readers.json``.
+the mean joint position error relative to the root (mm). The VIBE row with the default focal length shows what a
+wrong focal-length assumption does to the root path (depth scales with it). The estimator readers of issue 27 get the
+same treatment (WHAM, GVHMR, TRAM, 4D-Humans/PHALP and HybrIK files through their ``synthesize`` helpers, a TRC of
+the clip's joint positions), and the real samples of ``tests/data`` are read with their root trust, floor and speed.
+Writes ``benchmarks/bench_readers.md`` and ``benchmarks/bench_readers.json``.
 """
 from __future__ import annotations
 

@@ -11,7 +11,8 @@
   ``infer_video_d2.py`` (``boxes`` per frame (n, 5) with scores, ``keypoints`` per frame (n, 4, 17): x, y, logit,
   probability; each frame's entry Detectron1-style per-class lists ``[[], person]`` as that script writes them, or
   the person's array itself; ``metadata`` with ``w``, ``h``); the most confident box per frame is the person.
-  Their pickled fields are read with :mod:`data_formats.safe_pickle`. ``motionfix.load`` of a 2D file explains how to attach it.
+  Their pickled fields are read with :mod:`data_formats.safe_pickle`. ``motionfix.load`` of a 2D file explains
+  how to attach it.
 """
 from __future__ import annotations
 
