@@ -127,7 +127,8 @@ def _toml_of(cams: dict) -> str:
         rv = rot.to_rotvec(rot.from_matrix(c.rotation))
         out += [f"[{name}]", f'name = "{name}"', f"size = [ {c.width:.1f}, {c.height:.1f}]",
                 "matrix = [ " + ", ".join("[ " + ", ".join(f"{v!r}" for v in row) + "]"
-                                          for row in c.intrinsics.tolist()) + "]", "distortions = [ -0.04, 0.13, 0.0, 0.0]",
+                                          for row in c.intrinsics.tolist()) + "]",
+                "distortions = [ -0.04, 0.13, 0.0, 0.0]",
                 "rotation = [ " + ", ".join(repr(float(v)) for v in rv) + "]",
                 "translation = [ " + ", ".join(repr(float(v)) for v in c.translation) + "]", "fisheye = false", ""]
     return "\n".join(out + ["[metadata]", "adjusted = false", "error = 0.0", ""])
