@@ -2,8 +2,9 @@
 
 Layout (yohanshin/WHAM ``demo.py`` of the 2024 release, ``results[track_id]``): ``pose`` (T, 72) SMPL axis-angle in
 the camera frame, ``trans`` (T, 3) camera-frame translation (metres), ``pose_world`` (T, 72) and ``trans_world``
-(T, 3) the world-grounded motion (gravity-aligned, y up), ``betas`` (T, 10), ``verts`` (T, 6890, 3) and
-``frame_ids`` (T,). WHAM stores no frame rate (30 fps assumed, ``fps=``).
+(T, 3) the world-grounded motion (gravity-aligned, y up: the demo runs the network with ``return_y_up=True``; the
+reader checks it from the pelvis and turns a y-down file upright), ``betas`` (T, 10), ``verts`` (T, 6890, 3) and
+``frame_ids`` (T,), in this key order. WHAM stores no frame rate (30 fps assumed, ``fps=``).
 
 By default the world-frame motion is read (``metadata["root"] == "world"``); ``frame="camera"`` reads the
 camera-frame one (camera axes x right, y down, z forward turned to y-up; ``root == "camera"``). The longest track

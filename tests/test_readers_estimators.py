@@ -246,11 +246,12 @@ def _gvhmr_without(tmp_path):
     return mf.load(tmp_path / "c.pt")
 
 
-def test_clean_converges_on_the_estimate():
+@pytest.mark.parametrize("dynamics", [False, True])
+def test_clean_converges_on_the_estimate(dynamics):
     import trajopt
 
     m = mf.load(FIXTURES["tram"][0])
-    r = trajopt.clean(m, trajopt.CleanConfig(dynamics=False))
+    r = trajopt.clean(m, trajopt.CleanConfig(dynamics=dynamics))
     assert r.status == "converged"
     assert_upright_on_ground(r.motion)
 

@@ -233,14 +233,14 @@ def test_detectron2_per_class_box_lists(tmp_path):
     assert (d.confidence[2] == 0).all() and d.image_size == (640, 480)
 
 
-def test_clean_converges_on_real_markers_and_keypoints():
+@pytest.mark.parametrize("path", [OPENCAP, MHFORMER, MOTIONBERT], ids=["opencap", "mhformer", "motionbert"])
+def test_clean_converges_on_real_markers_and_keypoints(path):
+    """The full clean (kinematic and dynamics stages) on real samples of the TRC and lifter readers."""
     import trajopt
 
-    for path in (OPENCAP, MHFORMER):
-        m = mf.load(path)
-        m = m.slice(0, 120)
-        r = trajopt.clean(m, trajopt.CleanConfig(dynamics=False))
-        assert r.status == "converged", path
-        fk = r.motion.kinematics
-        assert (head_position(r.motion)[:, 1] > fk.position("root")[:, 1]).all()
-        assert fk.foot_points[..., 1].min() > -0.01
+    m = mf.load(path).slice(0, 120)
+    r = trajopt.clean(m)
+    assert r.status == "converged"
+    fk = r.motion.kinematics
+    assert (head_position(r.motion)[:, 1] > fk.position("root")[:, 1]).all()
+    assert fk.foot_points[..., 1].min() > -0.01
