@@ -38,13 +38,15 @@ def sniff(path: Path) -> bool:
 
 
 def load(path: str | Path, *, frame: str = "world", fps: float = 30.0, ground: str = "lowest",
-         skeleton: Skeleton | None = None) -> Motion:
+         skeleton: Skeleton | None = None, body_model: str | Path | None = None) -> Motion:
     """Read GVHMR's motion onto the humanoid.
 
     Args:
         frame: ``"world"`` (``smpl_params_global``, default) or ``"camera"`` (``smpl_params_incam``).
         fps: the video's frame rate (GVHMR stores none), Hz.
         ground: ``"lowest"`` (default: lowest foot point on y = 0) or ``"file"`` (GVHMR's own floor, y = 0).
+        body_model: an SMPL body-model ``.npz`` (see :func:`data_formats.smpl_family.shaped_source`): the
+            rest skeleton then follows the file's betas (default: the neutral template).
 
     Raises:
         UnsafePickleError, FormatError: pickled code, not a torch zip archive, missing groups or fields, wrong
@@ -88,7 +90,7 @@ def load(path: str | Path, *, frame: str = "world", fps: float = 30.0, ground: s
         assumptions.append("camera axes (x right, y down, z forward) turned 180 degrees about x to y-up; camera "
                            "assumed level")
     return sf.build(path, poses, transl, fps, fmt="gvhmr", root=root, world=world, assumptions=assumptions,
-                    betas=betas, ground=ground, skeleton=skeleton, extra=extra)
+                    betas=betas, ground=ground, skeleton=skeleton, body_model=body_model, extra=extra)
 
 
 def synthesize(motion: Motion, *, camera_height: float = 1.2, camera_distance: float = 4.0,

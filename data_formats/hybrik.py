@@ -34,9 +34,12 @@ def sniff(path: Path) -> bool:
     return b"pred_thetas" in head(path)
 
 
-def load(path: str | Path, *, fps: float = 30.0, ground: str = "lowest", skeleton: Skeleton | None = None
-         ) -> Motion:
+def load(path: str | Path, *, fps: float = 30.0, ground: str = "lowest", skeleton: Skeleton | None = None,
+         body_model: str | Path | None = None) -> Motion:
     """Read HybrIK's ``res.pk`` onto the humanoid.
+
+    ``body_model``: an SMPL body-model ``.npz`` (see :func:`data_formats.smpl_family.shaped_source`) for a rest
+    skeleton that follows the file's betas (default: the neutral template).
 
     Raises:
         UnsafePickleError, FormatError: pickled code, corrupt pickle, missing fields, wrong shapes, non-rotations.
@@ -78,7 +81,7 @@ def load(path: str | Path, *, fps: float = 30.0, ground: str = "lowest", skeleto
                    f"root translation from {key} (camera frame)",
                    "camera axes (x right, y down, z forward) turned 180 degrees about x to y-up; camera assumed level"]
     return sf.build(path, poses, trans, fps, fmt="hybrik", root="camera", world="camera", assumptions=assumptions,
-                    betas=betas, ground=ground, skeleton=skeleton)
+                    betas=betas, ground=ground, skeleton=skeleton, body_model=body_model)
 
 
 def synthesize(motion: Motion, *, quaternions: bool = False, camera_height: float = 1.2,

@@ -57,12 +57,14 @@ def _frames(path: Path, d: Any) -> list[tuple[int, Mapping]]:
 
 
 def load(path: str | Path, *, track: Any = None, fps: float = 30.0, ground: str = "lowest",
-         skeleton: Skeleton | None = None) -> Motion:
+         skeleton: Skeleton | None = None, body_model: str | Path | None = None) -> Motion:
     """Read one 4D-Humans / PHALP track onto the humanoid.
 
     Args:
         track: track id (default: the track detected in most frames).
         fps: the video's frame rate (not stored), Hz.
+        body_model: an SMPL body-model ``.npz`` (see :func:`data_formats.smpl_family.shaped_source`): the
+            rest skeleton then follows the file's betas (default: the neutral template).
 
     Raises:
         UnsafePickleError, FormatError: unsafe or corrupt pickle, no frames, nobody tracked, unknown track, missing
@@ -125,7 +127,7 @@ def load(path: str | Path, *, track: Any = None, fps: float = 30.0, ground: str 
     return sf.build(path, poses, np.stack(trans), fps, fmt="phalp", root="camera", world="camera",
                     assumptions=assumptions, warnings=warnings, ids=ids,
                     betas=np.stack(betas) if betas and len(set(len(b) for b in betas)) == 1 else None,
-                    ground=ground, skeleton=skeleton, extra={"track": str(tid)})
+                    ground=ground, skeleton=skeleton, body_model=body_model, extra={"track": str(tid)})
 
 
 def synthesize(motion: Motion, *, track_id: int = 1, camera_height: float = 1.2, camera_distance: float = 4.0,

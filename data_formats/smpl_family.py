@@ -91,18 +91,74 @@ def _pad(poses: np.ndarray) -> np.ndarray:
     return np.concatenate([poses, np.zeros((n, 72 - w))], axis=1) if w < 72 else poses
 
 
-def to_frame(poses: np.ndarray, trans: np.ndarray, rotation: np.ndarray, translation: np.ndarray
-             ) -> tuple[np.ndarray, np.ndarray]:
+def to_frame(poses: np.ndarray, trans: np.ndarray, rotation: np.ndarray, translation: np.ndarray,
+             pelvis_rest: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """SMPL parameters moved into another frame ``x' = R x + t`` (``rotation`` (3, 3) or (T, 3, 3),
-    ``translation`` (3,) or (T, 3)): the global orientation turns, the pelvis (rest pelvis + trans) moves."""
+    ``translation`` (3,) or (T, 3)): the global orientation turns, the pelvis (rest pelvis + trans) moves.
+    ``pelvis_rest``: the body's rest pelvis (default the neutral template's)."""
     r = np.broadcast_to(np.asarray(rotation, float), (len(poses), 3, 3))
     t = np.broadcast_to(np.asarray(translation, float), (len(poses), 3))
     go = rot.to_matrix(rot.from_rotvec(poses[:, :3]))
     out = np.array(poses, float)
     out[:, :3] = rot.to_rotvec(rot.from_matrix(r @ go))
-    j0 = smpl.REST_POSITIONS[0]
+    j0 = smpl.REST_POSITIONS[0] if pelvis_rest is None else np.asarray(pelvis_rest, float)
     pelvis = np.einsum("tij,tj->ti", r, trans + j0) + t
     return out, pelvis - j0
+
+
+def shaped_source(model_path: str | Path | None, betas: np.ndarray | None):
+    """``(SourceSkeleton, note)``: the SMPL rest skeleton of the body ``betas`` (mean over frames) describes, from a
+    body-model ``.npz`` (``v_template`` (V, 3), ``shapedirs`` (V, 3, B), dense ``J_regressor`` (J >= 22, V), as
+    SMPL / SMPL-X model files converted to numpy hold them), or the neutral template without one.
+
+    Only the first 22 joints (SMPL's body, shared with SMPL-X) are regressed; the hand joints keep the template's
+    offsets from the wrists (they drive nothing on the humanoid).
+    """
+    from motionfix.retarget import SourceSkeleton
+
+    if model_path is None:
+        return smpl.source_skeleton(), "neutral SMPL rest skeleton: body shape (betas) recorded in the metadata, " \
+                                       "not used for joint positions (pass body_model= to use them)"
+    path = Path(model_path)
+    from motionfix.fileio import check_input_file
+
+    path = check_input_file(path)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            missing = [k for k in ("v_template", "shapedirs", "J_regressor") if k not in z.files]
+            if missing:
+                raise FormatError(path, f"missing body-model array(s) {missing} (members are {sorted(z.files)})",
+                                  field=missing[0])
+            vt = np.asarray(z["v_template"], float)
+            sd = np.asarray(z["shapedirs"], float)
+            jr = np.asarray(z["J_regressor"], float)
+    except FormatError:
+        raise
+    except ValueError as e:
+        raise FormatError(path, f"unreadable body model (object or sparse arrays are refused; store J_regressor "
+                                f"dense): {e}") from None
+    except (OSError, EOFError) as e:
+        raise FormatError(path, f"not a readable .npz body model: {e}") from None
+    if vt.ndim != 2 or vt.shape[1] != 3:
+        raise FormatError(path, f"wrong shape {vt.shape}, expected (V, 3)", field="v_template")
+    nv = vt.shape[0]
+    if sd.ndim != 3 or sd.shape[:2] != (nv, 3):
+        raise FormatError(path, f"wrong shape {sd.shape}, expected ({nv}, 3, B)", field="shapedirs")
+    if jr.ndim != 2 or jr.shape[1] != nv or jr.shape[0] < 22:
+        raise FormatError(path, f"wrong shape {jr.shape}, expected (J >= 22, {nv})", field="J_regressor")
+    for name, a in (("v_template", vt), ("shapedirs", sd), ("J_regressor", jr)):
+        if not np.all(np.isfinite(a)):
+            raise FormatError(path, "non-finite value", field=name)
+    b = np.zeros(sd.shape[2]) if betas is None else np.asarray(betas, float).reshape(-1, np.shape(betas)[-1]).mean(0)
+    k = min(len(b), sd.shape[2])
+    verts = vt + sd[..., :k] @ b[:k]
+    joints = jr[:22] @ verts
+    rest = np.array(smpl.REST_POSITIONS)
+    rest[:22] = joints
+    for hand, wrist in ((22, 20), (23, 21)):
+        rest[hand] = joints[wrist] + (smpl.REST_POSITIONS[hand] - smpl.REST_POSITIONS[wrist])
+    src = SourceSkeleton("smpl", smpl.JOINTS, smpl.PARENTS, rest)
+    return src, f"rest skeleton of the body's betas from {path.name} (mean over frames, {k} coefficients)"
 
 
 def choose_track(path, tracks: Mapping[Any, Any], track, length) -> Any:
@@ -144,25 +200,28 @@ def betas_summary(betas: np.ndarray | None) -> list[float] | None:
 def build(path: Path, poses: np.ndarray, trans: np.ndarray, fps: float, *, fmt: str, root: str, world: str | np.ndarray,
           assumptions: list[str], warnings: list[str] | None = None, ids: np.ndarray | None = None,
           betas: np.ndarray | None = None, ground: str = "lowest", skeleton: Skeleton | None = None,
-          extra: Mapping[str, Any] | None = None) -> Motion:
+          extra: Mapping[str, Any] | None = None, body_model: str | Path | None = None,
+          source=None) -> Motion:
     """Retarget SMPL ``poses`` (T, 72) / ``trans`` (T, 3) in ``world`` axes onto the humanoid and finish the motion:
     gaps in ``ids`` interpolated with confidence 0, the floor (``ground="lowest"``: lowest foot point on y = 0;
-    ``"file"``: as the file has it), and the metadata (``format``, ``root`` trust, assumptions, betas)."""
+    ``"file"``: as the file has it), and the metadata (``format``, ``root`` trust, assumptions, betas).
+    ``source``: :func:`shaped_source`'s ``(skeleton, note)`` if the caller needed it already."""
     if root not in ROOT_TRUST:
         raise ValueError(f"root must be one of {ROOT_TRUST}, got {root!r}")
     sk = skeleton or Skeleton.humanoid()
     warnings = list(warnings or [])
-    scale = humanoid_leg_length(sk) / source_leg_length(smpl.source_skeleton(), smpl.joint_map())
+    source, note = shaped_source(body_model, betas) if source is None else source
+    scale = humanoid_leg_length(sk) / source_leg_length(source, smpl.joint_map())
     assumptions = list(assumptions) + [
-        f"positions scaled by {scale:.3f} (humanoid / neutral SMPL leg length)",
-        "neutral SMPL rest skeleton: body shape (betas) recorded in the metadata, not used for joint positions"]
+        f"positions scaled by {scale:.3f} (humanoid / " + ("neutral SMPL" if body_model is None else "the body's")
+        + " leg length)", note]
     meta: dict[str, Any] = {"source": str(path), "format": fmt, "root": root, "assumptions": assumptions,
                             "warnings": warnings}
     b = betas_summary(betas)
     if b is not None:
         meta["betas"] = b
     meta.update(extra or {})
-    motion = smpl.to_humanoid(poses, trans, fps, world=world, scale=scale, skeleton=sk, metadata=meta)
+    motion = _retarget(source, poses, trans, fps, world, scale, sk, meta)
     if ids is not None:
         full = np.arange(ids[0], ids[-1] + 1)
         observed = np.isin(full, ids)
@@ -183,6 +242,19 @@ def build(path: Path, poses: np.ndarray, trans: np.ndarray, fps: float, *, fmt: 
     elif ground != "file":
         raise ValueError(f"ground must be 'lowest' or 'file', got {ground!r}")
     return motion
+
+
+def _retarget(source, poses, trans, fps, world, scale, skeleton, meta) -> Motion:
+    """:func:`data_formats.smpl.to_humanoid` with a given (possibly shaped) SMPL rest skeleton."""
+    from motionfix.retarget import axis_conversion, retarget_rotations
+
+    mapping = smpl.joint_map()
+    g = source.global_rotations(smpl.pose_matrices(poses))
+    pos = source.positions(g, np.asarray(trans, float) + source.rest_positions[0])
+    w = axis_conversion(world) if isinstance(world, str) else np.asarray(world, float)
+    hips = 0.5 * (pos[:, source.index("left_hip")] + pos[:, source.index("right_hip")])
+    return retarget_rotations(source, mapping, g, scale * (hips @ w.T), fps, world=w, skeleton=skeleton,
+                              metadata=meta)
 
 
 def upright_world(poses: np.ndarray) -> np.ndarray:

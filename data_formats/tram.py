@@ -52,8 +52,11 @@ def find_camera(path: Path) -> Path | None:
 
 
 def load(path: str | Path, *, camera: str | Path | None = None, fps: float = 30.0, ground: str = "lowest",
-         skeleton: Skeleton | None = None) -> Motion:
+         skeleton: Skeleton | None = None, body_model: str | Path | None = None) -> Motion:
     """Read one TRAM track onto the humanoid (world frame when ``camera.npy`` is found or given).
+
+    ``body_model``: an SMPL body-model ``.npz`` (see :func:`data_formats.smpl_family.shaped_source`) for a rest
+    skeleton that follows the file's betas (default: the neutral template).
 
     Raises:
         UnsafePickleError, FormatError: pickled code, unreadable file, missing fields, wrong shapes, frames outside
@@ -76,6 +79,7 @@ def load(path: str | Path, *, camera: str | Path | None = None, fps: float = 30.
     betas = sf.field(path, d, "pred_shape", (n, None), f"({n}, 10) betas", optional=True)
     ids = sf.frame_ids(path, d["frame"], n, "frame") if d.get("frame") is not None else np.arange(n)
     poses = sf.matrices_to_poses(path, rm, "pred_rotmat")
+    shaped = sf.shaped_source(body_model, betas)
     assumptions = [f"{fps:g} fps (TRAM stores no frame rate)"]
     warnings: list[str] = []
     cam_path = Path(camera) if camera is not None else find_camera(path)
@@ -95,7 +99,7 @@ def load(path: str | Path, *, camera: str | Path | None = None, fps: float = 30.
         if ids.min() < 0 or ids.max() >= len(r):
             raise FormatError(cam_path, f"track frames {ids.min()}..{ids.max()} outside the camera's {len(r)} "
                                         "frames", field="world_cam_R")
-        poses, tr = sf.to_frame(poses, tr, r[ids], t[ids])
+        poses, tr = sf.to_frame(poses, tr, r[ids], t[ids], pelvis_rest=shaped[0].rest_positions[0])
         world = sf.upright_world(poses)
         root = "world"
         assumptions.append(f"camera-frame SMPL moved into TRAM's world by {cam_path.name} (world_cam_R, world_cam_T)")
@@ -108,7 +112,8 @@ def load(path: str | Path, *, camera: str | Path | None = None, fps: float = 30.
             except (TypeError, ValueError, IndexError):
                 pass
     return sf.build(path, poses, tr, fps, fmt="tram", root=root, world=world, assumptions=assumptions,
-                    warnings=warnings, ids=ids, betas=betas, ground=ground, skeleton=skeleton, extra=extra)
+                    warnings=warnings, ids=ids, betas=betas, ground=ground, skeleton=skeleton, extra=extra,
+                    body_model=body_model, source=shaped)
 
 
 def synthesize(motion: Motion, *, camera_height: float = 1.2, camera_distance: float = 4.0

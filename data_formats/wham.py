@@ -105,7 +105,7 @@ def read_tracks(path: str | Path) -> dict[Any, dict[str, Any]]:
 
 
 def load(path: str | Path, *, track: Any = None, frame: str = "world", fps: float = 30.0, ground: str = "lowest",
-         skeleton: Skeleton | None = None) -> Motion:
+         skeleton: Skeleton | None = None, body_model: str | Path | None = None) -> Motion:
     """Read one WHAM track onto the humanoid.
 
     Args:
@@ -113,6 +113,8 @@ def load(path: str | Path, *, track: Any = None, frame: str = "world", fps: floa
         frame: ``"world"`` (``pose_world``/``trans_world``, default) or ``"camera"`` (``pose``/``trans``).
         fps: the video's frame rate (WHAM stores none), Hz.
         ground: ``"lowest"`` (default: lowest foot point on y = 0) or ``"file"``.
+        body_model: an SMPL body-model ``.npz`` (see :func:`data_formats.smpl_family.shaped_source`): the
+            rest skeleton then follows the file's betas (default: the neutral template).
 
     Raises:
         UnsafePickleError, FormatError: unsafe or corrupt pickle, no tracks, unknown track, missing fields, wrong
@@ -150,7 +152,7 @@ def load(path: str | Path, *, track: Any = None, frame: str = "world", fps: floa
     if len(tracks) > 1:
         warnings.append(f"{len(tracks)} tracks in the file; read track {tid} (pass track= to choose)")
     return sf.build(path, pose, trans, fps, fmt="wham", root=root, world=world, assumptions=assumptions,
-                    warnings=warnings, ids=ids, betas=betas, ground=ground, skeleton=skeleton,
+                    warnings=warnings, ids=ids, betas=betas, ground=ground, skeleton=skeleton, body_model=body_model,
                     extra={"track": str(tid), "frame": frame})
 
 

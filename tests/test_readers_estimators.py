@@ -277,3 +277,50 @@ def test_tram_is_sniffed_past_tensors_stored_before_pred_rotmat(tmp_path):
     np.save(tmp_path / "camera.npy", c, allow_pickle=True)
     assert find_format(tmp_path / "hps" / "hps_track_0.npy") == "tram"
     assert mf.load(tmp_path / "hps" / "hps_track_0.npy").metadata["root"] == "world"
+
+
+def _body_model(path: Path) -> Path:
+    """A toy SMPL body model whose 'vertices' are the joints: beta 0 grows the body about the pelvis by 10 %."""
+    from data_formats import smpl
+
+    rest = np.array(smpl.REST_POSITIONS)
+    shapedirs = np.zeros((24, 3, 10))
+    shapedirs[..., 0] = 0.1 * (rest - rest[0])
+    np.savez(path, v_template=rest, shapedirs=shapedirs, J_regressor=np.eye(24))
+    return path
+
+
+def test_betas_change_the_rest_skeleton_with_a_body_model(tmp_path):
+    import joblib
+
+    from data_formats import smpl
+
+    walk = mf.load("example:walk")
+    model = _body_model(tmp_path / "SMPL_NEUTRAL.npz")
+    t = wham.synthesize(walk)
+    j0 = smpl.REST_POSITIONS[0]
+    big = dict(t, betas=np.tile(np.eye(10)[0], (walk.n_frames, 1)),  # a body 10 % larger in every bone
+               trans_world=1.1 * (t["trans_world"] + j0) - j0, trans=1.1 * (t["trans"] + j0) - j0)
+    joblib.dump({0: big}, tmp_path / "wham_output.pkl")
+    shaped = mf.load(tmp_path / "wham_output.pkl", body_model=model)
+    neutral = mf.load(tmp_path / "wham_output.pkl")
+    assert any("SMPL_NEUTRAL.npz" in a for a in shaped.metadata["assumptions"])
+    for m in (shaped, neutral):
+        for k in walk.skeleton.revolute:
+            np.testing.assert_allclose(m.joint_rotations[k], walk.joint_rotations[k], atol=1e-9)
+    path = walk.root_position[:, [0, 2]] - walk.root_position[0, [0, 2]]
+    np.testing.assert_allclose(shaped.root_position[:, [0, 2]] - shaped.root_position[0, [0, 2]], path, atol=1e-9)
+    # without the body model the larger person's stride is read 10 % too long (up to the hips' offset from the
+    # pelvis, which the neutral skeleton does not scale)
+    np.testing.assert_allclose(neutral.root_position[:, [0, 2]] - neutral.root_position[0, [0, 2]], 1.1 * path,
+                               atol=0.005)
+    assert np.abs(neutral.root_position[-1, [0, 2]] - neutral.root_position[0, [0, 2]]).max() > 1.09 * np.abs(
+        path[-1]).max()
+    # zero betas with the body model: the neutral reading
+    joblib.dump({0: t}, tmp_path / "zero.pkl")
+    assert mf.load(tmp_path / "zero.pkl", format="wham", body_model=model).allclose(
+        mf.load(tmp_path / "zero.pkl", format="wham"), atol=1e-9)
+    np.savez(tmp_path / "bad.npz", v_template=np.zeros((5, 3)), shapedirs=np.zeros((5, 3, 10)))
+    with pytest.raises(FormatError, match="missing body-model") as e:
+        mf.load(tmp_path / "zero.pkl", format="wham", body_model=tmp_path / "bad.npz")
+    assert e.value.field == "J_regressor"
