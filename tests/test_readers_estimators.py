@@ -324,3 +324,32 @@ def test_betas_change_the_rest_skeleton_with_a_body_model(tmp_path):
     with pytest.raises(FormatError, match="missing body-model") as e:
         mf.load(tmp_path / "zero.pkl", format="wham", body_model=tmp_path / "bad.npz")
     assert e.value.field == "J_regressor"
+
+
+def test_real_jump_estimate_in_the_tram_layout_cleans_with_dynamics(tmp_path):
+    """ASAP's unfiltered TRAM estimate of a jump (AMASS layout, z up) rewritten as TRAM's own files (camera frame +
+    camera.npy): read upright on the ground, and the full clean converges through its flight phase."""
+    import trajopt
+
+    from data_formats import smpl, smpl_family as sf
+    from motionfix.retarget import axis_conversion
+
+    with np.load(DATA / "asap_tram_smpl" / "video_Kobe_level1_amass.npz") as z:
+        poses, trans = z["poses"].astype(float), z["trans"].astype(float)
+    n = len(poses)
+    pw, tw = sf.to_frame(poses, trans, axis_conversion("z-up"), np.zeros(3))
+    centre = np.array([0.0, 1.3, 5.0])
+    w = axis_conversion("camera")
+    pc, tc = sf.to_frame(pw, tw, w, -w @ centre)
+    (tmp_path / "hps").mkdir()
+    np.save(tmp_path / "hps" / "hps_track_0.npy", {"pred_rotmat": smpl.pose_matrices(pc), "pred_shape": np.zeros(
+        (n, 10)), "pred_trans": tc[:, None], "frame": np.arange(n)}, allow_pickle=True)
+    np.save(tmp_path / "camera.npy", {"world_cam_R": np.repeat(w[None], n, 0),
+                                      "world_cam_T": np.repeat(centre[None], n, 0)}, allow_pickle=True)
+    m = mf.load(tmp_path / "hps" / "hps_track_0.npy")
+    assert m.metadata["root"] == "world" and m.n_frames == n
+    low = m.kinematics.foot_points[..., 1].min(axis=1)
+    assert abs(np.percentile(low, 5)) < 0.02 and low.max() > 0.2  # on the ground, then airborne
+    assert (head_position(m)[:, 1] > m.kinematics.position("root")[:, 1] + 0.3).all()
+    r = trajopt.clean(m)
+    assert r.status == "converged"
