@@ -33,7 +33,7 @@ EXTENSIONS = (".pkl",)
 
 
 def sniff(path: Path) -> bool:
-    return sf.stream_contains(path, (b"tracked_ids",), limit=4 << 20)
+    return sf.stream_contains(path, (b"tracked_ids",), limit=4 << 20, stop=(b"orig_cam", b"pred_cam", b"pose_world"))
 
 
 def _frames(path: Path, d: Any) -> list[tuple[int, Mapping]]:

@@ -265,9 +265,11 @@ def upright_world(poses: np.ndarray) -> np.ndarray:
     return np.eye(3) if up >= 0 else np.diag([1.0, -1.0, -1.0])
 
 
-def stream_contains(path: Path, needles: tuple[bytes, ...], limit: int = 32 << 20) -> bool:
+def stream_contains(path: Path, needles: tuple[bytes, ...], limit: int = 32 << 20,
+                    stop: tuple[bytes, ...] = ()) -> bool:
     """True if the (decompressed: zlib, gzip, bz2, xz or raw lzma, as joblib writes them) stream of ``path``
-    contains one of ``needles`` within its first ``limit`` bytes, searched chunk by chunk; nothing is unpickled."""
+    contains one of ``needles`` within its first ``limit`` bytes, searched chunk by chunk, and before any of ``stop``
+    (another format's own field names, which end the search); nothing is unpickled."""
     import bz2
     import gzip
     import lzma
@@ -301,8 +303,12 @@ def stream_contains(path: Path, needles: tuple[bytes, ...], limit: int = 32 << 2
             tail, seen = b"", 0
             for b in chunks():
                 buf = tail + b
-                if any(n in buf for n in needles):
+                hit = min((buf.find(n) for n in needles if n in buf), default=-1)
+                end = min((buf.find(n) for n in stop if n in buf), default=-1)
+                if hit >= 0 and (end < 0 or hit < end):
                     return True
+                if end >= 0:
+                    return False
                 seen += len(b)
                 if seen >= limit:
                     return False

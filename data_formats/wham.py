@@ -35,7 +35,7 @@ _LZMA_ALONE = sf.LZMA_ALONE
 def sniff(path: Path) -> bool:
     """True if the (decompressed) pickle names WHAM's world-frame fields within its first 32 MB (the key follows
     the camera-frame ``pose`` and ``trans`` arrays, so it is searched for chunk by chunk; nothing is unpickled)."""
-    return sf.stream_contains(path, (b"pose_world", b"trans_world"))
+    return sf.stream_contains(path, (b"pose_world", b"trans_world"), stop=(b"orig_cam", b"pred_cam"))
 
 
 def read_tracks(path: str | Path) -> dict[Any, dict[str, Any]]:
