@@ -4,12 +4,15 @@
   Human3.6M-17 order (:data:`H36M_JOINTS`). Frames that are all zeros or hold NaN (no detection) are gaps: filled by
   linear interpolation and given confidence 0. The joints become humanoid rotations by
   :func:`motionfix.retarget.positions_to_humanoid`, after the skeleton is rescaled to the humanoid's bone lengths;
-  the root stays above the origin (the file has no translation) with the lowest foot point on y = 0.
+  the root stays above the origin (the file has no translation) with the lowest foot point on y = 0
+  (``metadata["root"] == "absent"``).
 * 2D (:func:`load_2d`, returns :class:`~data_formats.openpose.Keypoints2D` in COCO order): ``data_2d_custom_*.npz``
   (``positions_2d = {video: {"custom": [(N, 17, 2)]}}`` and ``metadata``) and Detectron2 ``.npz`` from
   ``infer_video_d2.py`` (``boxes`` per frame (n, 5) with scores, ``keypoints`` per frame (n, 4, 17): x, y, logit,
-  probability; ``metadata`` with ``w``, ``h``); the most confident box per frame is the person. Their pickled fields
-  are read with :mod:`data_formats.safe_pickle`. ``motionfix.load`` of a 2D file explains how to attach it.
+  probability; each frame's entry Detectron1-style per-class lists ``[[], person]`` as that script writes them, or
+  the person's array itself; ``metadata`` with ``w``, ``h``); the most confident box per frame is the person.
+  Their pickled fields are read with :mod:`data_formats.safe_pickle`. ``motionfix.load`` of a 2D file explains
+  how to attach it.
 """
 from __future__ import annotations
 
@@ -52,7 +55,7 @@ def sniff(path: Path) -> bool:
     """``.npy`` files are VideoPose3D's; ``.npz`` files if they hold ``positions_2d`` or ``keypoints`` + ``boxes``."""
     p = Path(path)
     if p.suffix.lower() == ".npy":
-        return True
+        return True  # after TRAM (a pickled dict) and MotionBERT (X3D*.npy) in FORMATS
     keys = npz_members(p)
     return "positions_2d" in keys or {"keypoints", "boxes"} <= keys
 
@@ -124,11 +127,21 @@ def load(path: str | Path, *, fps: float = 30.0, skeleton: Skeleton | None = Non
         raise FormatError(path, f"unreadable .npy (truncated or corrupt): {e}") from None
     if x.ndim != 3 or x.shape[1:] != (17, 3) or x.shape[0] < 1:
         raise FormatError(path, f"wrong shape {x.shape}, expected (N, 17, 3) Human3.6M joints")
+    return from_h36m(path, x, fps, fmt="videopose3d", skeleton=skeleton,
+                     assumptions=["no translation in the file: the root stays above the origin"])
+
+
+def from_h36m(path: Path, x: np.ndarray, fps: float, *, fmt: str, assumptions: list[str] | None = None,
+              skeleton: Skeleton | None = None) -> Motion:
+    """Humanoid motion from (N, 17, 3) Human3.6M-17 joints in camera axes (x right, y down, z forward; any unit):
+    gaps filled, bones rescaled to the humanoid's, rotations by inverse kinematics, the root held above the origin
+    with the lowest foot point on y = 0 (``metadata["root"] == "absent"``: 3D-keypoint lifters give no trustworthy
+    root trajectory). Shared by the VideoPose3D, MotionBERT and MHFormer/PoseFormer readers."""
     x = np.asarray(x, float)
     x, conf = _fill_gaps(path, x)
     sk = skeleton or Skeleton.humanoid()
     w = axis_conversion("camera")
-    world = x @ w.T
+    world = (x - x[:, :1]) @ w.T  # root-relative: a lifter's root position is no trajectory
     named = {TO_HUMANOID[n]: world[:, i] for i, n in enumerate(H36M_JOINTS) if n in TO_HUMANOID}
     scale = humanoid_leg_length(sk) / leg_length(named)
     named = {k: v * scale for k, v in named.items()}
@@ -137,12 +150,12 @@ def load(path: str | Path, *, fps: float = 30.0, skeleton: Skeleton | None = Non
     assumptions = [f"{fps:g} fps (the file stores none)",
                    "camera axes (x right, y down, z forward) turned 180 degrees about x to y-up; camera assumed level",
                    f"bone lengths rescaled to the humanoid's (overall scale {scale:.3f})",
-                   "no translation in the file: the root stays above the origin",
+                   *(assumptions or []),
                    "no foot keypoints in Human3.6M-17: ankles keep the shank's orientation"]
     warnings = []
     if (conf == 0).any():
         warnings.append(f"{int((conf == 0).sum())} frames without detections interpolated (confidence 0)")
-    meta = {"source": str(path), "format": "videopose3d", "assumptions": assumptions, "warnings": warnings}
+    meta = {"source": str(path), "format": fmt, "root": "absent", "assumptions": assumptions, "warnings": warnings}
     motion = positions_to_humanoid(fitted, fps, skeleton=sk, confidence=conf, metadata=meta)
     low = motion.kinematics.foot_points[..., 1].min(axis=1)
     h = -float(np.percentile(low[conf > 0], 1.0))
@@ -204,11 +217,15 @@ def load_2d(path: str | Path, *, video: str | None = None, fps: float = 30.0) ->
         pts = np.full((n, 17, 2), np.nan)
         conf = np.zeros((n, 17))
         for t in range(n):
-            b, k = boxes[t], kps[t]
+            b, k = _person_class(boxes[t]), _person_class(kps[t])
             if b is None or k is None or len(b) == 0 or len(k) == 0:
                 continue
-            b = np.asarray(b, float).reshape(len(b), -1)
-            k = np.asarray(k, float)
+            try:
+                b = np.asarray(b, float).reshape(len(b), -1)
+                k = np.asarray(k, float)
+            except (TypeError, ValueError):
+                raise FormatError(path, "boxes/keypoints are not numeric arrays", field="keypoints",
+                                  frame=t) from None
             if k.ndim != 3 or k.shape[1:] != (4, 17):
                 raise FormatError(path, f"wrong keypoint shape {k.shape}, expected (n, 4, 17)", field="keypoints",
                                   frame=t)
@@ -228,6 +245,20 @@ def load_2d(path: str | Path, *, video: str | None = None, fps: float = 30.0) ->
                             "warnings": [f"{missing} frames without detections"] if missing else []})
     raise FormatError(path, f"neither a data_2d_custom file (positions_2d) nor a Detectron2 file (keypoints, "
                             f"boxes); members are {sorted(keys)}")
+
+
+def _person_class(entry):
+    """A Detectron2 frame entry as ``infer_video_d2.py`` writes it, Detectron1-style per-class lists
+    ``[[], person_array]`` (class 1 is the person), or already the person's array."""
+    if entry is None:
+        return None
+    if isinstance(entry, (list, tuple)) or (isinstance(entry, np.ndarray) and entry.dtype == object):
+        items = list(entry)
+        if len(items) == 2 and (items[0] is None or np.size(items[0]) == 0):
+            return items[1]
+        if not items:
+            return None
+    return entry
 
 
 def export_from_motion(motion: Motion) -> np.ndarray:
