@@ -25,7 +25,7 @@ from motionfix.fileio import check_input_file
 from motionfix.motion import Motion
 from motionfix.skeleton import Skeleton
 
-from . import npz_members
+from .npz import npz_members
 from .videopose3d import from_h36m
 
 __all__ = ["load_motionbert", "load_mhformer", "sniff_motionbert", "sniff_mhformer"]
