@@ -27,7 +27,7 @@ from motionfix.skeleton import Skeleton
 
 from . import smpl_family as sf
 
-__all__ = ["load", "sniff", "synthesize"]
+__all__ = ["load", "sniff", "track_ids", "synthesize"]
 
 EXTENSIONS = (".pkl",)
 
@@ -56,6 +56,31 @@ def _frames(path: Path, d: Any) -> list[tuple[int, Mapping]]:
     return [(i, v) for i, (_, v) in enumerate(out)]
 
 
+def _track_counts(path: Path, frames: list[tuple[int, Mapping]]) -> dict[Any, int]:
+    """Track id -> number of frames it is detected in."""
+    counts: dict[Any, int] = {}
+    for t, fr in frames:
+        ids = fr.get("tracked_ids")
+        if ids is None:
+            raise FormatError(path, "missing field (expected a list of track ids)", field=f"{t}.tracked_ids")
+        for i in np.atleast_1d(np.asarray(ids, dtype=object)).tolist():
+            if not isinstance(i, (int, float, str)) or isinstance(i, bool):
+                raise FormatError(path, f"track id {i!r:.40} is not a number or a name", field=f"{t}.tracked_ids")
+            counts[i] = counts.get(i, 0) + 1
+    if not counts:
+        raise FormatError(path, "nobody tracked in any frame (tracked_ids all empty)", field="tracked_ids")
+    return counts
+
+
+def track_ids(path: str | Path) -> list:
+    """The file's track ids, the most often detected first (what ``load(track=...)`` takes)."""
+    from .safe_pickle import load as safe_load
+
+    path = check_input_file(path)
+    counts = _track_counts(path, _frames(path, safe_load(path)))
+    return sorted(counts, key=lambda k: -counts[k])
+
+
 def load(path: str | Path, *, track: Any = None, fps: float = 30.0, ground: str = "lowest",
          skeleton: Skeleton | None = None, body_model: str | Path | None = None) -> Motion:
     """Read one 4D-Humans / PHALP track onto the humanoid.
@@ -75,17 +100,7 @@ def load(path: str | Path, *, track: Any = None, fps: float = 30.0, ground: str 
     path = check_input_file(path)
     fps = sf.check_fps(path, fps)
     frames = _frames(path, safe_load(path))
-    counts: dict[Any, int] = {}
-    for t, fr in frames:
-        ids = fr.get("tracked_ids")
-        if ids is None:
-            raise FormatError(path, "missing field (expected a list of track ids)", field=f"{t}.tracked_ids")
-        for i in np.atleast_1d(np.asarray(ids, dtype=object)).tolist():
-            if not isinstance(i, (int, float, str)) or isinstance(i, bool):
-                raise FormatError(path, f"track id {i!r:.40} is not a number or a name", field=f"{t}.tracked_ids")
-            counts[i] = counts.get(i, 0) + 1
-    if not counts:
-        raise FormatError(path, "nobody tracked in any frame (tracked_ids all empty)", field="tracked_ids")
+    counts = _track_counts(path, frames)
     tid = sf.choose_track(path, counts, track, lambda c: c)
     mats, trans, betas, times = [], [], [], []
     for t, fr in frames:

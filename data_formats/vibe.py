@@ -30,7 +30,7 @@ from motionfix.skeleton import Skeleton
 from . import smpl
 from .openpose import BODY_25, TO_HUMANOID as OPENPOSE_TO_HUMANOID
 
-__all__ = ["load", "sniff", "read_tracks", "synthesize", "SPIN_JOINTS", "camera_translation",
+__all__ = ["load", "sniff", "read_tracks", "track_ids", "synthesize", "SPIN_JOINTS", "camera_translation",
            "image_size_from_cameras"]
 
 EXTENSIONS = (".pkl",)
@@ -97,6 +97,12 @@ def camera_translation(orig_cam: np.ndarray, focal_length: float, width: float) 
     """(n, 3) body translation in camera axes that a pinhole camera of ``focal_length`` pixels needs to reproduce
     VIBE's weak-perspective image: ``(tx, ty, 2 f / (sx W))``, metres."""
     return np.stack([orig_cam[:, 2], orig_cam[:, 3], 2.0 * focal_length / (orig_cam[:, 0] * width)], axis=1)
+
+
+def track_ids(path: str | Path) -> list:
+    """The file's track ids, the longest track first (what ``load(track=...)`` takes)."""
+    tracks = read_tracks(path)
+    return sorted(tracks, key=lambda k: -len(np.atleast_1d(tracks[k].get("frame_ids", ()))))
 
 
 def load(path: str | Path, *, track: Any = None, fps: float = 30.0, focal_length: float | None = None,

@@ -25,7 +25,7 @@ from motionfix.skeleton import Skeleton
 
 from . import smpl_family as sf
 
-__all__ = ["load", "sniff", "read_tracks", "synthesize"]
+__all__ = ["load", "sniff", "read_tracks", "track_ids", "synthesize"]
 
 EXTENSIONS = (".pkl",)
 _SKIP_TAIL = (6890, 3)  # SMPL vertices: the bulk of the file, never used
@@ -102,6 +102,12 @@ def read_tracks(path: str | Path) -> dict[Any, dict[str, Any]]:
         if not isinstance(v, Mapping):
             raise FormatError(p, f"track {k!r} is a {type(v).__name__}, expected a dict of arrays", field=f"{k}")
     return dict(d)
+
+
+def track_ids(path: str | Path) -> list:
+    """The file's track ids, the longest track first (what ``load(track=...)`` takes)."""
+    tracks = read_tracks(path)
+    return sorted(tracks, key=lambda k: -len(np.atleast_1d(tracks[k].get("frame_ids", ()))))
 
 
 def load(path: str | Path, *, track: Any = None, frame: str = "world", fps: float = 30.0, ground: str = "lowest",

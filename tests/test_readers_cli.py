@@ -93,7 +93,7 @@ def test_convert_to_bvh_from_another_reader(tmp_path):
 def test_convert_resamples_a_read_motion(tmp_path):
     src = DATA / "cmu_walk" / "02_01_first180.bvh"
     out = tmp_path / "walk30.txt"
-    assert main(["convert", str(src), str(out), "--fps", "30"]) == 0
+    assert main(["convert", str(src), str(out), "--resample-fps", "30"]) == 0
     m, r = mf.load(src), mf.load(out)
     assert r.fps == 30.0 and r.n_frames == 46 and r.duration == pytest.approx(m.duration, abs=1 / 30)
     np.testing.assert_allclose(r.root_position[::3][:15], m.root_position[::12][:15], atol=1e-9)

@@ -111,8 +111,12 @@ class CleanConfig:
     flight_fall: float = option(1.0 / 3.0, "a detected flight (no contact for at least 0.15 s) whose CoM falls with "
                                            "less than this share of g is a missed stance, detected again relative "
                                            "to the lowest foot point (0 disables)")
-    contacts_file: str | None = option(None, "JSON/TOML file of contact overrides (frame ranges; see "
-                                             "motionfix.contacts.apply_overrides)")
+    contacts_file: str | None = option(
+        None, "contact evidence file: JSON/TOML frame-range overrides ({\"contact\": {point: [[start, stop], ...]}, "
+              "\"no_contact\": {...}}; point: left_heel, left_toe, right_heel, right_toe or a foot, left/right), or "
+              "per-frame estimator contact probabilities in [0, 1] (.csv with a header naming foot points or feet "
+              "and an optional frame column; .npz of named (T,) arrays; .npy (T, 2) left,right or (T, 4) left_heel, "
+              "left_toe, right_heel, right_toe) used as soft evidence")
     # ---- the dynamics stage (trajopt.dynamics) ----
     dynamics: bool = option(True, "run the physically consistent dynamics stage after the kinematic solve "
                                   "(--no-dynamics skips it)")

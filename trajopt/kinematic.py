@@ -458,16 +458,20 @@ def _drop_sliding(contacts, motion: Motion, config: CleanConfig, warnings: list[
 def _resolve_contacts(motion: Motion, config: CleanConfig, contacts, ground, warnings: list[str], reference=None):
     """The contact schedule (T frames of ``motion``): ``contacts`` as given, or detected on ``reference`` (else
     ``motion``) with ``config``'s thresholds, missed stances restored (``flight_fall``) and sliding intervals dropped
-    (``max_stance_slide``); then ``config.contacts_file``'s overrides. What the user should know goes to
-    ``warnings``. Raises ``ValueError`` for a given schedule of another length or contradictory overrides."""
+    (``max_stance_slide``); then ``config.contacts_file``'s overrides. Estimator contact probabilities (a
+    ``config.contacts_file`` with a :data:`motionfix.contact_evidence.PROBABILITY_SUFFIXES` suffix, or the motion's
+    ``metadata["contact_probabilities"]``: foot point or foot -> (T,) values) are evidence for the detection. What the
+    user should know goes to ``warnings``. Raises ``ValueError`` for a given schedule of another length or
+    contradictory overrides, ``FormatError`` for an unreadable probability file."""
     from motionfix.contacts import ContactConfig, apply_overrides, detect_contacts, restore_missed_stance
 
+    probabilities, overrides = _contact_evidence(motion, config)
     if contacts is None:
         cc = ContactConfig(height_on=config.contact_height, height_off=max(config.contact_height * 1.7,
                                                                              ContactConfig().height_off),
                            speed_on=config.contact_speed, speed_off=config.contact_speed * 1.7)
         source = reference if reference is not None else motion
-        detected = detect_contacts(source, ground, cc)
+        detected = detect_contacts(source, ground, cc, probabilities=probabilities)
         if config.flight_fall > 0:
             detected, flights = restore_missed_stance(source, detected, ground, cc, min_fall=config.flight_fall)
             if flights:
@@ -478,11 +482,29 @@ def _resolve_contacts(motion: Motion, config: CleanConfig, contacts, ground, war
         contacts = detected
     elif contacts.n_frames != motion.n_frames:
         raise ValueError(f"contact schedule has {contacts.n_frames} frames, the motion {motion.n_frames}")
-    if config.contacts_file is not None:
-        contacts = apply_overrides(contacts, config.contacts_file)
+    if overrides is not None:
+        contacts = apply_overrides(contacts, overrides)
     if not contacts.mask.any():
         warnings.append("no foot contact detected or given: stance constraints are off (flight, swimming, a flip)")
     return contacts
+
+
+def _contact_evidence(motion: Motion, config: CleanConfig):
+    """``(probabilities (T, P) or None, override file or None)`` from ``config.contacts_file`` and the motion's
+    ``metadata["contact_probabilities"]`` (see :func:`_resolve_contacts`)."""
+    from pathlib import Path
+
+    from motionfix.contact_evidence import PROBABILITY_SUFFIXES, expand_probabilities, load_contact_probabilities
+
+    points = tuple(p.name for p in motion.skeleton.foot_points)
+    path = config.contacts_file
+    if path is not None and Path(path).suffix.lower() in PROBABILITY_SUFFIXES:
+        return load_contact_probabilities(path, points, motion.n_frames), None
+    given = motion.metadata.get("contact_probabilities")
+    probabilities = None if not given else expand_probabilities(
+        {k: np.asarray(v) for k, v in given.items()}, points, motion.n_frames,
+        motion.metadata.get("source") or "contact_probabilities")
+    return probabilities, path
 
 
 def _contact_tilt(reference: Motion, contacts, ground, config: CleanConfig):

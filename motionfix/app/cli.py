@@ -39,6 +39,9 @@ def build_parser() -> argparse.ArgumentParser:
     sub.required = True
     for module in command_modules():
         module.add_parser(sub)
+    for command in sub.choices.values():  # --debug also after the subcommand (SUPPRESS: it does not reset the top's)
+        command.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                             help="show tracebacks on errors")
     return parser
 
 

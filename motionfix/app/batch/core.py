@@ -158,7 +158,8 @@ def clean_many(paths: str | Path | Sequence[str | Path], out_dir: str | Path, co
                engine: str | Engine = "local", *, workers: int | None = None, report: bool = False,
                retry_failed: bool = False, time_limit: float | None = 900.0, ray_address: str | None = None,
                cleaner: str = DEFAULT_CLEANER, manifest: str | Path | None = None, index: bool = True,
-               show_progress: bool = True) -> BatchResult:
+               show_progress: bool = True, reader_options: dict[str, Any] | None = None,
+               output_format: str | None = None) -> BatchResult:
     """Clean many clips into ``out_dir``, resumably.
 
     Args:
@@ -181,6 +182,10 @@ def clean_many(paths: str | Path | Sequence[str | Path], out_dir: str | Path, co
         manifest: manifest path (default ``out_dir/manifest.jsonl``).
         index: write the dataset page ``out_dir/index.html``.
         show_progress: show a progress bar on a terminal.
+        reader_options: :func:`motionfix.load` options for every input (``format``, ``track``, ``fps``,
+            ``focal_length``); they enter the config digest.
+        output_format: the cleaned motions' format (:func:`data_formats.writable_formats`; default DeepMimic
+            ``.txt``), with its extension.
 
     Every clip, good or bad, gets one manifest record per run that attempts it; failures carry a ``reason`` and an
     ``error`` naming the file. Raises ``OSError`` only when nothing can be recorded (the manifest cannot be written).
@@ -218,14 +223,15 @@ def clean_many(paths: str | Path | Sequence[str | Path], out_dir: str | Path, co
         book = Manifest(manifest_path)
         book.compact()  # one record per input; drops a partial last line
         latest = book.latest()
-        cfg = config_digest(config, cleaner, report)
+        read = tuple(sorted((reader_options or {}).items()))
+        cfg = config_digest(config, cleaner, report, read, output_format)
         input_strs = [str(p.absolute()) for p in inputs]
         writer = _Writer(out_dir, book, eng.name, cfg, input_strs)
         writer.previous = latest
         result = BatchResult(out_dir, manifest_path, None, [], engine=eng.name, workers=eng.workers)
 
-        to_run, immediate = _plan(inputs, input_strs, writer, result, _Run(config, report, cleaner, cfg, out_dir,
-                                                                          out_problem, retry_failed, latest))
+        to_run, immediate = _plan(inputs, input_strs, writer, result, _Run(
+            config, report, cleaner, cfg, out_dir, out_problem, retry_failed, latest, read, output_format))
 
         from motionfix.progress import Progress
 
@@ -261,6 +267,8 @@ class _Run:
     out_problem: str | None
     retry_failed: bool
     latest: dict
+    reader_options: tuple[tuple[str, Any], ...] = ()
+    output_format: str | None = None
 
 
 def _plan(inputs: list[Path], input_strs: list[str], writer: "_Writer", result: BatchResult, run: _Run
@@ -274,7 +282,8 @@ def _plan(inputs: list[Path], input_strs: list[str], writer: "_Writer", result: 
     to_run: list[ClipTask] = []
     immediate: list[tuple[ClipTask, ClipOutcome]] = []
     for i, p in enumerate(inputs):
-        task = ClipTask(i, input_strs[i], _stem(p), run.config, run.report, run.cleaner)
+        task = ClipTask(i, input_strs[i], _stem(p), run.config, run.report, run.cleaner, run.reader_options,
+                        run.output_format)
         writer.sweep(task)
         same = [inputs[j] for j in by_name[_stem(p).casefold()] if j != i]
         if same:

@@ -57,6 +57,9 @@ class ClipTask:
         cleaner: ``"module:function"`` of the per-clip cleaner, ``clean(motion, config=...)``; it returns a result
             with ``motion``, ``status`` (``"converged"`` on success), ``contacts``, ``ground`` (as
             ``trajopt.clean``), or a cleaned :class:`~motionfix.Motion` (filter cleaners).
+        reader_options: ``(name, value)`` pairs of :func:`motionfix.load` options for the input (``format``,
+            ``track``, ``fps``, ``focal_length``).
+        output_format: the writer's format (:func:`data_formats.writable_formats`); ``None``: DeepMimic ``.txt``.
     """
 
     index: int
@@ -65,11 +68,18 @@ class ClipTask:
     config: Any = None
     report: bool = False
     cleaner: str = DEFAULT_CLEANER
+    reader_options: tuple[tuple[str, Any], ...] = ()
+    output_format: str | None = None
 
     def file_names(self) -> dict[str, str]:
         """Output file names by kind (``motion``, ``metrics``, and ``report`` if asked)."""
         kinds = ("motion", "metrics", "report") if self.report else ("motion", "metrics")
-        return {k: self.stem + OUTPUT_SUFFIXES[k] for k in kinds}
+        suffixes = dict(OUTPUT_SUFFIXES)
+        if self.output_format is not None:
+            from data_formats import writable_formats
+
+            suffixes["motion"] = writable_formats()[self.output_format]
+        return {k: self.stem + suffixes[k] for k in kinds}
 
 
 @dataclass(frozen=True)
@@ -139,13 +149,19 @@ def _jsonable(v):
     return v
 
 
-def config_digest(config, cleaner: str = DEFAULT_CLEANER, report: bool = False) -> str:
-    """SHA-256 of everything besides the input that decides a clip's outputs: cleaner, its config, report flag and the
-    motionfix version. A change of any of them makes earlier outputs out of date."""
+def config_digest(config, cleaner: str = DEFAULT_CLEANER, report: bool = False,
+                  reader_options: tuple[tuple[str, Any], ...] = (), output_format: str | None = None) -> str:
+    """SHA-256 of everything besides the input that decides a clip's outputs: cleaner, its config, report flag, the
+    reader options and the output format, and the motionfix version. A change of any of them makes earlier outputs
+    out of date (reader options and output format enter only where given, so earlier digests stay valid)."""
     from motionfix._version import __version__
 
     doc = {"cleaner": cleaner, "config": _jsonable(config), "config_type": type(config).__qualname__,
            "report": bool(report), "motionfix": __version__, "files": _config_file_digests(config)}
+    if reader_options:
+        doc["reader_options"] = _jsonable(dict(reader_options))
+    if output_format is not None:
+        doc["output_format"] = output_format
     return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
 
 
@@ -200,7 +216,8 @@ def _clean_clip(task: ClipTask, t0: float) -> ClipOutcome:
         return time.perf_counter() - t0
 
     try:
-        motion = load(task.input)
+        options = dict(task.reader_options)
+        motion = load(task.input, options.pop("format", None), **options)
     except FormatError as e:
         return ClipOutcome.failure("format_error", str(e), seconds=elapsed())
     except OSError as e:
@@ -287,7 +304,7 @@ def _render_files(task: ClipTask, motion, cleaned, result) -> dict[str, bytes]:
     files: dict[str, bytes] = {}
     with tempfile.TemporaryDirectory(prefix="motionfix-batch-") as tmp:
         out = Path(tmp) / names["motion"]
-        save(cleaned, out)
+        save(cleaned, out, format=task.output_format)
         files["motion"] = out.read_bytes()
         if task.report:
             files["report"] = _report_bytes(Path(tmp), task, motion, cleaned, result)

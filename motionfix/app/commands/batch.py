@@ -32,19 +32,32 @@ def add_parser(sub) -> None:
     p.add_argument("--manifest", default=None, metavar="FILE", help="manifest path (default OUT_DIR/manifest.jsonl)")
     p.add_argument("--no-index", action="store_true", help="do not write OUT_DIR/index.html")
     p.add_argument("--strict", action="store_true", help="exit with status 1 if any clip failed")
+    from ..inputs import add_reader_arguments
+    from .convert import add_writer_argument
+
+    add_writer_argument(p)
+    add_reader_arguments(p)  # for every clip
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
     from motionfix.app.batch import clean_many
 
+    from ..inputs import reader_options
+
     if args.engine != "ray" and args.ray_address:
         raise ValueError("--ray-address needs --engine ray")
+    if args.track == "all" or args.keypoints or args.camera:
+        raise ValueError("batch reads one motion per clip: --track all, --keypoints and --camera are per-clip "
+                         "options of motionfix clean")
+    read = reader_options(args)
+    if args.format:
+        read["format"] = args.format
     inputs = args.inputs[0] if len(args.inputs) == 1 else args.inputs
     result = clean_many(inputs, args.output, args.config, engine=args.engine, workers=args.workers, report=args.report,
                         retry_failed=args.retry_failed, time_limit=args.time_limit or None,
                         ray_address=args.ray_address, cleaner=args.cleaner, manifest=args.manifest,
-                        index=not args.no_index)
+                        index=not args.no_index, reader_options=read, output_format=args.to)
     print(result.summary())
     if result.index is not None:
         print(f"dataset page: {result.index}")

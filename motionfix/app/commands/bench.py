@@ -26,7 +26,7 @@ def add_parser(sub) -> None:
                         "baseline filter and the cleaned motion on label-free figures, with plausibility checks")
     p.add_argument("--json", metavar="OUT.json", default=None, help="also write every run and aggregate as JSON")
     p.add_argument("--markdown", metavar="OUT.md", default=None, help="also write the table to a file")
-    from ._reader_options import add_reader_arguments
+    from ..inputs import add_reader_arguments
 
     add_reader_arguments(p)
     p.set_defaults(func=run)
@@ -37,7 +37,7 @@ def run(args) -> int:
 
     from motionfix.app import bench
 
-    from ._reader_options import reader_options
+    from ..inputs import reader_options
     from motionfix.fileio import atomic_write, check_output_path
 
     for out in (args.json, args.markdown):

@@ -39,6 +39,11 @@ def add_parser(sub) -> None:
     group = p.add_argument_group("optimizer options (trajopt.CleanConfig; a nested table's options are "
                                  "--TABLE-OPTION)")
     add_config_flags(group, CleanConfig, aliases=ALIASES)
+    from ..inputs import add_reader_arguments
+    from .convert import add_writer_argument
+
+    add_writer_argument(p)
+    add_reader_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -58,21 +63,42 @@ def sidecar_paths(output: str | Path) -> tuple[Path, Path]:
 
 def run(args) -> int:
     import motionfix as mf
+    from motionfix.fileio import check_output_path
+
+    from ..inputs import output_for_track, read_inputs
+
+    source = mf.io.resolve(args.input)
+    out = check_output_path(args.output, inputs=[source])
+    report = None if args.report is None else check_output_path(args.report, inputs=[source, out])
+    config = resolve_config(args)
+    inputs = read_inputs(args.input, args)
+    failures = []
+    for item in inputs:
+        try:
+            _clean_one(args, item.motion, config, output_for_track(out, item.track),
+                       None if report is None else output_for_track(report, item.track))
+        except Exception as e:  # noqa: BLE001 - with --track all, one track's failure does not stop the others
+            if len(inputs) == 1:
+                raise
+            failures.append(f"track {item.track}: {e}")
+    if failures:
+        raise RuntimeError(f"{len(failures)} of {len(inputs)} tracks failed: " + "; ".join(failures))
+    return 0
+
+
+def _clean_one(args, motion, config, out: Path, report: Path | None) -> None:
+    """Clean one motion and write ``out``, its sidecars and (optionally) the report."""
+    import motionfix as mf
     import trajopt
     from motionfix.errors import SolveError
-    from motionfix.fileio import atomic_write, check_output_path
+    from motionfix.fileio import atomic_write
+    from motionfix.figures import clean_summary, compute
 
-    out = check_output_path(args.output, inputs=[mf.io.resolve(args.input)])
-    report = None if args.report is None else check_output_path(args.report, inputs=[mf.io.resolve(args.input), out])
     config_path, summary_path = sidecar_paths(out)
-    config = resolve_config(args)
-    motion = mf.load(args.input)
     result = trajopt.clean(motion, config)
     s = result.stats
     line = (f"{result.status}: {s.iterations} iterations, {s.windows} window(s), {s.seconds:.2f} s; "
             + ", ".join(f"{k} {v:.2g}" for k, v in s.violations.items()))
-    from motionfix.figures import clean_summary, compute
-
     figures = compute(motion, result.motion, result)  # one computation for the report and OUT.clean.json
     if report is not None:  # before the convergence check: the report of a failed or unconverged solve says why
         from motionfix.report import write as write_report
@@ -86,19 +112,19 @@ def run(args) -> int:
     summary = clean_summary(motion, result, figures)
     summary.update({"input": str(args.input), "output": str(out), "frames": motion.n_frames, "fps": motion.fps,
                     "written_unconverged": result.status != "converged"})
-    cleaned = result.motion
-    mf.save(cleaned, out)
+    mf.save(result.motion, out, format=getattr(args, "to", None))
     config.save(config_path)
     atomic_write(summary_path, json.dumps(summary, indent=2, default=_json_default) + "\n")
     if not args.quiet:
         print(f"{args.input} -> {out}: {line}")
         for w in result.warnings:
             print(f"warning: {w}")
+        for w in motion.metadata.get("warnings", ()) or ():
+            print(f"warning (input): {w}")
         if result.status != "converged":
             print(f"warning: written although the solve did not converge (status {result.status}); "
                   f"see {summary_path}")
         print(f"config: {config_path}; summary: {summary_path}" + (f"; report: {report}" if report else ""))
-    return 0
 
 
 def _json_default(o):

@@ -31,13 +31,15 @@ def add_parser(sub) -> None:
                    help="adapt PPO's step size to keep each update's KL near this value (default: "
                         "PPOConfig.imitation()'s, 0.03; 0: a fixed step, linearly annealed)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
+    from ..inputs import add_reader_arguments
+
+    add_reader_arguments(p)
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
     import os
 
-    from motionfix import load
     from motionfix.progress import Progress
     from rl.config import EnvConfig, PPOConfig
     from rl.imitate import imitate
@@ -54,7 +56,9 @@ def run(args) -> int:
                               minibatches=_minibatches(envs * rollout), desired_kl=desired_kl)
     env = EnvConfig(episode_seconds=args.episode_seconds, residual_actions=not args.absolute_actions,
                     velocity_targets=args.velocity_targets)
-    motion = load(args.motion)
+    from ..inputs import read_input
+
+    motion = read_input(args.motion, args, "imitate")
     with Progress(ppo.num_updates * ppo.batch_size, "imitating") as bar:
         def show(row):
             bar.update(completed=row["global_step"],

@@ -5,7 +5,7 @@ import json
 
 import numpy as np
 
-from ._reader_options import add_reader_arguments, reader_options
+from ..inputs import add_reader_arguments, reader_options
 
 ORDER = 10
 

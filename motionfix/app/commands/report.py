@@ -26,6 +26,9 @@ def add_parser(sub) -> None:
     p.add_argument("--title", help="page title")
     p.add_argument("--imitation", metavar="RUN",
                    help="a motionfix imitate run folder: show its learning curves and reward terms")
+    from ..inputs import add_reader_arguments
+
+    add_reader_arguments(p)  # they read BEFORE, the estimate; AFTER and GT are read by their own format
     p.set_defaults(func=run)
 
 
@@ -35,6 +38,8 @@ def run(args) -> int:
     from motionfix import load
     from motionfix.progress import Progress
     from motionfix.report import load_clean_summary, summary_path_for, write
+
+    from ..inputs import read_input
 
     out = Path(args.output)
     if out.suffix.lower() not in (".html", ".htm"):
@@ -48,7 +53,7 @@ def run(args) -> int:
     with Progress(len(names) + 1 + bool(args.video), "report") as bar:
         for label, path in names:
             bar.update(info=f"reading {label}")
-            motions[label] = load(path)
+            motions[label] = read_input(path, args, "report") if label == "before" else load(path)
             bar.advance(1)
         if args.video:
             from motionfix.video import write_video

@@ -20,16 +20,20 @@ def add_parser(sub) -> None:
 
     add_config_flags(p.add_argument_group("tracking options (rl.TrackConfig; the simulation's are --env-OPTION)"),
                      TrackConfig)
+    from ..inputs import add_reader_arguments
+
+    add_reader_arguments(p)
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
-    from motionfix import load
     from rl.config import TrackConfig
     from rl.track import track
 
+    from ..inputs import read_input
+
     cfg = apply_flags(TrackConfig(), config_flags(TrackConfig), args)
-    result = track(load(args.motion), cfg)
+    result = track(read_input(args.motion, args, "track"), cfg)
     d = result.as_dict()
     if args.json:
         print(json.dumps(d, indent=2))
