@@ -142,7 +142,8 @@ def load(path: str | Path, *, fps: float = 30.0, skeleton: Skeleton | None = Non
     warnings = []
     if (conf == 0).any():
         warnings.append(f"{int((conf == 0).sum())} frames without detections interpolated (confidence 0)")
-    meta = {"source": str(path), "format": "videopose3d", "assumptions": assumptions, "warnings": warnings}
+    meta = {"source": str(path), "format": "videopose3d", "assumptions": assumptions, "warnings": warnings,
+            "root": "absent"}  # root-relative joints: the root translation is not evidence (motionfix.root)
     motion = positions_to_humanoid(fitted, fps, skeleton=sk, confidence=conf, metadata=meta)
     low = motion.kinematics.foot_points[..., 1].min(axis=1)
     h = -float(np.percentile(low[conf > 0], 1.0))

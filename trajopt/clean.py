@@ -16,7 +16,9 @@ from typing import Any
 
 import numpy as np
 
+from motionfix.contacts import ContactSchedule
 from motionfix.motion import Motion
+from motionfix.root import recover_root, root_needs_recovery  # root recovery hook (issue #26)
 
 from .config import CleanConfig
 from .problem import build_problem, ground_plane
@@ -355,6 +357,14 @@ def clean(motion: Motion, config: CleanConfig = CleanConfig(), contacts=None, gr
         raise ValueError(f"com_target must have shape ({n}, 3), got {np.shape(com_target)}")
     options = options or SolverOptions(max_iterations=config.max_iterations)
     notes: list[str] = []
+    # ---- root recovery hook (issue #26; motionfix.root): re-apply at the start of the kinematic stage ----
+    if config.recover_root and root_needs_recovery(motion):
+        motion, root_info = recover_root(motion)
+        warnings.extend(root_info.warnings)
+        if not root_info.applied and contacts is None:  # no contact evidence: do not invent ground contact
+            contacts = ContactSchedule(tuple(p.name for p in motion.skeleton.foot_points),
+                                       np.zeros((n, len(motion.skeleton.foot_points)), bool), source="none")
+    # ---- end of the root recovery hook ----
     original = motion
     if ground is None and config.terrain is not None:
         from .terrain import MeshGround

@@ -60,6 +60,11 @@ class CleanConfig:
             is detected again relative to the lowest foot point (:func:`motionfix.contacts.restore_missed_stance`;
             0 disables).
         contacts_file: JSON/TOML file of contact overrides (see :func:`motionfix.contacts.apply_overrides`).
+    Root recovery (:mod:`motionfix.root`, issue #26):
+        recover_root: where the input's root translation is not evidence (metadata ``"root"`` is ``"absent"``, a
+            3D-keypoint lifter's constant height, or ``"camera"``), replace it first by the one contacts, the ground
+            and gravity imply (:func:`motionfix.root.recover_root`); without contact evidence, clean without ground
+            contact and warn.
     Dynamics (the physically consistent stage after the kinematic solve, :mod:`trajopt.dynamics`):
         dynamics: run it (``--no-dynamics`` skips it).
         friction: friction coefficient of the contact pyramids.
@@ -110,6 +115,7 @@ class CleanConfig:
     soft_stance_speed: float = 1.5
     flight_fall: float = 1.0 / 3.0
     contacts_file: str | None = None
+    recover_root: bool = True
     dynamics: bool = True
     friction: float = 0.8
     dynamics_time_limit: float = 30.0

@@ -1,0 +1,362 @@
+"""Root recovery: the root translation of a root-relative estimate, from contacts, the ground and gravity.
+
+3D-keypoint lifters (VideoPose3D, MHFormer, MotionBERT) give joints relative to the pelvis; their readers hold the
+root at a constant height (metadata ``"root": "absent"``), and VIBE's weak-perspective root is camera-relative with a
+fixed depth (``"root": "camera"``). Cleaning such a motion as if its root were true turns a squat into a tuck jump.
+:func:`recover_root` replaces the root translation by the one the pose itself implies; the root orientation and the
+joint rotations are kept.
+
+The body's points relative to the root, ``rel = world FK - root position`` (root orientation kept), are all the
+evidence there is. Two small problems over the frames (numpy/scipy only):
+
+1. **Height** (a linear programme, HiGHS): the root heights ``h`` (T,) minimise the total height of the body's lowest
+   point above the floor ``y = 0``, ``sum_t (h_t + m_t)`` with ``m_t`` the lowest point of any link's collision
+   geometry relative to the root, subject to
+
+   * no penetration: ``h_t + m_t >= 0`` (a bound on each ``h_t``);
+   * gravity: the CoM's vertical acceleration is at least ``-g`` (contacts only push):
+     ``(h + c)_{t+1} - 2 (h + c)_t + (h + c)_{t-1} >= -g dt^2`` with ``c`` the CoM height relative to the root.
+
+   So the lowest point is on the ground wherever the motion can be supported, and the body leaves it only where the
+   ground hypothesis would make the CoM fall faster than gravity (legs tucked after a take-off): a squat stays a
+   squat, a jump stays a jump, and its flight is a parabola. Frames whose lowest point ends above
+   :attr:`RootRecoveryConfig.flight_height` are flight.
+
+2. **Horizontal** (sparse weighted least squares, iteratively reweighted): a point near the ground does not slide,
+   ``r_t - r_{t-1} = -(rel_t - rel_{t-1})`` for the planted points (foot heel and toe points and the lowest points of
+   the other links), weighted by how close to the ground the point is in both frames and, robustly (Cauchy), by how
+   well it agrees with the others; the root's acceleration is weakly penalised, and in flight the CoM moves at
+   constant horizontal velocity. The first frame keeps the input's horizontal position (the gauge).
+
+Contact evidence: where the recovered root still needs the planted points to slide (no foot point or body link
+is still on the ground under any smooth root motion: a swimmer, a cyclist whose feet circle on the pedals), the clip
+has no usable contact evidence; :func:`recover_root` then leaves the root as it was and says why in
+:attr:`RootRecovery.warnings` (and in the motion's metadata), so that the cleaner does not invent ground contact.
+
+Units: metres, seconds; y-up (:data:`motionfix.conventions.UP_AXIS`).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Mapping
+
+import numpy as np
+
+from .arrays import read_only
+from .conventions import GRAVITY, UP_AXIS
+from .motion import Motion
+
+__all__ = ["RootRecoveryConfig", "RootRecovery", "root_needs_recovery", "recover_root", "relative_root", "WEAK_ROOTS"]
+
+#: Values of the metadata key ``"root"`` whose root translation is not evidence (a missing key means ``"world"``).
+WEAK_ROOTS: tuple[str, ...] = ("absent", "camera")
+
+_HORIZONTAL = tuple(i for i in range(3) if i != UP_AXIS)
+
+
+@dataclass(frozen=True)
+class RootRecoveryConfig:
+    """Settings of :func:`recover_root` (SI units).
+
+    Attributes:
+        flight_height: a frame whose lowest point is above the floor by more than this after the height solve is in
+            flight, m.
+        contact_height: a point this far above the ground (or less) counts fully as planted in the horizontal
+            solve; the weight falls linearly to 0 at twice this height, m.
+        slide_speed: scale of the robust (Cauchy) weight on a planted point's world speed, m/s: a point sliding
+            at this speed under the current root estimate weighs half.
+        accel_sigma: scale of the penalty on the root's horizontal acceleration, m/s^2 (weak: the planted points
+            decide).
+        flight_accel_sigma: scale of the CoM's horizontal acceleration in flight, m/s^2 (strong: ballistic).
+        iterations: reweighting passes of the horizontal solve.
+        max_flight: the longest flight the height segmentation considers, s (:func:`_solve_height`).
+        flight_cost: the cost of one flight in the height segmentation, m s (its prior against hops).
+        gravity_weight: cost of a supported frame per m/s of velocity lost faster than gravity allows, m s / (m/s)
+            (between the 0.032 a real jump's hanging legs need and the 0.077 at which 5 mm jitter at 30 fps would
+            make hops of a stance).
+        max_push: the largest upward CoM acceleration a landing gives, m/s^2 (one that stops the body faster is an
+            impact the legs did not absorb: it costs as a fall faster than gravity does; not applied to supported
+            frames, whose floor hypothesis has upward kinks where the lowest point passes from one link to another).
+        penetration: how far a flight's parabola may pass below the floor hypothesis, m.
+        min_evidence: in at least this share of the supported (non-flight) frames some point near the ground must
+            be planted with weight >= 0.5 (slide slower than ``slide_speed`` under the recovered root), else the
+            clip has no usable contact evidence and the root is left as it was.
+        gravity: m/s^2.
+    """
+
+    flight_height: float = 0.03
+    contact_height: float = 0.04
+    slide_speed: float = 0.15
+    accel_sigma: float = 10.0
+    flight_accel_sigma: float = 0.1
+    iterations: int = 8
+    max_flight: float = 0.8
+    flight_cost: float = 0.04
+    gravity_weight: float = 0.05
+    max_push: float = 40.0
+    penetration: float = 0.002
+    min_evidence: float = 0.5
+    gravity: float = float(np.linalg.norm(GRAVITY))
+
+    def __post_init__(self):
+        for name in ("flight_height", "contact_height", "slide_speed", "accel_sigma", "flight_accel_sigma",
+                     "max_flight", "flight_cost", "gravity_weight", "max_push", "penetration", "gravity"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f"RootRecoveryConfig.{name} must be positive and finite, got {v!r}")
+        if not 0.0 <= self.min_evidence <= 1.0:
+            raise ValueError(f"RootRecoveryConfig.min_evidence must be in [0, 1], got {self.min_evidence!r}")
+        if self.iterations < 1:
+            raise ValueError(f"RootRecoveryConfig.iterations must be >= 1, got {self.iterations!r}")
+
+
+@dataclass(frozen=True, eq=False)
+class RootRecovery:
+    """What :func:`recover_root` found (arrays read-only).
+
+    Attributes:
+        applied: whether the root translation was replaced.
+        root_position: (T, 3) recovered root position, m (the candidate, also where it was not applied).
+        lowest: (T,) height of the lowest point above the floor under the recovered root, m.
+        flight: (T,) bool, frames in flight (lowest point above ``flight_height``).
+        points: names of the horizontal evidence points (foot points, then ``<link>_lowest``).
+        planted: (T, P) weights in [0, 1] of the points as planted in the last horizontal pass.
+        evidence: share of supported (non-flight) frames where some planted point is still in the world.
+        warnings: what went wrong or was assumed, in words.
+    """
+
+    applied: bool
+    root_position: np.ndarray
+    lowest: np.ndarray
+    flight: np.ndarray
+    points: tuple[str, ...]
+    planted: np.ndarray
+    evidence: float
+    warnings: tuple[str, ...] = field(default=())
+
+    def __post_init__(self):
+        for name in ("root_position", "lowest", "flight", "planted"):
+            a = getattr(self, name)
+            object.__setattr__(self, name, read_only(a, a.dtype))
+
+    @property
+    def flight_share(self) -> float:
+        """Share of frames in flight."""
+        return float(self.flight.mean()) if self.flight.size else 0.0
+
+
+def root_needs_recovery(motion: Motion, weak: tuple[str, ...] = WEAK_ROOTS) -> bool:
+    """Whether the motion's root translation is not evidence: its metadata ``"root"`` is one of ``weak``
+    (``"absent"``: a 3D-keypoint lifter's constant height; ``"camera"``: a camera-relative fixed-depth root). A
+    motion without the key is taken for ``"world"`` (trustworthy)."""
+    return str(motion.metadata.get("root", "world")) in weak
+
+
+def _relative_points(motion: Motion) -> tuple[tuple[str, ...], np.ndarray, np.ndarray, np.ndarray]:
+    """(names, rel (T, P, 3) evidence points, lowest (T,) lowest point height, com (T, 3)), relative to the root."""
+    fk = motion.kinematics
+    root = motion.root_position[:, None, :]
+    sk = motion.skeleton
+    feet = set(sk.feet.values())
+    names = [fp.name for fp in sk.foot_points]
+    pts = [np.asarray(fk.foot_points)]
+    low = np.asarray(fk.lowest_point_positions)  # (T, J, 3), NaN for links without geometry
+    others = [j for j in sk.joints if j.shapes and j.name not in feet]
+    if others:
+        idx = np.array([j.index for j in others])
+        pts.append(low[:, idx])
+        names += [f"{j.name}_lowest" for j in others]
+    rel = np.concatenate(pts, axis=1) - root
+    lowest = np.nanmin(low[..., UP_AXIS], axis=1) - motion.root_position[:, UP_AXIS]
+    com = np.asarray(fk.com) - motion.root_position
+    return tuple(names), rel, lowest, com
+
+
+def _second_difference(n: int):
+    import scipy.sparse as sp
+
+    if n < 3:
+        return sp.csr_matrix((0, n))
+    return sp.diags([np.ones(n - 2), -2.0 * np.ones(n - 2), np.ones(n - 2)], [0, 1, 2], shape=(n - 2, n),
+                    format="csr")
+
+
+def _first_difference(n: int):
+    import scipy.sparse as sp
+
+    return sp.diags([-np.ones(n - 1), np.ones(n - 1)], [0, 1], shape=(n - 1, n), format="csr")
+
+
+def _solve_height(lowest: np.ndarray, com_y: np.ndarray, dt: float, config: "RootRecoveryConfig"
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Root heights (T,) and the ballistic frames (T,) bool of the height segmentation (module docstring).
+
+    Every frame is either supported (its lowest point on the floor: ``h = floor``) or inside a flight between a
+    take-off and a landing frame, both supported, during which the CoM follows the parabola through them with
+    acceleration ``-g`` (and no point may go below the floor by more than ``penetration``). Dynamic programming
+    over the frames picks the segmentation of least cost (m s): a flight costs ``flight_cost`` plus the time
+    integral of its lowest point's height above the floor; a supported frame whose CoM would fall faster than
+    ``g`` (legs tucked or hanging below a body in the air) costs ``gravity_weight`` times the velocity it loses
+    in excess of gravity (m/s: the excess of its downward second difference over ``g dt^2``, divided by ``dt``). So a flight is found where the floor hypothesis violates gravity,
+    and as one flight, not a hop on the hanging legs mid-air."""
+    n = lowest.shape[0]
+    floor = -lowest
+    ballistic = np.zeros(n, bool)
+    if n < 3:
+        return floor, ballistic
+    g = config.gravity
+    z = floor + com_y  # CoM height under the floor hypothesis
+    lo, hi = -g * dt * dt, config.max_push * dt * dt  # the second difference a supported CoM can have, m
+
+    def excess(d2z, impact=False):  # the velocity lost faster than gravity allows (or, landing, stopped), m/s
+        out = np.maximum(0.0, lo - d2z)
+        return (out + np.maximum(0.0, d2z - hi)) / dt if impact else out / dt
+
+    stance_cost = np.zeros(n)
+    stance_cost[1:-1] = config.gravity_weight * excess(z[2:] - 2.0 * z[1:-1] + z[:-2])
+    longest = max(2, int(round(config.max_flight / dt)))
+    cost = np.full(n, np.inf)
+    prev = np.full(n, -1)
+    cost[0] = 0.0
+    for t in range(1, n):
+        best, arg = cost[t - 1] + stance_cost[t - 1], t - 1
+        a = np.arange(max(0, t - longest), t - 1)
+        for a0 in a[np.isfinite(cost[a])]:
+            k = np.arange(a0 + 1, t)
+            frac = (k - a0) / (t - a0)
+            para = z[a0] + frac * (z[t] - z[a0]) + 0.5 * g * (k - a0) * (t - k) * dt * dt
+            above = (para - com_y[k]) - floor[k]
+            if above.min() < -config.penetration:
+                continue
+            c = cost[a0] + config.flight_cost + np.maximum(above, 0.0).sum() * dt
+            if a0 >= 1:  # the take-off's push
+                c += config.gravity_weight * excess(para[0] - 2.0 * z[a0] + z[a0 - 1])
+            if t <= n - 2:  # the landing's impact: a supported frame after it is charged from there on
+                c += config.gravity_weight * excess(z[t + 1] - 2.0 * z[t] + para[-1], True) - stance_cost[t]
+            if c < best:
+                best, arg = c, a0
+        cost[t], prev[t] = best, arg
+    h = floor.copy()
+    t = n - 1
+    while t > 0:
+        a0 = prev[t]
+        if a0 < t - 1:
+            k = np.arange(a0 + 1, t)
+            frac = (k - a0) / (t - a0)
+            para = z[a0] + frac * (z[t] - z[a0]) + 0.5 * g * (k - a0) * (t - k) * dt * dt
+            h[k] = np.maximum(para - com_y[k], floor[k])
+            ballistic[k] = True
+        t = a0
+    return h, ballistic
+
+
+def _solve_horizontal(rel: np.ndarray, heights: np.ndarray, flight: np.ndarray, com: np.ndarray, start: np.ndarray,
+                      dt: float, config: RootRecoveryConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Horizontal root positions (T, 2) and the last planted weights (T, P) (module docstring).
+
+    Args:
+        rel: (T, P, 2) horizontal evidence points relative to the root, m.
+        heights: (T, P) their world heights under the recovered root heights, m (NaN: no geometry).
+        flight: (T,) bool flight frames.
+        com: (T, 2) horizontal CoM relative to the root, m.
+        start: (2,) the first frame's horizontal root position, m.
+    """
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import spsolve
+
+    n, p = rel.shape[:2]
+    if n < 2:
+        return np.repeat(start[None], n, 0), np.zeros((n, p))
+    h = np.nan_to_num(heights, nan=np.inf)
+    near = np.clip(2.0 - h / config.contact_height, 0.0, 1.0)  # 1 up to contact_height, 0 at twice it
+    near[flight] = 0.0
+    base = np.minimum(near[1:], near[:-1])  # (T-1, P): planted over the step t-1 -> t
+    drel = rel[1:] - rel[:-1]  # (T-1, P, 2), the model's step, m
+    d1 = _first_difference(n)
+    d2 = _second_difference(n)
+    # the root's step v_t = r_t - r_{t-1}; weighted mean of -drel over planted points, plus smoothness
+    v = np.zeros((n - 1, 2))
+    w = base.copy()
+    acc_w = (dt * dt * config.accel_sigma) ** -2
+    fl = flight[1:-1] if n >= 3 else np.zeros(0, bool)
+    fl_w = np.where(fl, (dt * dt * config.flight_accel_sigma) ** -2, acc_w)
+    rhs_flight = -(d2 @ com) if n >= 3 else np.zeros((0, 2))  # D2 r = -D2 com in flight (ballistic horizontally)
+    rhs_flight[~fl] = 0.0
+    gauge = sp.csr_matrix(([1.0], ([0], [0])), shape=(1, n))
+    step_w = (dt * config.slide_speed) ** -2
+    r = np.repeat(start[None], n, 0)
+    for it in range(config.iterations):
+        wt = w.sum(axis=1)  # (T-1,)
+        target = -np.einsum("tp,tpk->tk", w, drel) / np.maximum(wt, 1e-12)[:, None]
+        a = (d1.T @ sp.diags(step_w * wt) @ d1 + d2.T @ sp.diags(fl_w) @ d2 + gauge.T @ gauge).tocsc()
+        b = d1.T @ (step_w * wt[:, None] * target) + d2.T @ (fl_w[:, None] * rhs_flight) + gauge.T @ start[None]
+        r = np.asarray(spsolve(a, b)).reshape(n, 2)
+        v = d1 @ r
+        slide = np.linalg.norm(v[:, None, :] + drel, axis=-1) / dt  # (T-1, P) world speed of each point, m/s
+        w = base / (1.0 + (slide / config.slide_speed) ** 2)
+    planted = np.zeros((n, p))
+    planted[1:] = w
+    planted[0] = w[0]
+    return r, planted
+
+
+def recover_root(motion: Motion, config: RootRecoveryConfig = RootRecoveryConfig()) -> tuple[Motion, RootRecovery]:
+    """The motion with its root translation recovered from contacts, the ground and gravity (module docstring).
+
+    Returns ``(motion, info)``; where the clip holds no usable contact evidence, ``motion`` is the input with a
+    warning in its metadata and ``info.applied`` is False. The recovered motion's metadata ``"root"`` is
+    ``"recovered"`` and ``"root_recovery"`` summarises ``info``.
+    """
+    n = motion.n_frames
+    dt = motion.dt
+    names, rel, lowest, com = _relative_points(motion)
+    warnings: list[str] = []
+    h, ballistic = _solve_height(lowest, com[:, UP_AXIS], dt, config)
+    above = h + lowest
+    flight = ballistic & (above > config.flight_height)
+    heights = h[:, None] + rel[..., UP_AXIS]
+    hor = list(_HORIZONTAL)
+    r_h, planted = _solve_horizontal(rel[..., hor], heights, ballistic, com[:, hor],
+                                     np.asarray(motion.root_position[0, hor]), dt, config)
+    root = np.empty((n, 3))
+    root[:, hor] = r_h
+    root[:, UP_AXIS] = h
+    # evidence: under the recovered root, is some near-ground point still in the world in the supported frames?
+    supported = ~flight
+    evidence = float((planted.max(axis=1)[supported] >= 0.5).mean()) if supported.any() else 0.0
+    if n >= 3 and evidence < config.min_evidence:
+        msg = (f"root recovery: no usable contact evidence (in only {100 * evidence:.0f} % of the supported frames "
+               f"is a point near the ground still in the world (slower than {config.slide_speed:g} m/s) under the "
+               "best smooth root path: the body is not standing on anything, e.g. swimming or cycling); the root was left as it "
+               "was and no ground contact should be assumed")
+        warnings.append(msg)
+        info = RootRecovery(False, root, above, flight, names, planted, evidence, tuple(warnings))
+        meta = motion.metadata_dict()
+        meta.setdefault("warnings", []).append(msg)
+        meta["root_recovery"] = {"applied": False, "evidence": evidence}
+        return motion.replace(metadata=meta), info
+    info = RootRecovery(True, root, above, flight, names, planted, evidence, tuple(warnings))
+    meta = motion.metadata_dict()
+    meta.setdefault("assumptions", []).append(
+        f"root translation recovered from contacts, the ground (y = 0) and gravity (motionfix.root): "
+        f"{100 * info.flight_share:.0f} % of the frames in flight, contact evidence in {100 * evidence:.0f} % of "
+        "the supported frames")
+    meta["root_recovery"] = {"applied": True, "evidence": evidence, "flight_share": info.flight_share,
+                             "previous_root": str(motion.metadata.get("root", "world"))}
+    meta["root"] = "recovered"
+    return motion.replace(root_position=root, metadata=meta), info
+
+
+def relative_root(motion: Motion, height: float | None = None) -> Motion:
+    """``motion`` made root-relative as a 3D-keypoint lifter gives it: the root translation replaced by a constant
+    (the first frame's horizontal position, ``height`` or the mean root height), metadata ``"root": "absent"``.
+    For tests and benchmarks."""
+    rp = np.asarray(motion.root_position, float)
+    const = rp[0].copy()
+    const[UP_AXIS] = float(rp[:, UP_AXIS].mean()) if height is None else float(height)
+    meta = motion.metadata_dict()
+    meta["root"] = "absent"
+    return motion.replace(root_position=np.repeat(const[None], motion.n_frames, 0), metadata=meta)
+
+
+
