@@ -344,7 +344,21 @@ def recover_root(motion: Motion, config: RootRecoveryConfig = RootRecoveryConfig
     meta["root_recovery"] = {"applied": True, "evidence": evidence, "flight_share": info.flight_share,
                              "previous_root": str(motion.metadata.get("root", "world"))}
     meta["root"] = "recovered"
-    return motion.replace(root_position=root, metadata=meta), info
+    return motion.replace(root_position=root, metadata=meta, observations=_moved_observations(motion, root)), info
+
+
+def _moved_observations(motion: Motion, root: np.ndarray):
+    """The motion's observations with its observed 3D points moved with the root (they were placed about the old,
+    untrustworthy root, e.g. by a lifter's reader; left where they are, their fidelity term would pull the root
+    back there). 2D keypoints are kept: they were seen through a camera, not placed about the root."""
+    from .motion import Observations
+
+    obs = motion.observations
+    if not obs.points3d:
+        return obs
+    shift = root - np.asarray(motion.root_position)
+    return Observations({k: np.asarray(v) + shift for k, v in obs.points3d.items()}, dict(obs.points3d_confidence),
+                        dict(obs.keypoints2d), dict(obs.keypoints2d_confidence), obs.camera)
 
 
 def relative_root(motion: Motion, height: float | None = None) -> Motion:

@@ -102,3 +102,15 @@ def test_clean_hook_recovers_root():
     assert pos < 0.08 and height < 0.03  # the cleaner itself moves the noise-free walk by about 2 cm
     off = trajopt.clean(relative_root(walk), trajopt.CleanConfig(dynamics=False, recover_root=False))
     assert _errors(off.motion, walk)[0] > pos
+
+
+def test_observed_points_move_with_the_root():
+    """A lifter's reader places its 3D points about the constant root: they move with the recovered root (left in
+    place, their fidelity term pulls the cleaned root back to the constant height)."""
+    walk = mf.load("example:walk")
+    rel = relative_root(walk)
+    pts = {"left_ankle": np.asarray(rel.kinematics.position("left_ankle"))}
+    rel = rel.replace(observations=mf.Observations(pts, {"left_ankle": np.ones(rel.n_frames)}))
+    out, info = recover_root(rel)
+    np.testing.assert_allclose(out.observations.points3d["left_ankle"], out.kinematics.position("left_ankle"),
+                               atol=1e-9)
