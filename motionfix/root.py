@@ -70,6 +70,7 @@ class RootRecoveryConfig:
         flight_accel_sigma: scale of the CoM's horizontal acceleration in flight, m/s^2 (strong: ballistic).
         iterations: reweighting passes of the horizontal solve.
         max_flight: the longest flight the height segmentation considers, s (:func:`_solve_height`).
+        min_stance: the shortest support between a landing and the next take-off, s (a push takes time).
         flight_cost: the cost of one flight in the height segmentation, m s (its prior against hops).
         gravity_weight: cost of a supported frame per m/s of velocity lost faster than gravity allows, m s / (m/s)
             (between the 0.032 a real jump's hanging legs need and the 0.077 at which 5 mm jitter at 30 fps would
@@ -91,6 +92,7 @@ class RootRecoveryConfig:
     flight_accel_sigma: float = 0.1
     iterations: int = 8
     max_flight: float = 0.8
+    min_stance: float = 0.1
     flight_cost: float = 0.04
     gravity_weight: float = 0.05
     max_push: float = 40.0
@@ -100,7 +102,7 @@ class RootRecoveryConfig:
 
     def __post_init__(self):
         for name in ("flight_height", "contact_height", "slide_speed", "accel_sigma", "flight_accel_sigma",
-                     "max_flight", "flight_cost", "gravity_weight", "max_push", "penetration", "gravity"):
+                     "max_flight", "min_stance", "flight_cost", "gravity_weight", "max_push", "penetration", "gravity"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"RootRecoveryConfig.{name} must be positive and finite, got {v!r}")
@@ -152,8 +154,9 @@ def root_needs_recovery(motion: Motion, weak: tuple[str, ...] = WEAK_ROOTS) -> b
     return str(motion.metadata.get("root", "world")) in weak
 
 
-def _relative_points(motion: Motion) -> tuple[tuple[str, ...], np.ndarray, np.ndarray, np.ndarray]:
-    """(names, rel (T, P, 3) evidence points, lowest (T,) lowest point height, com (T, 3)), relative to the root."""
+def _relative_points(motion: Motion) -> tuple[tuple[str, ...], np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(names, rel (T, P, 3) evidence points, lowest (T,) lowest point height, com (T, 3)), relative to the root,
+    and on_feet (T,) bool: the lowest point is a foot's."""
     fk = motion.kinematics
     root = motion.root_position[:, None, :]
     sk = motion.skeleton
@@ -167,9 +170,12 @@ def _relative_points(motion: Motion) -> tuple[tuple[str, ...], np.ndarray, np.nd
         pts.append(low[:, idx])
         names += [f"{j.name}_lowest" for j in others]
     rel = np.concatenate(pts, axis=1) - root
-    lowest = np.nanmin(low[..., UP_AXIS], axis=1) - motion.root_position[:, UP_AXIS]
+    heights = np.where(np.isnan(low[..., UP_AXIS]), np.inf, low[..., UP_AXIS])
+    lowest = heights.min(axis=1) - motion.root_position[:, UP_AXIS]
+    foot_idx = np.array([j.index for j in sk.joints if j.name in feet])
+    on_feet = heights[:, foot_idx].min(axis=1) <= heights.min(axis=1) + 0.01
     com = np.asarray(fk.com) - motion.root_position
-    return tuple(names), rel, lowest, com
+    return tuple(names), rel, lowest, com, on_feet
 
 
 def _second_difference(n: int):
@@ -187,8 +193,8 @@ def _first_difference(n: int):
     return sp.diags([-np.ones(n - 1), np.ones(n - 1)], [0, 1], shape=(n - 1, n), format="csr")
 
 
-def _solve_height(lowest: np.ndarray, com_y: np.ndarray, dt: float, config: "RootRecoveryConfig"
-                  ) -> tuple[np.ndarray, np.ndarray]:
+def _solve_height(lowest: np.ndarray, com_y: np.ndarray, dt: float, config: "RootRecoveryConfig",
+                  on_feet: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Root heights (T,) and the ballistic frames (T,) bool of the height segmentation (module docstring).
 
     Every frame is either supported (its lowest point on the floor: ``h = floor``) or inside a flight between a
@@ -198,7 +204,9 @@ def _solve_height(lowest: np.ndarray, com_y: np.ndarray, dt: float, config: "Roo
     integral of its lowest point's height above the floor; a supported frame whose CoM would fall faster than
     ``g`` (legs tucked or hanging below a body in the air) costs ``gravity_weight`` times the velocity it loses
     in excess of gravity (m/s: the excess of its downward second difference over ``g dt^2``, divided by ``dt``). So a flight is found where the floor hypothesis violates gravity,
-    and as one flight, not a hop on the hanging legs mid-air."""
+    and as one flight, not a hop on the hanging legs mid-air. A flight takes off and lands on the feet (``on_feet``
+    (T,) bool, where given: the lowest point is a foot's; a rolling back's or a hand's lowest point passes from one
+    link to another, and the kinks of that floor hypothesis are no take-off)."""
     n = lowest.shape[0]
     floor = -lowest
     ballistic = np.zeros(n, bool)
@@ -215,12 +223,20 @@ def _solve_height(lowest: np.ndarray, com_y: np.ndarray, dt: float, config: "Roo
     stance_cost = np.zeros(n)
     stance_cost[1:-1] = config.gravity_weight * excess(z[2:] - 2.0 * z[1:-1] + z[:-2])
     longest = max(2, int(round(config.max_flight / dt)))
+    min_stance = max(1, int(round(config.min_stance / dt)))
     cost = np.full(n, np.inf)
     prev = np.full(n, -1)
+    run = np.zeros(n, int)  # supported frames since the last landing (on the best path to each frame)
     cost[0] = 0.0
+    run[0] = min_stance  # the clip may start with a take-off
     for t in range(1, n):
         best, arg = cost[t - 1] + stance_cost[t - 1], t - 1
         a = np.arange(max(0, t - longest), t - 1)
+        a = a[run[a] >= min_stance]  # a take-off needs a push: no bounce off a single frame
+        if on_feet is not None and not on_feet[t]:
+            a = a[:0]
+        elif on_feet is not None:
+            a = a[on_feet[a]]
         for a0 in a[np.isfinite(cost[a])]:
             k = np.arange(a0 + 1, t)
             frac = (k - a0) / (t - a0)
@@ -236,6 +252,7 @@ def _solve_height(lowest: np.ndarray, com_y: np.ndarray, dt: float, config: "Roo
             if c < best:
                 best, arg = c, a0
         cost[t], prev[t] = best, arg
+        run[t] = run[t - 1] + 1 if arg == t - 1 else 1
     h = floor.copy()
     t = n - 1
     while t > 0:
@@ -309,9 +326,9 @@ def recover_root(motion: Motion, config: RootRecoveryConfig = RootRecoveryConfig
     """
     n = motion.n_frames
     dt = motion.dt
-    names, rel, lowest, com = _relative_points(motion)
+    names, rel, lowest, com, on_feet = _relative_points(motion)
     warnings: list[str] = []
-    h, ballistic = _solve_height(lowest, com[:, UP_AXIS], dt, config)
+    h, ballistic = _solve_height(lowest, com[:, UP_AXIS], dt, config, on_feet)
     above = h + lowest
     flight = ballistic & (above > config.flight_height)
     heights = h[:, None] + rel[..., UP_AXIS]
