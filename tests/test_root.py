@@ -85,11 +85,11 @@ def test_config_rejects_bad_values():
 
 def test_no_evidence_leaves_root_and_warns():
     walk = mf.load("example:walk")
-    out, info = recover_root(relative_root(walk), RootRecoveryConfig(min_evidence=1.0 + 0.0))
-    if info.evidence < 1.0:
-        assert not info.applied and info.warnings
-        assert "no usable contact evidence" in out.metadata["warnings"][-1]
-        np.testing.assert_array_equal(out.root_position, relative_root(walk).root_position)
+    out, info = recover_root(relative_root(walk), RootRecoveryConfig(min_evidence=1.0))
+    assert info.evidence < 1.0  # a few frames of the walk have no point still on the ground (toe-off)
+    assert not info.applied and info.warnings
+    assert "no usable contact evidence" in out.metadata["warnings"][-1]
+    np.testing.assert_array_equal(out.root_position, relative_root(walk).root_position)
 
 
 def test_clean_hook_recovers_root():
