@@ -60,6 +60,17 @@ def ballistic_share(m: mf.Motion) -> float:
     return float(((low > FLIGHT_HEIGHT) & (acc < -0.5 * mf.conventions.G)).mean())
 
 
+def stance_slide(m: mf.Motion) -> float:
+    """Mean horizontal step of the lowest foot point between frames where it is within 3 cm of the floor, mm/frame:
+    how far the mocap's own planted feet slide (root recovery assumes they do not)."""
+    fp = np.asarray(m.kinematics.foot_points)
+    k = np.argmin(fp[:-1, :, 1], axis=1)
+    t = np.arange(len(k))
+    step = np.linalg.norm((fp[t + 1, k] - fp[t, k])[:, [0, 2]], axis=-1)
+    low = fp[t, k, 1] < FLIGHT_HEIGHT
+    return 1e3 * float(step[low].mean()) if low.any() else float("nan")
+
+
 def scores(out: mf.Motion, truth: mf.Motion) -> dict[str, float]:
     r, g = np.asarray(out.root_position), np.asarray(truth.root_position)
     return {"pos_cm": 100 * float(np.linalg.norm((r - r[0]) - (g - g[0]), axis=1).mean()),
@@ -118,6 +129,7 @@ def main(argv=None) -> int:
         data = json.loads(out.with_suffix(".json").read_text())
         for clip, row in data["clips"].items():
             row.setdefault("gt_ballistic_pct", 100 * ballistic_share(mf.load(f"example:{clip}")))
+            row.setdefault("gt_slide_mm", stance_slide(mf.load(f"example:{clip}")))
         out.with_suffix(".json").write_text(json.dumps(data, indent=2) + "\n")
         out.with_suffix(".md").write_text(_markdown(data["clips"], data["real"]))
         return 0
@@ -127,6 +139,7 @@ def main(argv=None) -> int:
         rel = relative_root(truth)
         rec, info = recover_root(rel)
         row = {"gt_flight_pct": 100 * flight_share(truth), "gt_ballistic_pct": 100 * ballistic_share(truth),
+               "gt_slide_mm": stance_slide(truth),
                "applied": info.applied, "evidence": info.evidence,
                "recovered": scores(rec if info.applied else rel, truth)}
         for label, on in (("cleaned", True), ("no_recovery", False)):
@@ -157,9 +170,12 @@ def _markdown(rows: dict, real: dict) -> str:
              "GT ballistic %: the ground truth's frames off the floor whose CoM also falls with at least g/2 (the mocap "
              "floats 4-6 cm above the floor in some supported frames, e.g. dance_b, which the plain flight share "
              "counts).", "",
-             "| clip | GT flight % (ballistic %) | recovered pos / height cm, flight % | cleaned pos / height cm, flight % | "
+             "GT slide: how far the ground truth's lowest foot point moves horizontally per frame while within 3 cm of the "
+             "floor (the mocap's own foot skating; the recovery keeps planted points still, so the root drifts from "
+             "the mocap's by about that much per frame).", "",
+             "| clip | GT flight % (ballistic %) | GT slide mm/frame | recovered pos / height cm, flight % | cleaned pos / height cm, flight % | "
              "no recovery pos / height cm, flight % | meets targets (cleaned; flight vs plain or ballistic) |",
-             "|---|---:|---|---|---|---|"]
+             "|---|---:|---:|---|---|---|---|"]
 
     def cell(s):
         return f"{s['pos_cm']:.1f} / {s['height_cm']:.1f}, {s['flight_pct']:.1f}"
@@ -174,7 +190,7 @@ def _markdown(rows: dict, real: dict) -> str:
         for c in members:
             r = rows[c]
             lines.append(f"| {c} | {r['gt_flight_pct']:.1f} ({r.get('gt_ballistic_pct', float('nan')):.1f}) | "
-                         f"{cell(r['recovered'])}"
+                         f"{r.get('gt_slide_mm', float('nan')):.1f} | {cell(r['recovered'])}"
                          f"{'' if r['applied'] else ' (not applied)'} | {cell(r['cleaned'])} | "
                          f"{cell(r['no_recovery'])} | {'yes' if ok(r) else 'no'} |")
         if members:
@@ -182,7 +198,7 @@ def _markdown(rows: dict, real: dict) -> str:
                  for k in ("recovered", "cleaned", "no_recovery")}
             fl = {k: np.mean([abs(rows[c][k]["flight_pct"] - rows[c]["gt_flight_pct"]) for c in members])
                   for k in ("recovered", "cleaned", "no_recovery")}
-            lines.append(f"| **mean, {group}** ({len(members)}) | | "
+            lines.append(f"| **mean, {group}** ({len(members)}) | | | "
                          + " | ".join(f"{m[k]['pos_cm']:.1f} / {m[k]['height_cm']:.1f}, abs diff {fl[k]:.1f}"
                                       for k in ("recovered", "cleaned", "no_recovery"))
                          + f" | {sum(ok(rows[c]) for c in members)} of {len(members)} |")

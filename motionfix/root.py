@@ -154,14 +154,16 @@ def root_needs_recovery(motion: Motion, weak: tuple[str, ...] = WEAK_ROOTS) -> b
     return str(motion.metadata.get("root", "world")) in weak
 
 
-def _relative_points(motion: Motion) -> tuple[tuple[str, ...], np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _relative_points(motion: Motion):
     """(names, rel (T, P, 3) evidence points, lowest (T,) lowest point height, com (T, 3)), relative to the root,
-    and on_feet (T,) bool: the lowest point is a foot's."""
+    on_feet (T,) bool: the lowest point is a foot's, and steps (T-1, P, 3): the material points' steps
+    (:func:`_material_steps`)."""
     fk = motion.kinematics
     root = motion.root_position[:, None, :]
     sk = motion.skeleton
     feet = set(sk.feet.values())
     names = [fp.name for fp in sk.foot_points]
+    links = [sk.index(fp.joint) for fp in sk.foot_points]
     pts = [np.asarray(fk.foot_points)]
     low = np.asarray(fk.lowest_point_positions)  # (T, J, 3), NaN for links without geometry
     others = [j for j in sk.joints if j.shapes and j.name not in feet]
@@ -169,13 +171,29 @@ def _relative_points(motion: Motion) -> tuple[tuple[str, ...], np.ndarray, np.nd
         idx = np.array([j.index for j in others])
         pts.append(low[:, idx])
         names += [f"{j.name}_lowest" for j in others]
+        links += [j.index for j in others]
     rel = np.concatenate(pts, axis=1) - root
     heights = np.where(np.isnan(low[..., UP_AXIS]), np.inf, low[..., UP_AXIS])
     lowest = heights.min(axis=1) - motion.root_position[:, UP_AXIS]
     foot_idx = np.array([j.index for j in sk.joints if j.name in feet])
     on_feet = heights[:, foot_idx].min(axis=1) <= heights.min(axis=1) + 0.01
     com = np.asarray(fk.com) - motion.root_position
-    return tuple(names), rel, lowest, com, on_feet
+    return tuple(names), rel, lowest, com, on_feet, _material_steps(fk, motion.root_position, rel, np.array(links))
+
+
+def _material_steps(fk, root: np.ndarray, rel: np.ndarray, links: np.ndarray) -> np.ndarray:
+    """(T-1, P, 3) root-relative step t-1 -> t of the *material* point of each evidence point's link that is at
+    the point at frame t, m. A foot's heel or toe point is a material point (its step is ``rel_t - rel_{t-1}``);
+    a link's lowest point is not: a rolling back's or a pivoting foot's lowest point moves along the link while
+    the material point touching the floor stands still (rolling without slipping)."""
+    origin = np.asarray(fk.positions)[:, links] - root[:, None, :]  # (T, P, 3)
+    rot = np.asarray(fk.rotations)[:, links]  # (T, P, 3, 3) world from link
+    local = np.einsum("tpji,tpj->tpi", rot[1:], rel[1:] - origin[1:])  # the point in its link at frame t
+    before = origin[:-1] + np.einsum("tpij,tpj->tpi", rot[:-1], local)  # the same material point at t-1
+    nan = np.isnan(rel[1:]) | np.isnan(before)
+    out = rel[1:] - before
+    out[nan] = np.nan
+    return out
 
 
 def _second_difference(n: int):
@@ -267,12 +285,14 @@ def _solve_height(lowest: np.ndarray, com_y: np.ndarray, dt: float, config: "Roo
     return h, ballistic
 
 
-def _solve_horizontal(rel: np.ndarray, heights: np.ndarray, flight: np.ndarray, com: np.ndarray, start: np.ndarray,
+def _solve_horizontal(rel: np.ndarray, steps: np.ndarray, heights: np.ndarray, flight: np.ndarray, com: np.ndarray,
+                      start: np.ndarray,
                       dt: float, config: RootRecoveryConfig) -> tuple[np.ndarray, np.ndarray]:
     """Horizontal root positions (T, 2) and the last planted weights (T, P) (module docstring).
 
     Args:
         rel: (T, P, 2) horizontal evidence points relative to the root, m.
+        steps: (T-1, P, 2) their material points' steps relative to the root (:func:`_material_steps`), m.
         heights: (T, P) their world heights under the recovered root heights, m (NaN: no geometry).
         flight: (T,) bool flight frames.
         com: (T, 2) horizontal CoM relative to the root, m.
@@ -288,7 +308,7 @@ def _solve_horizontal(rel: np.ndarray, heights: np.ndarray, flight: np.ndarray, 
     near = np.clip(2.0 - h / config.contact_height, 0.0, 1.0)  # 1 up to contact_height, 0 at twice it
     near[flight] = 0.0
     base = np.minimum(near[1:], near[:-1])  # (T-1, P): planted over the step t-1 -> t
-    drel = rel[1:] - rel[:-1]  # (T-1, P, 2), the model's step, m
+    drel = np.nan_to_num(steps)  # (T-1, P, 2), the material points' steps relative to the root, m
     d1 = _first_difference(n)
     d2 = _second_difference(n)
     # the root's step v_t = r_t - r_{t-1}; weighted mean of -drel over planted points, plus smoothness
@@ -326,14 +346,14 @@ def recover_root(motion: Motion, config: RootRecoveryConfig = RootRecoveryConfig
     """
     n = motion.n_frames
     dt = motion.dt
-    names, rel, lowest, com, on_feet = _relative_points(motion)
+    names, rel, lowest, com, on_feet, steps = _relative_points(motion)
     warnings: list[str] = []
     h, ballistic = _solve_height(lowest, com[:, UP_AXIS], dt, config, on_feet)
     above = h + lowest
     flight = ballistic & (above > config.flight_height)
     heights = h[:, None] + rel[..., UP_AXIS]
     hor = list(_HORIZONTAL)
-    r_h, planted = _solve_horizontal(rel[..., hor], heights, ballistic, com[:, hor],
+    r_h, planted = _solve_horizontal(rel[..., hor], steps[..., hor], heights, ballistic, com[:, hor],
                                      np.asarray(motion.root_position[0, hor]), dt, config)
     root = np.empty((n, 3))
     root[:, hor] = r_h
