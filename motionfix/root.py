@@ -9,36 +9,41 @@ joint rotations are kept.
 The body's points relative to the root, ``rel = world FK - root position`` (root orientation kept), are all the
 evidence there is. Two small problems over the frames (numpy/scipy only):
 
-1. **Height** (a linear programme, HiGHS): the root heights ``h`` (T,) minimise the total height of the body's lowest
-   point above the floor ``y = 0``, ``sum_t (h_t + m_t)`` with ``m_t`` the lowest point of any link's collision
-   geometry relative to the root, subject to
+1. **Height** (a segmentation by dynamic programming over the frames, :func:`_solve_height`): every frame is either
+   *supported*, its lowest point (of any link's collision geometry) on the floor ``y = 0``, so the root height is
+   ``h_t = -m_t`` with ``m_t`` the lowest point relative to the root; or inside a *flight* from a take-off to a
+   landing frame (both supported, both on the feet), during which the CoM follows the parabola through them with
+   acceleration ``-g`` and no point goes below the floor. The segmentation of least cost wins: a flight costs a
+   prior (:attr:`RootRecoveryConfig.flight_cost`) plus the time integral of its height above the floor hypothesis;
+   a supported frame whose CoM would fall faster than gravity (contacts only push) costs the velocity it loses in
+   excess of ``g``; a landing that stops the body faster than :attr:`RootRecoveryConfig.max_push` costs its excess
+   too; a take-off needs :attr:`RootRecoveryConfig.min_stance` of support after the last landing. So the lowest
+   point is on the ground wherever the motion can be supported (a squat stays a squat), and the body leaves it where
+   the ground hypothesis would make it fall faster than gravity (legs tucked or hanging after a take-off), as one
+   parabolic flight (a jump stays a jump). Flight frames whose lowest point is above
+   :attr:`RootRecoveryConfig.flight_height` are reported as flight.
 
-   * no penetration: ``h_t + m_t >= 0`` (a bound on each ``h_t``);
-   * gravity: the CoM's vertical acceleration is at least ``-g`` (contacts only push):
-     ``(h + c)_{t+1} - 2 (h + c)_t + (h + c)_{t-1} >= -g dt^2`` with ``c`` the CoM height relative to the root.
-
-   So the lowest point is on the ground wherever the motion can be supported, and the body leaves it only where the
-   ground hypothesis would make the CoM fall faster than gravity (legs tucked after a take-off): a squat stays a
-   squat, a jump stays a jump, and its flight is a parabola. Frames whose lowest point ends above
-   :attr:`RootRecoveryConfig.flight_height` are flight.
-
-2. **Horizontal** (sparse weighted least squares, iteratively reweighted): a point near the ground does not slide,
-   ``r_t - r_{t-1} = -(rel_t - rel_{t-1})`` for the planted points (foot heel and toe points and the lowest points of
-   the other links), weighted by how close to the ground the point is in both frames and, robustly (Cauchy), by how
+2. **Horizontal** (sparse weighted least squares, iteratively reweighted, :func:`_solve_horizontal`): a point near
+   the ground does not slide, ``r_t - r_{t-1} = -(step of the point relative to the root)`` for the planted points
+   (foot heel and toe points, and the material point under the other links' lowest points: a rolling back rolls
+   without slipping), weighted by how close to the ground the point is in both frames and, robustly (Cauchy), by how
    well it agrees with the others; the root's acceleration is weakly penalised, and in flight the CoM moves at
    constant horizontal velocity. The first frame keeps the input's horizontal position (the gauge).
 
 Contact evidence: where the recovered root still needs the planted points to slide (no foot point or body link
-is still on the ground under any smooth root motion: a swimmer, a cyclist whose feet circle on the pedals), the clip
-has no usable contact evidence; :func:`recover_root` then leaves the root as it was and says why in
-:attr:`RootRecovery.warnings` (and in the motion's metadata), so that the cleaner does not invent ground contact.
+is still on the ground in at least :attr:`RootRecoveryConfig.min_evidence` of the supported frames), the clip has no
+usable contact evidence; :func:`recover_root` then leaves the root as it was and says why in
+:attr:`RootRecovery.warnings` (and in the motion's metadata), and ``trajopt.clean`` assumes no ground contact. (A
+lifter's cyclist passes this test: its lowest pedal foot looks planted for a moment under a root that sways with it;
+see ``benchmarks/bench_root_recovery.md``.)
+
+Observed 3D points (a lifter reader's joint positions about its constant root) move with the recovered root.
 
 Units: metres, seconds; y-up (:data:`motionfix.conventions.UP_AXIS`).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Mapping
 
 import numpy as np
 
@@ -312,7 +317,6 @@ def _solve_horizontal(rel: np.ndarray, steps: np.ndarray, heights: np.ndarray, f
     d1 = _first_difference(n)
     d2 = _second_difference(n)
     # the root's step v_t = r_t - r_{t-1}; weighted mean of -drel over planted points, plus smoothness
-    v = np.zeros((n - 1, 2))
     w = base.copy()
     acc_w = (dt * dt * config.accel_sigma) ** -2
     fl = flight[1:-1] if n >= 3 else np.zeros(0, bool)
@@ -322,7 +326,7 @@ def _solve_horizontal(rel: np.ndarray, steps: np.ndarray, heights: np.ndarray, f
     gauge = sp.csr_matrix(([1.0], ([0], [0])), shape=(1, n))
     step_w = (dt * config.slide_speed) ** -2
     r = np.repeat(start[None], n, 0)
-    for it in range(config.iterations):
+    for _ in range(config.iterations):
         wt = w.sum(axis=1)  # (T-1,)
         target = -np.einsum("tp,tpk->tk", w, drel) / np.maximum(wt, 1e-12)[:, None]
         a = (d1.T @ sp.diags(step_w * wt) @ d1 + d2.T @ sp.diags(fl_w) @ d2 + gauge.T @ gauge).tocsc()
