@@ -68,9 +68,29 @@ def solve_kinematic(motion: Motion, config: CleanConfig = CleanConfig(), contact
     start = time.perf_counter()
     warnings = _check_input(motion, com_target)
     options = options or config.solver
+    motion, contacts = _recover_root(motion, config, contacts, warnings)
     prepared = _prepare(motion, config, contacts, ground, warnings)
     solved = _solve_windows(prepared, config, options, com_target, com_sigma)
     return _result(motion, prepared, solved, config, warnings, start)
+
+
+def _recover_root(motion: Motion, config: CleanConfig, contacts, warnings: list[str]):
+    """``(motion, contacts)`` to clean: where the input's root translation is not evidence (metadata ``"root"`` in
+    :data:`motionfix.root.WEAK_ROOTS`) and ``config.recover_root``, the motion with the root that contacts, the ground
+    and gravity imply (:func:`motionfix.root.recover_root`; its metadata ``"root"`` becomes ``"recovered"``, so a
+    second pass does nothing); without contact evidence the input, and no contact (not invented) unless given."""
+    from motionfix.contacts import ContactSchedule
+    from motionfix.root import recover_root, root_needs_recovery
+
+    if not (config.recover_root and root_needs_recovery(motion)):
+        return motion, contacts
+    recovered, info = recover_root(motion)
+    warnings.extend(info.warnings)
+    if not info.applied and contacts is None:
+        points = tuple(p.name for p in motion.skeleton.foot_points)
+        contacts = ContactSchedule(points, np.zeros((motion.n_frames, len(points)), bool), source="none",
+                                   notes=("no contact evidence for the root recovery: no ground contact assumed",))
+    return recovered, contacts
 
 
 def _check_input(motion: Motion, com_target) -> list[str]:
