@@ -23,7 +23,8 @@ __all__ = [
 #: Submodules imported on first attribute access (``motionfix.metrics``, ``motionfix.report``, ...), so that
 #: ``import motionfix`` stays light.
 _LAZY_SUBMODULES = ("metrics", "report", "contacts", "ground", "noise", "baselines", "centroidal", "derivatives",
-                    "rotations", "resample", "retarget", "video", "progress", "options")
+                    "rotations", "resample", "retarget", "video", "progress", "options", "figures", "plausibility",
+                    "root", "limb_ik", "contact_evidence", "physical_metrics")
 
 #: Names kept for the application floor's modules, which moved to :mod:`motionfix.app`: ``motionfix.batch.clean_many``
 #: and ``motionfix.bench.bench`` still work (imported on first access). This is the one place where the core refers to
