@@ -19,8 +19,10 @@ from typing import Any, BinaryIO
 
 import numpy as np
 
+from motionfix import limits as _limits
 from motionfix.errors import FormatError, UnsafePickleError
 from motionfix.fileio import check_input_file
+from motionfix.limits import LimitError
 
 __all__ = ["load", "loads", "head", "ALLOWED_GLOBALS"]
 
@@ -42,11 +44,71 @@ def _allowed() -> dict[tuple[str, str], Any]:
     table[("numpy", "ndarray")] = np.ndarray
     table[("numpy", "dtype")] = np.dtype
     for name in ("set", "frozenset", "complex", "bytes", "bytearray", "slice", "range"):
-        table[("builtins", name)] = getattr(__import__("builtins"), name)
+        fn = getattr(__import__("builtins"), name)
+        table[("builtins", name)] = _Sized(fn) if name in _SIZED else fn
         table[("__builtin__", name)] = table[("builtins", name)]
+    for key in list(table):
+        if key[1] == "_reconstruct":
+            table[key] = _checked_reconstruct
+        elif key[1] == "scalar":
+            table[key] = _checked_scalar
     table[("collections", "OrderedDict")] = dict
     table[("_codecs", "encode")] = _latin1_bytes  # how protocol 2 pickles bytes
     return table
+
+
+#: builtins whose call can build a large object from a small argument (``bytearray(6e9)``, ``set(range(1e9))``),
+#: with a lower bound of the bytes per element they build.
+_SIZED = {"bytes": 1, "bytearray": 1, "set": 32, "frozenset": 32}
+
+
+class _Sized:
+    """An allow-listed builtin whose argument's size is checked against ``max_object_bytes`` before it is called."""
+
+    def __init__(self, fn):
+        self.fn = fn
+        self.per = _SIZED[fn.__name__]
+
+    def __call__(self, *args):
+        if args:
+            a = args[0]
+            n = a if isinstance(a, int) and not isinstance(a, bool) else len(a) if isinstance(a, range) else 0
+            _check_object(n * self.per, f"{self.fn.__name__}({type(a).__name__})")
+        return self.fn(*args)
+
+
+def _source() -> str | None:
+    return _reading.get()
+
+
+def _check_object(nbytes: int, what: str) -> None:
+    if nbytes > _limits.current().max_object_bytes:
+        raise LimitError(_source(), f"the pickle builds {what} of {nbytes} bytes", limit="max_object_bytes")
+
+
+def _array_bytes(shape, dtype) -> int:
+    try:
+        dims = [int(d) for d in (shape if isinstance(shape, (tuple, list)) else (shape,))]
+        itemsize = np.dtype(dtype).itemsize if dtype is not None else 8
+    except (TypeError, ValueError, OverflowError):
+        return 0  # numpy itself rejects it
+    n = itemsize
+    for d in dims:
+        if d < 0:
+            return 0
+        n *= d
+    return n
+
+
+def _checked_reconstruct(subtype, shape, dtype):
+    _check_object(_array_bytes(shape, dtype), "an array")
+    return _numpy_core().multiarray._reconstruct(subtype, shape, dtype)
+
+
+def _checked_scalar(dtype, *args):
+    if isinstance(dtype, np.dtype):
+        _check_object(dtype.itemsize, "a numpy scalar")
+    return _numpy_core().multiarray.scalar(dtype, *args)
 
 
 def _latin1_bytes(text, encoding="latin1"):
@@ -59,6 +121,52 @@ def _latin1_bytes(text, encoding="latin1"):
 ALLOWED_GLOBALS: dict[tuple[str, str], Any] = _allowed()
 _JOBLIB_WRAPPERS = {("joblib.numpy_pickle", "NumpyArrayWrapper"), ("sklearn.externals.joblib.numpy_pickle",
                                                                      "NumpyArrayWrapper")}
+
+
+import contextvars
+
+_reading: contextvars.ContextVar[str | None] = contextvars.ContextVar("safe_pickle_source", default=None)
+
+
+class _Budget:
+    """The pickle stream, read through a byte budget: a read of more than remains (the file's rest for a plain
+    file, ``max_decompressed_bytes`` for a decompressed stream) fails before anything is allocated."""
+
+    def __init__(self, fh: BinaryIO, source: str, size: int | None):
+        self.fh = fh
+        self.source = source
+        self.size = size  # bytes the stream can hold at most (file size), or None: decompressed
+        self.cap = _limits.current().max_decompressed_bytes
+        self.used = 0
+
+    def _room(self, n: int) -> None:
+        if self.size is not None and self.used + n > self.size:
+            raise FormatError(self.source, f"the pickle declares {n} bytes at offset {self.used}, but the file has "
+                                           f"{self.size - self.used} left (truncated or corrupt)")
+        if self.used + n > self.cap:
+            raise LimitError(self.source, f"the decompressed pickle would exceed {self.cap} bytes (asked for {n} "
+                                          f"at offset {self.used})", limit="max_decompressed_bytes")
+
+    def read(self, n: int = -1) -> bytes:
+        if n is None or n < 0:
+            n = (self.size - self.used) if self.size is not None else self.cap - self.used + 1
+        self._room(n)
+        data = self.fh.read(n)
+        self.used += len(data)
+        return data
+
+    def readline(self, limit: int = -1) -> bytes:
+        room = (self.size if self.size is not None else self.cap) - self.used + 1
+        data = self.fh.readline(room)
+        self.used += len(data)
+        if self.used > self.cap:
+            self._room(1)
+        return data
+
+    def readinto(self, b) -> int:
+        data = self.read(len(b))
+        b[:len(data)] = data
+        return len(data)
 
 
 class _ArrayWrapper:
@@ -89,8 +197,13 @@ class _ArrayWrapper:
             n_pad = pad[0]
             if n_pad and len(fh.read(n_pad)) != n_pad:
                 raise EOFError("truncated array padding")
-        count = int(np.prod(shape)) if shape else 1
+        count = 1
+        for d in shape:
+            if d < 0:
+                raise pickle.UnpicklingError(f"negative array dimension {d}")
+            count *= d
         nbytes = count * dtype.itemsize
+        _check_object(nbytes, f"an array {shape} of {dtype}")
         data = fh.read(nbytes)
         if len(data) != nbytes:
             raise EOFError(f"truncated array data: expected {nbytes} bytes, got {len(data)}")
@@ -101,9 +214,10 @@ class _ArrayWrapper:
 
 
 class _SafeUnpickler(pickle._Unpickler):  # the pure-Python unpickler: its dispatch table can be extended
-    def __init__(self, file: BinaryIO, source: str):
+    def __init__(self, file: "_Budget", source: str):
         super().__init__(file)
         self.raw_file = file
+        self._budget = file
         self.source = source
 
     def find_class(self, module: str, name: str):
@@ -123,6 +237,12 @@ class _SafeUnpickler(pickle._Unpickler):  # the pure-Python unpickler: its dispa
         if not isinstance(inst, (np.ndarray, np.dtype, _ArrayWrapper)):
             raise UnsafePickleError(self.source, f"refused to load: the pickle sets the state of {inst!r}",
                                     field=type(inst).__name__)
+        if isinstance(inst, np.ndarray):
+            state = self.stack[-1]
+            if isinstance(state, tuple) and len(state) >= 3:
+                shape, dtype = state[1], state[2]
+                _check_object(_array_bytes(shape, dtype if isinstance(dtype, np.dtype) else None),
+                              f"an array {shape}")
         super().load_build()
         top = self.stack[-1]
         if isinstance(top, _ArrayWrapper):
@@ -133,13 +253,37 @@ class _SafeUnpickler(pickle._Unpickler):  # the pure-Python unpickler: its dispa
         func = self.stack[-2] if len(self.stack) >= 2 else None
         if func is _ArrayWrapper:
             raise pickle.UnpicklingError("NumpyArrayWrapper cannot be called")
+        if func is np.ndarray or func is np.dtype:
+            self._check_ndarray_args(self.stack[-1])
         super().load_reduce()
+
+    def _check_ndarray_args(self, args) -> None:
+        if isinstance(args, tuple) and args:
+            dtype = args[1] if len(args) > 1 else None
+            if isinstance(args[0], (int, tuple, list)) and not isinstance(args[0], bool):
+                _check_object(_array_bytes(args[0], dtype if isinstance(dtype, np.dtype) else None), "an array")
+
+    def load_bytearray8(self):
+        n, = __import__("struct").unpack("<Q", self.read(8))
+        _check_object(n, "a bytearray")
+        self._budget._room(0)
+        if self._budget.size is not None and n > self._budget.size:
+            raise FormatError(self.source, f"BYTEARRAY8 declares {n} bytes, more than the whole file")
+        super_read = self.read(n)
+        if len(super_read) != n:
+            raise EOFError("truncated BYTEARRAY8")
+        self.append(bytearray(super_read))
 
     def load_newobj(self):
         cls = self.stack[-2] if len(self.stack) >= 2 else None
         if cls not in (_ArrayWrapper, np.ndarray, dict, set, frozenset):
             raise UnsafePickleError(self.source, f"refused to load: the pickle constructs {cls!r}",
                                     field=getattr(cls, "__name__", str(cls)))
+        args = self.stack[-1]
+        if cls is np.ndarray:
+            self._check_ndarray_args(args)
+        elif cls is frozenset and isinstance(args, tuple) and args and isinstance(args[0], range):
+            _check_object(32 * len(args[0]), "a frozenset")
         super().load_newobj()
 
     def load_newobj_ex(self):
@@ -147,6 +291,8 @@ class _SafeUnpickler(pickle._Unpickler):  # the pure-Python unpickler: its dispa
         if cls not in (_ArrayWrapper, np.ndarray):
             raise UnsafePickleError(self.source, f"refused to load: the pickle constructs {cls!r}",
                                     field=getattr(cls, "__name__", str(cls)))
+        if cls is np.ndarray:
+            self._check_ndarray_args(self.stack[-2])
         super().load_newobj_ex()
 
     dispatch = dict(pickle._Unpickler.dispatch)
@@ -154,6 +300,7 @@ class _SafeUnpickler(pickle._Unpickler):  # the pure-Python unpickler: its dispa
     dispatch[pickle.REDUCE[0]] = load_reduce
     dispatch[pickle.NEWOBJ[0]] = load_newobj
     dispatch[pickle.NEWOBJ_EX[0]] = load_newobj_ex
+    dispatch[pickle.BYTEARRAY8[0]] = load_bytearray8
 
 
 def _decompressed(head: bytes, fh: BinaryIO) -> BinaryIO:
@@ -165,31 +312,88 @@ def _decompressed(head: bytes, fh: BinaryIO) -> BinaryIO:
     if head.startswith(b"\xfd7zXZ"):
         return lzma.LZMAFile(fh)
     if head[:1] == b"x" and len(head) > 1 and (head[0] * 256 + head[1]) % 31 == 0:
-        return io.BytesIO(zlib.decompress(fh.read()))
+        return io.BufferedReader(_ZlibRaw(fh))
     if head.startswith(b"ZF"):
         raise FormatError(None, "joblib < 0.10 multi-file compressed pickles are not supported; re-dump with a "
                                 "current joblib")
     return fh
 
 
+class _ZlibRaw(io.RawIOBase):
+    """A zlib stream decompressed as it is read (``zlib.decompress`` of the whole file would inflate a bomb at
+    once)."""
+
+    def __init__(self, fh: BinaryIO):
+        self.fh = fh
+        self.d = zlib.decompressobj()
+        self.buf = b""
+
+    def readable(self) -> bool:
+        return True
+
+    def readinto(self, b) -> int:
+        while not self.buf and not self.d.eof:
+            data = self.d.unconsumed_tail
+            if not data:
+                data = self.fh.read(1 << 16)
+                if not data:
+                    raise EOFError("truncated zlib stream")
+            self.buf = self.d.decompress(data, 1 << 20)
+        k = min(len(b), len(self.buf))
+        b[:k] = self.buf[:k]
+        self.buf = self.buf[k:]
+        return k
+
+
 def loads(data: bytes, source: str = "<bytes>") -> Any:
     """Unpickle ``data`` with the allow-list (see :func:`load`)."""
-    return _load_stream(io.BytesIO(data), source)
+    return _load_stream(io.BytesIO(data), source, len(data))
 
 
-def _load_stream(fh: BinaryIO, source: str) -> Any:
+def _check_nesting(obj: Any, source: str) -> None:
+    """Containers nested at most ``max_depth`` deep (a cycle counts as infinitely deep), checked iteratively."""
+    cap = _limits.current().max_depth
+    seen: dict[int, int] = {}
+    todo = [(obj, 0)]
+    while todo:
+        o, d = todo.pop()
+        if isinstance(o, dict):
+            children = list(o.keys()) + list(o.values())
+        elif isinstance(o, (list, tuple, set, frozenset)):
+            children = o
+        elif isinstance(o, np.ndarray) and o.dtype.hasobject:
+            children = o.ravel().tolist() if o.size <= 1_000_000 else o.flat
+        else:
+            continue
+        if d >= cap:
+            raise LimitError(source, f"containers nested deeper than {cap} levels (or a cycle)", limit="max_depth")
+        if seen.get(id(o), -1) >= d:
+            continue
+        seen[id(o)] = d
+        todo.extend((c, d + 1) for c in children)
+
+
+def _load_stream(fh: BinaryIO, source: str, size: int | None) -> Any:
     head = fh.read(6)
     fh.seek(0)
+    token = _reading.set(source)
     try:
         stream = _decompressed(head, fh)
-        return _SafeUnpickler(stream, source).load()
-    except UnsafePickleError:
-        raise
+        obj = _SafeUnpickler(_Budget(stream, source, size if stream is fh else None), source).load()
+        _check_nesting(obj, source)
+        return obj
     except FormatError as e:
-        raise FormatError(source, str(e)) from None
+        if e.path is None:
+            raise FormatError(source, str(e)) from e
+        raise
+    except MemoryError as e:
+        raise FormatError(source, "the pickle holds more than fits in memory (raise the limits only for a trusted "
+                                  "file)") from e
     except (pickle.UnpicklingError, EOFError, ValueError, TypeError, IndexError, KeyError, AttributeError,
-            OSError, zlib.error, lzma.LZMAError, MemoryError) as e:
-        raise FormatError(source, f"not a readable pickle (truncated or corrupt): {type(e).__name__}: {e}") from None
+            OSError, OverflowError, zlib.error, lzma.LZMAError) as e:
+        raise FormatError(source, f"not a readable pickle (truncated or corrupt): {type(e).__name__}: {e}") from e
+    finally:
+        _reading.reset(token)
 
 
 def load(path: str | Path) -> Any:
@@ -202,7 +406,7 @@ def load(path: str | Path) -> Any:
     """
     p = check_input_file(path)
     with open(p, "rb") as fh:
-        return _load_stream(fh, str(p))
+        return _load_stream(fh, str(p), p.stat().st_size)
 
 
 def head(path: str | Path, size: int = 1 << 16) -> bytes:

@@ -8,6 +8,7 @@ from __future__ import annotations
 from .conventions import GRAVITY, UP_AXIS
 from .errors import FormatError, MotionfixError, SolveError, UnsafePickleError
 from .io import example_clips, example_path, load, save
+from .limits import Limits
 from .kinematics import Kinematics, forward_kinematics
 from .motion import Camera, Motion, Observations
 from .skeleton import Skeleton
@@ -16,7 +17,7 @@ __version__ = "0.1.0"
 
 __all__ = [
     "Motion", "Observations", "Camera", "Skeleton", "Kinematics", "forward_kinematics",
-    "load", "save", "example_path", "example_clips",
+    "load", "save", "example_path", "example_clips", "Limits",
     "MotionfixError", "FormatError", "SolveError", "UnsafePickleError",
     "GRAVITY", "UP_AXIS", "__version__",
 ]

@@ -1,20 +1,33 @@
 """``load`` and ``save`` for every supported format, and the clips embedded with PyBullet."""
 from __future__ import annotations
 
+import contextlib
 from pathlib import Path
+from typing import TYPE_CHECKING, Iterator
 
 from .motion import Motion
 
-__all__ = ["load", "save", "resolve", "example_path", "example_clips"]
+if TYPE_CHECKING:
+    from .limits import Limits
+
+__all__ = ["load", "save", "resolve", "example_path", "example_clips", "reading"]
 
 
-def load(path: str | Path, format: str | None = None, **options) -> Motion:
+def load(path: str | Path, format: str | None = None, *, limits: "Limits | None" = None, **options) -> Motion:
     """Read a motion from ``path``, choosing the reader by ``format``, extension and content.
 
     ``path`` may be ``"example:NAME"`` for a clip shipped in ``pybullet_data`` (see :func:`example_clips`).
-    ``options`` go to the reader (e.g. ``track=`` for VIBE). Raises ``FileNotFoundError`` or
-    :class:`~motionfix.errors.FormatError` (a ``ValueError``) naming the file and field.
+    ``options`` go to the reader (e.g. ``track=`` for VIBE). ``limits``: a :class:`motionfix.limits.Limits` to read
+    with instead of the current ones (frames, decompressed bytes, magnitudes, ...). Raises ``FileNotFoundError``,
+    ``PermissionError`` or :class:`~motionfix.errors.FormatError` (a ``ValueError``) naming the file and field.
     """
+    from .limits import using
+
+    with using(limits):
+        return _load(path, format, options)
+
+
+def _load(path, format, options) -> Motion:
     from data_formats import reader_for
     from .fileio import check_input_file
 
@@ -29,7 +42,40 @@ def load(path: str | Path, format: str | None = None, **options) -> Motion:
             if bad:
                 fmt = module.__name__.rsplit(".", 1)[-1]
                 raise ValueError(f"{p}: option(s) {', '.join(bad)} do not apply to {fmt} files")
-    return module.load(p, **options)
+    with reading(p):
+        return module.load(p, **options)
+
+
+#: Failures that a reader's own checks should have caught, but that only bad content produces (not a bug in the
+#: calling code): converted to FormatError by :func:`reading` as a last safety net, the original kept as
+#: ``__cause__`` (``--debug`` shows it).
+_CONTENT_FAILURES: tuple[type[BaseException], ...] = (MemoryError, RecursionError, OverflowError,
+                                                      FloatingPointError, UnicodeError, EOFError)
+
+
+@contextlib.contextmanager
+def reading(path: str | Path) -> Iterator[None]:
+    """Within the block (a reader parsing ``path``), a stray failure caused by the file's content (memory,
+    recursion, overflow, a linear-algebra failure on absurd values, a ``ValueError`` that does not name the file)
+    becomes a :class:`~motionfix.errors.FormatError` naming the file, with the original as ``__cause__``. Other
+    exceptions (``TypeError``, ``IndexError``, ...: bugs) pass unchanged."""
+    import zipfile
+
+    import numpy as np
+
+    from .errors import FormatError, MotionfixError
+
+    try:
+        yield
+    except (MotionfixError, FileNotFoundError, PermissionError, IsADirectoryError):
+        raise
+    except _CONTENT_FAILURES + (np.linalg.LinAlgError, zipfile.BadZipFile) as e:
+        raise FormatError(path, f"cannot be read: {type(e).__name__}: {e or 'no details'} (an unchecked absurd "
+                                "value or size in the file; --debug shows where)") from e
+    except ValueError as e:
+        if str(path) in str(e):
+            raise
+        raise FormatError(path, f"{e}") from e
 
 
 def resolve(path: str | Path) -> Path:
