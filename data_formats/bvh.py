@@ -23,6 +23,7 @@ from typing import Mapping
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from motionfix import limits as _limits
 from motionfix import rotations as rot
 from motionfix.errors import FormatError
 from motionfix.fileio import atomic_write, check_input_file
@@ -193,50 +194,81 @@ def _parse_hierarchy(path: Path, tokens: list[str]) -> tuple[list[BVHJoint], int
         i += k
         return v
 
-    def joint(parent: int):
+    max_joints = _limits.current().max_joints
+
+    def channels_of(name: str) -> tuple[str, ...]:
         nonlocal i
-        name = tokens[i]
-        i += 1
-        if name in (j.name for j in joints):
-            raise FormatError(path, f"duplicate joint name {name!r}", field="HIERARCHY")
-        expect("{")
-        expect("OFFSET")
-        offset = floats(3, f"OFFSET of {name}")
-        channels: tuple[str, ...] = ()
         if i < len(tokens) and tokens[i] == "CHANNELS":
             i += 1
             try:
                 k = int(tokens[i])
             except (ValueError, IndexError):
                 raise FormatError(path, f"CHANNELS of {name}: expected a count", field="HIERARCHY") from None
+            if not 0 <= k <= 6:
+                raise FormatError(path, f"joint {name!r}: {k} channels (at most 6)", field="CHANNELS")
             i += 1
-            channels = tuple(tokens[i:i + k])
-            bad = [c for c in channels if c not in _CHANNELS]
-            if len(channels) != k or bad:
-                raise FormatError(path, f"joint {name!r}: unknown channels {bad or channels}", field="CHANNELS")
+            chans = tuple(tokens[i:i + k])
+            bad = [c for c in chans if c not in _CHANNELS]
+            if len(chans) != k or bad:
+                raise FormatError(path, f"joint {name!r}: unknown channels {bad or chans}", field="CHANNELS")
+            if len(set(chans)) != len(chans):
+                raise FormatError(path, f"joint {name!r}: repeated channels {chans}", field="CHANNELS")
             i += k
-        idx = len(joints)
+            return chans
+        return ()
+
+    def open_joint(parent: int) -> int:
+        """Parse ``NAME { OFFSET x y z [CHANNELS ...]`` and append the joint; return its index."""
+        nonlocal i
+        if i >= len(tokens):
+            raise FormatError(path, "expected a joint name, got end of file", field="HIERARCHY")
+        name = tokens[i]
+        i += 1
+        if name in names:
+            raise FormatError(path, f"duplicate joint name {name!r}", field="HIERARCHY")
+        if len(joints) >= max_joints:
+            raise _limits.LimitError(path, f"more than {max_joints} joints", limit="max_joints", field="HIERARCHY")
+        expect("{")
+        expect("OFFSET")
+        offset = floats(3, f"OFFSET of {name}")
+        channels = channels_of(name)
+        names.add(name)
         joints.append(BVHJoint(name, parent, offset, channels))
-        end = None
-        while i < len(tokens) and tokens[i] != "}":
-            if tokens[i] == "JOINT":
+        return len(joints) - 1
+
+    # iterative (a recursive descent would overflow Python's stack on a deep skeleton)
+    names: set[str] = set()
+    ends: dict[int, np.ndarray] = {}
+
+    def parse_root():
+        nonlocal i
+        stack = [open_joint(-1)]
+        while stack:
+            idx = stack[-1]
+            if i >= len(tokens):
+                raise FormatError(path, "expected '}', got end of file", field="HIERARCHY")
+            tok = tokens[i]
+            if tok == "}":
                 i += 1
-                joint(idx)
-            elif tokens[i] == "End" and i + 1 < len(tokens) and tokens[i + 1] == "Site":
+                stack.pop()
+            elif tok == "JOINT":
+                i += 1
+                stack.append(open_joint(idx))
+            elif tok == "End" and i + 1 < len(tokens) and tokens[i + 1] == "Site":
                 i += 2
                 expect("{")
                 expect("OFFSET")
-                end = floats(3, f"End Site of {name}")
+                ends[idx] = floats(3, f"End Site of {joints[idx].name}")
                 expect("}")
             else:
-                raise FormatError(path, f"unexpected {tokens[i]!r} in joint {name!r}", field="HIERARCHY")
-        expect("}")
-        if end is not None:
-            joints[idx] = BVHJoint(name, parent, offset, channels, end)
+                raise FormatError(path, f"unexpected {tok!r} in joint {joints[idx].name!r}", field="HIERARCHY")
+        for idx, end in ends.items():
+            j = joints[idx]
+            joints[idx] = BVHJoint(j.name, j.parent, j.offset, j.channels, end)
 
     expect("HIERARCHY")
     expect("ROOT")
-    joint(-1)
+    parse_root()
     if i < len(tokens) and tokens[i] == "ROOT":
         raise FormatError(path, "several ROOT skeletons in one file are not supported", field="HIERARCHY")
     return joints, i
@@ -246,6 +278,7 @@ def read(path: str | Path, *, units: str | None = None, joint_map: Mapping[str, 
     """Parse a BVH file. ``units``: a key of :data:`UNITS`, or ``None`` to detect from the leg length (the joints
     of ``joint_map``, a built-in map, or the longest chain below the root)."""
     path = check_input_file(path)
+    _limits.check_count(path, None, path.stat().st_size, "max_text_bytes", "file size (bytes)")
     try:
         text = path.read_text(encoding="utf-8", errors="strict")
     except UnicodeDecodeError:
@@ -267,6 +300,7 @@ def read(path: str | Path, *, units: str | None = None, joint_map: Mapping[str, 
         raise FormatError(path, f"bad header values {hdr}", field="Frames") from None
     if n < 1:
         raise FormatError(path, f"{n} frames", field="Frames")
+    _limits.check_count(path, "Frames", n, "max_frames", "frames")
     if not np.isfinite(frame_time) or frame_time <= 0 or frame_time < 1e-3 or frame_time > 10:
         raise FormatError(path, f"frame time {frame_time} s is zero, negative or absurd (1 ms to 10 s)",
                           field="Frame Time")
@@ -274,6 +308,9 @@ def read(path: str | Path, *, units: str | None = None, joint_map: Mapping[str, 
     rows = [ln for ln in body if ln.strip()]
     if len(rows) < n:
         raise FormatError(path, f"header says {n} frames but the file has {len(rows)} (truncated?)", field="Frames")
+    if len(rows) > n:
+        raise FormatError(path, f"header says {n} frames but the file has {len(rows)} rows of channel values "
+                                "(correct the Frames: line)", field="Frames")
     values = np.empty((n, width))
     for t in range(n):
         parts = rows[t].split()
@@ -290,11 +327,32 @@ def read(path: str | Path, *, units: str | None = None, joint_map: Mapping[str, 
     raw = BVH(tuple(joints), frame_time, values, 1.0, "file", str(path), hdr["Frame Time"])
     if units is None:
         leg = _leg_in_file_units(raw, joint_map)
+        if not np.isfinite(leg) or leg <= 0:
+            raise FormatError(path, f"cannot detect the length unit: the leg is {leg} long (hip to ankle "
+                                    "offsets); pass units=", field="OFFSET")
         units = detect_units(leg)
     elif units not in UNITS:
         raise ValueError(f"units must be one of {', '.join(UNITS)}, got {units!r}")
+    _check_magnitudes(path, joints, values, UNITS[units])
     values.setflags(write=False)
     return BVH(tuple(joints), frame_time, values, UNITS[units], units, str(path), hdr["Frame Time"])
+
+
+def _check_magnitudes(path: Path, joints, values: np.ndarray, unit: float) -> None:
+    offsets = np.array([j.offset for j in joints] + [j.end_site for j in joints if j.end_site is not None])
+    _limits.check_magnitude(path, "OFFSET", offsets * unit, "max_position_m", "offset (metres)")
+    pos, ang = [], []
+    c = 0
+    for j in joints:
+        for ch in j.channels:
+            (pos if ch.endswith("position") else ang).append(c)
+            c += 1
+    if pos:
+        _limits.check_magnitude(path, "MOTION (positions)", values[:, pos] * unit, "max_position_m",
+                                "position (metres)")
+    if ang:
+        _limits.check_magnitude(path, "MOTION (rotations)", np.radians(values[:, ang]), "max_angle_rad",
+                                "rotation (radians)")
 
 
 def _choose_map(bvh: BVH, joint_map: Mapping[str, str] | None) -> tuple[str, dict[str, str]]:

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from motionfix import limits as _limits
 from motionfix.errors import FormatError
 from motionfix.fileio import atomic_write, check_input_file
 from motionfix.motion import Motion
@@ -72,12 +73,7 @@ def load(path: str | Path, skeleton: Skeleton | None = None) -> Motion:
     skeleton = skeleton or Skeleton.humanoid()
     cols = columns(skeleton)
     width = max(s.stop for s in cols.values())
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"), parse_constant=lambda c: float(c))
-    except UnicodeDecodeError as e:
-        raise FormatError(path, f"not a text file ({e.reason})") from None
-    except json.JSONDecodeError as e:
-        raise FormatError(path, f"invalid JSON: {e.msg} at line {e.lineno} column {e.colno}") from None
+    doc = read_json(path)
     if not isinstance(doc, dict):
         raise FormatError(path, "expected a JSON object with 'Loop' and 'Frames'")
     if "Frames" not in doc:
@@ -85,18 +81,23 @@ def load(path: str | Path, skeleton: Skeleton | None = None) -> Motion:
     frames = doc["Frames"]
     if not isinstance(frames, list) or not frames:
         raise FormatError(path, "must be a non-empty list of frames", field="Frames")
+    _limits.check_count(path, "Frames", len(frames), "max_frames", "frames")
+    warnings: list[str] = []
+    if "Loop" not in doc:
+        warnings.append("no 'Loop' field: read as 'none'")
     loop = doc.get("Loop", "none")
-    if loop not in ("wrap", "none", "clamp"):
+    if not isinstance(loop, str) or loop not in ("wrap", "none", "clamp"):
         raise FormatError(path, f"unknown loop mode {loop!r} (expected 'wrap' or 'none')", field="Loop")
     for i, fr in enumerate(frames):
         if not isinstance(fr, list) or len(fr) != width:
             n = len(fr) if isinstance(fr, list) else type(fr).__name__
             raise FormatError(path, f"expected {width} columns, got {n}", field="Frames", frame=i)
         for c, v in enumerate(fr):
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise FormatError(path, f"value {v!r} is not a finite number", field="Frames", frame=i, column=c)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not _finite(v):
+                shown = f"an integer of {len(str(abs(v)))} digits" if isinstance(v, int) else repr(v)
+                raise FormatError(path, f"value {shown} is not a finite number", field="Frames", frame=i,
+                                  column=c)
     a = np.array(frames, dtype=float)
-    warnings: list[str] = []
     durations = a[:, 0]
     body = durations[:-1] if len(a) > 1 else durations
     bad = np.flatnonzero(body <= 0)
@@ -106,6 +107,19 @@ def load(path: str | Path, skeleton: Skeleton | None = None) -> Motion:
     if len(a) > 1 and durations[-1] < 0:
         raise FormatError(path, f"frame duration must not be negative, got {durations[-1]}", field="Frames",
                           frame=len(a) - 1, column=0)
+    lim = _limits.current()
+    for name, test, limit in (("longer", body > lim.max_frame_duration_s, "max_frame_duration_s"),
+                              ("shorter", body < lim.min_frame_duration_s, "min_frame_duration_s")):
+        if test.any():
+            i = int(np.flatnonzero(test)[0])
+            raise _limits.LimitError(path, f"frame duration {body[i]:g} s ({name} than a frame can be)",
+                                     limit=limit, field="Frames", frame=i)
+    _limits.check_magnitude(path, "Frames (root position)", a[:, cols["root_position"]], "max_position_m",
+                            "root position (metres)")
+    revolute = [cols[n].start for n in COLUMN_JOINTS if skeleton.joint(n).kind != "spherical"]
+    if revolute:
+        _limits.check_magnitude(path, "Frames (joint angles)", a[:, revolute], "max_angle_rad",
+                                "joint angle (radians)")
     dt = float(np.median(body))
     irregular = len(a) > 1 and np.max(np.abs(body - dt)) > 0.01 * dt
     quats = {}
@@ -113,9 +127,10 @@ def load(path: str | Path, skeleton: Skeleton | None = None) -> Motion:
         sl = cols[name]
         q = a[:, sl]
         norms = np.linalg.norm(q, axis=1)
-        z = np.flatnonzero(norms < 1e-9)
+        z = np.flatnonzero(~(norms >= 1e-9) | ~np.isfinite(norms) | (norms > 1e6))
         if len(z):
-            raise FormatError(path, f"zero-norm quaternion for {name}", field="Frames", frame=int(z[0]),
+            kind = "zero-norm" if norms[z[0]] < 1e-9 else f"absurd (norm {norms[z[0]]:g})"
+            raise FormatError(path, f"{kind} quaternion for {name}", field="Frames", frame=int(z[0]),
                               column=sl.start)
         off = np.flatnonzero(np.abs(norms - 1) > QUATERNION_NORM_TOLERANCE)
         if len(off):
@@ -133,10 +148,57 @@ def load(path: str | Path, skeleton: Skeleton | None = None) -> Motion:
 
         times = np.concatenate([[0.0], np.cumsum(body)])
         n = int(round(times[-1] / dt)) + 1
+        _limits.check_count(path, "Frames", n - len(a), "max_created_frames",
+                            f"resampling irregular durations ({body.min():g}-{body.max():g} s) to {dt:g} s adds "
+                            "frames:")
+        _limits.check_count(path, "Frames", n, "max_frames", "frames after resampling")
+        if n > 2 * len(a):
+            motion = motion.with_note("warnings", f"resampling the irregular durations to the median {dt:g} s "
+                                                  f"makes {n} frames of {len(a)}")
         motion = interpolate_frames(motion, times, np.arange(n) * dt, 1.0 / dt)
         motion = motion.with_note("warnings", f"irregular frame durations ({body.min():.4f}-{body.max():.4f} s) "
                                               f"resampled to a uniform {dt:.6f} s")
     return motion
+
+
+def _finite(v: int | float) -> bool:
+    try:
+        return math.isfinite(v)
+    except OverflowError:  # an integer beyond any float
+        return False
+
+
+def read_json(path: Path):
+    """The JSON document of a text file, its size and nesting checked against :mod:`motionfix.limits`."""
+    size = path.stat().st_size
+    _limits.check_count(path, None, size, "max_text_bytes", "file size (bytes)")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as e:
+        raise FormatError(path, f"not a text file ({e.reason})") from None
+    _check_json_depth(path, text)
+    try:
+        return json.loads(text, parse_constant=lambda c: float(c))
+    except json.JSONDecodeError as e:
+        raise FormatError(path, f"invalid JSON: {e.msg} at line {e.lineno} column {e.colno}") from None
+    except RecursionError as e:
+        raise _limits.LimitError(path, "JSON nesting", limit="max_depth") from e
+    except ValueError as e:  # an integer of more than sys.get_int_max_str_digits() digits
+        raise FormatError(path, f"invalid JSON: {e}") from None
+
+
+def _check_json_depth(path: Path, text: str) -> None:
+    """Brackets nested at most ``max_depth`` deep (brackets inside strings counted too: an upper bound)."""
+    opens = text.count("[") + text.count("{")
+    cap = _limits.current().max_depth
+    if opens <= cap:
+        return
+    b = np.frombuffer(text.encode("utf-8", "surrogatepass"), np.uint8)
+    step = (np.isin(b, (91, 123)).astype(np.int8) - np.isin(b, (93, 125)).astype(np.int8))
+    step = step[step != 0]
+    depth = int(np.cumsum(step, dtype=np.int64).max(initial=0))
+    if depth > cap:
+        raise _limits.LimitError(path, f"JSON nested {depth} deep", limit="max_depth")
 
 
 def to_frames(motion: Motion) -> list[list[float]]:

@@ -17,6 +17,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from motionfix import limits as _limits
 from motionfix import rotations as rot
 from motionfix.errors import FormatError
 from motionfix.fileio import check_input_file
@@ -160,16 +161,34 @@ def _array(path, d: Mapping[str, Any], key: str, shape_desc: str, *, ndim: int, 
            ) -> np.ndarray:
     if key not in d:
         raise FormatError(path, f"missing field (expected {shape_desc})", field=key)
-    try:
-        a = np.asarray(d[key], dtype=float)
-    except (TypeError, ValueError):
-        raise FormatError(path, f"not a numeric array (expected {shape_desc})", field=key) from None
+    a = numeric(path, key, d[key], shape_desc)
     if a.ndim != ndim or (width is not None and a.shape[-1] not in width) or a.shape[0] == 0:
         raise FormatError(path, f"wrong shape {a.shape}, expected {shape_desc}", field=key)
+    _limits.check_count(path, key, a.shape[0], "max_frames", "frames")
     bad = np.argwhere(~np.isfinite(a))
     if len(bad):
         raise FormatError(path, "non-finite value", field=key, frame=int(bad[0][0]))
     return a
+
+
+def numeric(path, key: str, value: Any, desc: str) -> np.ndarray:
+    """``value`` (from a file) as a float array, its size checked (:func:`motionfix.limits.nested_size`) before it
+    is built; FormatError naming ``key`` if it is not numeric."""
+    if isinstance(value, (str, bytes, Mapping)) or value is None:
+        raise FormatError(path, f"not a numeric array (expected {desc})", field=key)
+    _limits.nested_size(path, key, value)
+    try:
+        return np.asarray(value, dtype=float)
+    except (TypeError, ValueError, OverflowError):
+        raise FormatError(path, f"not a numeric array (expected {desc})", field=key) from None
+
+
+def scalar(path, key: str, value: Any, desc: str = "a number") -> float:
+    """The one number a field holds (a scalar or a one-element array)."""
+    a = numeric(path, key, value, desc)
+    if a.size != 1:
+        raise FormatError(path, f"expected {desc}, got an array of shape {a.shape}", field=key)
+    return float(a.ravel()[0])
 
 
 def _check_fps(path, fps, field: str) -> float:
@@ -205,21 +224,21 @@ def load(path: str | Path, *, fps: float | None = None, up: str | None = None, g
     """
     path = check_input_file(path)
     amass = path.suffix.lower() == ".npz"
-    assumptions: list[str] = []
     if amass:
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                d = {k: z[k] for k in z.files}
-        except ValueError as e:
-            raise FormatError(path, f"unreadable .npz (object arrays are refused): {e}") from None
-        except (OSError, EOFError) as e:
-            raise FormatError(path, f"not a readable .npz (truncated or corrupt): {e}") from None
-    else:
-        from .safe_pickle import load as safe_load
+        from .archive import NpzArchive
 
-        d = safe_load(path)
-        if not isinstance(d, Mapping):
-            raise FormatError(path, f"expected a dict of SMPL parameters, got {type(d).__name__}")
+        with NpzArchive(path) as z:  # members are read (and size-checked) only when used
+            return _load(path, z, amass, fps, up, ground, scale, skeleton)
+    from .safe_pickle import load as safe_load
+
+    d = safe_load(path)
+    if not isinstance(d, Mapping):
+        raise FormatError(path, f"expected a dict of SMPL parameters, got {type(d).__name__}")
+    return _load(path, d, amass, fps, up, ground, scale, skeleton)
+
+
+def _load(path: Path, d: Mapping, amass: bool, fps, up, ground, scale, skeleton) -> Motion:
+    assumptions: list[str] = []
     pose_key = next((k for k in ("poses", "smpl_poses", "pose") if k in d), None)
     if pose_key is None and "body_pose" in d and "global_orient" in d:
         go = _array(path, d, "global_orient", "(T, 3)", ndim=2, width=(3,))
@@ -233,6 +252,7 @@ def load(path: str | Path, *, fps: float | None = None, up: str | None = None, g
         poses = _array(path, d, pose_key, "(T, 72) SMPL, (T, 156) SMPL-H or (T, 165) SMPL-X axis-angle", ndim=2,
                        width=(72, 156, 165, 66, 69))
     n = poses.shape[0]
+    _limits.check_magnitude(path, pose_key, poses, "max_angle_rad", "axis-angle component (radians)")
     if poses.shape[1] in (156, 165):  # SMPL-H / SMPL-X: the first 22 joints are SMPL's body joints
         model = "SMPL-H" if poses.shape[1] == 156 else "SMPL-X"
         poses = poses[:, :66]
@@ -248,19 +268,20 @@ def load(path: str | Path, *, fps: float | None = None, up: str | None = None, g
         if trans.shape[0] != n:
             raise FormatError(path, f"has {trans.shape[0]} frames but {pose_key} has {n}", field=trans_key)
     if "smpl_scaling" in d:
-        s = float(np.asarray(d["smpl_scaling"]).ravel()[0])
-        if not np.isfinite(s) or s <= 0:
-            raise FormatError(path, f"scaling {s} must be positive", field="smpl_scaling")
+        s = scalar(path, "smpl_scaling", d["smpl_scaling"], "one positive number")
+        if not np.isfinite(s) or s <= 0 or not 1e-6 <= s <= 1e6:
+            raise FormatError(path, f"scaling {s} must be positive (1e-6 to 1e6)", field="smpl_scaling")
         trans = trans / s
         assumptions.append(f"translation divided by smpl_scaling {s:g} (AIST++ convention)")
     fps_key = next((k for k in ("mocap_framerate", "mocap_frame_rate", "fps", "framerate") if k in d), None)
     if fps is not None:
         rate = _check_fps(path, fps, "fps option")
     elif fps_key is not None:
-        rate = _check_fps(path, np.asarray(d[fps_key]).ravel()[0], fps_key)
+        rate = _check_fps(path, scalar(path, fps_key, d[fps_key], "one frame rate (Hz)"), fps_key)
     else:
         rate = 30.0
         assumptions.append("no frame rate in the file: assumed 30 fps (pass fps= to change)")
+    _limits.check_magnitude(path, trans_key, trans, "max_position_m", "translation (metres)")
     up = up or ("z" if amass else "y")
     if up not in ("y", "z"):
         raise ValueError(f"up must be 'y' or 'z', got {up!r}")

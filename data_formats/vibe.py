@@ -21,6 +21,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from motionfix import limits as _limits
 from motionfix.errors import FormatError
 from motionfix.fileio import check_input_file
 from motionfix.motion import Camera, Motion, Observations
@@ -73,16 +74,20 @@ def read_tracks(path: str | Path) -> dict[Any, dict[str, Any]]:
 def _field(path, track_id, tr: Mapping, key: str, shape: tuple, desc: str) -> np.ndarray:
     if key not in tr or tr[key] is None:
         raise FormatError(path, f"missing field (expected {desc})", field=f"{track_id}.{key}")
-    try:
-        a = np.asarray(tr[key], dtype=float)
-    except (TypeError, ValueError):
-        raise FormatError(path, f"not a numeric array (expected {desc})", field=f"{track_id}.{key}") from None
+    a = smpl.numeric(path, f"{track_id}.{key}", tr[key], desc)
     if a.ndim != len(shape) or any(s is not None and s != a.shape[i] for i, s in enumerate(shape)):
         raise FormatError(path, f"wrong shape {a.shape}, expected {desc}", field=f"{track_id}.{key}")
     bad = np.argwhere(~np.isfinite(a))
     if len(bad):
         raise FormatError(path, "non-finite value", field=f"{track_id}.{key}", frame=int(bad[0][0]))
     return a
+
+
+def _length(v) -> int:
+    """Frames a track's ``frame_ids`` holds, without building an array from it."""
+    if isinstance(v, np.ndarray):
+        return int(v.shape[0]) if v.ndim else 1
+    return len(v) if isinstance(v, (list, tuple)) else 0
 
 
 def image_size_from_cameras(pred_cam: np.ndarray, orig_cam: np.ndarray, bboxes: np.ndarray) -> tuple[float, float]:
@@ -128,7 +133,7 @@ def load(path: str | Path, *, track: Any = None, fps: float = 30.0, focal_length
         raise ValueError(f"{path}: fps must be in (0, 1000], got {fps}")
     tracks = read_tracks(path)
     if track is None:
-        track = max(tracks, key=lambda k: len(np.atleast_1d(tracks[k].get("frame_ids", ()))))
+        track = max(tracks, key=lambda k: _length(tracks[k].get("frame_ids")))
     elif track not in tracks:
         alt = {str(k): k for k in tracks}
         if str(track) not in alt:
@@ -138,17 +143,26 @@ def load(path: str | Path, *, track: Any = None, fps: float = 30.0, focal_length
     for key in _REQUIRED:
         if key not in tr or tr[key] is None:
             raise FormatError(path, f"missing field (expected {_REQUIRED[key]})", field=f"{track}.{key}")
-    frame_ids = np.asarray(tr["frame_ids"]).ravel()
+    ids_field = f"{track}.frame_ids"
+    frame_ids = smpl.numeric(path, ids_field, tr["frame_ids"], "(n,) integer frame ids").ravel()
     n = len(frame_ids)
     if n == 0:
-        raise FormatError(path, "track has no frames", field=f"{track}.frame_ids")
-    if not np.issubdtype(frame_ids.dtype, np.number) or np.any(frame_ids != np.round(frame_ids)):
-        raise FormatError(path, "frame ids must be integers", field=f"{track}.frame_ids")
-    frame_ids = frame_ids.astype(int)
+        raise FormatError(path, "track has no frames", field=ids_field)
+    _limits.check_count(path, ids_field, n, "max_frames", "frames")
+    if not np.all(np.isfinite(frame_ids)) or np.any(frame_ids != np.round(frame_ids)):
+        raise FormatError(path, "frame ids must be integers", field=ids_field)
+    if np.any(np.abs(frame_ids) > 2.0 ** 52):
+        raise FormatError(path, f"frame id {frame_ids[np.argmax(np.abs(frame_ids))]:.0f} is absurd", field=ids_field)
+    frame_ids = frame_ids.astype(np.int64)
     if np.any(np.diff(frame_ids) <= 0):
         i = int(np.flatnonzero(np.diff(frame_ids) <= 0)[0]) + 1
-        raise FormatError(path, "frame ids must be strictly increasing", field=f"{track}.frame_ids", frame=i)
+        raise FormatError(path, "frame ids must be strictly increasing", field=ids_field, frame=i)
+    span = int(frame_ids[-1] - frame_ids[0]) + 1
+    _limits.check_count(path, ids_field, span, "max_frames", f"frame ids {frame_ids[0]}..{frame_ids[-1]} span frames")
+    _limits.check_count(path, ids_field, span - n, "max_created_frames",
+                        f"frame ids {frame_ids[0]}..{frame_ids[-1]} leave gap frames to fill")
     pose = _field(path, track, tr, "pose", (n, 72), f"({n}, 72) SMPL axis-angle")
+    _limits.check_magnitude(path, f"{track}.pose", pose, "max_angle_rad", "axis-angle component (radians)")
     orig_cam = _field(path, track, tr, "orig_cam", (n, 4), f"({n}, 4) sx, sy, tx, ty")
     if np.any(orig_cam[:, :2] <= 0):
         i = int(np.flatnonzero(np.any(orig_cam[:, :2] <= 0, axis=1))[0])
@@ -179,6 +193,8 @@ def load(path: str | Path, *, track: Any = None, fps: float = 30.0, focal_length
         assumptions.append(f"focal length {focal_length:g} px (given)")
     assumptions.append("root depth from the weak-perspective scale: depth = 2 f / (sx W)")
     trans = camera_translation(orig_cam, focal_length, width)
+    _limits.check_magnitude(path, f"{track}.orig_cam", trans, "max_position_m",
+                            "root translation (metres) implied by the weak-perspective camera")
     sk = skeleton or Skeleton.humanoid()
     scale = humanoid_leg_length(sk) / source_leg_length(smpl.source_skeleton(), smpl.joint_map())
     assumptions.append(f"positions scaled by {scale:.3f} about the camera (humanoid / neutral SMPL leg length); "
@@ -232,6 +248,7 @@ def load(path: str | Path, *, track: Any = None, fps: float = 30.0, focal_length
     points3d, conf3d, kp2d, conf2d = {}, {}, {}, {}
     if tr.get("joints3d") is not None:
         j3 = _field(path, track, tr, "joints3d", (n, 49, 3), f"({n}, 49, 3) metres")
+        _limits.check_magnitude(path, f"{track}.joints3d", j3, "max_position_m", "joint position (metres)")
         world_pts = scale * ((j3 + trans[:, None, :]) @ w.T) + centre
         for src, name in TO_HUMANOID.items():
             points3d[name] = on_grid(world_pts[:, SPIN_JOINTS.index(src)])
