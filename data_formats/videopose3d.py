@@ -13,12 +13,12 @@
 """
 from __future__ import annotations
 
-import zipfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from motionfix import limits as _limits
 from motionfix.errors import FormatError
 from motionfix.fileio import check_input_file
 from motionfix.motion import Motion, Observations
@@ -58,30 +58,14 @@ def sniff(path: Path) -> bool:
 
 
 def _npz_field(path: Path, name: str) -> Any:
-    """One member of an ``.npz``; object arrays are unpickled with the restricted unpickler."""
-    from .safe_pickle import loads
+    """One member of an ``.npz``, its size checked first; object arrays are unpickled with the restricted
+    unpickler."""
+    from .archive import NpzArchive
 
-    try:
-        with zipfile.ZipFile(path) as z:
-            with z.open(name + ".npy") as f:
-                version = np.lib.format.read_magic(f)
-                header = {(1, 0): np.lib.format.read_array_header_1_0,
-                          (2, 0): np.lib.format.read_array_header_2_0}.get(version)
-                if header is None:
-                    raise ValueError(f"unsupported .npy format version {version}")
-                shape, fortran, dtype = header(f)
-                data = f.read()
-    except KeyError:
-        raise FormatError(path, "missing field", field=name) from None
-    except (zipfile.BadZipFile, OSError, ValueError, EOFError) as e:
-        raise FormatError(path, f"unreadable .npz member ({e})", field=name) from None
-    if dtype.hasobject:
-        return loads(data, f"{path}:{name}")
-    count = int(np.prod(shape)) if shape else 1
-    if len(data) < count * dtype.itemsize:
-        raise FormatError(path, "truncated array", field=name)
-    a = np.frombuffer(data, dtype=dtype, count=count)
-    return a.reshape(shape[::-1]).T if fortran else a.reshape(shape)
+    with NpzArchive(path, objects=True) as z:
+        if name not in z:
+            raise FormatError(path, "missing field", field=name)
+        return z.read(name)
 
 
 def _fill_gaps(path: Path, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -116,15 +100,23 @@ def load(path: str | Path, *, fps: float = 30.0, skeleton: Skeleton | None = Non
     fps = float(fps)
     if not np.isfinite(fps) or fps <= 0 or fps > 1000:
         raise ValueError(f"{path}: fps must be in (0, 1000], got {fps}")
-    try:
-        x = np.load(path, allow_pickle=False)
+    try:  # memory-mapped: a header declaring more than the file holds fails here, before any allocation
+        x = np.load(path, allow_pickle=False, mmap_mode="r")
     except ValueError as e:
         raise FormatError(path, f"not a numeric .npy array ({e})") from None
     except (OSError, EOFError) as e:
         raise FormatError(path, f"unreadable .npy (truncated or corrupt): {e}") from None
     if x.ndim != 3 or x.shape[1:] != (17, 3) or x.shape[0] < 1:
         raise FormatError(path, f"wrong shape {x.shape}, expected (N, 17, 3) Human3.6M joints")
-    x = np.asarray(x, float)
+    _limits.check_count(path, None, x.shape[0], "max_frames", "frames")
+    try:
+        x = np.array(x, float)
+    except (TypeError, ValueError) as e:
+        raise FormatError(path, f"not a numeric array ({x.dtype}): {e}") from None
+    with np.errstate(invalid="ignore"):
+        absurd = np.isfinite(x) & (np.abs(x) > _limits.current().max_position_m)
+    if absurd.any():
+        _limits.check_magnitude(path, None, x[absurd], "max_position_m", "joint position (metres)")
     x, conf = _fill_gaps(path, x)
     sk = skeleton or Skeleton.humanoid()
     w = axis_conversion("camera")
@@ -198,6 +190,10 @@ def load_2d(path: str | Path, *, video: str | None = None, fps: float = 30.0) ->
     if {"keypoints", "boxes"} <= keys:
         boxes = _npz_field(path, "boxes")
         kps = _npz_field(path, "keypoints")
+        for name, v in (("boxes", boxes), ("keypoints", kps)):
+            if not isinstance(v, (list, tuple, np.ndarray)) or np.ndim(v) == 0:
+                raise FormatError(path, f"expected one entry per frame, got {type(v).__name__}", field=name)
+        _limits.check_count(path, "keypoints", len(kps), "max_frames", "frames")
         if len(boxes) != len(kps) or len(kps) == 0:
             raise FormatError(path, f"{len(boxes)} box frames vs {len(kps)} keypoint frames", field="keypoints")
         n = len(kps)
@@ -207,8 +203,15 @@ def load_2d(path: str | Path, *, video: str | None = None, fps: float = 30.0) ->
             b, k = boxes[t], kps[t]
             if b is None or k is None or len(b) == 0 or len(k) == 0:
                 continue
-            b = np.asarray(b, float).reshape(len(b), -1)
-            k = np.asarray(k, float)
+            try:
+                _limits.nested_size(path, "boxes", b)
+                _limits.nested_size(path, "keypoints", k)
+                b = np.asarray(b, float).reshape(len(b), -1)
+                k = np.asarray(k, float)
+            except (TypeError, ValueError) as e:
+                if isinstance(e, FormatError):
+                    raise
+                raise FormatError(path, f"not numeric boxes / keypoints ({e})", field="keypoints", frame=t) from None
             if k.ndim != 3 or k.shape[1:] != (4, 17):
                 raise FormatError(path, f"wrong keypoint shape {k.shape}, expected (n, 4, 17)", field="keypoints",
                                   frame=t)

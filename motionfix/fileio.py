@@ -8,7 +8,7 @@ from typing import Iterable
 
 from .errors import FormatError
 
-__all__ = ["check_input_file", "atomic_write", "check_output_path"]
+__all__ = ["check_input_file", "atomic_write", "check_output_path", "check_output_dir"]
 
 
 def check_input_file(path: str | Path, *, allow_dir: bool = False) -> Path:
@@ -16,6 +16,8 @@ def check_input_file(path: str | Path, *, allow_dir: bool = False) -> Path:
     p = Path(path)
     if not p.exists():
         raise FileNotFoundError(f"{p}: no such file")
+    if not os.access(p, os.R_OK):
+        raise PermissionError(f"{p}: not readable (permission denied)")
     if p.is_dir():
         if allow_dir:
             return p
@@ -25,8 +27,11 @@ def check_input_file(path: str | Path, *, allow_dir: bool = False) -> Path:
     return p
 
 
-def check_output_path(path: str | Path, inputs: Iterable[str | Path | None] = ()) -> Path:
-    """Check that ``path`` may be written: not one of the ``inputs`` (inputs are never overwritten), parent exists."""
+def check_output_path(path: str | Path, inputs: Iterable[str | Path | None] = (), *, probe: bool = True) -> Path:
+    """Check, before any work, that ``path`` may be written: not one of the ``inputs`` (inputs are never
+    overwritten, ``ValueError``), not a directory (``ValueError``), its folder exists (``FileNotFoundError``) and
+    accepts a new file (``PermissionError``; with ``probe``, by creating and removing an empty temporary file there,
+    which is what :func:`atomic_write` will do: it also catches read-only mounts and ACLs)."""
     p = Path(path)
     for src in inputs:
         if src is None:
@@ -41,7 +46,42 @@ def check_output_path(path: str | Path, inputs: Iterable[str | Path | None] = ()
         raise ValueError(f"{p}: is a directory, expected an output file path")
     if not p.parent.exists():
         raise FileNotFoundError(f"{p.parent}: output directory does not exist")
+    if not p.parent.is_dir():
+        raise NotADirectoryError(f"{p.parent}: is not a directory (output {p})")
+    if p.exists() and not p.is_file():
+        raise ValueError(f"{p}: exists and is not a regular file")
+    if probe:
+        _probe_writable(p.parent, p)
     return p
+
+
+def check_output_dir(path: str | Path, inputs: Iterable[str | Path | None] = (), *, create: bool = False) -> Path:
+    """Check, before any work, that folder ``path`` can take outputs: it exists (or, with ``create``, is made),
+    is a folder, is writable (probed), and is none of ``inputs`` (a file or folder an output would overwrite)."""
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise NotADirectoryError(f"{p}: exists and is not a directory (output folder)")
+    if not p.exists():
+        if not create:
+            raise FileNotFoundError(f"{p}: output directory does not exist")
+        p.mkdir(parents=True, exist_ok=True)
+    for src in inputs:
+        if src is not None and Path(src).exists() and os.path.samefile(src, p) and Path(src).is_file():
+            raise ValueError(f"{p}: refusing to overwrite the input file")
+    _probe_writable(p, p)
+    return p
+
+
+def _probe_writable(folder: Path, target: Path) -> None:
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=".motionfix-probe.", dir=folder)
+    except OSError as e:
+        raise PermissionError(f"{folder}: cannot write {target.name!r} there ({e.strerror or e})") from e
+    os.close(fd)
+    try:
+        os.unlink(tmp)
+    except OSError:
+        pass
 
 
 def atomic_write(path: str | Path, data: str | bytes, inputs: Iterable[str | Path | None] = ()) -> Path:
@@ -49,7 +89,7 @@ def atomic_write(path: str | Path, data: str | bytes, inputs: Iterable[str | Pat
 
     A crash or interrupt leaves either the old file or the new one, never a partial file.
     """
-    p = check_output_path(path, inputs)
+    p = check_output_path(path, inputs, probe=False)
     mode = "wb" if isinstance(data, bytes) else "w"
     fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
     try:

@@ -29,10 +29,15 @@ def interpolate_frames(motion: Motion, source_times: np.ndarray, target_times: n
     """
     src = np.asarray(source_times, float)
     dst = np.asarray(target_times, float)
+    where = f"{motion.metadata.get('source')}: " if motion.metadata.get("source") else ""
     if src.ndim != 1 or len(src) != motion.n_frames:
-        raise ValueError(f"source_times must have shape ({motion.n_frames},), got {src.shape}")
-    if np.any(np.diff(src) <= 0):
-        raise ValueError("source_times must be strictly increasing")
+        raise ValueError(f"{where}source_times must have shape ({motion.n_frames},), got {src.shape}")
+    if not np.all(np.isfinite(src)) or np.any(np.diff(src) <= 0):
+        i = int(np.flatnonzero(~(np.diff(src) > 0))[0]) + 1 if len(src) > 1 else 0
+        raise ValueError(f"{where}source_times must be finite and strictly increasing (frame {i}: "
+                         f"{src[i - 1] if i else src[0]!r} then {src[i]!r} s)")
+    if dst.ndim != 1 or not np.all(np.isfinite(dst)):
+        raise ValueError(f"{where}target_times must be a finite 1-D array")
 
     def lin(a):
         return np.stack([np.interp(dst, src, a[:, k]) for k in range(a.shape[1])], axis=1)
@@ -50,7 +55,13 @@ def resample(motion: Motion, fps: float) -> Motion:
     fps = float(fps)
     if not np.isfinite(fps) or fps <= 0 or fps > 10000:
         raise ValueError(f"target fps must be in (0, 10000], got {fps}")
+    from .limits import check_count
+
     n = max(1, int(round(motion.duration * fps)) + 1)
+    source = motion.metadata.get("source")
+    check_count(source, "fps", n, "max_frames", f"resampling {motion.n_frames} frames to {fps:g} fps makes frames")
+    check_count(source, "fps", n - motion.n_frames, "max_created_frames",
+                f"resampling {motion.n_frames} frames to {fps:g} fps adds frames")
     out = interpolate_frames(motion, motion.times, np.arange(n) / fps, fps)
     return out.with_note("assumptions", f"resampled from {motion.fps:g} to {fps:g} fps")
 
