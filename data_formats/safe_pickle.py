@@ -132,12 +132,29 @@ class _Budget:
     """The pickle stream, read through a byte budget: a read of more than remains (the file's rest for a plain
     file, ``max_decompressed_bytes`` for a decompressed stream) fails before anything is allocated."""
 
-    def __init__(self, fh: BinaryIO, source: str, size: int | None):
+    RATIO_CHECK_BYTES = 64 << 20
+
+    def __init__(self, fh: BinaryIO, source: str, size: int | None, raw: BinaryIO | None = None):
         self.fh = fh
         self.source = source
         self.size = size  # bytes the stream can hold at most (file size), or None: decompressed
-        self.cap = _limits.current().max_decompressed_bytes
+        self.raw = raw  # the compressed file under a decompressed stream
+        lim = _limits.current()
+        self.cap = lim.max_decompressed_bytes
+        self.ratio = lim.max_compression_ratio
         self.used = 0
+
+    def _check_ratio(self) -> None:
+        if self.raw is None or self.used < self.RATIO_CHECK_BYTES:
+            return
+        try:
+            consumed = max(self.raw.tell(), 1)
+        except (OSError, ValueError):
+            return
+        if self.used > self.ratio * consumed:
+            raise LimitError(self.source, f"{consumed} compressed bytes decompressed to {self.used} and more "
+                                          f"(ratio {self.used / consumed:.0f}: a decompression bomb?)",
+                             limit="max_compression_ratio")
 
     def _room(self, n: int) -> None:
         if self.size is not None and self.used + n > self.size:
@@ -151,9 +168,22 @@ class _Budget:
         if n is None or n < 0:
             n = (self.size - self.used) if self.size is not None else self.cap - self.used + 1
         self._room(n)
-        data = self.fh.read(n)
-        self.used += len(data)
-        return data
+        if self.raw is None or n <= self.RATIO_CHECK_BYTES // 4:
+            data = self.fh.read(n)
+            self.used += len(data)
+            self._check_ratio()
+            return data
+        parts = []  # a large read from a decompressed stream: in pieces, the ratio checked between them
+        left = n
+        while left > 0:
+            part = self.fh.read(min(left, self.RATIO_CHECK_BYTES // 4))
+            if not part:
+                break
+            parts.append(part)
+            left -= len(part)
+            self.used += len(part)
+            self._check_ratio()
+        return b"".join(parts)
 
     def readline(self, limit: int = -1) -> bytes:
         room = (self.size if self.size is not None else self.cap) - self.used + 1
@@ -161,6 +191,7 @@ class _Budget:
         self.used += len(data)
         if self.used > self.cap:
             self._room(1)
+        self._check_ratio()
         return data
 
     def readinto(self, b) -> int:
@@ -379,7 +410,8 @@ def _load_stream(fh: BinaryIO, source: str, size: int | None) -> Any:
     token = _reading.set(source)
     try:
         stream = _decompressed(head, fh)
-        obj = _SafeUnpickler(_Budget(stream, source, size if stream is fh else None), source).load()
+        budget = _Budget(stream, source, size, None) if stream is fh else _Budget(stream, source, None, fh)
+        obj = _SafeUnpickler(budget, source).load()
         _check_nesting(obj, source)
         return obj
     except FormatError as e:

@@ -46,6 +46,9 @@ class Limits:
     max_joints: int = 1_000
     #: Bytes a decompression (gzip, bz2, xz, zlib pickle) may produce.
     max_decompressed_bytes: int = _GiB
+    #: Decompressed / compressed bytes, checked once a decompression has produced 64 MiB: numeric data compresses
+    #: a few times, a bomb of zeros a thousand times (this stops it in a second instead of at the byte limit).
+    max_compression_ratio: float = 200.0
     #: Bytes one object built by a pickle may take (a bytes/bytearray, an array, a set from a range).
     max_object_bytes: int = _GiB
     #: Elements (numbers) of one array a reader builds from a file's lists.
