@@ -103,7 +103,8 @@ def load(path: str | Path, *, fps: float = 30.0, skeleton: Skeleton | None = Non
     try:  # memory-mapped: a header declaring more than the file holds fails here, before any allocation
         x = np.load(path, allow_pickle=False, mmap_mode="r")
     except ValueError as e:
-        raise FormatError(path, f"not a numeric .npy array ({e})") from None
+        raise FormatError(path, f"not a readable numeric .npy array (its header may declare more data than the "
+                                f"file holds): {e}") from None
     except (OSError, EOFError) as e:
         raise FormatError(path, f"unreadable .npy (truncated or corrupt): {e}") from None
     if x.ndim != 3 or x.shape[1:] != (17, 3) or x.shape[0] < 1:

@@ -40,8 +40,9 @@ class Limits:
 
     #: Frames in one clip, as read or as declared (BVH ``Frames:``, a VIBE track's frame-id range).
     max_frames: int = 500_000
-    #: Frames a resample of irregular durations or a gap fill (missing frame ids) may add beyond those read.
-    max_created_frames: int = 500_000
+    #: Frames a resample of irregular durations or a gap fill (missing frame ids) may add beyond those read (a tiny
+    #: file could otherwise ask for millions; 100,000 frames cost about 7 s and 0.6 GB in ``motionfix info``).
+    max_created_frames: int = 100_000
     #: Joints of a source skeleton (BVH ``HIERARCHY``); also bounds its nesting.
     max_joints: int = 1_000
     #: Bytes a decompression (gzip, bz2, xz, zlib pickle) may produce.
