@@ -8,7 +8,9 @@ and the ``.npy`` header's declared shape against :mod:`motionfix.limits`. Object
 """
 from __future__ import annotations
 
+import lzma
 import zipfile
+import zlib
 from pathlib import Path
 from typing import Any, Iterator, Mapping
 
@@ -97,7 +99,8 @@ class NpzArchive(Mapping):
                 data = f.read(nbytes)
         except FormatError:
             raise
-        except (zipfile.BadZipFile, OSError, ValueError, EOFError, RuntimeError, NotImplementedError) as e:
+        except (zipfile.BadZipFile, OSError, ValueError, EOFError, RuntimeError, NotImplementedError, zlib.error,
+                lzma.LZMAError) as e:
             raise FormatError(self.path, f"unreadable .npz member: {type(e).__name__}: {e}", field=name) from e
         if len(data) != nbytes:
             raise FormatError(self.path, f"truncated array: {len(data)} of {nbytes} bytes", field=name)

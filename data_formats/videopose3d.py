@@ -123,7 +123,11 @@ def load(path: str | Path, *, fps: float = 30.0, skeleton: Skeleton | None = Non
     w = axis_conversion("camera")
     world = x @ w.T
     named = {TO_HUMANOID[n]: world[:, i] for i, n in enumerate(H36M_JOINTS) if n in TO_HUMANOID}
-    scale = humanoid_leg_length(sk) / leg_length(named)
+    leg = leg_length(named)
+    if not np.isfinite(leg) or not 1e-3 <= leg <= 1e4:
+        raise FormatError(path, f"the legs (hip to knee to ankle) are {leg:g} m long: not a body (expected about "
+                                "0.8 m)")
+    scale = humanoid_leg_length(sk) / leg
     named = {k: v * scale for k, v in named.items()}
     fitted = rescale_to_humanoid(named, sk)
     fitted["head"] = fitted["neck"] + (named["head"] - named["neck"])
