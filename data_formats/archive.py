@@ -9,6 +9,7 @@ and the ``.npy`` header's declared shape against :mod:`motionfix.limits`. Object
 from __future__ import annotations
 
 import lzma
+import tokenize
 import zipfile
 import zlib
 from pathlib import Path
@@ -100,7 +101,7 @@ class NpzArchive(Mapping):
         except FormatError:
             raise
         except (zipfile.BadZipFile, OSError, ValueError, EOFError, RuntimeError, NotImplementedError, zlib.error,
-                lzma.LZMAError) as e:
+                lzma.LZMAError, SyntaxError, tokenize.TokenError) as e:  # the last two: a garbled .npy header
             raise FormatError(self.path, f"unreadable .npz member: {type(e).__name__}: {e}", field=name) from e
         if len(data) != nbytes:
             raise FormatError(self.path, f"truncated array: {len(data)} of {nbytes} bytes", field=name)

@@ -100,7 +100,58 @@ def _array_bytes(shape, dtype) -> int:
     return n
 
 
+import re
+
+_SIMPLE_DTYPE = re.compile(r"[<>|=]?[?bBhHiIlLqQpPefdgFDGbiufcSUVOa]\d{0,9}")
+
+
+def _refuse(what: str):
+    raise UnsafePickleError(_source(), f"refused to load: {what}", field="numpy")
+
+
+def _check_dtype_args(source, args) -> None:
+    """``numpy.dtype(code, align, copy)`` as numpy pickles it: a plain type code only (no structured or subarray
+    dtypes: their fields could reinterpret bytes as object pointers)."""
+    if (not isinstance(args, tuple) or not 1 <= len(args) <= 3 or not isinstance(args[0], str)
+            or not _SIMPLE_DTYPE.fullmatch(args[0]) or not all(isinstance(a, bool) for a in args[1:])):
+        _refuse(f"numpy.dtype{args!r:.80} is not a plain numeric, string or object type")
+
+
+def _check_dtype_state(source, inst: np.dtype, state) -> None:
+    """A dtype's state must be the one numpy writes for it (only the byte order may differ): a malformed state
+    can crash numpy."""
+    canon = inst.__reduce__()[2]
+    ok = (isinstance(state, tuple) and len(state) == len(canon) and state[0] == canon[0]
+          and state[1] in ("<", ">", "|", "=")
+          and all(type(a) is type(b) and a == b for a, b in zip(state[2:], canon[2:])))
+    if not ok:
+        _refuse(f"malformed numpy dtype state {state!r:.80} for {inst}")
+
+
+def _check_array_state(source, state) -> None:
+    """``ndarray.__setstate__((version, shape, dtype, is_fortran, data))`` with data that matches the shape."""
+    if not isinstance(state, tuple) or len(state) not in (4, 5):
+        _refuse(f"malformed numpy array state {type(state).__name__}")
+    shape, dtype, fortran, data = state[-4:]
+    if len(state) == 5 and state[0] != 1:
+        _refuse(f"numpy array state version {state[0]!r}")
+    if (not isinstance(shape, tuple) or not all(isinstance(d, int) and not isinstance(d, bool) and d >= 0
+                                                 for d in shape)
+            or not isinstance(dtype, np.dtype) or not isinstance(fortran, (bool, int))):
+        _refuse(f"malformed numpy array state (shape {shape!r:.60}, dtype {dtype!r:.40})")
+    nbytes = _array_bytes(shape, dtype)
+    _check_object(nbytes, f"an array {shape}")
+    if dtype.hasobject:
+        if dtype != np.dtype(object) or not isinstance(data, list) or len(data) != int(np.prod(shape, dtype=object)):
+            _refuse("object array state without one object per element")
+    elif not isinstance(data, (bytes, bytearray)) or len(data) != nbytes:
+        _refuse(f"array data of {len(data) if isinstance(data, (bytes, bytearray)) else type(data).__name__} "
+                f"bytes for shape {shape} of {dtype} ({nbytes} bytes)")
+
+
 def _checked_reconstruct(subtype, shape, dtype):
+    if subtype is not np.ndarray:
+        _refuse(f"_reconstruct of {subtype!r:.60}")
     _check_object(_array_bytes(shape, dtype), "an array")
     return _numpy_core().multiarray._reconstruct(subtype, shape, dtype)
 
@@ -269,11 +320,9 @@ class _SafeUnpickler(pickle._Unpickler):  # the pure-Python unpickler: its dispa
             raise UnsafePickleError(self.source, f"refused to load: the pickle sets the state of {inst!r}",
                                     field=type(inst).__name__)
         if isinstance(inst, np.ndarray):
-            state = self.stack[-1]
-            if isinstance(state, tuple) and len(state) >= 3:
-                shape, dtype = state[1], state[2]
-                _check_object(_array_bytes(shape, dtype if isinstance(dtype, np.dtype) else None),
-                              f"an array {shape}")
+            _check_array_state(self.source, self.stack[-1])
+        elif isinstance(inst, np.dtype):
+            _check_dtype_state(self.source, inst, self.stack[-1])
         super().load_build()
         top = self.stack[-1]
         if isinstance(top, _ArrayWrapper):
@@ -284,15 +333,20 @@ class _SafeUnpickler(pickle._Unpickler):  # the pure-Python unpickler: its dispa
         func = self.stack[-2] if len(self.stack) >= 2 else None
         if func is _ArrayWrapper:
             raise pickle.UnpicklingError("NumpyArrayWrapper cannot be called")
-        if func is np.ndarray or func is np.dtype:
+        if func is np.ndarray:
             self._check_ndarray_args(self.stack[-1])
+        elif func is np.dtype:
+            _check_dtype_args(self.source, self.stack[-1])
         super().load_reduce()
 
     def _check_ndarray_args(self, args) -> None:
-        if isinstance(args, tuple) and args:
-            dtype = args[1] if len(args) > 1 else None
-            if isinstance(args[0], (int, tuple, list)) and not isinstance(args[0], bool):
-                _check_object(_array_bytes(args[0], dtype if isinstance(dtype, np.dtype) else None), "an array")
+        if not isinstance(args, tuple) or not 1 <= len(args) <= 2:
+            raise UnsafePickleError(self.source, "refused to load: numpy.ndarray called with a buffer, offset or "
+                                                 "strides (only a shape and a dtype are admitted)",
+                                    field="numpy.ndarray")
+        dtype = args[1] if len(args) > 1 else None
+        if isinstance(args[0], (int, tuple, list)) and not isinstance(args[0], bool):
+            _check_object(_array_bytes(args[0], dtype if isinstance(dtype, np.dtype) else None), "an array")
 
     def load_bytearray8(self):
         n, = __import__("struct").unpack("<Q", self.read(8))

@@ -174,8 +174,10 @@ def _array(path, d: Mapping[str, Any], key: str, shape_desc: str, *, ndim: int, 
 def numeric(path, key: str, value: Any, desc: str) -> np.ndarray:
     """``value`` (from a file) as a float array, its size checked (:func:`motionfix.limits.nested_size`) before it
     is built; FormatError naming ``key`` if it is not numeric."""
-    if isinstance(value, (str, bytes, Mapping)) or value is None:
-        raise FormatError(path, f"not a numeric array (expected {desc})", field=key)
+    if (isinstance(value, (str, bytes, Mapping, complex)) or value is None
+            or (isinstance(value, np.ndarray) and value.dtype.kind not in "biuf")):
+        kind = f" ({value.dtype})" if isinstance(value, np.ndarray) else f" ({type(value).__name__})"
+        raise FormatError(path, f"not a numeric array{kind} (expected {desc})", field=key)
     _limits.nested_size(path, key, value)
     try:
         return np.asarray(value, dtype=float)

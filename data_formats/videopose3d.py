@@ -103,10 +103,10 @@ def load(path: str | Path, *, fps: float = 30.0, skeleton: Skeleton | None = Non
     try:  # memory-mapped: a header declaring more than the file holds fails here, before any allocation
         x = np.load(path, allow_pickle=False, mmap_mode="r")
     except ValueError as e:
-        raise FormatError(path, f"not a readable numeric .npy array (its header may declare more data than the "
-                                f"file holds): {e}") from None
-    except (OSError, EOFError) as e:
-        raise FormatError(path, f"unreadable .npy (truncated or corrupt): {e}") from None
+        raise FormatError(path, f"unreadable .npy: truncated (its header declares more data than the file holds) "
+                                f"or not a numeric array: {e}") from None
+    except (OSError, EOFError, SyntaxError, __import__("tokenize").TokenError) as e:  # also a garbled header
+        raise FormatError(path, f"unreadable .npy (truncated or corrupt): {type(e).__name__}: {e}") from None
     if x.ndim != 3 or x.shape[1:] != (17, 3) or x.shape[0] < 1:
         raise FormatError(path, f"wrong shape {x.shape}, expected (N, 17, 3) Human3.6M joints")
     _limits.check_count(path, None, x.shape[0], "max_frames", "frames")
