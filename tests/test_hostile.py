@@ -197,6 +197,12 @@ def build_cases(d: Path) -> dict[str, tuple[Path, str]]:
     marker = d / "pwned"
     add("pickle_os_system", "system.pkl", pickle.dumps({"poses": _Call(os.system, f"touch {marker}")}, 2))
     add("pickle_eval", "eval.pkl", pickle.dumps({"poses": _Call(eval, f"open({str(marker)!r}, 'w')")}, 4))
+    # found by the fuzzer: a dtype state cut short by a flipped byte made numpy's ndarray.__setstate__ segfault
+    add("pickle_malformed_dtype_state", "dtype_state.pkl",
+        b'\x80\x04\x95\x9b\x00\x00\x00\x00\x00\x00\x00}\x94\x8c\nsmpl_poses\x94\x8c\x16numpy._core.multiarray\x94'
+        b'\x8c\x0c_reconstruct\x94\x93\x94\x8c\x05numpy\x94\x8c\x07ndarray\x94\x93\x94K\x00\x85\x94C\x01b\x94\x87\x94R'
+        b'\x94(K!K\x02\x85\x94h\x05\x8c\x05dtype\x94\x93\x94\x8c\x02U1\x94\x89\x88\x87\x94R\x94(K\x03\x8c\x01<rD\x94'
+        b'NNNK\x04K\x04K\x08t\x94b\x89C\x08a\x00\x00\x00b\x00\x00\x00\x94t\x94bs.')
     add("pickle_deep", "deep.pkl", b"\x80\x04}\x8c\x05poses" + b"]" * 100_000 + b"a" * 99_999 + b"s.")
     add("pickle_cycle", "cycle.pkl", b"\x80\x04}\x8c\x05poses]q\x01h\x01as.")  # poses = a list inside itself
     # ---- npz: unused bomb member, declared sizes, object arrays
@@ -277,7 +283,7 @@ CASE_NAMES = [
     "deepmimic_dur_1e-300", "bvh_frames_1e12", "npy_declared_1e9", "pickle_bytearray_6e9", "pickle_bytearray8_6e9",
     "pickle_set_range", "pickle_ndarray_call", *(f"bomb_{k}_{v}" for k in ("gzip", "bz2", "zlib", "xz")
                                                  for v in ("stream", "declared")),
-    "pickle_os_system", "pickle_eval", "pickle_deep", "pickle_cycle", "npz_unused_huge_member",
+    "pickle_os_system", "pickle_eval", "pickle_malformed_dtype_state", "pickle_deep", "pickle_cycle", "npz_unused_huge_member",
     "npz_declared_poses", "npz_object_poses", "npz_many_members", "npz_empty_framerate", "npz_pose_1e308",
     "npz_trans_1e200", "smpl_pickle_empty_fps", "smpl_pickle_nested_list", "deepmimic_deep_json", "bvh_5000_joints",
     "deepmimic_int_400_digits", "deepmimic_root_1e200", "vibe_root_8e9", "vibe_pose_1e308", "bvh_frames_5_rows_39",
