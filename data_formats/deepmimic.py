@@ -15,7 +15,7 @@ import numpy as np
 
 from motionfix import limits as _limits
 from motionfix.errors import FormatError
-from motionfix.fileio import atomic_write, check_input_file
+from motionfix.fileio import atomic_write, check_input_file, read_json
 from motionfix.motion import Motion
 from motionfix.conventions import QUATERNION_NORM_TOLERANCE
 from motionfix.skeleton import Skeleton
@@ -166,39 +166,6 @@ def _finite(v: int | float) -> bool:
         return math.isfinite(v)
     except OverflowError:  # an integer beyond any float
         return False
-
-
-def read_json(path: Path):
-    """The JSON document of a text file, its size and nesting checked against :mod:`motionfix.limits`."""
-    size = path.stat().st_size
-    _limits.check_count(path, None, size, "max_text_bytes", "file size (bytes)")
-    try:
-        text = path.read_text(encoding="utf-8")
-    except UnicodeDecodeError as e:
-        raise FormatError(path, f"not a text file ({e.reason})") from None
-    _check_json_depth(path, text)
-    try:
-        return json.loads(text, parse_constant=lambda c: float(c))
-    except json.JSONDecodeError as e:
-        raise FormatError(path, f"invalid JSON: {e.msg} at line {e.lineno} column {e.colno}") from None
-    except RecursionError as e:
-        raise _limits.LimitError(path, "JSON nesting", limit="max_depth") from e
-    except ValueError as e:  # an integer of more than sys.get_int_max_str_digits() digits
-        raise FormatError(path, f"invalid JSON: {e}") from None
-
-
-def _check_json_depth(path: Path, text: str) -> None:
-    """Brackets nested at most ``max_depth`` deep (brackets inside strings counted too: an upper bound)."""
-    opens = text.count("[") + text.count("{")
-    cap = _limits.current().max_depth
-    if opens <= cap:
-        return
-    b = np.frombuffer(text.encode("utf-8", "surrogatepass"), np.uint8)
-    step = (np.isin(b, (91, 123)).astype(np.int8) - np.isin(b, (93, 125)).astype(np.int8))
-    step = step[step != 0]
-    depth = int(np.cumsum(step, dtype=np.int64).max(initial=0))
-    if depth > cap:
-        raise _limits.LimitError(path, f"JSON nested {depth} deep", limit="max_depth")
 
 
 def to_frames(motion: Motion) -> list[list[float]]:

@@ -10,7 +10,6 @@ x1, ...]}, ...]}``, pixels, confidences in [0, 1]; an undetected keypoint is ``0
 """
 from __future__ import annotations
 
-import json
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -120,12 +119,9 @@ def _frame_files(folder: Path) -> list[Path]:
 
 
 def _read_people(path: Path) -> list[np.ndarray]:
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except UnicodeDecodeError:
-        raise FormatError(path, "not a text file") from None
-    except json.JSONDecodeError as e:
-        raise FormatError(path, f"invalid JSON: {e.msg} at line {e.lineno} column {e.colno}") from None
+    from motionfix.fileio import read_json
+
+    doc = read_json(path)
     if not isinstance(doc, dict) or "people" not in doc or not isinstance(doc["people"], list):
         raise FormatError(path, "expected an OpenPose object with a 'people' list", field="people")
     out = []
@@ -133,9 +129,12 @@ def _read_people(path: Path) -> list[np.ndarray]:
         kp = person.get("pose_keypoints_2d") if isinstance(person, dict) else None
         if kp is None:
             raise FormatError(path, f"person {i} has no keypoints", field="pose_keypoints_2d")
+        if not isinstance(kp, list):
+            raise FormatError(path, f"person {i}: keypoints are a {type(kp).__name__}, expected a list of numbers",
+                              field="pose_keypoints_2d")
         try:
             a = np.asarray(kp, float)
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):
             raise FormatError(path, f"person {i}: keypoints are not numbers", field="pose_keypoints_2d") from None
         if a.size == 0:
             continue
@@ -234,6 +233,9 @@ def load(path: str | Path, *, fps: float = 30.0, model: str = "auto", person: in
     files = _frame_files(folder)
     if not files:
         raise FormatError(folder, "no *_keypoints.json or *.json frames in the folder")
+    from motionfix.limits import check_count
+
+    check_count(folder, None, len(files), "max_frames", "JSON frame files")
     frames = [_read_people(f) for f in files]
     flat = [p for ps in frames for p in ps]
     if not flat:

@@ -8,7 +8,7 @@ from typing import Iterable
 
 from .errors import FormatError
 
-__all__ = ["check_input_file", "atomic_write", "check_output_path", "check_output_dir"]
+__all__ = ["check_input_file", "read_json", "atomic_write", "check_output_path", "check_output_dir"]
 
 
 def check_input_file(path: str | Path, *, allow_dir: bool = False) -> Path:
@@ -25,6 +25,49 @@ def check_input_file(path: str | Path, *, allow_dir: bool = False) -> Path:
     if p.stat().st_size == 0:
         raise FormatError(p, "file is empty")
     return p
+
+
+def read_json(path: Path):
+    """The JSON document of a text file, its size and nesting checked against :mod:`motionfix.limits` (a
+    FormatError naming the file for invalid JSON, a deep nesting or an integer too long to parse)."""
+    import json
+
+    from . import limits
+
+    path = Path(path)
+    size = path.stat().st_size
+    limits.check_count(path, None, size, "max_text_bytes", "file size (bytes)")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as e:
+        raise FormatError(path, f"not a text file ({e.reason})") from None
+    _check_json_depth(path, text)
+    try:
+        return json.loads(text, parse_constant=lambda c: float(c))
+    except json.JSONDecodeError as e:
+        raise FormatError(path, f"invalid JSON: {e.msg} at line {e.lineno} column {e.colno}") from None
+    except RecursionError as e:
+        raise limits.LimitError(path, "JSON nesting", limit="max_depth") from e
+    except ValueError as e:  # an integer of more than sys.get_int_max_str_digits() digits
+        raise FormatError(path, f"invalid JSON: {e}") from None
+
+
+def _check_json_depth(path: Path, text: str) -> None:
+    """Brackets nested at most ``max_depth`` deep (brackets inside strings counted too: an upper bound)."""
+    import numpy as np
+
+    from . import limits
+
+    opens = text.count("[") + text.count("{")
+    cap = limits.current().max_depth
+    if opens <= cap:
+        return
+    b = np.frombuffer(text.encode("utf-8", "surrogatepass"), np.uint8)
+    step = (np.isin(b, (91, 123)).astype(np.int8) - np.isin(b, (93, 125)).astype(np.int8))
+    step = step[step != 0]
+    depth = int(np.cumsum(step, dtype=np.int64).max(initial=0))
+    if depth > cap:
+        raise limits.LimitError(path, f"JSON nested {depth} deep", limit="max_depth")
 
 
 def check_output_path(path: str | Path, inputs: Iterable[str | Path | None] = (), *, probe: bool = True) -> Path:

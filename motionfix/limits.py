@@ -13,6 +13,10 @@ or for a block of code (the setting is per thread / asyncio task)::
 
     with motionfix.limits.using(max_frames=2_000_000, max_decompressed_bytes=4 << 30):
         motion = motionfix.load(path)
+
+or, for the command line and any program, in the environment (read when this module is imported)::
+
+    MOTIONFIX_LIMITS="max_frames=2e6,max_decompressed_bytes=4GiB" motionfix clean big.bvh -o out.txt
 """
 from __future__ import annotations
 
@@ -20,6 +24,8 @@ import contextlib
 import contextvars
 import dataclasses
 import math
+import os
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterator
@@ -28,7 +34,7 @@ import numpy as np
 
 from .errors import FormatError
 
-__all__ = ["Limits", "DEFAULT", "current", "using", "check_count", "check_bytes", "check_magnitude",
+__all__ = ["Limits", "DEFAULT", "ENV_VAR", "current", "using", "parse", "check_count", "check_bytes", "check_magnitude",
            "check_depth", "nested_size", "LimitError"]
 
 _GiB = 1 << 30
@@ -83,14 +89,71 @@ class Limits:
         return dataclasses.replace(self, **changes)
 
 
-#: The defaults.
+    def describe(self) -> list[str]:
+        """``name=value`` for every limit (the README's table and ``--help`` texts come from here)."""
+        return [f"{f.name}={_show(getattr(self, f.name))}" for f in dataclasses.fields(self)]
+
+
+_UNITS = {"": 1, "k": 10**3, "m": 10**6, "g": 10**9, "kib": 1 << 10, "mib": 1 << 20, "gib": 1 << 30,
+          "kb": 10**3, "mb": 10**6, "gb": 10**9}
+
+
+def parse(spec: str, base: Limits | None = None) -> Limits:
+    """``base`` (default: the defaults) with ``"name=value,name=value"`` applied; values may carry a unit suffix
+    (``4GiB``, ``2M``, ``1e6``). Raises ValueError naming the bad entry. What ``MOTIONFIX_LIMITS`` and a
+    command-line ``--limit`` flag take."""
+    base = DEFAULT if base is None else base
+    kinds = {f.name: f.type for f in dataclasses.fields(Limits)}
+    changes: dict[str, int | float] = {}
+    for item in filter(None, (x.strip() for x in spec.replace(";", ",").split(","))):
+        name, sep, text = item.partition("=")
+        name = name.strip()
+        if not sep or name not in kinds:
+            raise ValueError(f"limit {item!r}: expected NAME=VALUE with NAME one of {', '.join(kinds)}")
+        m = re.fullmatch(r"\s*([0-9.eE+_]+)\s*([A-Za-z]*)\s*", text)
+        if not m or m.group(2).lower() not in _UNITS:
+            raise ValueError(f"limit {item!r}: expected a number with an optional unit (k, M, G, KiB, MiB, GiB)")
+        try:
+            value = float(m.group(1)) * _UNITS[m.group(2).lower()]
+        except ValueError:
+            raise ValueError(f"limit {item!r}: {m.group(1)!r} is not a number") from None
+        changes[name] = value if kinds[name] in (float, "float") else int(value)
+    return base.replace(**changes)
+
+
+def _show(v) -> str:
+    return f"{v:g}" if isinstance(v, float) else str(v)
+
+
+#: The built-in defaults.
 DEFAULT = Limits()
-_current: contextvars.ContextVar[Limits] = contextvars.ContextVar("motionfix_limits", default=DEFAULT)
+#: Environment variable with overrides (``"max_frames=2e6,max_decompressed_bytes=4GiB"``), read at import.
+ENV_VAR = "MOTIONFIX_LIMITS"
+
+
+_env_cache: dict[str, Limits] = {}
+
+
+def _from_environment() -> Limits:
+    spec = os.environ.get(ENV_VAR, "").strip()
+    if not spec:
+        return DEFAULT
+    if spec not in _env_cache:
+        try:
+            _env_cache[spec] = parse(spec)
+        except (ValueError, TypeError) as e:
+            raise ValueError(f"environment variable {ENV_VAR}: {e}") from None
+    return _env_cache[spec]
+
+
+_current: contextvars.ContextVar[Limits | None] = contextvars.ContextVar("motionfix_limits", default=None)
 
 
 def current() -> Limits:
-    """The limits in force (the defaults unless inside :func:`using`)."""
-    return _current.get()
+    """The limits in force: those of the innermost :func:`using` block, else the defaults with the overrides of
+    the ``MOTIONFIX_LIMITS`` environment variable (ValueError if it does not parse)."""
+    v = _current.get()
+    return _from_environment() if v is None else v
 
 
 @contextlib.contextmanager
@@ -112,10 +175,9 @@ class LimitError(FormatError):
 
     def __init__(self, path, message: str, *, limit: str, field: str | None = None, frame: int | None = None):
         self.limit = limit
-        value = getattr(current(), limit)
-        shown = f"{value:g}" if isinstance(value, float) else str(value)
-        super().__init__(path, f"{message}: exceeds the limit {limit}={shown} (raise it with "
-                               f"motionfix.load(..., limits=Limits({limit}=...)) if the file is genuine)",
+        shown = _show(getattr(current(), limit))
+        super().__init__(path, f"{message}: exceeds the limit {limit}={shown} (if the file is genuine, raise it: "
+                               f"{ENV_VAR}={limit}=... on the command line, Limits({limit}=...) in the API)",
                          field=field, frame=frame)
 
 

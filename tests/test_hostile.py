@@ -268,6 +268,7 @@ def outcomes(tmp_path_factory):
     script = CHILD % {"as_limit": AS_LIMIT, "cpu": int(MAX_SECONDS)}
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""),
                OMP_NUM_THREADS="1")
+    env.pop("MOTIONFIX_LIMITS", None)  # the defaults
     r = subprocess.run([sys.executable, "-c", script, json.dumps([[k, str(p)] for k, (p, _) in cases.items()]),
                         str(d)], capture_output=True, text=True, env=env, cwd=str(ROOT), timeout=600)
     assert r.returncode == 0, r.stderr[-3000:]
@@ -334,7 +335,7 @@ def test_limits_are_overridable(tmp_path):
     doc = _walk_doc()
     p = tmp_path / "long.txt"
     p.write_text(json.dumps(doc))
-    with pytest.raises(LimitError, match=r"max_frames=10\b.*limits=Limits\(max_frames"):
+    with pytest.raises(LimitError, match=r"max_frames=10\b.*Limits\(max_frames="):
         mf.load(p, limits=Limits(max_frames=10))
     assert mf.load(p).n_frames == len(doc["Frames"])
     with mf.limits.using(max_frames=10):
@@ -354,6 +355,27 @@ def test_limits_are_overridable(tmp_path):
         Limits(max_frames=0)
     with pytest.raises(TypeError, match="unknown limit"):
         Limits().replace(max_framez=3)
+
+
+def test_limits_from_the_environment(tmp_path, monkeypatch):
+    """``MOTIONFIX_LIMITS`` raises a limit for the command line (and any program); a bad value is one error."""
+    from motionfix import limits
+
+    assert limits.parse("max_frames=2e6, max_decompressed_bytes=4GiB").max_decompressed_bytes == 4 << 30
+    assert limits.parse("max_position_m=1e6").max_position_m == 1e6
+    for bad in ("max_framez=3", "max_frames", "max_frames=abc", "max_frames=0"):
+        with pytest.raises(ValueError):
+            limits.parse(bad)
+    p = mf.io.example_path("walk")
+    monkeypatch.setenv("MOTIONFIX_LIMITS", "max_frames=10")
+    with pytest.raises(LimitError, match="MOTIONFIX_LIMITS=max_frames="):
+        mf.load(p)
+    assert mf.load(p, limits=Limits()).n_frames == 39  # an explicit Limits wins
+    monkeypatch.setenv("MOTIONFIX_LIMITS", "max_frames=ten")
+    with pytest.raises(ValueError, match="MOTIONFIX_LIMITS"):
+        mf.load(p)
+    monkeypatch.delenv("MOTIONFIX_LIMITS")
+    assert mf.load(p).n_frames == 39
 
 
 def test_decompressed_byte_limit(tmp_path):
