@@ -456,3 +456,31 @@ def test_check_output_path(tmp_path, monkeypatch):
         check_output_dir(tmp_path / "absent")
     with pytest.raises(NotADirectoryError):
         check_output_dir(src)
+
+
+def test_clean_to_an_unwritable_folder_fails_before_the_solve(tmp_path, monkeypatch, capsys):
+    """``motionfix clean`` checks its output paths first (through check_output_path's probe): no solve runs."""
+    import tempfile
+
+    import trajopt
+    from motionfix.cli import main
+
+    def no_solve(*a, **k):
+        raise AssertionError("the solve ran before the output folder was checked")
+
+    monkeypatch.setattr(trajopt, "clean", no_solve)
+    assert main(["clean", "example:walk", "-o", "/sys/walk_clean.txt"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "/sys: cannot write" in err[0]
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    real = tempfile.mkstemp
+
+    def refuse(*a, dir=None, **k):
+        if dir is not None and Path(dir) == ro:
+            raise PermissionError(13, "Permission denied")
+        return real(*a, dir=dir, **k)
+
+    monkeypatch.setattr(tempfile, "mkstemp", refuse)  # a read-only folder, also for root
+    assert main(["clean", "example:walk", "-o", str(ro / "walk_clean.txt")]) == 1
+    assert f"{ro}: cannot write" in capsys.readouterr().err
