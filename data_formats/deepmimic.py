@@ -7,7 +7,6 @@ this module converts them to motionfix's (x, y, z, w) and back and is the only p
 """
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 

@@ -280,11 +280,13 @@ def outcomes(tmp_path_factory):
 
 
 CASE_NAMES = [
-    "vibe_gap_at_limit", "vibe_gap_over_limit", "deepmimic_resample_over_limit", "vibe_gap_1e7", "vibe_gap_1e12", "vibe_ids_1e30", "deepmimic_dur_1e6", "deepmimic_dur_1e4",
+    "vibe_gap_at_limit", "vibe_gap_over_limit", "deepmimic_resample_over_limit", "vibe_gap_1e7", "vibe_gap_1e12",
+    "vibe_ids_1e30", "deepmimic_dur_1e6", "deepmimic_dur_1e4",
     "deepmimic_dur_1e-300", "bvh_frames_1e12", "npy_declared_1e9", "pickle_bytearray_6e9", "pickle_bytearray8_6e9",
     "pickle_set_range", "pickle_ndarray_call", *(f"bomb_{k}_{v}" for k in ("gzip", "bz2", "zlib", "xz")
                                                  for v in ("stream", "declared")),
-    "pickle_os_system", "pickle_eval", "pickle_malformed_dtype_state", "pickle_deep", "pickle_cycle", "npz_unused_huge_member",
+    "pickle_os_system", "pickle_eval", "pickle_malformed_dtype_state", "pickle_deep", "pickle_cycle",
+    "npz_unused_huge_member",
     "npz_declared_poses", "npz_object_poses", "npz_many_members", "npz_empty_framerate", "npz_pose_1e308",
     "npz_trans_1e200", "smpl_pickle_empty_fps", "smpl_pickle_nested_list", "deepmimic_deep_json", "bvh_5000_joints",
     "deepmimic_int_400_digits", "deepmimic_root_1e200", "vibe_root_8e9", "vibe_pose_1e308", "bvh_frames_5_rows_39",
