@@ -75,5 +75,5 @@ def npz_members(path: str | Path) -> set[str]:
     try:
         with zipfile.ZipFile(path) as z:
             return {n[:-4] if n.endswith(".npy") else n for n in z.namelist()}
-    except (zipfile.BadZipFile, OSError):
+    except (zipfile.BadZipFile, OSError, EOFError, ValueError, NotImplementedError):  # a corrupt directory
         return set()

@@ -32,7 +32,7 @@ class NpzArchive(Mapping):
         self.objects = objects
         try:
             self._zip = zipfile.ZipFile(self.path)
-        except (zipfile.BadZipFile, OSError, ValueError, EOFError) as e:
+        except (zipfile.BadZipFile, OSError, ValueError, EOFError, NotImplementedError) as e:
             raise FormatError(self.path, f"not a readable .npz archive: {e}") from e
         infos = self._zip.infolist()
         lim = _limits.current()

@@ -171,23 +171,28 @@ def load_2d(path: str | Path, *, video: str | None = None, fps: float = 30.0) ->
             raise FormatError(path, "expected {video: {'custom': [array (N, 17, 2)]}}", field="positions_2d")
         if video is None:
             if len(pos) > 1:
-                raise FormatError(path, f"several videos {sorted(pos)}; pass video=", field="positions_2d")
+                raise FormatError(path, f"several videos {sorted(map(str, pos))}; pass video=", field="positions_2d")
             video = next(iter(pos))
         if video not in pos:
-            raise FormatError(path, f"no video {video!r}; videos are {sorted(pos)}", field="positions_2d")
-        try:
-            a = np.asarray(pos[video]["custom"][0], float)
-        except (KeyError, IndexError, TypeError, ValueError):
-            raise FormatError(path, "expected {'custom': [array (N, 17, 2)]}", field=f"positions_2d.{video}") from None
-        if a.ndim != 3 or a.shape[1:] != (17, 2):
-            raise FormatError(path, f"wrong shape {a.shape}, expected (N, 17, 2)", field=f"positions_2d.{video}")
+            raise FormatError(path, f"no video {video!r}; videos are {sorted(map(str, pos))}", field="positions_2d")
+        entry = pos[video]
+        custom = entry.get("custom") if isinstance(entry, dict) else None
+        if not isinstance(custom, (list, tuple)) or not custom:
+            raise FormatError(path, "expected {'custom': [array (N, 17, 2)]}", field=f"positions_2d.{video}")
+        a = _frame_array(path, f"positions_2d.{video}", custom[0])
+        if a is None or a.ndim != 3 or a.shape[1:] != (17, 2):
+            raise FormatError(path, f"wrong shape {None if a is None else a.shape}, expected (N, 17, 2)",
+                              field=f"positions_2d.{video}")
+        _limits.check_count(path, f"positions_2d.{video}", a.shape[0], "max_frames", "frames")
         size = (0, 0)
         if "metadata" in keys:
             md = _npz_field(path, "metadata")
             md = md.item() if isinstance(md, np.ndarray) and md.shape == () else md
-            vm = md.get("video_metadata", {}).get(video, {}) if isinstance(md, dict) else {}
-            size = (int(vm.get("w", 0)), int(vm.get("h", 0)))
+            vms = md.get("video_metadata") if isinstance(md, dict) else None
+            vm = vms.get(video) if isinstance(vms, dict) else None
+            size = _image_size(path, vm) if isinstance(vm, dict) else (0, 0)
         conf = np.where(np.all(np.isfinite(a), axis=2), 1.0, 0.0)
+        a = np.where(conf[..., None] > 0, a, np.nan)
         assumptions.append("no detector confidences in data_2d_custom: confidence 1")
         return Keypoints2D(COCO_JOINTS, a, conf, fps, "COCO", (), size,
                            {"source": str(path), "format": "videopose3d_2d", "video": video,
@@ -205,30 +210,29 @@ def load_2d(path: str | Path, *, video: str | None = None, fps: float = 30.0) ->
         pts = np.full((n, 17, 2), np.nan)
         conf = np.zeros((n, 17))
         for t in range(n):
-            b, k = boxes[t], kps[t]
-            if b is None or k is None or len(b) == 0 or len(k) == 0:
+            b = _frame_array(path, "boxes", boxes[t], t)
+            k = _frame_array(path, "keypoints", kps[t], t)
+            if b is None or k is None or b.size == 0 or k.size == 0:
                 continue
-            try:
-                _limits.nested_size(path, "boxes", b)
-                _limits.nested_size(path, "keypoints", k)
-                b = np.asarray(b, float).reshape(len(b), -1)
-                k = np.asarray(k, float)
-            except (TypeError, ValueError) as e:
-                if isinstance(e, FormatError):
-                    raise
-                raise FormatError(path, f"not numeric boxes / keypoints ({e})", field="keypoints", frame=t) from None
             if k.ndim != 3 or k.shape[1:] != (4, 17):
                 raise FormatError(path, f"wrong keypoint shape {k.shape}, expected (n, 4, 17)", field="keypoints",
                                   frame=t)
-            best = int(np.argmax(b[:, 4])) if b.shape[1] > 4 else 0
-            pts[t] = k[best, :2].T
-            conf[t] = np.clip(k[best, 3], 0.0, 1.0)
+            if b.ndim != 2 or b.shape[0] != k.shape[0]:
+                raise FormatError(path, f"boxes of shape {b.shape} for {k.shape[0]} keypoint sets", field="boxes",
+                                  frame=t)
+            score = np.nan_to_num(b[:, 4], nan=-np.inf) if b.shape[1] > 4 else np.zeros(len(b))
+            best = int(np.argmax(score))
+            c = np.nan_to_num(np.clip(k[best, 3], 0.0, 1.0), nan=0.0)
+            xy = k[best, :2].T
+            c[~np.all(np.isfinite(xy), axis=1)] = 0.0
+            pts[t] = np.where(c[:, None] > 0, xy, np.nan)
+            conf[t] = c
         size = (0, 0)
         if "metadata" in keys:
             md = _npz_field(path, "metadata")
             md = md.item() if isinstance(md, np.ndarray) and md.shape == () else md
             if isinstance(md, dict):
-                size = (int(md.get("w", 0)), int(md.get("h", 0)))
+                size = _image_size(path, md)
         missing = int((conf.sum(axis=1) == 0).sum())
         return Keypoints2D(COCO_JOINTS, pts, conf, fps, "COCO", (), size,
                            {"source": str(path), "format": "detectron2", "assumptions":
@@ -236,6 +240,30 @@ def load_2d(path: str | Path, *, video: str | None = None, fps: float = 30.0) ->
                             "warnings": [f"{missing} frames without detections"] if missing else []})
     raise FormatError(path, f"neither a data_2d_custom file (positions_2d) nor a Detectron2 file (keypoints, "
                             f"boxes); members are {sorted(keys)}")
+
+
+def _frame_array(path: Path, field: str, value: Any, frame: int | None = None) -> np.ndarray | None:
+    """A file's (nested) numbers as a float array, its size checked before it is built; None for None."""
+    if value is None:
+        return None
+    if isinstance(value, (str, bytes, dict)) or (isinstance(value, np.ndarray) and value.dtype.kind not in "biufO"):
+        raise FormatError(path, f"not numbers ({type(value).__name__})", field=field, frame=frame)
+    _limits.nested_size(path, field, value)
+    try:
+        return np.asarray(value, float)
+    except (TypeError, ValueError, OverflowError) as e:
+        raise FormatError(path, f"not numbers ({e})", field=field, frame=frame) from None
+
+
+def _image_size(path: Path, md: dict) -> tuple[int, int]:
+    out = []
+    for key in ("w", "h"):
+        v = md.get(key, 0)
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not 0 <= v <= 1e6:
+            raise FormatError(path, f"image {'width' if key == 'w' else 'height'} {v!r:.40} is not a pixel count",
+                              field=f"metadata.{key}")
+        out.append(int(v))
+    return out[0], out[1]
 
 
 def export_from_motion(motion: Motion) -> np.ndarray:

@@ -355,6 +355,130 @@ def npy_bytes(rng, base: np.ndarray, tmp: Path) -> bytes:
     return data
 
 
+# ---- 2D keypoints: OpenPose JSON folders, VideoPose3D 2D .npz (read by their own loaders, not motionfix.load) ---
+
+OPENPOSE_FRAMES = Path(__file__).parent / "data" / "openpose_treadmill" / "json_27"
+
+
+def openpose_base() -> list[dict]:
+    files = sorted(OPENPOSE_FRAMES.glob("*.json"))[:4]
+    return [json.loads(f.read_text()) for f in files]
+
+
+def mutate_openpose(rng, docs: list[dict]) -> list[bytes]:
+    docs = json.loads(json.dumps(docs))
+    doc = _pick(rng, docs)
+    for _ in range(int(rng.integers(1, 3))):
+        op = int(rng.integers(0, 6))
+        people = doc.get("people") if isinstance(doc, dict) else None
+        if op == 0 or not isinstance(people, list) or not people:
+            doc["people"] = _pick(rng, [None, [], {}, "x", [None], [{}], [[]], [{"pose_keypoints_2d": None}]])
+        elif op <= 2:
+            person = _pick(rng, people)
+            kp = person.get("pose_keypoints_2d") if isinstance(person, dict) else None
+            if isinstance(kp, list) and kp:
+                kp[int(rng.integers(0, len(kp)))] = _pick(rng, _JSON_VALUES)
+        elif op == 3:
+            person = _pick(rng, people)
+            if isinstance(person, dict):
+                person["pose_keypoints_2d"] = _pick(rng, [[], [0.0] * 74, [0.0] * 76, [[0.0] * 3] * 25, "x", 3,
+                                                          [0.0] * 75, [1e308] * 75, [float("nan")] * 75])
+        elif op == 4:
+            people.append(_pick(rng, people))
+        else:
+            del people[int(rng.integers(0, len(people)))]
+    out = [json.dumps(d, allow_nan=True).encode() for d in docs]
+    if rng.random() < 0.3:
+        i = int(rng.integers(0, len(out)))
+        out[i] = mutate_bytes(rng, out[i])
+    return out
+
+
+def load_openpose_folder(folder: Path):
+    from data_formats import openpose
+
+    return openpose.load(folder)
+
+
+def vp2d_base() -> dict:
+    rng = np.random.default_rng(0)
+    return {"positions_2d": {"demo.mp4": {"custom": [rng.uniform(0, 600, size=(10, 17, 2))]}},
+            "metadata": {"layout_name": "coco", "num_joints": 17, "video_metadata": {"demo.mp4": {"w": 640,
+                                                                                                  "h": 480}}}}
+
+
+def d2_base() -> dict:
+    rng = np.random.default_rng(1)
+    boxes = [np.array([[0, 0, 50, 50, 0.4], [0, 0, 90, 90, 0.95]]) for _ in range(6)]
+    kps = [rng.uniform(0, 1, size=(2, 4, 17)) for _ in range(6)]
+    return {"boxes": boxes, "keypoints": kps, "metadata": {"w": 1920, "h": 1080}}
+
+
+def mutate_2d(rng, base: dict) -> dict:
+    d = pickle.loads(pickle.dumps(base))
+    for _ in range(int(rng.integers(1, 3))):
+        op = int(rng.integers(0, 6))
+        if "positions_2d" in d and op <= 2:
+            v = d["positions_2d"]["demo.mp4"] if isinstance(d["positions_2d"], dict) and "demo.mp4" in \
+                d["positions_2d"] else None
+            if isinstance(v, dict):
+                v["custom"] = _pick(rng, [[hostile_value(rng, np.zeros((10, 17, 2)))], [], None, "x",
+                                          hostile_value(rng, np.zeros((10, 17, 2)))])
+            else:
+                d["positions_2d"] = _pick(rng, [{}, None, {"a": 1, "b": 2}, [1], {"demo.mp4": None}])
+        elif "boxes" in d and op <= 2:
+            key = _pick(rng, ["boxes", "keypoints"])
+            seq = d.get(key)
+            if isinstance(seq, list) and seq:
+                seq[int(rng.integers(0, len(seq)))] = hostile_value(rng, np.zeros((2, 4, 17)))
+            else:
+                d[key] = hostile_value(rng, np.zeros((6, 2, 5)))
+        elif op == 3:
+            d["metadata"] = _pick(rng, [None, {}, {"w": "x", "h": None}, {"w": 10**400, "h": 1}, [1],
+                                        {"video_metadata": {"demo.mp4": {"w": [], "h": {}}}}, {"w": 1e308}])
+        elif op == 4:
+            d.pop(_pick(rng, sorted(d)), None)
+        else:
+            key = _pick(rng, sorted(d)) if d else "boxes"
+            d[key] = hostile_value(rng, np.zeros((6, 2)))
+    return d
+
+
+def npz_objects(rng, d: dict, tmp: Path) -> bytes:
+    arrays = {}
+    for k, v in d.items():
+        if isinstance(v, list):  # per-frame entries, as Detectron2's script saves them
+            a = np.empty(len(v), dtype=object)
+            for i, x in enumerate(v):
+                a[i] = x
+            arrays[k] = a
+        else:
+            arrays[k] = np.empty((), dtype=object)
+            arrays[k][()] = v
+    p = tmp / "m2d.npz"
+    np.savez_compressed(p, **arrays)
+    data = p.read_bytes()
+    if rng.random() < 0.2:
+        data = mutate_bytes(rng, data)
+    return data
+
+
+def load_2d_npz(path: Path):
+    return videopose3d.load_2d(path)
+
+
+def _keypoints_ok(k) -> list[str]:
+    bad = []
+    if not np.all(np.isfinite(k.confidence)) or k.confidence.min(initial=0) < 0 or k.confidence.max(initial=0) > 1:
+        bad.append("confidence")
+    seen = k.confidence > 0
+    if not np.all(np.isfinite(k.points[seen])):
+        bad.append("points (NaN where the confidence is positive)")
+    if not np.isfinite(k.fps) or k.fps <= 0:
+        bad.append("fps")
+    return bad
+
+
 # ---- the run -----------------------------------------------------------------------------------------------------
 
 def _no_nan(m: mf.Motion) -> list[str]:
@@ -368,7 +492,7 @@ def _no_nan(m: mf.Motion) -> list[str]:
     return bad
 
 
-def run_fuzz(tmp: Path, name: str, ext: str, make, n: int, seed: int) -> dict:
+def run_fuzz(tmp: Path, name: str, ext: str, make, n: int, seed: int, loader=None) -> dict:
     """:func:`_run_fuzz` in a forked child under a 4 GiB address-space limit; its peak RSS from ``wait4``."""
     out = tmp / f"{name}_{seed}.json"
     pid = os.fork()
@@ -376,7 +500,7 @@ def run_fuzz(tmp: Path, name: str, ext: str, make, n: int, seed: int) -> dict:
         code = 0
         try:
             resource.setrlimit(resource.RLIMIT_AS, (AS_LIMIT, AS_LIMIT))
-            result = _run_fuzz(tmp, name, ext, make, n, seed)
+            result = _run_fuzz(tmp, name, ext, make, n, seed, loader)
         except BaseException as e:  # noqa: BLE001
             result = {"failures": [(-1, type(e).__name__, "".join(traceback.format_exception(e))[-3000:])],
                       "counts": {"loaded": 0, "error": 0}, "slowest": 0.0}
@@ -392,19 +516,26 @@ def run_fuzz(tmp: Path, name: str, ext: str, make, n: int, seed: int) -> dict:
     return result
 
 
-def _run_fuzz(tmp: Path, name: str, ext: str, make, n: int, seed: int) -> dict:
-    """``make(rng) -> bytes`` mutants, each written to ``tmp/mutant{ext}`` and read by ``motionfix.load``."""
+def _run_fuzz(tmp: Path, name: str, ext: str, make, n: int, seed: int, loader=None) -> dict:
+    """``make(rng) -> bytes`` mutants, each written to ``tmp/mutant{ext}`` and read by ``motionfix.load`` (or
+    ``loader``); ``ext == "/"``: ``make`` returns a list of files' bytes, written as a folder's JSON frames."""
     failures, counts = [], {"loaded": 0, "error": 0}
     slowest = 0.0
     for i in range(n):
         rng = np.random.default_rng([seed, i])
         data = make(rng)
-        p = tmp / f"{name}_mutant{ext}"
-        p.write_bytes(data)
+        if ext == "/":
+            p = tmp / f"{name}_mutant_{i}"
+            p.mkdir()
+            for t, b in enumerate(data):
+                (p / f"frame_{t:06d}_keypoints.json").write_bytes(b)
+        else:
+            p = tmp / f"{name}_mutant{ext}"
+            p.write_bytes(data)
         t0 = time.perf_counter()
         try:
             with mf.limits.using(**FUZZ_LIMITS):
-                m = mf.load(p)
+                m = (loader or mf.load)(p)
         except MotionfixError as e:
             counts["error"] += 1
             if str(p) not in str(e):
@@ -413,7 +544,7 @@ def _run_fuzz(tmp: Path, name: str, ext: str, make, n: int, seed: int) -> dict:
             failures.append((i, type(e).__name__, "".join(traceback.format_exception(e))[-2500:]))
         else:
             counts["loaded"] += 1
-            bad = _no_nan(m)
+            bad = _no_nan(m) if isinstance(m, mf.Motion) else _keypoints_ok(m)
             if bad:
                 failures.append((i, "NaN in the loaded motion", ", ".join(bad)))
         dt = time.perf_counter() - t0
@@ -432,7 +563,7 @@ def _check(result: dict, name: str):
 
 
 FORMATS = {
-    # name: (extension, factory of make(rng) given the tmp folder, default count)
+    # name: (extension, factory of make(rng) given the tmp folder, default count[, loader])
     "deepmimic": (".txt", lambda tmp: (lambda b: lambda rng: mutate_deepmimic(rng, b))(deepmimic_base()), 300),
     "bvh": (".bvh", lambda tmp: (lambda b: lambda rng: mutate_bvh(rng, b))(bvh_base()), 300),
     "vibe": (".pkl", lambda tmp: (lambda b: lambda rng: pickled(rng, mutate_vibe_dict(rng, b)))(vibe_base()), 200),
@@ -442,13 +573,17 @@ FORMATS = {
               200),
     "videopose3d": (".npy", lambda tmp: (lambda b: lambda rng: npy_bytes(rng, b, tmp))(
         videopose3d.export_from_motion(_clip())), 200),
+    "openpose": ("/", lambda tmp: (lambda b: lambda rng: mutate_openpose(rng, b))(openpose_base()), 150,
+                 load_openpose_folder),
+    "videopose3d_2d": (".npz", lambda tmp: (lambda bs: lambda rng: npz_objects(rng, mutate_2d(
+        rng, bs[int(rng.integers(0, 2))]), tmp))((vp2d_base(), d2_base())), 150, load_2d_npz),
 }
 
 
 @pytest.mark.parametrize("name", sorted(FORMATS))
 def test_fuzz(tmp_path, name):
-    ext, factory, n = FORMATS[name]
-    result = run_fuzz(tmp_path, name, ext, factory(tmp_path), n, seed=2026)
+    ext, factory, n, *loader = FORMATS[name]
+    result = run_fuzz(tmp_path, name, ext, factory(tmp_path), n, seed=2026, loader=(loader or [None])[0])
     print(f"{name}: {result['counts']}, slowest {result['slowest']:.2f} s, peak RSS {result['rss'] / 2**20:.0f} MB")
     _check(result, name)
 
@@ -456,7 +591,9 @@ def test_fuzz(tmp_path, name):
 @pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(FORMATS))
 def test_fuzz_long(tmp_path, name):
-    ext, factory, n = FORMATS[name]
+    ext, factory, n, *loader = FORMATS[name]
     for seed in (1, 2, 3, 4, 5):
-        result = run_fuzz(tmp_path, name, ext, factory(tmp_path), n, seed=seed)
+        (tmp_path / str(seed)).mkdir()
+        result = run_fuzz(tmp_path / str(seed), name, ext, factory(tmp_path), n, seed=seed,
+                          loader=(loader or [None])[0])
         _check(result, f"{name} (seed {seed})")
