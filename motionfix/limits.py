@@ -34,7 +34,7 @@ import numpy as np
 
 from .errors import FormatError
 
-__all__ = ["Limits", "DEFAULT", "ENV_VAR", "current", "using", "parse", "check_count", "check_bytes", "check_magnitude",
+__all__ = ["Limits", "DEFAULT", "ENV_VAR", "current", "using", "parse", "add_argument", "from_arguments", "check_count", "check_bytes", "check_magnitude",
            "check_depth", "nested_size", "LimitError"]
 
 _GiB = 1 << 30
@@ -119,6 +119,20 @@ def parse(spec: str, base: Limits | None = None) -> Limits:
             raise ValueError(f"limit {item!r}: {m.group(1)!r} is not a number") from None
         changes[name] = value if kinds[name] in (float, "float") else int(value)
     return base.replace(**changes)
+
+
+def add_argument(parser) -> None:
+    """Add ``--limit NAME=VALUE`` (repeatable) to an argparse parser, for the commands that read files; pass the
+    parsed values to :func:`from_arguments`."""
+    parser.add_argument("--limit", action="append", default=[], metavar="NAME=VALUE",
+                        help="raise (or lower) a read limit for a genuine large file, e.g. --limit max_frames=2e6 "
+                             "--limit max_decompressed_bytes=4GiB; names and defaults: "
+                             + ", ".join(DEFAULT.describe()))
+
+
+def from_arguments(values) -> Limits:
+    """The current limits with the ``--limit NAME=VALUE`` values applied (ValueError naming a bad one)."""
+    return parse(",".join(values or ()), base=current())
 
 
 def _show(v) -> str:

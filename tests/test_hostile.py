@@ -380,6 +380,22 @@ def test_limits_from_the_environment(tmp_path, monkeypatch):
     assert mf.load(p).n_frames == 39
 
 
+def test_limit_flags_for_the_commands():
+    """The helper the commands will call for ``--limit NAME=VALUE`` (wired in after the CLI's move)."""
+    import argparse
+
+    from motionfix import limits
+
+    p = argparse.ArgumentParser()
+    limits.add_argument(p)
+    args = p.parse_args(["--limit", "max_frames=2e6", "--limit", "max_decompressed_bytes=4GiB"])
+    lim = limits.from_arguments(args.limit)
+    assert lim.max_frames == 2_000_000 and lim.max_decompressed_bytes == 4 << 30
+    assert limits.from_arguments([]) == limits.current()
+    with pytest.raises(ValueError, match="max_framez"):
+        limits.from_arguments(["max_framez=1"])
+
+
 def test_decompressed_byte_limit(tmp_path):
     from data_formats import safe_pickle
 
