@@ -502,3 +502,30 @@ def test_clean_to_an_unwritable_folder_fails_before_the_solve(tmp_path, monkeypa
     monkeypatch.setattr(tempfile, "mkstemp", refuse)  # a read-only folder, also for root
     assert main(["clean", "example:walk", "-o", str(ro / "walk_clean.txt")]) == 1
     assert f"{ro}: cannot write" in capsys.readouterr().err
+
+
+def test_batch_records_hostile_files_as_format_errors(tmp_path):
+    """Files that used to escape as IndexError / OverflowError / RecursionError / LinAlgError (recorded as ``error``)
+    are ``format_error`` records naming the file."""
+    from motionfix.batch import clean_many
+
+    walk = mf.load("example:walk")
+    from data_formats import smpl
+
+    poses, trans = smpl.from_humanoid(walk, world="z-up")
+    good = {"poses": _arr(poses), "trans": _arr(trans), "mocap_framerate": _arr(30.0)}
+    _npz(tmp_path / "emptyfps.npz", dict(good, mocap_framerate=_arr(np.zeros(0))))
+    _npz(tmp_path / "bigpose.npz", dict(good, poses=_arr(np.full_like(poses, 1.7e308))))
+    doc = _walk_doc()
+    doc["Frames"][2][5] = "BIGINT"
+    (tmp_path / "bigint.txt").write_text(json.dumps(doc).replace('"BIGINT"', "1" + "0" * 400))
+    (tmp_path / "deep.txt").write_text('{"Frames": ' + "[" * 100_000 + "]" * 100_000 + "}")
+    (tmp_path / "joints.bvh").write_text(_deep_bvh(5000))
+    doc = _walk_doc()
+    doc["Frames"][3][0] = 1e-300
+    (tmp_path / "tiny_dt.txt").write_text(json.dumps(doc))
+    paths = sorted(p for p in tmp_path.iterdir() if p.is_file())
+    res = clean_many(paths, tmp_path / "out", engine="serial", show_progress=False, index=False)
+    for r in res.records:
+        assert r["reason"] == "format_error", r
+        assert Path(r["input"]).name in r["error"]
