@@ -420,7 +420,11 @@ def load(path: str | Path, *, units: str | None = None, joint_map: Mapping[str, 
         jm = JointMap(name, mp)
         g = source.global_rotations(local)
         pos = bvh.positions()
-        scale = humanoid_leg_length(skeleton) / source_leg_length(source, jm)
+        leg = source_leg_length(source, jm)
+        if not np.isfinite(leg) or leg < 1e-6:
+            raise FormatError(bvh.source, f"the legs ({mp['left_hip']} to {mp['left_ankle']} offsets) are {leg:g} m "
+                                          "long: cannot scale the skeleton", field="OFFSET")
+        scale = humanoid_leg_length(skeleton) / leg
         hips = 0.5 * (pos[:, source.index(mp["left_hip"])] + pos[:, source.index(mp["right_hip"])])
         assumptions.append(f"skeleton retargeted by rotation with the {name!r} joint map; positions scaled by "
                            f"{scale:.3f} (humanoid / source leg length)")

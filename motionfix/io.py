@@ -50,7 +50,8 @@ def _load(path, format, options) -> Motion:
 #: calling code): converted to FormatError by :func:`reading` as a last safety net, the original kept as
 #: ``__cause__`` (``--debug`` shows it).
 _CONTENT_FAILURES: tuple[type[BaseException], ...] = (MemoryError, RecursionError, OverflowError,
-                                                      FloatingPointError, UnicodeError, EOFError)
+                                                      FloatingPointError, ZeroDivisionError, UnicodeError,
+                                                      EOFError)
 
 
 @contextlib.contextmanager

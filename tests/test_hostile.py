@@ -529,3 +529,17 @@ def test_batch_records_hostile_files_as_format_errors(tmp_path):
     for r in res.records:
         assert r["reason"] == "format_error", r
         assert Path(r["input"]).name in r["error"]
+
+
+def test_bvh_without_leg_length_is_a_format_error(tmp_path):
+    """All offsets zero: no unit to detect, nothing to scale by (was a ZeroDivisionError with units given)."""
+    import re
+
+    text = (ROOT / "tests" / "data" / "cmu_walk" / "02_01_first180.bvh").read_text()
+    head, motion = text.split("MOTION", 1)
+    p = tmp_path / "zero_legs.bvh"
+    p.write_text(re.sub(r"OFFSET\s+\S+\s+\S+\s+\S+", "OFFSET 0 0 0", head) + "MOTION" + motion)
+    with pytest.raises(FormatError, match="cannot detect the length unit"):
+        mf.load(p)
+    with pytest.raises(FormatError, match="legs .* 0 m long"):
+        mf.load(p, units="cm")
