@@ -148,9 +148,9 @@ def load(path: str | Path, skeleton: Skeleton | None = None) -> Motion:
         times = np.concatenate([[0.0], np.cumsum(body)])
         n = int(round(times[-1] / dt)) + 1
         _limits.check_count(path, "Frames", n - len(a), "max_created_frames",
-                            f"resampling irregular durations ({body.min():g}-{body.max():g} s) to {dt:g} s adds "
-                            "frames:")
-        _limits.check_count(path, "Frames", n, "max_frames", "frames after resampling")
+                            f"resampling the irregular durations ({body.min():g}-{body.max():g} s) to the median "
+                            f"{dt:g} s adds {{n}} frames")
+        _limits.check_count(path, "Frames", n, "max_frames", "{n} frames after resampling")
         if n > 2 * len(a):
             motion = motion.with_note("warnings", f"resampling the irregular durations to the median {dt:g} s "
                                                   f"makes {n} frames of {len(a)}")

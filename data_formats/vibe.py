@@ -158,9 +158,9 @@ def load(path: str | Path, *, track: Any = None, fps: float = 30.0, focal_length
         i = int(np.flatnonzero(np.diff(frame_ids) <= 0)[0]) + 1
         raise FormatError(path, "frame ids must be strictly increasing", field=ids_field, frame=i)
     span = int(frame_ids[-1] - frame_ids[0]) + 1
-    _limits.check_count(path, ids_field, span, "max_frames", f"frame ids {frame_ids[0]}..{frame_ids[-1]} span frames")
-    _limits.check_count(path, ids_field, span - n, "max_created_frames",
-                        f"frame ids {frame_ids[0]}..{frame_ids[-1]} leave gap frames to fill")
+    ids = f"frame ids {frame_ids[0]}..{frame_ids[-1]}"
+    _limits.check_count(path, ids_field, span, "max_frames", ids + " span {n} frames")
+    _limits.check_count(path, ids_field, span - n, "max_created_frames", ids + " leave {n} missing frames to fill")
     pose = _field(path, track, tr, "pose", (n, 72), f"({n}, 72) SMPL axis-angle")
     _limits.check_magnitude(path, f"{track}.pose", pose, "max_angle_rad", "axis-angle component (radians)")
     orig_cam = _field(path, track, tr, "orig_cam", (n, 4), f"({n}, 4) sx, sy, tx, ty")

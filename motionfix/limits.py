@@ -196,11 +196,14 @@ class LimitError(FormatError):
 
 
 def check_count(path: str | Path | None, field: str | None, n: int | float, limit: str, what: str = "") -> int:
-    """``n`` (a count a file declares) if it is within ``limit`` (a :class:`Limits` field name), else LimitError."""
+    """``n`` (a count a file declares) if it is within ``limit`` (a :class:`Limits` field name), else LimitError.
+    ``what`` describes the count: ``"{n} frames"`` (or a name the count follows: ``"frames"`` gives "frames 7")."""
     cap = getattr(current(), limit)
     if not n <= cap:  # also catches NaN
-        raise LimitError(path, f"{what or limit} {n:g}" if isinstance(n, float) else f"{what or limit} {n}",
-                         limit=limit, field=field)
+        shown = f"{n:g}" if isinstance(n, float) else str(n)
+        what = what or limit
+        raise LimitError(path, what.format(n=shown) if "{n}" in what else f"{what} {shown}", limit=limit,
+                         field=field)
     return int(n)
 
 

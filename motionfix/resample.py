@@ -59,9 +59,8 @@ def resample(motion: Motion, fps: float) -> Motion:
 
     n = max(1, int(round(motion.duration * fps)) + 1)
     source = motion.metadata.get("source")
-    check_count(source, "fps", n, "max_frames", f"resampling {motion.n_frames} frames to {fps:g} fps makes frames")
-    check_count(source, "fps", n - motion.n_frames, "max_created_frames",
-                f"resampling {motion.n_frames} frames to {fps:g} fps adds frames")
+    # a rate the caller chose: only the clip's frame limit applies (max_created_frames bounds what a file alone asks)
+    check_count(source, "fps", n, "max_frames", f"resampling {motion.n_frames} frames to {fps:g} fps makes {{n}}")
     out = interpolate_frames(motion, motion.times, np.arange(n) / fps, fps)
     return out.with_note("assumptions", f"resampled from {motion.fps:g} to {fps:g} fps")
 
