@@ -15,7 +15,8 @@ import json
 import lzma
 import os
 import pickle
-import resource
+import subprocess
+import sys
 import time
 import traceback
 import zlib
@@ -492,25 +493,41 @@ def _no_nan(m: mf.Motion) -> list[str]:
     return bad
 
 
-def run_fuzz(tmp: Path, name: str, ext: str, make, n: int, seed: int, loader=None) -> dict:
-    """:func:`_run_fuzz` in a forked child under a 4 GiB address-space limit; its peak RSS from ``wait4``."""
+#: The child: a fresh interpreter (no threads inherited from the test process) under a 4 GiB address-space limit.
+CHILD = r"""
+import json, resource, sys, traceback
+resource.setrlimit(resource.RLIMIT_AS, (%(as_limit)d, %(as_limit)d))
+sys.path.insert(0, %(tests)r)
+from pathlib import Path
+import test_fuzz as tf
+name, n, seed, tmp, out = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), Path(sys.argv[4]), Path(sys.argv[5])
+try:
+    ext, factory, _, *loader = tf.FORMATS[name]
+    result = tf._run_fuzz(tmp, name, ext, factory(tmp), n, seed, (loader or [None])[0])
+except BaseException as e:
+    result = {"failures": [(-1, type(e).__name__, "".join(traceback.format_exception(e))[-3000:])],
+              "counts": {"loaded": 0, "error": 0}, "slowest": 0.0}
+out.write_text(json.dumps(result))
+"""
+
+
+def run_fuzz(tmp: Path, name: str, n: int, seed: int) -> dict:
+    """:func:`_run_fuzz` of format ``name`` in a child process under a 4 GiB address-space limit; its peak RSS
+    from ``wait4``."""
     out = tmp / f"{name}_{seed}.json"
-    pid = os.fork()
-    if pid == 0:  # pragma: no cover - the child
-        code = 0
-        try:
-            resource.setrlimit(resource.RLIMIT_AS, (AS_LIMIT, AS_LIMIT))
-            result = _run_fuzz(tmp, name, ext, make, n, seed, loader)
-        except BaseException as e:  # noqa: BLE001
-            result = {"failures": [(-1, type(e).__name__, "".join(traceback.format_exception(e))[-3000:])],
-                      "counts": {"loaded": 0, "error": 0}, "slowest": 0.0}
-            code = 1
-        out.write_text(json.dumps(result))
-        os._exit(code)
-    _, status, usage = os.wait4(pid, 0)
+    root = Path(__file__).resolve().parent.parent
+    env = dict(os.environ, OMP_NUM_THREADS="1",
+               PYTHONPATH=str(root) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    env.pop("MOTIONFIX_LIMITS", None)
+    script = CHILD % {"as_limit": AS_LIMIT, "tests": str(Path(__file__).resolve().parent)}
+    p = subprocess.Popen([sys.executable, "-c", script, name, str(n), str(seed), str(tmp), str(out)], env=env,
+                         cwd=str(root), stderr=subprocess.PIPE, stdout=subprocess.DEVNULL)
+    _, status, usage = os.wait4(p.pid, 0)
+    err = p.stderr.read().decode(errors="replace")
+    p.stderr.close()
     if not out.exists():
-        return {"failures": [(-1, f"the fuzz child died (status {status})", "")], "counts": {"loaded": 0, "error": 0},
-                "slowest": 0.0, "rss": usage.ru_maxrss * 1024}
+        return {"failures": [(-1, f"the fuzz child died (status {status})", err[-3000:])],
+                "counts": {"loaded": 0, "error": 0}, "slowest": 0.0, "rss": usage.ru_maxrss * 1024}
     result = json.loads(out.read_text())
     result["rss"] = usage.ru_maxrss * 1024
     return result
@@ -582,8 +599,7 @@ FORMATS = {
 
 @pytest.mark.parametrize("name", sorted(FORMATS))
 def test_fuzz(tmp_path, name):
-    ext, factory, n, *loader = FORMATS[name]
-    result = run_fuzz(tmp_path, name, ext, factory(tmp_path), n, seed=2026, loader=(loader or [None])[0])
+    result = run_fuzz(tmp_path, name, FORMATS[name][2], seed=2026)
     print(f"{name}: {result['counts']}, slowest {result['slowest']:.2f} s, peak RSS {result['rss'] / 2**20:.0f} MB")
     _check(result, name)
 
@@ -591,9 +607,7 @@ def test_fuzz(tmp_path, name):
 @pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(FORMATS))
 def test_fuzz_long(tmp_path, name):
-    ext, factory, n, *loader = FORMATS[name]
     for seed in (1, 2, 3, 4, 5):
         (tmp_path / str(seed)).mkdir()
-        result = run_fuzz(tmp_path / str(seed), name, ext, factory(tmp_path), n, seed=seed,
-                          loader=(loader or [None])[0])
+        result = run_fuzz(tmp_path / str(seed), name, FORMATS[name][2], seed=seed)
         _check(result, f"{name} (seed {seed})")
