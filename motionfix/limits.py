@@ -243,7 +243,7 @@ def nested_size(path, field: str | None, value: Any) -> int:
     n = 1
     depth = 0
     v = value
-    while isinstance(v, (list, tuple)):
+    while isinstance(v, (list, tuple, range, bytearray, memoryview)):  # what numpy reads as a sequence
         depth += 1
         check_depth(path, field, depth)
         n *= len(v)

@@ -209,7 +209,8 @@ def hostile_value(rng, like):
     if op == 0:
         return None
     if op == 1:
-        return _pick(rng, [0, 1.5, "str", b"bytes", True, 10**30, complex(1, 2)])
+        return _pick(rng, [0, 1.5, "str", b"bytes", True, 10**30, complex(1, 2), range(10**12), [range(10**9)],
+                           bytearray(3), {1.0, 2.0}, slice(1, 2)])
     if op == 2:
         return np.zeros((0,) + a.shape[1:])
     if op == 3 and a.ndim:

@@ -229,6 +229,7 @@ def build_cases(d: Path) -> dict[str, tuple[Path, str]]:
     _npz(cases["npz_trans_1e200"][0], dict(good, trans=_arr(np.full_like(trans, 1e200))))
     add("smpl_pickle_empty_fps", "emptyfps.pkl", pickle.dumps({"smpl_poses": poses, "fps": np.zeros(0)}))
     add("smpl_pickle_nested_list", "nested.pkl", pickle.dumps({"smpl_poses": _shared_nest(40)}))
+    add("smpl_pickle_range", "range.pkl", pickle.dumps({"smpl_poses": [range(10**9)] * 72}, 4))  # numpy: 576 GB
     # ---- recursion
     add("deepmimic_deep_json", "deep.txt", '{"Loop": "wrap", "Frames": ' + "[" * 200_000 + "]" * 200_000 + "}")
     add("bvh_5000_joints", "joints5000.bvh", _deep_bvh(5000))
@@ -288,7 +289,8 @@ CASE_NAMES = [
     "pickle_os_system", "pickle_eval", "pickle_malformed_dtype_state", "pickle_deep", "pickle_cycle",
     "npz_unused_huge_member",
     "npz_declared_poses", "npz_object_poses", "npz_many_members", "npz_empty_framerate", "npz_pose_1e308",
-    "npz_trans_1e200", "smpl_pickle_empty_fps", "smpl_pickle_nested_list", "deepmimic_deep_json", "bvh_5000_joints",
+    "npz_trans_1e200", "smpl_pickle_empty_fps", "smpl_pickle_nested_list", "smpl_pickle_range",
+    "deepmimic_deep_json", "bvh_5000_joints",
     "deepmimic_int_400_digits", "deepmimic_root_1e200", "vibe_root_8e9", "vibe_pose_1e308", "bvh_frames_5_rows_39",
     "deepmimic_loop_int",
 ]
@@ -324,7 +326,7 @@ def test_bounds_named_in_the_messages(outcomes):
     assert "posix.system" in msg["pickle_os_system"] or "os.system" in msg["pickle_os_system"]
     assert "max_depth" in msg["deepmimic_deep_json"] and "max_depth" in msg["pickle_deep"]
     assert "max_joints" in msg["bvh_5000_joints"]
-    assert "max_elements" in msg["smpl_pickle_nested_list"]
+    assert "max_elements" in msg["smpl_pickle_nested_list"] and "max_elements" in msg["smpl_pickle_range"]
     assert "max_angle_rad" in msg["npz_pose_1e308"] and "max_position_m" in msg["deepmimic_root_1e200"]
     assert "max_position_m" in msg["vibe_root_8e9"]
     assert "39" in msg["bvh_frames_5_rows_39"] and "Frames" in msg["bvh_frames_5_rows_39"]
