@@ -34,8 +34,8 @@ import numpy as np
 
 from .errors import FormatError
 
-__all__ = ["Limits", "DEFAULT", "ENV_VAR", "current", "using", "parse", "add_argument", "from_arguments", "check_count", "check_bytes", "check_magnitude",
-           "check_depth", "nested_size", "LimitError"]
+__all__ = ["Limits", "DEFAULT", "ENV_VAR", "current", "using", "parse", "add_argument", "from_arguments",
+           "check_count", "check_bytes", "check_magnitude", "check_depth", "nested_size", "LimitError"]
 
 _GiB = 1 << 30
 
