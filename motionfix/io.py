@@ -71,7 +71,7 @@ def reading(path: str | Path) -> Iterator[None]:
     except (MotionfixError, FileNotFoundError, PermissionError, IsADirectoryError):
         raise
     except _CONTENT_FAILURES + (np.linalg.LinAlgError, zipfile.BadZipFile) as e:
-        raise FormatError(path, f"cannot be read: {type(e).__name__}: {e or 'no details'} (an unchecked absurd "
+        raise FormatError(path, f"cannot be read: {type(e).__name__}: {str(e) or 'no details'} (an unchecked absurd "
                                 "value or size in the file; --debug shows where)") from e
     except ValueError as e:
         if str(path) in str(e):
