@@ -16,12 +16,14 @@
 """
 from __future__ import annotations
 
-import zipfile
+import tokenize
+
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from motionfix import limits as _limits
 from motionfix.errors import FormatError
 from motionfix.fileio import check_input_file
 from motionfix.motion import Motion, Observations
@@ -61,30 +63,14 @@ def sniff(path: Path) -> bool:
 
 
 def _npz_field(path: Path, name: str) -> Any:
-    """One member of an ``.npz``; object arrays are unpickled with the restricted unpickler."""
-    from .safe_pickle import loads
+    """One member of an ``.npz``, its size checked first; object arrays are unpickled with the restricted
+    unpickler."""
+    from .archive import NpzArchive
 
-    try:
-        with zipfile.ZipFile(path) as z:
-            with z.open(name + ".npy") as f:
-                version = np.lib.format.read_magic(f)
-                header = {(1, 0): np.lib.format.read_array_header_1_0,
-                          (2, 0): np.lib.format.read_array_header_2_0}.get(version)
-                if header is None:
-                    raise ValueError(f"unsupported .npy format version {version}")
-                shape, fortran, dtype = header(f)
-                data = f.read()
-    except KeyError:
-        raise FormatError(path, "missing field", field=name) from None
-    except (zipfile.BadZipFile, OSError, ValueError, EOFError) as e:
-        raise FormatError(path, f"unreadable .npz member ({e})", field=name) from None
-    if dtype.hasobject:
-        return loads(data, f"{path}:{name}")
-    count = int(np.prod(shape)) if shape else 1
-    if len(data) < count * dtype.itemsize:
-        raise FormatError(path, "truncated array", field=name)
-    a = np.frombuffer(data, dtype=dtype, count=count)
-    return a.reshape(shape[::-1]).T if fortran else a.reshape(shape)
+    with NpzArchive(path, objects=True) as z:
+        if name not in z:
+            raise FormatError(path, "missing field", field=name)
+        return z.read(name)
 
 
 def _fill_gaps(path: Path, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -119,12 +105,13 @@ def load(path: str | Path, *, fps: float = 30.0, skeleton: Skeleton | None = Non
     fps = float(fps)
     if not np.isfinite(fps) or fps <= 0 or fps > 1000:
         raise ValueError(f"{path}: fps must be in (0, 1000], got {fps}")
-    try:
-        x = np.load(path, allow_pickle=False)
+    try:  # memory-mapped: a header declaring more than the file holds fails here, before any allocation
+        x = np.load(path, allow_pickle=False, mmap_mode="r")
     except ValueError as e:
-        raise FormatError(path, f"not a numeric .npy array ({e})") from None
-    except (OSError, EOFError) as e:
-        raise FormatError(path, f"unreadable .npy (truncated or corrupt): {e}") from None
+        raise FormatError(path, f"unreadable .npy: truncated (its header declares more data than the file holds) "
+                                f"or not a numeric array: {e}") from None
+    except (OSError, EOFError, SyntaxError, tokenize.TokenError) as e:  # also a garbled header
+        raise FormatError(path, f"unreadable .npy (truncated or corrupt): {type(e).__name__}: {e}") from None
     if x.ndim != 3 or x.shape[1:] != (17, 3) or x.shape[0] < 1:
         raise FormatError(path, f"wrong shape {x.shape}, expected (N, 17, 3) Human3.6M joints")
     return from_h36m(path, x, fps, fmt="videopose3d", skeleton=skeleton,
@@ -137,13 +124,25 @@ def from_h36m(path: Path, x: np.ndarray, fps: float, *, fmt: str, assumptions: l
     gaps filled, bones rescaled to the humanoid's, rotations by inverse kinematics, the root held above the origin
     with the lowest foot point on y = 0 (``metadata["root"] == "absent"``: 3D-keypoint lifters give no trustworthy
     root trajectory). Shared by the VideoPose3D, MotionBERT and MHFormer/PoseFormer readers."""
-    x = np.asarray(x, float)
+    _limits.check_count(path, None, x.shape[0], "max_frames", "frames")
+    try:
+        x = np.array(x, float)
+    except (TypeError, ValueError) as e:
+        raise FormatError(path, f"not a numeric array ({x.dtype}): {e}") from None
+    with np.errstate(invalid="ignore"):
+        absurd = np.isfinite(x) & (np.abs(x) > _limits.current().max_position_m)
+    if absurd.any():
+        _limits.check_magnitude(path, None, x[absurd], "max_position_m", "joint position (metres)")
     x, conf = _fill_gaps(path, x)
     sk = skeleton or Skeleton.humanoid()
     w = axis_conversion("camera")
     world = (x - x[:, :1]) @ w.T  # root-relative: a lifter's root position is no trajectory
     named = {TO_HUMANOID[n]: world[:, i] for i, n in enumerate(H36M_JOINTS) if n in TO_HUMANOID}
-    scale = humanoid_leg_length(sk) / leg_length(named)
+    leg = leg_length(named)
+    if not np.isfinite(leg) or not 1e-3 <= leg <= 1e4:
+        raise FormatError(path, f"the legs (hip to knee to ankle) are {leg:g} m long: not a body (expected about "
+                                "0.8 m)")
+    scale = humanoid_leg_length(sk) / leg
     named = {k: v * scale for k, v in named.items()}
     fitted = rescale_to_humanoid(named, sk)
     fitted["head"] = fitted["neck"] + (named["head"] - named["neck"])
@@ -187,23 +186,28 @@ def load_2d(path: str | Path, *, video: str | None = None, fps: float = 30.0) ->
             raise FormatError(path, "expected {video: {'custom': [array (N, 17, 2)]}}", field="positions_2d")
         if video is None:
             if len(pos) > 1:
-                raise FormatError(path, f"several videos {sorted(pos)}; pass video=", field="positions_2d")
+                raise FormatError(path, f"several videos {sorted(map(str, pos))}; pass video=", field="positions_2d")
             video = next(iter(pos))
         if video not in pos:
-            raise FormatError(path, f"no video {video!r}; videos are {sorted(pos)}", field="positions_2d")
-        try:
-            a = np.asarray(pos[video]["custom"][0], float)
-        except (KeyError, IndexError, TypeError, ValueError):
-            raise FormatError(path, "expected {'custom': [array (N, 17, 2)]}", field=f"positions_2d.{video}") from None
-        if a.ndim != 3 or a.shape[1:] != (17, 2):
-            raise FormatError(path, f"wrong shape {a.shape}, expected (N, 17, 2)", field=f"positions_2d.{video}")
+            raise FormatError(path, f"no video {video!r}; videos are {sorted(map(str, pos))}", field="positions_2d")
+        entry = pos[video]
+        custom = entry.get("custom") if isinstance(entry, dict) else None
+        if not isinstance(custom, (list, tuple)) or not custom:
+            raise FormatError(path, "expected {'custom': [array (N, 17, 2)]}", field=f"positions_2d.{video}")
+        a = _frame_array(path, f"positions_2d.{video}", custom[0])
+        if a is None or a.ndim != 3 or a.shape[1:] != (17, 2):
+            raise FormatError(path, f"wrong shape {None if a is None else a.shape}, expected (N, 17, 2)",
+                              field=f"positions_2d.{video}")
+        _limits.check_count(path, f"positions_2d.{video}", a.shape[0], "max_frames", "frames")
         size = (0, 0)
         if "metadata" in keys:
             md = _npz_field(path, "metadata")
             md = md.item() if isinstance(md, np.ndarray) and md.shape == () else md
-            vm = md.get("video_metadata", {}).get(video, {}) if isinstance(md, dict) else {}
-            size = (int(vm.get("w", 0)), int(vm.get("h", 0)))
+            vms = md.get("video_metadata") if isinstance(md, dict) else None
+            vm = vms.get(video) if isinstance(vms, dict) else None
+            size = _image_size(path, vm) if isinstance(vm, dict) else (0, 0)
         conf = np.where(np.all(np.isfinite(a), axis=2), 1.0, 0.0)
+        a = np.where(conf[..., None] > 0, a, np.nan)
         assumptions.append("no detector confidences in data_2d_custom: confidence 1")
         return Keypoints2D(COCO_JOINTS, a, conf, fps, "COCO", (), size,
                            {"source": str(path), "format": "videopose3d_2d", "video": video,
@@ -211,6 +215,10 @@ def load_2d(path: str | Path, *, video: str | None = None, fps: float = 30.0) ->
     if {"keypoints", "boxes"} <= keys:
         boxes = _npz_field(path, "boxes")
         kps = _npz_field(path, "keypoints")
+        for name, v in (("boxes", boxes), ("keypoints", kps)):
+            if not isinstance(v, (list, tuple, np.ndarray)) or np.ndim(v) == 0:
+                raise FormatError(path, f"expected one entry per frame, got {type(v).__name__}", field=name)
+        _limits.check_count(path, "keypoints", len(kps), "max_frames", "frames")
         if len(boxes) != len(kps) or len(kps) == 0:
             raise FormatError(path, f"{len(boxes)} box frames vs {len(kps)} keypoint frames", field="keypoints")
         n = len(kps)
@@ -229,15 +237,22 @@ def load_2d(path: str | Path, *, video: str | None = None, fps: float = 30.0) ->
             if k.ndim != 3 or k.shape[1:] != (4, 17):
                 raise FormatError(path, f"wrong keypoint shape {k.shape}, expected (n, 4, 17)", field="keypoints",
                                   frame=t)
-            best = int(np.argmax(b[:, 4])) if b.shape[1] > 4 else 0
-            pts[t] = k[best, :2].T
-            conf[t] = np.clip(k[best, 3], 0.0, 1.0)
+            if b.ndim != 2 or b.shape[0] != k.shape[0]:
+                raise FormatError(path, f"boxes of shape {b.shape} for {k.shape[0]} keypoint sets", field="boxes",
+                                  frame=t)
+            score = np.nan_to_num(b[:, 4], nan=-np.inf) if b.shape[1] > 4 else np.zeros(len(b))
+            best = int(np.argmax(score))
+            c = np.nan_to_num(np.clip(k[best, 3], 0.0, 1.0), nan=0.0)
+            xy = k[best, :2].T
+            c[~np.all(np.isfinite(xy), axis=1)] = 0.0
+            pts[t] = np.where(c[:, None] > 0, xy, np.nan)
+            conf[t] = c
         size = (0, 0)
         if "metadata" in keys:
             md = _npz_field(path, "metadata")
             md = md.item() if isinstance(md, np.ndarray) and md.shape == () else md
             if isinstance(md, dict):
-                size = (int(md.get("w", 0)), int(md.get("h", 0)))
+                size = _image_size(path, md)
         missing = int((conf.sum(axis=1) == 0).sum())
         return Keypoints2D(COCO_JOINTS, pts, conf, fps, "COCO", (), size,
                            {"source": str(path), "format": "detectron2", "assumptions":

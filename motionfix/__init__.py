@@ -9,13 +9,14 @@ from ._version import __version__
 from .conventions import GRAVITY, UP_AXIS
 from .errors import FormatError, MotionfixError, SolveError, UnsafePickleError
 from .io import example_clips, example_path, load, save
+from .limits import Limits
 from .kinematics import Kinematics, forward_kinematics
 from .motion import Camera, Motion, Observations
 from .skeleton import Skeleton
 
 __all__ = [
     "Motion", "Observations", "Camera", "Skeleton", "Kinematics", "forward_kinematics",
-    "load", "save", "example_path", "example_clips",
+    "load", "save", "example_path", "example_clips", "Limits",
     "MotionfixError", "FormatError", "SolveError", "UnsafePickleError",
     "GRAVITY", "UP_AXIS", "__version__",
 ]
