@@ -282,12 +282,12 @@ def stream_contains(path: Path, needles: tuple[bytes, ...], limit: int = 32 << 2
             if magic[:1] == b"x" and len(magic) > 1 and (magic[0] * 256 + magic[1]) % 31 == 0:
                 z = zlib.decompressobj()
 
-                def chunks():
+                def chunks():  # at most 1 MB out per call: a zlib bomb inflates chunk by chunk, not at once
                     while True:
-                        raw = fh.read(1 << 20)
+                        raw = z.unconsumed_tail or fh.read(1 << 16)
                         if not raw:
                             return
-                        yield z.decompress(raw)
+                        yield z.decompress(raw, 1 << 20)
             else:
                 stream = (gzip.GzipFile(fileobj=fh) if magic.startswith(b"\x1f\x8b") else
                           bz2.BZ2File(fh) if magic.startswith(b"BZh") else

@@ -226,13 +226,13 @@ def load_2d(path: str | Path, *, video: str | None = None, fps: float = 30.0) ->
         conf = np.zeros((n, 17))
         for t in range(n):
             b, k = _person_class(boxes[t]), _person_class(kps[t])
-            if b is None or k is None or len(b) == 0 or len(k) == 0:
+            if not (_has_items(b) and _has_items(k)):
                 continue
+            b, k = _frame_array(path, "boxes", b, t), _frame_array(path, "keypoints", k, t)
             try:
-                b = np.asarray(b, float).reshape(len(b), -1)
-                k = np.asarray(k, float)
-            except (TypeError, ValueError):
-                raise FormatError(path, "boxes/keypoints are not numeric arrays", field="keypoints",
+                b = b.reshape(len(b), -1)
+            except ValueError:
+                raise FormatError(path, f"boxes of shape {b.shape} are not one row per box", field="boxes",
                                   frame=t) from None
             if k.ndim != 3 or k.shape[1:] != (4, 17):
                 raise FormatError(path, f"wrong keypoint shape {k.shape}, expected (n, 4, 17)", field="keypoints",
@@ -262,14 +262,52 @@ def load_2d(path: str | Path, *, video: str | None = None, fps: float = 30.0) ->
                             f"boxes); members are {sorted(keys)}")
 
 
+def _frame_array(path: Path, field: str, value: Any, frame: int | None = None) -> np.ndarray | None:
+    """A file's (nested) numbers as a float array, its size checked before it is built; None for None."""
+    if value is None:
+        return None
+    if isinstance(value, (str, bytes, dict)) or (isinstance(value, np.ndarray) and value.dtype.kind not in "biufO"):
+        raise FormatError(path, f"not numbers ({type(value).__name__})", field=field, frame=frame)
+    _limits.nested_size(path, field, value)
+    try:
+        return np.asarray(value, float)
+    except (TypeError, ValueError, OverflowError) as e:
+        raise FormatError(path, f"not numbers ({e})", field=field, frame=frame) from None
+
+
+def _image_size(path: Path, md: dict) -> tuple[int, int]:
+    out = []
+    for key in ("w", "h"):
+        v = md.get(key, 0)
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not 0 <= v <= 1e6:
+            raise FormatError(path, f"image {'width' if key == 'w' else 'height'} {v!r:.40} is not a pixel count",
+                              field=f"metadata.{key}")
+        out.append(int(v))
+    return out[0], out[1]
+
+
+def _has_items(x) -> bool:
+    """Whether a frame entry is a non-empty list or array (without converting a nested list to an array)."""
+    if isinstance(x, np.ndarray):
+        return x.ndim > 0 and len(x) > 0
+    return isinstance(x, (list, tuple)) and len(x) > 0
+
+
 def _person_class(entry):
     """A Detectron2 frame entry as ``infer_video_d2.py`` writes it, Detectron1-style per-class lists
     ``[[], person_array]`` (class 1 is the person), or already the person's array."""
     if entry is None:
         return None
-    if isinstance(entry, (list, tuple)) or (isinstance(entry, np.ndarray) and entry.dtype == object):
+    def empty(x) -> bool:  # without building an array of a (possibly huge) nested list
+        if x is None:
+            return True
+        if isinstance(x, np.ndarray):
+            return x.size == 0
+        return isinstance(x, (list, tuple)) and len(x) == 0
+
+    if isinstance(entry, (list, tuple)) or (isinstance(entry, np.ndarray) and entry.dtype == object and entry.ndim):
         items = list(entry)
-        if len(items) == 2 and (items[0] is None or np.size(items[0]) == 0):
+        if len(items) == 2 and empty(items[0]):
             return items[1]
         if not items:
             return None

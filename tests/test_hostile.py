@@ -38,7 +38,7 @@ MAX_RSS = 2 << 30
 #: Runs in the child: reads JSON [[name, path], ...] from argv, prints one JSON line per file.
 CHILD = r"""
 import json, os, resource, sys, time
-from motionfix.cli import main
+from motionfix.app.cli import main
 cases = json.loads(sys.argv[1])
 out_dir = sys.argv[2]
 for name, path in cases:
@@ -483,7 +483,7 @@ def test_clean_to_an_unwritable_folder_fails_before_the_solve(tmp_path, monkeypa
     import tempfile
 
     import trajopt
-    from motionfix.cli import main
+    from motionfix.app.cli import main
 
     def no_solve(*a, **k):
         raise AssertionError("the solve ran before the output folder was checked")
@@ -509,7 +509,7 @@ def test_clean_to_an_unwritable_folder_fails_before_the_solve(tmp_path, monkeypa
 def test_batch_records_hostile_files_as_format_errors(tmp_path):
     """Files that used to escape as IndexError / OverflowError / RecursionError / LinAlgError (recorded as ``error``)
     are ``format_error`` records naming the file."""
-    from motionfix.batch import clean_many
+    from motionfix.app.batch import clean_many
 
     walk = mf.load("example:walk")
     from data_formats import smpl
