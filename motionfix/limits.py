@@ -191,7 +191,8 @@ class LimitError(FormatError):
         self.limit = limit
         shown = _show(getattr(current(), limit))
         super().__init__(path, f"{message}: exceeds the limit {limit}={shown} (if the file is genuine, raise it: "
-                               f"{ENV_VAR}={limit}=... on the command line, Limits({limit}=...) in the API)",
+                               f"--limit {limit}=... or {ENV_VAR}={limit}=... on the command line, "
+                               f"Limits({limit}=...) in the API)",
                          field=field, frame=frame)
 
 

@@ -52,7 +52,10 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     keep_freed_memory()  # a long numerical run: keep freed arrays' memory for reuse (motionfix.allocator)
     try:
-        code = args.func(args)
+        from .inputs import applied_limits
+
+        with applied_limits(args):
+            code = args.func(args)
         return 0 if code is None else int(code)
     except KeyboardInterrupt:
         print("motionfix: interrupted", file=sys.stderr)

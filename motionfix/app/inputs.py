@@ -16,6 +16,7 @@ options (:func:`add_reader_arguments`):
 """
 from __future__ import annotations
 
+import contextlib
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,7 +26,7 @@ import numpy as np
 
 from motionfix.motion import Camera, Motion
 
-__all__ = ["add_reader_arguments", "reader_options", "read_inputs", "read_input", "Input", "attach_keypoints",
+__all__ = ["add_reader_arguments", "applied_limits", "reader_options", "read_inputs", "read_input", "Input", "attach_keypoints",
            "default_camera", "output_for_track"]
 
 
@@ -48,6 +49,34 @@ def add_reader_arguments(p) -> None:
                    help="calibration of the --keypoints camera (OpenCV TOML/JSON or Qualisys .qca.txt; #NAME picks "
                         "one camera) [default: a stated guess: image size, focal length = image diagonal, pose "
                         "fitted to the keypoints]")
+    from motionfix import limits
+
+    limits.add_argument(g)
+
+
+@contextlib.contextmanager
+def applied_limits(args):
+    """Within the block, the ``--limit NAME=VALUE`` values are in force for this process and the worker processes
+    it starts (through ``MOTIONFIX_LIMITS``, which :mod:`motionfix.limits` reads; restored afterwards); ValueError
+    naming a bad value."""
+    import os
+
+    from motionfix import limits
+
+    values = getattr(args, "limit", None) or []
+    if not values:
+        yield
+        return
+    limits.from_arguments(values)  # checks every value first
+    before = os.environ.get(limits.ENV_VAR)
+    os.environ[limits.ENV_VAR] = ",".join(filter(None, [(before or "").strip(), *values]))
+    try:
+        yield
+    finally:
+        if before is None:
+            os.environ.pop(limits.ENV_VAR, None)
+        else:
+            os.environ[limits.ENV_VAR] = before
 
 
 def reader_options(args) -> dict:

@@ -50,6 +50,9 @@ def run(args) -> int:
     if args.track == "all" or args.keypoints or args.camera:
         raise ValueError("batch reads one motion per clip: --track all, --keypoints and --camera are per-clip "
                          "options of motionfix clean")
+    from motionfix.fileio import check_output_dir
+
+    check_output_dir(args.output, inputs=args.inputs, create=True)  # before any clip: exists or made, writable
     read = reader_options(args)
     if args.format:
         read["format"] = args.format

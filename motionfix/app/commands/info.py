@@ -5,7 +5,7 @@ import json
 
 import numpy as np
 
-from ..inputs import add_reader_arguments, reader_options
+from ..inputs import add_reader_arguments
 
 ORDER = 10
 
@@ -40,15 +40,31 @@ def summarize(motion) -> dict:
         "foot_height_max_m": float(feet.max()),
         "lowest_body_point_m": float(fk.lowest_points.min()),
         "mean_confidence": float(motion.confidence.mean()),
+        "root": str(motion.metadata.get("root", "world")),
+        "keypoints2d": sorted(motion.observations.keypoints2d),
         "assumptions": list(motion.metadata.get("assumptions", ())),
         "warnings": list(motion.metadata.get("warnings", ())),
     }
 
 
-def run(args) -> int:
-    from motionfix import load
+def _plain(v):
+    return v.item() if hasattr(v, "item") else v
 
-    s = summarize(load(args.file, format=args.format, **reader_options(args)))
+
+def run(args) -> int:
+    from ..inputs import read_inputs
+
+    inputs = read_inputs(args.file, args)
+    if len(inputs) > 1:  # --track all
+        docs = [{"track": _plain(i.track), **summarize(i.motion)} for i in inputs]
+        if args.json:
+            print(json.dumps(docs, indent=2))
+        else:
+            for d in docs:
+                print(f"track {d['track']}: {d['frames']} frames at {d['fps']:.4g} fps, root path "
+                      f"{d['root_path_length_m']:.3f} m, mean confidence {d['mean_confidence']:.3f}")
+        return 0
+    s = summarize(inputs[0].motion)
     if args.json:
         print(json.dumps(s, indent=2))
         return 0
@@ -60,6 +76,9 @@ def run(args) -> int:
     print(f"foot height:     min {s['foot_height_min_m']:.3f} m, max {s['foot_height_max_m']:.3f} m "
           f"(lowest body point {s['lowest_body_point_m']:.3f} m)")
     print(f"confidence:      mean {s['mean_confidence']:.3f}")
+    print(f"root:            {s['root']} (world: a trajectory to trust; camera, absent: recovered by the cleaner)")
+    if s["keypoints2d"]:
+        print(f"2D keypoints:    {len(s['keypoints2d'])} joints observed through a camera")
     for a in s["assumptions"]:
         print(f"assumption:      {a}")
     for w in s["warnings"]:
