@@ -1,9 +1,10 @@
 """Quality of ``trajopt.clean`` against the filter baselines on ``motionfix bench`` (ground-truth mode).
 
-Run: ``OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 python benchmarks/bench_clean_quality.py [--seeds N]``; writes
-``bench_clean_quality.md`` / ``.json`` beside this file: the bench table (every clip shipped with PyBullet, resampled
-to 30 fps, corrupted by ``motionfix.noise.corrupt``, scored against the clean clip with its contacts and the floor
-``y = 0``) and a check of the issue's quality targets, measured side by side in the same run.
+Run: ``OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 python benchmarks/bench_clean_quality.py [--seeds N] [--noise
+independent]``; writes ``bench_clean_quality.md`` / ``.json`` (``bench_clean_quality_independent.*`` for the second
+noise model) beside this file: the bench table (every clip shipped with PyBullet, resampled to 30 fps, corrupted by
+the noise model of :data:`motionfix.noise.NOISE_MODELS`, scored against the clean clip with its contacts and the floor
+``y = 0``) and a check of the issues' quality targets (5 and 26), measured side by side in the same run.
 """
 from __future__ import annotations
 
@@ -47,6 +48,13 @@ def targets(table: dict, name: str = "trajopt") -> list[tuple[str, bool, str]]:
         ("no frame deeper than 1 cm", t["penetration_max_mm"] <= 10.0, f"max {t['penetration_max_mm']:.2f} mm"),
         ("no joint-limit violation", t["joint_limit_violation_share"] == 0.0,
          f"share {t['joint_limit_violation_share']:.3f}, max excess {t['joint_limit_violation_rad']:.4f} rad"),
+        ("angular speed p95 within 10 % of the ground truth's (issue 26)",
+         abs(t["angular_velocity_p95_rad_per_s"] / ref["angular_velocity_p95_rad_per_s"] - 1) <= 0.10,
+         f"{t['angular_velocity_p95_rad_per_s']:.2f} vs ground truth {ref['angular_velocity_p95_rad_per_s']:.2f} rad/s"),
+        ("label-free skating <= ground truth + 1 mm/frame (issue 26)",
+         t["foot_skating_label_free_mm_per_frame"] <= ref["foot_skating_label_free_mm_per_frame"] + 1.0,
+         f"{t['foot_skating_label_free_mm_per_frame']:.2f} vs ground truth "
+         f"{ref['foot_skating_label_free_mm_per_frame']:.2f} mm/frame"),
     ]
 
 
@@ -54,15 +62,18 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=1)
     ap.add_argument("--clips", nargs="*", default=None)
-    ap.add_argument("--out", default=str(HERE / "bench_clean_quality"))
+    ap.add_argument("--noise", choices=("calibrated", "independent"), default="calibrated")
+    ap.add_argument("--out", default=None, help="output base path (default: bench_clean_quality[_independent])")
     args = ap.parse_args(argv)
+    if args.out is None:
+        args.out = str(HERE / ("bench_clean_quality" + ("" if args.noise == "calibrated" else "_" + args.noise)))
     from motionfix.app.bench import bench, register_cleaner
 
     register_cleaner("trajopt_kinematic", _kinematic)
-    result = bench(cleaners=list(CLEANERS), clips=args.clips, seeds=args.seeds)
+    result = bench(cleaners=list(CLEANERS), clips=args.clips, seeds=args.seeds, noise=args.noise)
     md = result.to_markdown() if hasattr(result, "to_markdown") else str(result)
     rows = {r.cleaner: r.metrics for r in result.rows}
-    lines = [md, "", "## Quality targets (issue 5)", ""]
+    lines = [md, "", "## Quality targets (issues 5 and 26)", ""]
     for cleaner in ("trajopt", "trajopt_kinematic"):
         lines.append(f"{cleaner}:")
         if rows.get(cleaner):

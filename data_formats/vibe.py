@@ -110,6 +110,91 @@ def track_ids(path: str | Path) -> list:
     return sorted(tracks, key=lambda k: -len(np.atleast_1d(tracks[k].get("frame_ids", ()))))
 
 
+def _choose_track(path: Path, tracks: dict, track: Any) -> Any:
+    """The track id to read: ``track`` (also given as a string), or the longest track."""
+    if track is None:
+        return max(tracks, key=lambda k: _length(tracks[k].get("frame_ids")))
+    if track in tracks:
+        return track
+    alt = {str(k): k for k in tracks}
+    if str(track) not in alt:
+        raise FormatError(path, f"no track {track!r}; tracks are {sorted(map(str, tracks))}", field="track")
+    return alt[str(track)]
+
+
+def _frame_ids(path: Path, tr: dict, track: Any) -> np.ndarray:
+    """(n,) the track's frame ids, int64, strictly increasing, their span and gaps within the limits."""
+    ids_field = f"{track}.frame_ids"
+    frame_ids = smpl.numeric(path, ids_field, tr["frame_ids"], "(n,) integer frame ids").ravel()
+    n = len(frame_ids)
+    if n == 0:
+        raise FormatError(path, "track has no frames", field=ids_field)
+    _limits.check_count(path, ids_field, n, "max_frames", "frames")
+    if not np.all(np.isfinite(frame_ids)) or np.any(frame_ids != np.round(frame_ids)):
+        raise FormatError(path, "frame ids must be integers", field=ids_field)
+    if np.any(np.abs(frame_ids) > 2.0 ** 52):
+        raise FormatError(path, f"frame id {frame_ids[np.argmax(np.abs(frame_ids))]:.0f} is absurd", field=ids_field)
+    frame_ids = frame_ids.astype(np.int64)
+    if np.any(np.diff(frame_ids) <= 0):
+        i = int(np.flatnonzero(np.diff(frame_ids) <= 0)[0]) + 1
+        raise FormatError(path, "frame ids must be strictly increasing", field=ids_field, frame=i)
+    span = int(frame_ids[-1] - frame_ids[0]) + 1
+    ids = f"frame ids {frame_ids[0]}..{frame_ids[-1]}"
+    _limits.check_count(path, ids_field, span, "max_frames", ids + " span {n} frames")
+    _limits.check_count(path, ids_field, span - n, "max_created_frames", ids + " leave {n} missing frames to fill")
+    return frame_ids
+
+
+def _intrinsics(path: Path, track: Any, tr: dict, orig_cam: np.ndarray, image_size, focal_length,
+                assumptions: list[str]) -> tuple[float, float, float]:
+    """``(width, height, focal length)`` in pixels: given, or inferred (the image from ``pred_cam``, ``bboxes`` and
+    ``orig_cam``, the focal length as the image diagonal), each stated in ``assumptions``."""
+    n = len(orig_cam)
+    if image_size is None:
+        pred_cam = _field(path, track, tr, "pred_cam", (n, 3), f"({n}, 3) s, tx, ty (or pass image_size)")
+        bboxes = _field(path, track, tr, "bboxes", (n, 4), f"({n}, 4) cx, cy, w, h (or pass image_size)")
+        width, height = image_size_from_cameras(pred_cam, orig_cam, bboxes)
+        if not (np.isfinite(width) and np.isfinite(height)) or width <= 0 or height <= 0:
+            raise FormatError(path, "cannot infer the image size from pred_cam/bboxes/orig_cam; pass image_size",
+                              field=f"{track}.orig_cam")
+        assumptions.append(f"image size {width:.0f} x {height:.0f} px inferred from pred_cam, bboxes and orig_cam")
+    else:
+        width, height = (float(v) for v in image_size)
+        if width <= 0 or height <= 0:
+            raise ValueError(f"image_size must be positive, got {image_size}")
+    if focal_length is None:
+        focal_length = float(np.hypot(width, height))
+        assumptions.append(f"focal length {focal_length:.0f} px assumed (the image diagonal; pass focal_length=)")
+    else:
+        focal_length = float(focal_length)
+        if not np.isfinite(focal_length) or focal_length <= 0:
+            raise ValueError(f"focal_length must be positive, got {focal_length}")
+        assumptions.append(f"focal length {focal_length:g} px (given)")
+    return width, height, focal_length
+
+
+def _observations(path: Path, track: Any, tr: dict, root_world: np.ndarray, scale: float, w: np.ndarray, on_grid,
+                  conf: np.ndarray, cam: Camera, assumptions: list[str]) -> Observations:
+    """``joints3d`` (camera frame, relative to the root) moved to the world at ``root_world`` (n, 3) and
+    ``joints2d_img_coord`` as the humanoid's observations through ``cam``, on the full frame grid (``on_grid``)."""
+    n = len(root_world)
+    points3d, conf3d, kp2d, conf2d = {}, {}, {}, {}
+    if tr.get("joints3d") is not None:
+        j3 = _field(path, track, tr, "joints3d", (n, 49, 3), f"({n}, 49, 3) metres")
+        _limits.check_magnitude(path, f"{track}.joints3d", j3, "max_position_m", "joint position (metres)")
+        world_pts = scale * (j3 @ w.T) + root_world[:, None, :]
+        for src, name in TO_HUMANOID.items():
+            points3d[name] = on_grid(world_pts[:, SPIN_JOINTS.index(src)])
+            conf3d[name] = conf
+    if tr.get("joints2d_img_coord") is not None:
+        j2 = _field(path, track, tr, "joints2d_img_coord", (n, 49, 2), f"({n}, 49, 2) pixels")
+        for src, name in TO_HUMANOID.items():
+            kp2d[name] = on_grid(j2[:, SPIN_JOINTS.index(src)])
+            conf2d[name] = conf
+        assumptions.append("2D keypoints are VIBE's reprojected joints (joints2d_img_coord), confidence 1")
+    return Observations(points3d, conf3d, kp2d, conf2d, cam)
+
+
 def load(path: str | Path, *, track: Any = None, fps: float = 30.0, focal_length: float | None = None,
          image_size: tuple[float, float] | None = None, camera_height: float | None = None,
          skeleton: Skeleton | None = None) -> Motion:
@@ -138,35 +223,13 @@ def load(path: str | Path, *, track: Any = None, fps: float = 30.0, focal_length
     if not np.isfinite(fps) or fps <= 0 or fps > 1000:
         raise ValueError(f"{path}: fps must be in (0, 1000], got {fps}")
     tracks = read_tracks(path)
-    if track is None:
-        track = max(tracks, key=lambda k: _length(tracks[k].get("frame_ids")))
-    elif track not in tracks:
-        alt = {str(k): k for k in tracks}
-        if str(track) not in alt:
-            raise FormatError(path, f"no track {track!r}; tracks are {sorted(map(str, tracks))}", field="track")
-        track = alt[str(track)]
+    track = _choose_track(path, tracks, track)
     tr = tracks[track]
     for key in _REQUIRED:
         if key not in tr or tr[key] is None:
             raise FormatError(path, f"missing field (expected {_REQUIRED[key]})", field=f"{track}.{key}")
-    ids_field = f"{track}.frame_ids"
-    frame_ids = smpl.numeric(path, ids_field, tr["frame_ids"], "(n,) integer frame ids").ravel()
+    frame_ids = _frame_ids(path, tr, track)
     n = len(frame_ids)
-    if n == 0:
-        raise FormatError(path, "track has no frames", field=ids_field)
-    _limits.check_count(path, ids_field, n, "max_frames", "frames")
-    if not np.all(np.isfinite(frame_ids)) or np.any(frame_ids != np.round(frame_ids)):
-        raise FormatError(path, "frame ids must be integers", field=ids_field)
-    if np.any(np.abs(frame_ids) > 2.0 ** 52):
-        raise FormatError(path, f"frame id {frame_ids[np.argmax(np.abs(frame_ids))]:.0f} is absurd", field=ids_field)
-    frame_ids = frame_ids.astype(np.int64)
-    if np.any(np.diff(frame_ids) <= 0):
-        i = int(np.flatnonzero(np.diff(frame_ids) <= 0)[0]) + 1
-        raise FormatError(path, "frame ids must be strictly increasing", field=ids_field, frame=i)
-    span = int(frame_ids[-1] - frame_ids[0]) + 1
-    ids = f"frame ids {frame_ids[0]}..{frame_ids[-1]}"
-    _limits.check_count(path, ids_field, span, "max_frames", ids + " span {n} frames")
-    _limits.check_count(path, ids_field, span - n, "max_created_frames", ids + " leave {n} missing frames to fill")
     pose = _field(path, track, tr, "pose", (n, 72), f"({n}, 72) SMPL axis-angle")
     _limits.check_magnitude(path, f"{track}.pose", pose, "max_angle_rad", "axis-angle component (radians)")
     orig_cam = _field(path, track, tr, "orig_cam", (n, 4), f"({n}, 4) sx, sy, tx, ty")
@@ -177,26 +240,7 @@ def load(path: str | Path, *, track: Any = None, fps: float = 30.0, focal_length
                    "SMPL neutral body proportions (betas not used for the rotations)",
                    "camera axes (x right, y down, z forward) turned 180 degrees about x to y-up; camera assumed level"]
     warnings: list[str] = []
-    if image_size is None:
-        pred_cam = _field(path, track, tr, "pred_cam", (n, 3), f"({n}, 3) s, tx, ty (or pass image_size)")
-        bboxes = _field(path, track, tr, "bboxes", (n, 4), f"({n}, 4) cx, cy, w, h (or pass image_size)")
-        width, height = image_size_from_cameras(pred_cam, orig_cam, bboxes)
-        if not (np.isfinite(width) and np.isfinite(height)) or width <= 0 or height <= 0:
-            raise FormatError(path, "cannot infer the image size from pred_cam/bboxes/orig_cam; pass image_size",
-                              field=f"{track}.orig_cam")
-        assumptions.append(f"image size {width:.0f} x {height:.0f} px inferred from pred_cam, bboxes and orig_cam")
-    else:
-        width, height = (float(v) for v in image_size)
-        if width <= 0 or height <= 0:
-            raise ValueError(f"image_size must be positive, got {image_size}")
-    if focal_length is None:
-        focal_length = float(np.hypot(width, height))
-        assumptions.append(f"focal length {focal_length:.0f} px assumed (the image diagonal; pass focal_length=)")
-    else:
-        focal_length = float(focal_length)
-        if not np.isfinite(focal_length) or focal_length <= 0:
-            raise ValueError(f"focal_length must be positive, got {focal_length}")
-        assumptions.append(f"focal length {focal_length:g} px (given)")
+    width, height, focal_length = _intrinsics(path, track, tr, orig_cam, image_size, focal_length, assumptions)
     assumptions.append("root depth from the weak-perspective scale: depth = 2 f / (sx W)")
     trans = camera_translation(orig_cam, focal_length, width)
     _limits.check_magnitude(path, f"{track}.orig_cam", trans, "max_position_m",
@@ -250,22 +294,8 @@ def load(path: str | Path, *, track: Any = None, fps: float = 30.0, focal_length
                  rotation=w.T, translation=-w.T @ centre, width=int(round(width)), height=int(round(height)))
 
     # ---- observations
-    conf = observed.astype(float)
-    points3d, conf3d, kp2d, conf2d = {}, {}, {}, {}
-    if tr.get("joints3d") is not None:
-        j3 = _field(path, track, tr, "joints3d", (n, 49, 3), f"({n}, 49, 3) metres")
-        _limits.check_magnitude(path, f"{track}.joints3d", j3, "max_position_m", "joint position (metres)")
-        world_pts = scale * ((j3 + trans[:, None, :]) @ w.T) + centre
-        for src, name in TO_HUMANOID.items():
-            points3d[name] = on_grid(world_pts[:, SPIN_JOINTS.index(src)])
-            conf3d[name] = conf
-    if tr.get("joints2d_img_coord") is not None:
-        j2 = _field(path, track, tr, "joints2d_img_coord", (n, 49, 2), f"({n}, 49, 2) pixels")
-        for src, name in TO_HUMANOID.items():
-            kp2d[name] = on_grid(j2[:, SPIN_JOINTS.index(src)])
-            conf2d[name] = conf
-        assumptions.append("2D keypoints are VIBE's reprojected joints (joints2d_img_coord), confidence 1")
-    obs = Observations(points3d, conf3d, kp2d, conf2d, cam)
+    obs = _observations(path, track, tr, scale * (trans @ w.T) + centre, scale, w, on_grid, observed.astype(float),
+                        cam, assumptions)
     meta = motion.metadata_dict()
     meta.update(assumptions=assumptions, warnings=warnings, fidelity=fidelity)
     if len(tracks) > 1:
