@@ -132,6 +132,64 @@ def _events(rng: np.random.Generator, n: int, fps: float, rate_hz: float, length
     return out
 
 
+def _limb_events(rng: np.random.Generator, joints: dict, sk, n: int, fps: float, config: "NoiseConfig",
+                 level: float) -> list[dict]:
+    """Swap left/right limb chains or turn one limb joint wildly for short events, in ``joints`` (replaced arrays,
+    never written in place); the events as records."""
+    events = []
+    for start, stop in _events(rng, n, fps, config.limb_event_rate_hz * level, config.limb_event_frames):
+        if rng.random() < 0.5:
+            chain = LIMB_CHAINS[int(rng.integers(len(LIMB_CHAINS)))]
+            names = [(f"left_{p}", f"right_{p}") for p in chain]
+            names = [(a, b) for a, b in names if a in joints and b in joints]
+            for a, b in names:
+                ja, jb = joints[a].copy(), joints[b].copy()
+                ja[start:stop], jb[start:stop] = joints[b][start:stop], joints[a][start:stop]
+                joints[a], joints[b] = ja, jb
+            events.append({"kind": "swap", "joints": [x for pair in names for x in pair], "frames": [start, stop]})
+        else:
+            limb = [j.name for j in sk.movable if any(j.name.endswith(p) for c in LIMB_CHAINS for p in c)]
+            if not limb:
+                continue
+            name = limb[int(rng.integers(len(limb)))]
+            angle = float(rng.uniform(*config.wild_angle_rad))
+            v = joints[name].copy()
+            if v.ndim == 2:
+                axis = rng.standard_normal(3)
+                axis /= np.linalg.norm(axis)
+                v[start:stop] = rot.multiply(v[start:stop], rot.from_rotvec(angle * axis))
+            else:
+                v[start:stop] = v[start:stop] + angle * rng.choice([-1.0, 1.0])
+            joints[name] = v
+            events.append({"kind": "wild", "joints": [name], "angle_rad": angle, "frames": [start, stop]})
+    return events
+
+
+def _drop_frames(rng: np.random.Generator, noisy: Motion, n: int, fps: float, config: "NoiseConfig",
+                 level: float) -> tuple[Motion, np.ndarray]:
+    """``(motion, dropped (n,) bool)``: short runs of frames dropped and re-interpolated from their neighbours."""
+    dropped = np.zeros(n, bool)
+    for start, stop in _events(rng, n, fps, config.drop_rate_hz * level, config.dropped_frames):
+        dropped[start:stop] = True
+    if dropped.all():
+        dropped[0] = False
+    if dropped.any():
+        from .resample import interpolate_frames
+
+        keep = np.flatnonzero(~dropped)
+        kept = noisy.replace(root_position=noisy.root_position[keep], root_rotation=noisy.root_rotation[keep],
+                             joint_rotations={k: v[keep] for k, v in noisy.joint_rotations.items()},
+                             confidence=noisy.confidence[keep], observations=None)
+        if len(keep) == 1:
+            idx = np.zeros(n, int)
+            noisy = kept.replace(root_position=kept.root_position[idx], root_rotation=kept.root_rotation[idx],
+                                 joint_rotations={k: v[idx] for k, v in kept.joint_rotations.items()},
+                                 confidence=kept.confidence[idx])
+        else:
+            noisy = interpolate_frames(kept, keep / fps, np.arange(n) / fps, fps)
+    return noisy, dropped
+
+
 def corrupt(motion: Motion, seed: int = 0, level: float = 1.0, config: NoiseConfig = NoiseConfig()) -> Motion:
     """``motion`` corrupted like a monocular estimate (see the module docstring for the model and its calibration).
 
@@ -166,32 +224,7 @@ def corrupt(motion: Motion, seed: int = 0, level: float = 1.0, config: NoiseConf
     root_rot = rot.multiply(motion.root_rotation, rot.from_rotvec(delta))
 
     # 2. flipped / wild limbs
-    events = []
-    for start, stop in _events(rng, n, fps, config.limb_event_rate_hz * level, config.limb_event_frames):
-        if rng.random() < 0.5:
-            chain = LIMB_CHAINS[int(rng.integers(len(LIMB_CHAINS)))]
-            names = [(f"left_{p}", f"right_{p}") for p in chain]
-            names = [(a, b) for a, b in names if a in joints and b in joints]
-            for a, b in names:
-                ja, jb = joints[a].copy(), joints[b].copy()
-                ja[start:stop], jb[start:stop] = joints[b][start:stop], joints[a][start:stop]
-                joints[a], joints[b] = ja, jb
-            events.append({"kind": "swap", "joints": [x for pair in names for x in pair], "frames": [start, stop]})
-        else:
-            limb = [j.name for j in sk.movable if any(j.name.endswith(p) for c in LIMB_CHAINS for p in c)]
-            if not limb:
-                continue
-            name = limb[int(rng.integers(len(limb)))]
-            angle = float(rng.uniform(*config.wild_angle_rad))
-            v = joints[name].copy()
-            if v.ndim == 2:
-                axis = rng.standard_normal(3)
-                axis /= np.linalg.norm(axis)
-                v[start:stop] = rot.multiply(v[start:stop], rot.from_rotvec(angle * axis))
-            else:
-                v[start:stop] = v[start:stop] + angle * rng.choice([-1.0, 1.0])
-            joints[name] = v
-            events.append({"kind": "wild", "joints": [name], "angle_rad": angle, "frames": [start, stop]})
+    events = _limb_events(rng, joints, sk, n, fps, config, level)
 
     # 3. root translation: jitter, depth drift, scale error, skating wobble, sink / float
     rp = np.asarray(motion.root_position, float)
@@ -215,26 +248,8 @@ def corrupt(motion: Motion, seed: int = 0, level: float = 1.0, config: NoiseConf
     noisy = motion.replace(root_position=new_rp, root_rotation=root_rot, joint_rotations=joints)
 
     # 4. dropped frames, re-interpolated from their neighbours
-    dropped = np.zeros(n, bool)
-    for start, stop in _events(rng, n, fps, config.drop_rate_hz * level, config.dropped_frames):
-        dropped[start:stop] = True
-    if dropped.all():
-        dropped[0] = False
-    if dropped.any():
-        from .resample import interpolate_frames
-
-        keep = np.flatnonzero(~dropped)
-        kept = noisy.replace(root_position=noisy.root_position[keep], root_rotation=noisy.root_rotation[keep],
-                             joint_rotations={k: v[keep] for k, v in noisy.joint_rotations.items()},
-                             confidence=noisy.confidence[keep], observations=None)
-        if len(keep) == 1:
-            idx = np.zeros(n, int)
-            noisy = kept.replace(root_position=kept.root_position[idx], root_rotation=kept.root_rotation[idx],
-                                 joint_rotations={k: v[idx] for k, v in kept.joint_rotations.items()},
-                                 confidence=kept.confidence[idx])
-        else:
-            noisy = interpolate_frames(kept, keep / fps, np.arange(n) / fps, fps)
-        conf[dropped] = 0.0
+    noisy, dropped = _drop_frames(rng, noisy, n, fps, config, level)
+    conf[dropped] = 0.0
 
     meta["noise"] = {"model": "motionfix.noise.corrupt", "seed": int(seed), "level": level,
                      "config": asdict(config), "limb_events": events, "sink_m": float(sink),
