@@ -1,6 +1,7 @@
 """Real estimates, no ground truth: label-free figures of the raw input, each baseline filter and ``trajopt.clean``.
 
-For every shared real clip (the ASAP/TRAM SMPL estimates, the treadmill network output, the MotionBERT SMPL mesh),
+For every shared real clip (the ASAP/TRAM SMPL estimates, the treadmill network output, video2bvh's dance BVH, and
+the root-relative MHFormer and MotionBERT 3D keypoints, whose root the cleaner recovers),
 :func:`motionfix.figures.score_estimate` scores the raw input, Butterworth, Savitzky-Golay (its best window),
 Gaussian and One-Euro, and the cleaned motion on label-free skating, penetration, the dynamics residual with each
 motion's own contacts and jitter, with the plausibility checks against the input; the verdict is that of
@@ -15,7 +16,7 @@ import argparse
 import json
 from pathlib import Path
 
-DATA = Path("/work/shared/data")
+DATA = Path(__file__).resolve().parents[2] / "shared" / "data"  # the shared/ folder beside the checkout
 CLIPS = {
     "tram_squat": DATA / "asap_tram_smpl/video_squat_level1_filter_amass.npz",
     "tram_walk": DATA / "asap_tram_smpl/video_walk_level1_filter_amass.npz",
@@ -25,6 +26,9 @@ CLIPS = {
     "tram_kobe": DATA / "asap_tram_smpl/video_Kobe_level1_amass.npz",
     "tram_bolt": DATA / "asap_tram_smpl/video_Bolt_level1_amass.npz",
     "treadmill_raw": DATA / "openpose_treadmill/demo_video_1/raw.bvh",
+    "video2bvh_dance": DATA / "video2bvh_dance/cxk.bvh",
+    "mhformer_turn": DATA / "mhformer_turnbody/output_keypoints_3d.npz",
+    "motionbert_cycling": DATA / "motionbert_cycling/X3D_unsmoothed.npy",
 }
 
 

@@ -40,7 +40,7 @@ import trajopt
 
 BODY_SUPPORTED = ("crawl", "roll", "getup_facedown", "getup_faceup", "cartwheel")
 FLIGHT_HEIGHT = 0.03
-DATA = Path("/work/shared/data")
+DATA = Path(__file__).resolve().parents[2] / "shared" / "data"  # the shared/ folder beside the checkout
 REAL = {"videopose3d_dance": DATA / "video2bvh_dance/3d_pose.npy",
         "mhformer_turnbody": DATA / "mhformer_turnbody/output_keypoints_3d.npz",
         "motionbert_cycling": DATA / "motionbert_cycling/X3D_unsmoothed.npy"}
