@@ -31,19 +31,24 @@ def _load(path, format, options) -> Motion:
     from data_formats import reader_for
     from .fileio import check_input_file
 
+    import inspect
+
     p = check_input_file(resolve(path), allow_dir=True)
     module = reader_for(p, format=format)
-    if options:
-        import inspect
-
-        params = inspect.signature(module.load).parameters
-        if not any(v.kind is v.VAR_KEYWORD for v in params.values()):
-            bad = sorted(set(options) - set(params))
-            if bad:
-                fmt = module.__name__.rsplit(".", 1)[-1]
-                raise ValueError(f"{p}: option(s) {', '.join(bad)} do not apply to {fmt} files")
+    params = inspect.signature(module.load).parameters
+    if options and not any(v.kind is v.VAR_KEYWORD for v in params.values()):
+        bad = sorted(set(options) - set(params))
+        if bad:
+            fmt = module.__name__.rsplit(".", 1)[-1]
+            raise ValueError(f"{p}: option(s) {', '.join(bad)} do not apply to {fmt} files")
     with reading(p):
-        return module.load(p, **options)
+        motion = module.load(p, **options)
+    fps = params.get("fps")
+    if fps is not None and isinstance(fps.default, (int, float)) and "fps" not in options:
+        # a format that stores no frame rate (its reader's fps has a numeric default): say so where users look
+        motion = motion.with_note("warnings", f"{p.name} stores no frame rate: {fps.default:g} fps assumed (declare "
+                                              "the video's rate with --fps, or fps= in the API)")
+    return motion
 
 
 #: Failures that a reader's own checks should have caught, but that only bad content produces (not a bug in the

@@ -124,3 +124,11 @@ def test_limit_flag_and_debug_after_the_subcommand(capsys):
     capsys.readouterr()
     with pytest.raises(Exception, match="max_frames"):
         main(["info", "example:walk", "--limit", "max_frames=10", "--debug"])  # the traceback, not one line
+
+
+def test_a_format_without_a_frame_rate_warns_until_it_is_declared():
+    lifter = DATA / "motionbert_cycling" / "X3D_unsmoothed.npy"
+    warned = " ".join(mf.load(lifter).metadata["warnings"])
+    assert "stores no frame rate: 30 fps assumed" in warned and "--fps" in warned
+    assert not any("frame rate" in w for w in mf.load(lifter, fps=25).metadata["warnings"])
+    assert not any("frame rate" in w for w in mf.load("example:walk").metadata.get("warnings", ()))
