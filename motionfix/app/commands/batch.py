@@ -52,12 +52,17 @@ def run(args) -> int:
                          "options of motionfix clean")
     from motionfix.fileio import check_output_dir
 
+    config = args.config
+    if config is not None:  # a bad config file is an error before anything is made
+        from trajopt import CleanConfig
+
+        config = CleanConfig.load(config)
     check_output_dir(args.output, inputs=args.inputs, create=True)  # before any clip: exists or made, writable
     read = reader_options(args)
     if args.format:
         read["format"] = args.format
     inputs = args.inputs[0] if len(args.inputs) == 1 else args.inputs
-    result = clean_many(inputs, args.output, args.config, engine=args.engine, workers=args.workers, report=args.report,
+    result = clean_many(inputs, args.output, config, engine=args.engine, workers=args.workers, report=args.report,
                         retry_failed=args.retry_failed, time_limit=args.time_limit or None,
                         ray_address=args.ray_address, cleaner=args.cleaner, manifest=args.manifest,
                         index=not args.no_index, reader_options=read, output_format=args.to)
