@@ -14,8 +14,6 @@ Neither stores a frame rate (30 fps assumed, ``fps=``). The root trajectory is a
 """
 from __future__ import annotations
 
-import zipfile
-import zlib
 from pathlib import Path
 
 import numpy as np
@@ -26,7 +24,8 @@ from motionfix.motion import Motion
 from motionfix.skeleton import Skeleton
 
 from .npz import npz_members
-from .videopose3d import from_h36m
+from .archive import NpzArchive
+from .videopose3d import from_h36m, read_npy
 
 __all__ = ["load_motionbert", "load_mhformer", "sniff_motionbert", "sniff_mhformer"]
 
@@ -44,7 +43,7 @@ def sniff_mhformer(path: Path) -> bool:
 
 def _check(path: Path, x, what: str) -> np.ndarray:
     if not isinstance(x, np.ndarray) or x.dtype.kind not in "fiu":
-        raise FormatError(path, f"not a numeric array (expected (T, 17, 3) Human3.6M joints)", field=what)
+        raise FormatError(path, "not a numeric array (expected (T, 17, 3) Human3.6M joints)", field=what)
     if x.ndim != 3 or x.shape[1:] != (17, 3) or x.shape[0] < 1:
         raise FormatError(path, f"wrong shape {x.shape}, expected (T, 17, 3) Human3.6M joints", field=what)
     return np.asarray(x, float)
@@ -60,13 +59,7 @@ def load_motionbert(path: str | Path, *, fps: float = 30.0, skeleton: Skeleton |
 
     path = check_input_file(path)
     fps = check_fps(path, fps)
-    try:
-        x = np.load(path, allow_pickle=False)
-    except ValueError as e:
-        raise FormatError(path, f"not a numeric .npy array ({e})") from None
-    except (OSError, EOFError) as e:
-        raise FormatError(path, f"unreadable .npy (truncated or corrupt): {e}") from None
-    x = _check(path, x, "X3D")
+    x = _check(path, read_npy(path), "X3D")
     return from_h36m(path, x, fps, fmt="motionbert", skeleton=skeleton,
                      assumptions=["normalised camera coordinates (no metric scale), root trajectory not used"])
 
@@ -81,18 +74,10 @@ def load_mhformer(path: str | Path, *, fps: float = 30.0, skeleton: Skeleton | N
 
     path = check_input_file(path)
     fps = check_fps(path, fps)
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            if "reconstruction" not in z.files:
-                raise FormatError(path, f"missing field (members are {sorted(z.files)})", field="reconstruction")
-            x = z["reconstruction"]
-    except FormatError:
-        raise
-    except ValueError as e:
-        raise FormatError(path, f"unreadable member (object arrays are refused): {e}", field="reconstruction") \
-            from None
-    except (OSError, EOFError, zipfile.BadZipFile, zlib.error) as e:
-        raise FormatError(path, f"not a readable .npz (truncated or corrupt): {e}") from None
+    with NpzArchive(path) as z:  # members read (and size-checked) only when used; object arrays refused
+        if "reconstruction" not in z:
+            raise FormatError(path, f"missing field (members are {sorted(z)})", field="reconstruction")
+        x = z["reconstruction"]
     x = _check(path, x, "reconstruction")
     return from_h36m(path, x, fps, fmt="mhformer", skeleton=skeleton,
                      assumptions=["normalised camera coordinates (no metric scale), root-relative"])

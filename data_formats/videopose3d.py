@@ -87,6 +87,18 @@ def _fill_gaps(path: Path, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return out, (~gap).astype(float)
 
 
+def read_npy(path: Path) -> np.ndarray:
+    """A numeric ``.npy`` array, memory-mapped: a header declaring more than the file holds fails here, before any
+    allocation; a garbled header is a FormatError too."""
+    try:
+        return np.load(path, allow_pickle=False, mmap_mode="r")
+    except ValueError as e:
+        raise FormatError(path, f"unreadable .npy: truncated (its header declares more data than the file holds) "
+                                f"or not a numeric array: {e}") from None
+    except (OSError, EOFError, SyntaxError, tokenize.TokenError) as e:  # also a garbled header
+        raise FormatError(path, f"unreadable .npy (truncated or corrupt): {type(e).__name__}: {e}") from None
+
+
 def load(path: str | Path, *, fps: float = 30.0, skeleton: Skeleton | None = None) -> Motion:
     """Read a VideoPose3D 3D export (``.npy``) onto the humanoid by inverse kinematics.
 
@@ -105,13 +117,7 @@ def load(path: str | Path, *, fps: float = 30.0, skeleton: Skeleton | None = Non
     fps = float(fps)
     if not np.isfinite(fps) or fps <= 0 or fps > 1000:
         raise ValueError(f"{path}: fps must be in (0, 1000], got {fps}")
-    try:  # memory-mapped: a header declaring more than the file holds fails here, before any allocation
-        x = np.load(path, allow_pickle=False, mmap_mode="r")
-    except ValueError as e:
-        raise FormatError(path, f"unreadable .npy: truncated (its header declares more data than the file holds) "
-                                f"or not a numeric array: {e}") from None
-    except (OSError, EOFError, SyntaxError, tokenize.TokenError) as e:  # also a garbled header
-        raise FormatError(path, f"unreadable .npy (truncated or corrupt): {type(e).__name__}: {e}") from None
+    x = read_npy(path)
     if x.ndim != 3 or x.shape[1:] != (17, 3) or x.shape[0] < 1:
         raise FormatError(path, f"wrong shape {x.shape}, expected (N, 17, 3) Human3.6M joints")
     return from_h36m(path, x, fps, fmt="videopose3d", skeleton=skeleton,

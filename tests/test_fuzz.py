@@ -598,6 +598,41 @@ FORMATS = {
 }
 
 
+DATA = Path(__file__).resolve().parent / "data"
+
+
+def _bytes_of(path: Path):
+    """``make(rng)``: byte-wise mutants (flips, insertions, deletions, duplications, truncation) of a sample file."""
+    data = path.read_bytes()
+    return lambda rng: mutate_bytes(rng, data)
+
+
+def _reader(fmt: str):
+    return lambda p: mf.load(p, format=fmt)
+
+
+def _alphapose(p: Path):
+    from data_formats import alphapose
+
+    return alphapose.load(p)
+
+
+#: the readers of issue 27 (estimators, lifters, markers, 2D), byte-wise from their real samples or layout fixtures
+FORMATS.update({
+    "trc": (".trc", lambda tmp: _bytes_of(DATA / "opencap_walk" / "walk_first120.trc"), 100, _reader("trc")),
+    "motionbert": (".npy", lambda tmp: _bytes_of(DATA / "motionbert_cycling" / "X3D_unsmoothed.npy"), 100,
+                   _reader("motionbert")),
+    "mhformer": (".npz", lambda tmp: _bytes_of(DATA / "mhformer_turnbody" / "output_keypoints_3d.npz"), 100,
+                 _reader("mhformer")),
+    "wham": (".pkl", lambda tmp: _bytes_of(DATA / "estimator_layouts" / "wham_output.pkl"), 100, _reader("wham")),
+    "gvhmr": (".pt", lambda tmp: _bytes_of(DATA / "estimator_layouts" / "hmr4d_results.pt"), 100, _reader("gvhmr")),
+    "phalp": (".pkl", lambda tmp: _bytes_of(DATA / "estimator_layouts" / "demo_walk.pkl"), 100, _reader("phalp")),
+    "hybrik": (".pk", lambda tmp: _bytes_of(DATA / "estimator_layouts" / "res.pk"), 100, _reader("hybrik")),
+    "alphapose": (".json", lambda tmp: _bytes_of(DATA / "alphapose_halpe" / "alphapose-results.json"), 100,
+                  _alphapose),
+})
+
+
 @pytest.mark.parametrize("name", sorted(FORMATS))
 def test_fuzz(tmp_path, name):
     result = run_fuzz(tmp_path, name, FORMATS[name][2], seed=2026)
