@@ -203,7 +203,8 @@ def _source_panel(frame: np.ndarray | None, size: tuple[int, int], observed: np.
 
 
 def write_video(before: Motion, after: Motion | None, path: str | Path, *, source_video: str | Path | None = None,
-                config: VideoConfig = VideoConfig(), show_progress: bool = True) -> Path:
+                config: VideoConfig = VideoConfig(), show_progress: bool = True,
+                labels: tuple[str, str] = ("before", "after")) -> Path:
     """Render the before / after skeletons side by side (and the source video with keypoints) to ``path``.
 
     Args:
@@ -213,6 +214,7 @@ def write_video(before: Motion, after: Motion | None, path: str | Path, *, sourc
             input's) to reproject the joints, and draws ``observations.keypoints2d`` where present.
         config: :class:`VideoConfig`.
         show_progress: a progress bar on a terminal.
+        labels: the captions of the before and after panels.
 
     Raises ``ValueError`` for an unknown extension, mismatched motions or a source video without a camera, and
     ``FileNotFoundError`` when the source video is missing or unreadable.
@@ -286,10 +288,10 @@ def write_video(before: Motion, after: Motion | None, path: str | Path, *, sourc
                     panels.append(_source_panel(last_src, (pw, ph), None if observed is None else observed[t],
                                                 projected[t], bones))
                 panels.append(render_panel(np.full((ph, pw, 3), 250, np.uint8), pos_b[t], bones, cam, _BEFORE,
-                                           ground, "before", head))
+                                           ground, labels[0], head))
                 if pos_a is not None:
                     panels.append(render_panel(np.full((ph, pw, 3), 250, np.uint8), pos_a[t], bones, cam, _AFTER,
-                                               ground, "after", head))
+                                               ground, labels[1], head))
                 writer.write(np.ascontiguousarray(np.concatenate(panels, axis=1)))
                 if show_progress:
                     bar.advance(1)

@@ -9,8 +9,11 @@
   (revolute), times ``action_scale`` rad; with ``residual_actions`` it rotates the reference pose of the next
   control step, else it is the PD target itself (times pi).
 * Reward: :func:`rl.reward.imitation_reward`; every term is in ``info`` (``reward_pose``, ``error_pose``, ...).
-* Episode ends: ``terminated`` when a link other than the feet touches the ground (a fall), ``truncated`` at the time
-  limit or the end of a non-looping reference (PPO bootstraps there).
+* Episode ends: ``terminated`` when a link other than the feet touches the ground (a fall, ``info["fell"]``) or when
+  a non-looping reference ends (the task is done, a success: ``info["clip_end"]``; nothing follows it, so PPO must
+  not bootstrap a value there); ``truncated`` only at the time limit ``episode_seconds`` (the reference goes on, PPO
+  bootstraps there). A looping reference never ends before the time limit (it is tiled past it).
+  ``info["fell"]`` tells a fall from a completed clip, since both are ``terminated``.
 """
 from __future__ import annotations
 
@@ -206,12 +209,15 @@ class ImitationEnv(gym.Env):
         self._t += 1
         state = self.sim.read()
         terms = imitation_reward(state.pose, self.reference_pose(k))
-        fell = self.config.early_termination and self.sim.fallen()
-        end_of_reference = k >= self.reference.n_steps - 1
-        truncated = (not fell) and (self._t >= self.max_steps or end_of_reference)
+        fell = bool(self.config.early_termination and self.sim.fallen())
+        # the end of a non-looping clip ends the task (a success, no value after it); a looping reference is tiled
+        # past the time limit, so its last sample is never reached before it
+        clip_end = (not fell) and k >= self.reference.n_steps - 1
+        terminated = fell or clip_end
+        truncated = (not terminated) and self._t >= self.max_steps
         info = terms.as_info()
-        info.update(fell=fell, time=self._t / self.config.policy_hz, reference_step=k)
-        return self.observe(state, k), terms.total, bool(fell), bool(truncated), info
+        info.update(fell=fell, clip_end=clip_end, time=self._t / self.config.policy_hz, reference_step=k)
+        return self.observe(state, k), terms.total, terminated, bool(truncated), info
 
     def render(self):
         if self.render_mode != "rgb_array":

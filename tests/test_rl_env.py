@@ -203,7 +203,9 @@ def test_time_limit_is_truncation_and_fall_is_termination(walk):
     e.close()
 
 
-def test_non_looping_reference_truncates_at_its_end(walk):
+def test_non_looping_reference_end_is_a_success_not_a_truncation(walk):
+    """Reaching a short clip's end terminates the episode (no value follows it: PPO must not bootstrap) and is told
+    from a fall by ``info["fell"]``; the time limit alone truncates."""
     short = walk.replace(loop="none").slice(0, 16)  # 0.5 s
     e = ImitationEnv(short, EnvConfig(random_start=False, early_termination=False))
     e.reset()
@@ -213,7 +215,26 @@ def test_non_looping_reference_truncates_at_its_end(walk):
         *_, te, tr, info = e.step(np.zeros(e.action_space.shape, dtype=np.float32))
         if te or tr:
             break
-    assert tr and not te and steps == e.reference.n_steps - 1
+    assert te and not tr and steps == e.reference.n_steps - 1
+    assert info["clip_end"] and not info["fell"]
+    e.close()
+    # a time limit shorter than the clip truncates (the clip goes on: bootstrap), and is no clip end
+    e = ImitationEnv(short, EnvConfig(random_start=False, early_termination=False, episode_seconds=0.2))
+    e.reset()
+    for _ in range(6):
+        *_, te, tr, info = e.step(np.zeros(e.action_space.shape, dtype=np.float32))
+    assert tr and not te and not info["clip_end"] and not info["fell"]
+    e.close()
+
+
+def test_looping_reference_only_truncates(walk):
+    """A looping reference is tiled past the time limit: its episodes end truncated, never as a clip end."""
+    e = ImitationEnv(walk, EnvConfig(random_start=False, early_termination=False, episode_seconds=0.3))
+    e.reset(options={"start": e.reference.cycle_steps - 1})  # the last phase: the clip's own end is 1 step away
+    for _ in range(9):
+        *_, te, tr, info = e.step(np.zeros(e.action_space.shape, dtype=np.float32))
+        assert not info["clip_end"]
+    assert tr and not te
     e.close()
 
 

@@ -1,0 +1,115 @@
+"""Short non-looping clips (issue 30): the evaluation's share of the clip completed, the raw and cleaned reference
+builder and the ``imitate ESTIMATE --clean`` library function of ``benchmarks/_real_refs.py``."""
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import motionfix as mf
+from rl import EnvConfig, ImitationEnv, PPOConfig
+from rl.imitate import completed_share, evaluate, imitate
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+
+import _real_refs  # noqa: E402
+
+TINY = dict(num_envs=1, workers=1, rollout_steps=64, minibatches=2, total_steps=64)
+
+
+def test_completed_share_counts_the_steps_run_without_a_fall():
+    # a 31-sample clip (30 steps) from frame 0: to its end, a fall at step 15, a fall on the last step
+    assert completed_share(0, 30, False, 31, 300, loop=False) == 1.0
+    assert completed_share(0, 15, True, 31, 300, loop=False) == pytest.approx(14 / 30)
+    assert completed_share(0, 30, True, 31, 300, loop=False) == pytest.approx(29 / 30)
+    # from a later start, only what was left of the clip counts; a time limit before the clip's end is all there is
+    assert completed_share(10, 30, False, 31, 300, loop=False) == 1.0
+    assert completed_share(0, 9, False, 31, 9, loop=False) == 1.0
+    # a looping clip runs to the time limit
+    assert completed_share(5, 65, False, 400, 60, loop=True) == 1.0
+    assert completed_share(5, 35, True, 400, 60, loop=True) == pytest.approx(29 / 60)
+
+
+def _run(tmp_path, motion, env_cfg, name):
+    imitate(motion, tmp_path / name, env_cfg, PPOConfig.imitation(**TINY))
+    return tmp_path / name
+
+
+def test_evaluation_of_a_short_clip_reports_completion_and_tells_clip_ends_from_falls(walk, tmp_path):
+    short = walk.replace(loop="none").slice(0, 16)  # 0.5 s, non-looping
+    run = _run(tmp_path, short, EnvConfig(velocity_targets=True, early_termination=False), "short")
+    ev = evaluate(run, episodes=2)
+    # every episode reaches the clip's end (terminated there) and none of them is a fall
+    assert ev.falls == 0 and ev.completed == (1.0, 1.0) and ev.all_completed
+    clip_s = (ImitationEnv(short).reference.n_steps - 1) / 30  # (the walk's fps is not exactly 30)
+    assert ev.clip_seconds == pytest.approx(clip_s) and ev.episode_seconds == pytest.approx((clip_s, clip_s))
+    d = ev.as_dict()
+    assert d["mean_completed"] == 1.0 and d["all_completed"] and d["clip_seconds"] == pytest.approx(clip_s)
+    # the video of the first episode: the reference's skeleton beside the simulated character's, one frame a step
+    import cv2
+
+    video = tmp_path / "beside.webm"
+    evaluate(run, episodes=1, video=video, beside_reference=True)
+    cap = cv2.VideoCapture(str(video))
+    frames = []
+    while True:
+        ok, frame = cap.read()
+        if not ok:
+            break
+        frames.append(frame)
+    assert len(frames) == round(clip_s * 30) + 1 and frames[0].shape == (480, 960, 3)
+    left, right = frames[0][:, :480].astype(float), frames[0][:, 480:].astype(float)
+    assert left.std() > 1 and right.std() > 1  # two drawn panels
+    # an untrained policy with zero PD target velocities falls on the walk played once (1.3 s): a share below 1
+    once = walk.replace(loop="none")
+    run = _run(tmp_path, once, EnvConfig(velocity_targets=False), "falls")
+    ev = evaluate(run, episodes=1)
+    assert ev.falls == 1 and not ev.all_completed
+    steps = ImitationEnv(once).reference.n_steps - 1
+    assert ev.completed[0] == pytest.approx((round(ev.episode_seconds[0] * 30) - 1) / steps)
+    assert 0 < ev.completed[0] < 1
+
+
+def test_place_on_floor_puts_the_fitted_ground_at_zero(walk):
+    lifted = walk.translated([0.0, 0.07, 0.0])
+    placed, info = _real_refs.place_on_floor(lifted)
+    assert info["offset_m"] == pytest.approx(-0.07, abs=0.01)
+    assert np.allclose(placed.root_position - lifted.root_position, [0.0, info["offset_m"], 0.0])
+    # only moved: rotations untouched
+    assert all(np.array_equal(placed.joint_rotations[k], lifted.joint_rotations[k]) for k in lifted.joint_rotations)
+
+
+def test_imitate_estimate_cleans_first_and_trains_on_the_cleaned_reference(walk, tmp_path):
+    noisy = walk.replace(loop="none").slice(0, 30).translated([0.0, 0.05, 0.0])
+    src = tmp_path / "estimate.txt"
+    mf.save(noisy, src)
+    run = tmp_path / "run"
+    res = _real_refs.imitate_estimate(src, run, clean=True, report=False, ppo_config=PPOConfig.imitation(**TINY))
+    assert res.global_step == 64
+    summary = json.loads((run / "cleaned.txt.clean.json").read_text())
+    assert summary["status"] == "converged"
+    assert (run / "cleaned.txt.config.toml").exists()
+    # the run trains on the cleaned motion, which sits on the floor
+    ref = mf.load(run / "reference.txt")
+    assert ref.allclose(mf.load(run / "cleaned.txt"), atol=1e-6)
+    assert abs(float(ref.kinematics.lowest_points.min())) < 0.01
+    # raw: placed on the floor, nothing else; a resume continues on the run's own reference
+    raw_run = tmp_path / "raw"
+    _real_refs.imitate_estimate(src, raw_run, clean=False, ppo_config=PPOConfig.imitation(**TINY))
+    assert json.loads((raw_run / "placed.json").read_text())["offset_m"] == pytest.approx(-0.05, abs=0.01)
+    res = _real_refs.imitate_estimate(None, raw_run, resume=True,
+                                      ppo_config=PPOConfig.imitation(**{**TINY, "total_steps": 128}))
+    assert res.global_step == 128
+
+
+def test_clip_set_is_real_short_and_reachable():
+    assert len(_real_refs.CLIPS) >= 4
+    for clip in _real_refs.CLIPS.values():
+        path = _real_refs.DATA / clip.path
+        if not path.exists():
+            pytest.skip(f"{path}: the shared data folder is not on this machine")
+        m = _real_refs.load_clip(clip)
+        assert 2.0 <= m.duration <= 8.0, clip.name
