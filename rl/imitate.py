@@ -230,7 +230,7 @@ def _write_beside_video(reference, record: list, path: str | Path) -> None:
     """The reference's samples and the simulated character's states of ``record`` (``[(SimState, sample), ...]``)
     as two motions, drawn side by side (reference left, policy right) into ``path``."""
     from motionfix import Motion
-    from motionfix.video import write_video
+    from motionfix.video import VideoConfig, write_video
 
     sk = reference.skeleton
     ks = np.array([k for _, k in record])
@@ -245,7 +245,8 @@ def _write_beside_video(reference, record: list, path: str | Path) -> None:
                     root_q / np.linalg.norm(root_q, axis=-1, keepdims=True), joints)
     ref = Motion(sk, fps, reference.root_position[ks], reference.root_rotation[ks],
                  {n: reference.joint_rotations[n][ks] for n in sk.names if n in reference.joint_rotations})
-    write_video(ref, policy, path, labels=("reference", "policy"), show_progress=False)
+    write_video(ref, policy, path, labels=("reference", "policy"), show_progress=False,
+                config=VideoConfig(panel_size=(360, 360)))
 
 
 def _video_writer(path: str | Path, fps: float):

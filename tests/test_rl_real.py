@@ -60,8 +60,8 @@ def test_evaluation_of_a_short_clip_reports_completion_and_tells_clip_ends_from_
         if not ok:
             break
         frames.append(frame)
-    assert len(frames) == round(clip_s * 30) + 1 and frames[0].shape == (480, 960, 3)
-    left, right = frames[0][:, :480].astype(float), frames[0][:, 480:].astype(float)
+    assert len(frames) == round(clip_s * 30) + 1 and frames[0].shape == (360, 720, 3)
+    left, right = frames[0][:, :360].astype(float), frames[0][:, 360:].astype(float)
     assert left.std() > 1 and right.std() > 1  # two drawn panels
     # an untrained policy with zero PD target velocities falls on the walk played once (1.3 s): a share below 1
     once = walk.replace(loop="none")
@@ -113,3 +113,26 @@ def test_clip_set_is_real_short_and_reachable():
             pytest.skip(f"{path}: the shared data folder is not on this machine")
         m = _real_refs.load_clip(clip)
         assert 2.0 <= m.duration <= 8.0, clip.name
+
+
+def test_report_imitation_section_shows_the_policy_video_and_its_evaluation(tmp_path):
+    from motionfix.errors import FormatError
+    from motionfix.report.page import POLICY_EVAL, POLICY_VIDEO, imitation_html
+
+    run = tmp_path / "run"
+    run.mkdir()
+    row = {"update": 1, "global_step": 4096, "mean_return": 10.0, "mean_length_s": 1.0, "seconds": 60.0,
+           "falls": 3, "episodes": 5, **{f"reward_{t}": 0.5 for t in ("pose", "velocity", "end_effector", "com")}}
+    (run / "log.json").write_text(json.dumps({"rows": [row]}))
+    plain = imitation_html(run)
+    assert "<video" not in plain and "Evaluation" not in plain  # a run folder without them: the curves alone
+    ev = {"episodes": 3, "mean_completed": 0.5, "mean_episode_seconds": 2.0, "clip_seconds": 4.0, "falls": 3,
+          "mean_return": 20.0, "reward_pose": 0.6}
+    (run / POLICY_EVAL).write_text(json.dumps(ev))
+    (run / POLICY_VIDEO).write_bytes(b"\x1aE\xdf\xa3")
+    html = imitation_html(run)
+    assert f'src="{(run / POLICY_VIDEO).as_posix()}"' in html and "Policy beside the reference" in html
+    assert "50% of the clip completed without a fall" in html and "(2.00 of 4.00 s), 3 falls" in html
+    (run / POLICY_EVAL).write_text("{}")
+    with pytest.raises(FormatError, match="not an evaluation result"):
+        imitation_html(run)

@@ -563,9 +563,16 @@ def _source_label(role: str, motion: Motion, default: str) -> str:
     return f'{escape(role)}: <span title="{escape(str(src))}">{escape(Path(str(src)).name)}</span>'
 
 
+#: Files of a run folder the imitation section shows when present: the policy beside the reference (written by
+#: ``rl.evaluate(RUN, video=RUN / POLICY_VIDEO, beside_reference=True)``) and that evaluation's result.
+POLICY_VIDEO, POLICY_EVAL = "policy.webm", "eval.json"
+
+
 def imitation_html(run_dir: str | Path) -> str:
     """The imitation section: learning curves (mean episode return and length per update) and the last updates'
-    tracking reward terms of a ``motionfix imitate`` run folder (its ``log.json``; no torch needed).
+    tracking reward terms of a ``motionfix imitate`` run folder (its ``log.json``; no torch needed); with
+    ``RUN/policy.webm`` the policy's first evaluation episode beside the reference (embedded by the path ``RUN`` was
+    given as, like ``--video``), with ``RUN/eval.json`` (an :meth:`rl.imitate.EvalResult.as_dict`) the evaluation.
 
     Raises ``FileNotFoundError`` without the folder or its log, :class:`FormatError` for a log that is not a training
     log (not JSON, no rows, rows without steps, return or episode length)."""
@@ -596,6 +603,24 @@ def imitation_html(run_dir: str | Path) -> str:
             plots.line_plot("imitation-length", [Series(steps, length, "mean episode length", "s-after")],
                             title="Mean episode length per update", xlabel="environment steps",
                             ylabel="episode length (s)")]
+    extra = ""
+    ev_path = run / POLICY_EVAL
+    if ev_path.is_file():
+        try:
+            ev = json.loads(ev_path.read_text())
+            extra += (f'<p class="legend-note">Evaluation ({int(ev["episodes"])} deterministic episodes from '
+                      f'{"random phases" if ev.get("random_start") else "frame 0"}): '
+                      f'{float(ev["mean_completed"]):.0%} of the clip completed without a fall on average '
+                      f'({float(ev["mean_episode_seconds"]):.2f} of {float(ev["clip_seconds"]):.2f} s), '
+                      f'{int(ev["falls"])} falls, return {float(ev["mean_return"]):.1f}, pose reward '
+                      f'{float(ev["reward_pose"]):.3f}.</p>')
+        except (ValueError, KeyError, TypeError) as e:
+            raise FormatError(ev_path, f"not an evaluation result ({type(e).__name__}: {e})") from None
+    if (run / POLICY_VIDEO).is_file():
+        v = escape((run / POLICY_VIDEO).as_posix())
+        extra += (f'<h3>Policy beside the reference</h3><video controls loop muted src="{v}"></video>'
+                  '<p class="legend-note">Left: the reference; right: the simulated character driven by the '
+                  'policy (its first evaluation episode).</p>')
     return (f'<h3>Imitation: <code>{escape(run.as_posix())}</code></h3><div class="row">{"".join(plot)}</div>'
             f'<p class="legend-note">{int(steps[-1])} environment steps in {len(rows)} updates over '
             f'{float(rows[-1].get("seconds") or 0.0) / 60:.1f} min; over the last {len(last)} updates: mean episode '
@@ -604,7 +629,7 @@ def imitation_html(run_dir: str | Path) -> str:
             f'{int(sum(r.get("episodes") or 0 for r in last))} episodes; '
             f'reward terms per step: {escape(terms)}. '
             'Training episodes start at random phases of the reference; <code>motionfix play RUN</code> evaluates '
-            'the policy from frame 0.</p>')
+            'the policy from frame 0.</p>' + extra)
 
 
 def render_html(c: ReportContent, *, title: str | None = None, video: str | Path | None = None,

@@ -1,0 +1,212 @@
+"""Imitation references from real estimator output, raw and cleaned (issue 30), and the library function behind
+``motionfix imitate ESTIMATE --clean --steps N --out RUN``.
+
+A *raw* reference is the estimate as its reader gives it (retargeted onto the DeepMimic humanoid), moved vertically so
+that the ground fitted to its own stance points is the floor ``y = 0`` (:func:`place_on_floor`, the same placement
+``trajopt.clean`` applies before it cleans), and nothing else. A *cleaned* reference is ``trajopt.clean`` of the
+estimate with the default :class:`trajopt.CleanConfig` (``motionfix clean``'s defaults). Both are cut to the same frame
+range first (:data:`CLIPS`), so that they differ by the clean alone.
+
+This module may import both ``trajopt`` and ``rl`` (the core packages import neither); it sits in ``benchmarks/``
+until the command line wires :func:`imitate_estimate` in.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+import motionfix as mf
+from motionfix import Motion
+from motionfix.fileio import atomic_write
+
+__all__ = ["Clip", "CLIPS", "DATA", "place_on_floor", "load_clip", "clean_reference", "build_references",
+           "imitate_estimate"]
+
+#: The shared third-party data folder (``/work/shared/data/README.md``).
+DATA = Path("/work/shared/data")
+
+
+@dataclass(frozen=True)
+class Clip:
+    """A real estimate to imitate.
+
+    Attributes:
+        name: short name (run folders are ``NAME_raw`` and ``NAME_cleaned``).
+        path: the estimator's file, relative to :data:`DATA`.
+        frames: ``(start, stop)`` frame range of the source (``None``: the whole clip).
+        why: what the clip is and why it is in the set.
+    """
+
+    name: str
+    path: str
+    frames: tuple[int, int] | None = None
+    why: str = ""
+
+
+#: The set of issue 30: world-grounded real estimates (the root's path and height come from the estimator, so no
+#: root recovery is needed), 2-8 s each, chosen to span the skills the cleaner must fix for physics: a jump with
+#: flight and a hard landing, fast arm motion on planted feet, locomotion with foot contacts switching, a squat
+#: (slow, large knee and hip flexion) and a dance (turns and steps, estimated frame by frame).
+CLIPS: dict[str, Clip] = {c.name: c for c in (
+    Clip("kobe", "asap_tram_smpl/video_Kobe_level1_amass.npz", None,
+         "TRAM on a basketball video: run-up and a jump shot (flight 0.4 m high), unfiltered estimate, 4.1 s"),
+    Clip("bolt", "asap_tram_smpl/video_Bolt_level1_amass.npz", None,
+         "TRAM on Usain Bolt's celebration: arms swept and the lightning-bolt pose on planted feet, unfiltered "
+         "estimate, 4.3 s"),
+    Clip("walk", "asap_tram_smpl/video_walk_level1_filter_amass.npz", None,
+         "TRAM on a walking person, smoothed by the ASAP authors (not foot-locked): 1.9 m of walking, 5.0 s"),
+    Clip("squat", "asap_tram_smpl/video_squat_level1_filter_amass.npz", None,
+         "TRAM on a squat, smoothed by the ASAP authors: deep knee flexion on both feet, 5.2 s"),
+    Clip("dance", "video2bvh_dance/cxk.bvh", (360, 540),
+         "OpenPose + VideoPose3D on a dance video (video2bvh's own BVH, root-relative: its root stays in place, so "
+         "the feet slide, 9 mm/frame, and sink, up to 4 cm): frames 360-540 of 900 (6.0 s: the clip's first fast "
+         "turn, frames 390-450, between slower steps), unfiltered"),
+)}
+
+
+def place_on_floor(motion: Motion) -> tuple[Motion, dict]:
+    """``motion`` moved vertically so that the level ground fitted to its stance points
+    (:func:`motionfix.contacts.estimate_ground`) is the floor ``y = 0``; and ``{"offset_m", "notes"}``. A tilted fit
+    leaves the motion where it is (a note says so), as ``trajopt.clean`` does."""
+    from motionfix.contacts import ContactConfig, estimate_ground
+    from trajopt.problem import ground_plane
+
+    ground, notes = estimate_ground(motion, ContactConfig())
+    normal, offset = ground_plane(ground)
+    if not np.allclose(normal, [0.0, 1.0, 0.0], atol=1e-9):
+        return motion, {"offset_m": 0.0, "notes": [*notes, "the fitted ground is tilted: the motion was not moved"]}
+    return motion.translated([0.0, -float(offset), 0.0]), {"offset_m": -float(offset), "notes": list(notes)}
+
+
+def load_clip(clip: Clip | str | Path, frames: tuple[int, int] | None = None) -> Motion:
+    """The estimate of ``clip`` (a :class:`Clip`, a name in :data:`CLIPS`, or any file ``motionfix.load`` reads),
+    cut to ``frames`` (default: the clip's range)."""
+    if isinstance(clip, str) and clip in CLIPS:
+        clip = CLIPS[clip]
+    if isinstance(clip, Clip):
+        motion = mf.load(DATA / clip.path)
+        frames = frames or clip.frames
+    else:
+        motion = mf.load(clip)
+    if frames is not None:
+        start, stop = frames
+        if not 0 <= start < stop <= motion.n_frames:
+            raise ValueError(f"frames {start}:{stop} are outside the {motion.n_frames}-frame clip")
+        motion = motion.slice(start, stop)
+    return motion
+
+
+def clean_reference(motion: Motion, out_dir: str | Path, config=None, *, name: str = "cleaned",
+                    report: bool = True) -> tuple[Motion, dict]:
+    """``trajopt.clean`` of ``motion`` (``config``: a :class:`trajopt.CleanConfig`, default ``motionfix clean``'s),
+    written as ``motionfix clean`` writes it: ``out_dir/NAME.txt`` (DeepMimic), ``NAME.txt.config.toml`` (the
+    resolved config), ``NAME.txt.clean.json`` (the summary); with ``report`` also the quality report
+    ``NAME.report.html`` and its metrics ``NAME.report.metrics.json``. Returns ``(cleaned motion, summary)``.
+
+    Raises :class:`motionfix.errors.SolveError` for a solve that did not converge (after writing the report, which
+    says why), as ``motionfix clean`` does without ``--allow-unconverged``."""
+    import trajopt
+    from motionfix.errors import SolveError
+
+    config = config if config is not None else trajopt.CleanConfig()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    result = trajopt.clean(motion, config)
+    if report:
+        from motionfix.report import write as write_report
+
+        write_report(motion, result.motion, out / f"{name}.report.html", result=result,
+                     json_path=out / f"{name}.report.metrics.json")
+    if result.status != "converged":
+        raise SolveError(f"the clean did not converge ({result.status}); no reference written",
+                         status=result.status, result=result)
+    summary = result.summary()
+    summary.update({"input": str(motion.metadata.get("source", "")), "frames": motion.n_frames, "fps": motion.fps})
+    target = out / f"{name}.txt"
+    mf.save(result.motion, target)
+    config.save(target.with_name(target.name + ".config.toml"))
+    atomic_write(target.with_name(target.name + ".clean.json"), json.dumps(summary, indent=2, default=_plain) + "\n")
+    return mf.load(target), summary
+
+
+def build_references(clip: Clip | str, out_dir: str | Path, *, report: bool = True, force: bool = False) -> dict:
+    """Write ``clip``'s raw and cleaned references into ``out_dir``: ``raw.txt`` (placed on the floor, nothing
+    else), ``cleaned.txt`` with the clean's config, summary and report (:func:`clean_reference`), and
+    ``reference.json`` (source, frame range, floor offset, clean status). Existing references are kept unless
+    ``force``. Returns ``reference.json``'s content."""
+    clip = CLIPS[clip] if isinstance(clip, str) else clip
+    out = Path(out_dir)
+    meta_path = out / "reference.json"
+    if meta_path.exists() and (out / "raw.txt").exists() and (out / "cleaned.txt").exists() and not force:
+        return json.loads(meta_path.read_text())
+    out.mkdir(parents=True, exist_ok=True)
+    motion = load_clip(clip)
+    raw, placed = place_on_floor(motion)
+    mf.save(raw, out / "raw.txt")
+    _, summary = clean_reference(motion, out, name="cleaned", report=report)
+    meta = {"name": clip.name, "source": clip.path, "frames": list(clip.frames) if clip.frames else None,
+            "n_frames": motion.n_frames, "fps": motion.fps, "seconds": motion.duration, "why": clip.why,
+            "raw": {"floor_offset_m": placed["offset_m"], "notes": placed["notes"]},
+            "cleaned": {k: summary.get(k) for k in ("status", "iterations", "seconds", "warnings", "notes")
+                        if k in summary}}
+    atomic_write(meta_path, json.dumps(meta, indent=2, default=_plain) + "\n")
+    return meta
+
+
+def imitate_estimate(estimate: str | Path | Motion, out_dir: str | Path, *, clean: bool = True,
+                     frames: tuple[int, int] | None = None, clean_config=None, env_config=None, ppo_config=None,
+                     resume: bool = False, report: bool = True,
+                     callback: Callable[[dict], None] | None = None):
+    """``motionfix imitate ESTIMATE [--clean] --steps N --out RUN``: make the reference, then train on it.
+
+    Args:
+        estimate: a file any reader accepts (or ``example:NAME``), or a :class:`Motion`.
+        out_dir: the run folder ``RUN``.
+        clean: clean first (``trajopt.clean`` with ``clean_config``): ``RUN/cleaned.txt`` with its
+            ``.config.toml`` and ``.clean.json`` and, with ``report``, ``RUN/cleaned.report.html``; else the raw
+            estimate placed on the floor (:func:`place_on_floor`).
+        frames: ``(start, stop)`` frames of the estimate to use.
+        clean_config: :class:`trajopt.CleanConfig` (default: ``motionfix clean``'s).
+        env_config, ppo_config: :class:`rl.EnvConfig` and :class:`rl.PPOConfig` (default: ``rl.imitate``'s,
+            PD target velocities from the reference and :meth:`PPOConfig.imitation`).
+        resume: continue the run in ``RUN`` from its checkpoint, on the reference it holds (nothing is cleaned
+            again; ``estimate`` is not read).
+        callback: ``rl.imitate``'s per-update callback.
+
+    Returns:
+        :class:`rl.ppo.TrainResult`.
+
+    Raises:
+        motionfix.errors.SolveError: the clean did not converge (its report, if asked for, is written).
+        ValueError: the reference cannot be imitated (``rl.imitate``'s checks).
+    """
+    from rl.config import EnvConfig, PPOConfig
+    from rl.imitate import imitate
+
+    env_config = env_config if env_config is not None else EnvConfig(velocity_targets=True)
+    ppo_config = ppo_config if ppo_config is not None else PPOConfig.imitation()
+    out = Path(out_dir)
+    if resume:
+        return imitate(mf.load(out / "reference.txt"), out, env_config, ppo_config, resume=True, callback=callback)
+    motion = estimate if isinstance(estimate, Motion) else load_clip(estimate, frames)
+    if isinstance(estimate, Motion) and frames is not None:
+        motion = motion.slice(*frames)
+    if clean:
+        reference, _ = clean_reference(motion, out, clean_config, name="cleaned", report=report)
+    else:
+        reference, placed = place_on_floor(motion)
+        out.mkdir(parents=True, exist_ok=True)
+        atomic_write(out / "placed.json", json.dumps(placed, indent=2) + "\n")
+    return imitate(reference, out, env_config, ppo_config, callback=callback)
+
+
+def _plain(o):
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    return str(o)
