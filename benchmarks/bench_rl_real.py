@@ -20,8 +20,16 @@ checkpoint), and the next invocation, in this session or on a fresh clone, resum
 to ``--steps``. A resumed run is reproducible given where it was interrupted (the environments are re-seeded from the
 update it resumes at), not bit-identical to an uninterrupted one.
 
-Run (about 2 h of training per run here): ``python benchmarks/bench_rl_real.py --steps 3000000 --eval-every 20``;
-in slices: add ``--hours-per-run 1`` and repeat; one clip: ``--only kobe``; only the table: ``--reuse``.
+Run: ``python benchmarks/bench_rl_real.py --steps 3000000 --hours-per-run 2 --eval-every 20`` (each run to 3M
+samples or 2 h of training in this invocation, whichever comes first; run it again to go on); some clips only:
+``--only kobe bolt``; only the table: ``--reuse``; a trial outside the committed folders: ``--root /tmp/trial``.
+
+Pilot (2026-12-18 15:21 UTC, ``--root /tmp/... --only kobe --variants cleaned --hours-per-run 0.12``, the 2-core
+machine shared with seven other sessions' tests): 20 updates, 81920 samples in 0.14 h of training (163 samples/s on
+average; single updates 51-717 samples/s as the machine's load came and went; 8.8 min wall with the evaluations).
+An earlier pilot on the cleaned walk, interrupted after 10 updates and resumed to 20, ran at 7-688 samples/s. So
+3M samples take 1.2 h on a quiet machine (about 700 samples/s, as in ``rl_long.md``) and more than 2 h at the
+pilot's rate: the table's training hours and the checkpoint evaluations' times say which.
 """
 from __future__ import annotations
 
@@ -172,6 +180,16 @@ def summarize_run(name: str, variant: str) -> dict | None:
                                                    for r in last]))}
 
 
+def equal_samples(results: dict) -> dict | None:
+    """The raw and cleaned checkpoint evaluations from frame 0 at the latest update both runs evaluated (equal
+    samples even where one run has trained further): ``{variant: eval row}``, or ``None``."""
+    if any(results.get(v) is None for v in VARIANTS):
+        return None
+    by = {v: {e["update"]: e for e in results[v]["checkpoint_evals"]} for v in VARIANTS}
+    common = set.intersection(*(set(b) for b in by.values()))
+    return {v: by[v][max(common)] for v in VARIANTS} if common else None
+
+
 def plot_clip(name: str, results: dict) -> Path | None:
     """``ROOT/NAME.png``: raw and cleaned learning curves, checkpoint evaluations from frame 0 as markers."""
     from rl.ppo import plot_learning_curve
@@ -207,8 +225,8 @@ def write_summary(names: list[str], args) -> dict:
           "`motionfix clean`'s defaults. Evaluation: the final checkpoint, deterministic, "
           f"{EVAL_EPISODES} episodes from frame 0; *completed* is the share of the clip run without a fall.", "",
           "| clip | reference | steps | training h | completed from frame 0 | falls | return | pose reward "
-          "| velocity reward | from random phases | first checkpoint completing (h) |",
-          "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
+          "| velocity reward | from random phases | at equal samples | first checkpoint completing (h) |",
+          "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
     for name in names:
         clip = _real_refs.CLIPS[name]
         meta_path = ROOT / "refs" / name / "reference.json"
@@ -217,19 +235,26 @@ def write_summary(names: list[str], args) -> dict:
         out["clips"][name] = {"source": clip.path, "frames": clip.frames, "why": clip.why,
                               "reference": meta, **results}
         plot_clip(name, results)
+        equal = equal_samples(results)
+        out["clips"][name]["equal_samples"] = equal
         for v in VARIANTS:
             r = results[v]
             if r is None:
-                md.append(f"| {name} | {v} | not trained | | | | | | | | |")
+                md.append(f"| {name} | {v} | not trained | | | | | | | | | |")
                 continue
             e, er, f = r["eval_frame0"], r["eval_random_start"], r["first_completed"]
+            at = (f"{equal[v]['completed']:.0%} ({equal[v]['falls']} falls, step {equal[v]['global_step']})"
+                  if equal else "")
             md.append(f"| {name} | {v} | {r['steps']} | {r['train_s'] / 3600:.2f} | {e['mean_completed']:.0%} "
                       f"({e['mean_episode_seconds']:.2f} of {e['clip_seconds']:.2f} s) | {e['falls']}/"
                       f"{e['episodes']} | {e['mean_return']:.1f} | {e['reward_pose']:.3f} | "
-                      f"{e['reward_velocity']:.3f} | {er['mean_completed']:.0%} | "
+                      f"{e['reward_velocity']:.3f} | {er['mean_completed']:.0%} | {at} | "
                       + (f"update {f['update']} ({f['train_s'] / 3600:.2f} h)" if f and f["train_s"] is not None
                          else "none") + " |")
-    md += ["", "Curves: `rl_real/NAME.png` (mean training episode return and length per update; markers: "
+    md += ["", "*At equal samples*: the checkpoint evaluations (from frame 0, every `--eval-every` updates) of raw and "
+           "cleaned at the latest update both runs reached. Training logs count every `terminated` episode in "
+           "`falls`, clip ends included (`rl/rollout.py`); the falls here are the evaluation's (`info[\"fell\"]`).",
+           "", "Curves: `rl_real/NAME.png` (mean training episode return and length per update; markers: "
            "checkpoints run from frame 0). `motionfix play benchmarks/rl_real/NAME_cleaned` reproduces an "
            "evaluation. The clips:", ""]
     for name in names:

@@ -136,3 +136,27 @@ def test_report_imitation_section_shows_the_policy_video_and_its_evaluation(tmp_
     (run / POLICY_EVAL).write_text("{}")
     with pytest.raises(FormatError, match="not an evaluation result"):
         imitation_html(run)
+
+
+def test_benchmark_stops_a_run_only_right_after_a_checkpoint(tmp_path):
+    import bench_rl_real as bench
+
+    ppo = PPOConfig.imitation(**bench.REAL_PPO)  # 4096 samples per update, a checkpoint every 10
+    cb = bench.RunCallback(tmp_path, eval_every=0, ppo=ppo, budget_s=100.0, start_update=10)
+    for update in range(11, 21):  # 41 s an update: past the budget at update 13, but no checkpoint after it yet
+        cb({"update": update, "global_step": update * 4096, "steps_per_s": 100.0})
+    with pytest.raises(bench.StopRun):
+        cb({"update": 21, "global_step": 21 * 4096, "steps_per_s": 100.0})  # update 20's checkpoint is on disk
+    # a resumed run never stops before it has written a checkpoint of its own
+    cb = bench.RunCallback(tmp_path, eval_every=0, ppo=ppo, budget_s=1.0, start_update=20)
+    cb({"update": 21, "global_step": 21 * 4096, "steps_per_s": 100.0})
+
+
+def test_benchmark_compares_raw_and_cleaned_at_equal_samples():
+    import bench_rl_real as bench
+
+    def run(*updates):
+        return {"checkpoint_evals": [{"update": u, "completed": u / 100, "falls": 0, "global_step": u} for u in updates]}
+    eq = bench.equal_samples({"cleaned": run(20, 40, 60), "raw": run(20, 40)})
+    assert eq["cleaned"]["update"] == eq["raw"]["update"] == 40
+    assert bench.equal_samples({"cleaned": run(20), "raw": None}) is None
