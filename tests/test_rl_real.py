@@ -156,7 +156,8 @@ def test_benchmark_compares_raw_and_cleaned_at_equal_samples():
     import bench_rl_real as bench
 
     def run(*updates):
-        return {"checkpoint_evals": [{"update": u, "completed": u / 100, "falls": 0, "global_step": u} for u in updates]}
+        return {"checkpoint_evals": [{"update": u, "completed": u / 100, "falls": 0, "global_step": u}
+                                     for u in updates]}
     eq = bench.equal_samples({"cleaned": run(20, 40, 60), "raw": run(20, 40)})
     assert eq["cleaned"]["update"] == eq["raw"]["update"] == 40
     assert bench.equal_samples({"cleaned": run(20), "raw": None}) is None
