@@ -213,7 +213,8 @@ def plot_clip(name: str, results: dict) -> Path | None:
 
 
 def write_summary(names: list[str], args) -> dict:
-    """Evaluate every run of ``names`` and write ``rl_real.{md,json}`` and the curves."""
+    """Evaluate every run of ``names`` (clips without run folders get "not trained" rows) and write
+    ``rl_real.{md,json}`` and the curves."""
     out = {"machine": f"{os.cpu_count()} cores", "ppo": to_dict(PPOConfig.imitation(total_steps=args.steps,
                                                                                      **REAL_PPO)),
            "env": to_dict(EnvConfig(**REAL_ENV)), "clips": {}}
@@ -304,7 +305,8 @@ def main(argv=None) -> dict:
                 t0 = time.perf_counter()
                 msg = train_run(name, variant, args.steps, eval_every=args.eval_every, budget_s=budget)
                 print(f"{msg} [{(time.perf_counter() - t0) / 60:.1f} min wall]", flush=True)
-    return write_summary(names, args)
+    # the summary covers every clip (a run of --only some clips keeps the others' rows)
+    return write_summary(list(_real_refs.CLIPS), args)
 
 
 if __name__ == "__main__":
