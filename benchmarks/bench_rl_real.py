@@ -27,7 +27,8 @@ samples or 2 h of training in this invocation, whichever comes first; run it aga
 Pilot (2026-12-18 15:21 UTC, ``--root /tmp/... --only kobe --variants cleaned --hours-per-run 0.12``, the 2-core
 machine shared with seven other sessions' tests): 20 updates, 81920 samples in 0.14 h of training (163 samples/s on
 average; single updates 51-717 samples/s as the machine's load came and went; 8.8 min wall with the evaluations).
-An earlier pilot on the cleaned walk, interrupted after 10 updates and resumed to 20, ran at 7-688 samples/s. So
+An earlier pilot on the cleaned walk, interrupted after 10 updates and resumed to 20, ran at 7-688 samples/s; one
+on the dance (15:36 UTC, raw then cleaned, 10 updates each) at 54-735 and, once the machine was quiet, 675-711. So
 3M samples take 1.2 h on a quiet machine (about 700 samples/s, as in ``rl_long.md``) and more than 2 h at the
 pilot's rate: the table's training hours and the checkpoint evaluations' times say which.
 """
