@@ -7,27 +7,27 @@ that the ground fitted to its own stance points is the floor ``y = 0`` (:func:`p
 estimate with the default :class:`trajopt.CleanConfig` (``motionfix clean``'s defaults). Both are cut to the same frame
 range first (:data:`CLIPS`), so that they differ by the clean alone.
 
-This module may import both ``trajopt`` and ``rl`` (the core packages import neither); it sits in ``benchmarks/``
-until the command line wires :func:`imitate_estimate` in.
+The library functions (:func:`place_on_floor`, :func:`clean_reference`, :func:`imitate_estimate`) live in
+:mod:`motionfix.app.imitation`; this module holds the benchmark's clip set and re-exports them.
 """
 from __future__ import annotations
 
 import json
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
 import motionfix as mf
 from motionfix import Motion
+from motionfix.app.imitation import clean_reference, imitate_estimate, place_on_floor
 from motionfix.fileio import atomic_write
 
 __all__ = ["Clip", "CLIPS", "DATA", "place_on_floor", "load_clip", "clean_reference", "build_references",
            "imitate_estimate"]
 
 #: The shared third-party data folder (``/work/shared/data/README.md``).
-DATA = Path("/work/shared/data")
+DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 
 
 @dataclass(frozen=True)
@@ -68,20 +68,6 @@ CLIPS: dict[str, Clip] = {c.name: c for c in (
 )}
 
 
-def place_on_floor(motion: Motion) -> tuple[Motion, dict]:
-    """``motion`` moved vertically so that the level ground fitted to its stance points
-    (:func:`motionfix.contacts.estimate_ground`) is the floor ``y = 0``; and ``{"offset_m", "notes"}``. A tilted fit
-    leaves the motion where it is (a note says so), as ``trajopt.clean`` does."""
-    from motionfix.contacts import ContactConfig, estimate_ground
-    from trajopt.problem import ground_plane
-
-    ground, notes = estimate_ground(motion, ContactConfig())
-    normal, offset = ground_plane(ground)
-    if not np.allclose(normal, [0.0, 1.0, 0.0], atol=1e-9):
-        return motion, {"offset_m": 0.0, "notes": [*notes, "the fitted ground is tilted: the motion was not moved"]}
-    return motion.translated([0.0, -float(offset), 0.0]), {"offset_m": -float(offset), "notes": list(notes)}
-
-
 def load_clip(clip: Clip | str | Path, frames: tuple[int, int] | None = None) -> Motion:
     """The estimate of ``clip`` (a :class:`Clip`, a name in :data:`CLIPS`, or any file ``motionfix.load`` reads),
     cut to ``frames`` (default: the clip's range)."""
@@ -98,39 +84,6 @@ def load_clip(clip: Clip | str | Path, frames: tuple[int, int] | None = None) ->
             raise ValueError(f"frames {start}:{stop} are outside the {motion.n_frames}-frame clip")
         motion = motion.slice(start, stop)
     return motion
-
-
-def clean_reference(motion: Motion, out_dir: str | Path, config=None, *, name: str = "cleaned",
-                    report: bool = True) -> tuple[Motion, dict]:
-    """``trajopt.clean`` of ``motion`` (``config``: a :class:`trajopt.CleanConfig`, default ``motionfix clean``'s),
-    written as ``motionfix clean`` writes it: ``out_dir/NAME.txt`` (DeepMimic), ``NAME.txt.config.toml`` (the
-    resolved config), ``NAME.txt.clean.json`` (the summary); with ``report`` also the quality report
-    ``NAME.report.html`` and its metrics ``NAME.report.metrics.json``. Returns ``(cleaned motion, summary)``.
-
-    Raises :class:`motionfix.errors.SolveError` for a solve that did not converge (after writing the report, which
-    says why), as ``motionfix clean`` does without ``--allow-unconverged``."""
-    import trajopt
-    from motionfix.errors import SolveError
-
-    config = config if config is not None else trajopt.CleanConfig()
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    result = trajopt.clean(motion, config)
-    if report:
-        from motionfix.report import write as write_report
-
-        write_report(motion, result.motion, out / f"{name}.report.html", result=result,
-                     json_path=out / f"{name}.report.metrics.json")
-    if result.status != "converged":
-        raise SolveError(f"the clean did not converge ({result.status}); no reference written",
-                         status=result.status, result=result)
-    summary = result.summary()
-    summary.update({"input": str(motion.metadata.get("source", "")), "frames": motion.n_frames, "fps": motion.fps})
-    target = out / f"{name}.txt"
-    mf.save(result.motion, target)
-    config.save(target.with_name(target.name + ".config.toml"))
-    atomic_write(target.with_name(target.name + ".clean.json"), json.dumps(summary, indent=2, default=_plain) + "\n")
-    return mf.load(target), summary
 
 
 def build_references(clip: Clip | str, out_dir: str | Path, *, report: bool = True, force: bool = False) -> dict:
@@ -155,53 +108,6 @@ def build_references(clip: Clip | str, out_dir: str | Path, *, report: bool = Tr
                         if k in summary}}
     atomic_write(meta_path, json.dumps(meta, indent=2, default=_plain) + "\n")
     return meta
-
-
-def imitate_estimate(estimate: str | Path | Motion, out_dir: str | Path, *, clean: bool = True,
-                     frames: tuple[int, int] | None = None, clean_config=None, env_config=None, ppo_config=None,
-                     resume: bool = False, report: bool = True,
-                     callback: Callable[[dict], None] | None = None):
-    """``motionfix imitate ESTIMATE [--clean] --steps N --out RUN``: make the reference, then train on it.
-
-    Args:
-        estimate: a file any reader accepts (or ``example:NAME``), or a :class:`Motion`.
-        out_dir: the run folder ``RUN``.
-        clean: clean first (``trajopt.clean`` with ``clean_config``): ``RUN/cleaned.txt`` with its
-            ``.config.toml`` and ``.clean.json`` and, with ``report``, ``RUN/cleaned.report.html``; else the raw
-            estimate placed on the floor (:func:`place_on_floor`).
-        frames: ``(start, stop)`` frames of the estimate to use.
-        clean_config: :class:`trajopt.CleanConfig` (default: ``motionfix clean``'s).
-        env_config, ppo_config: :class:`rl.EnvConfig` and :class:`rl.PPOConfig` (default: ``rl.imitate``'s,
-            PD target velocities from the reference and :meth:`PPOConfig.imitation`).
-        resume: continue the run in ``RUN`` from its checkpoint, on the reference it holds (nothing is cleaned
-            again; ``estimate`` is not read).
-        callback: ``rl.imitate``'s per-update callback.
-
-    Returns:
-        :class:`rl.ppo.TrainResult`.
-
-    Raises:
-        motionfix.errors.SolveError: the clean did not converge (its report, if asked for, is written).
-        ValueError: the reference cannot be imitated (``rl.imitate``'s checks).
-    """
-    from rl.config import EnvConfig, PPOConfig
-    from rl.imitate import imitate
-
-    env_config = env_config if env_config is not None else EnvConfig(velocity_targets=True)
-    ppo_config = ppo_config if ppo_config is not None else PPOConfig.imitation()
-    out = Path(out_dir)
-    if resume:
-        return imitate(mf.load(out / "reference.txt"), out, env_config, ppo_config, resume=True, callback=callback)
-    motion = estimate if isinstance(estimate, Motion) else load_clip(estimate, frames)
-    if isinstance(estimate, Motion) and frames is not None:
-        motion = motion.slice(*frames)
-    if clean:
-        reference, _ = clean_reference(motion, out, clean_config, name="cleaned", report=report)
-    else:
-        reference, placed = place_on_floor(motion)
-        out.mkdir(parents=True, exist_ok=True)
-        atomic_write(out / "placed.json", json.dumps(placed, indent=2) + "\n")
-    return imitate(reference, out, env_config, ppo_config, callback=callback)
 
 
 def _plain(o):

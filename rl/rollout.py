@@ -47,7 +47,8 @@ class Rollout:
         dones: (T, n) float32, 1 where the episode ended at the step (terminated or truncated).
         last_values: (n,) float32 values of the observations after the last step.
         episode_returns, episode_lengths: of the episodes that ended during the rollout.
-        falls: how many of those ended terminated (a fall) rather than truncated.
+        falls: how many of those ended in a fall (the environment's ``info["fell"]``; where it gives none, a
+            terminated episode): a non-looping clip's end terminates an episode without a fall.
         term_sums, term_counts: per reward term (:data:`TERM_KEYS`), sum and count of the logged values.
     """
 
@@ -145,10 +146,11 @@ class Collector:
                 vals = _step_values(info, done, key)
                 out.term_sums[key] = out.term_sums.get(key, 0.0) + float(np.nansum(vals))
                 out.term_counts[key] = out.term_counts.get(key, 0) + int(np.sum(~np.isnan(vals)))
+            fell = _step_values(info, done, "fell")  # a clip's end terminates too, and is no fall
             for i in np.flatnonzero(done):
                 out.episode_returns.append(float(self.ep_return[i]))
                 out.episode_lengths.append(int(self.ep_length[i]))
-                out.falls += int(terminated[i])
+                out.falls += int(terminated[i]) if np.isnan(fell[i]) else int(fell[i] > 0)
                 self.ep_return[i], self.ep_length[i] = 0.0, 0
             rewards[t], dones[t] = reward, done
         with torch.no_grad():

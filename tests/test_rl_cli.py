@@ -185,3 +185,25 @@ def test_imitate_options_reach_the_run_config(tmp_path, capsys):
     capsys.readouterr()
     assert main(common + [str(tmp_path / "bad"), "--desired-kl", "-1"]) == 1
     assert "--desired-kl must be >= 0" in capsys.readouterr().err and not (tmp_path / "bad").exists()
+
+
+def test_imitate_clean_cleans_then_trains_and_play_reports_the_share_completed(tmp_path, capsys):
+    """``motionfix imitate ESTIMATE --clean``: RUN holds the cleaned reference with its config, summary and
+    report, and trains on it; ``play`` reports how much of the clip was completed from frame 0."""
+    src = tmp_path / "estimate.txt"
+    mf.save(mf.load("example:walk").translated([0.0, 0.05, 0.0]), src)  # floating 5 cm, as estimates do
+    run = tmp_path / "run"
+    assert main(["imitate", str(src), "--clean", "--frames", "0", "30", "--steps", "128", "--envs", "1",
+                 "--rollout", "128", "--out", str(run)]) == 0
+    for name in ("cleaned.txt", "cleaned.txt.config.toml", "cleaned.txt.clean.json", "cleaned.report.html",
+                 "reference.txt", "checkpoint.pt"):
+        assert (run / name).stat().st_size > 0, name
+    ref = mf.load(run / "reference.txt")
+    assert ref.n_frames == 30 and abs(float(ref.kinematics.foot_points[..., 1].min())) < 0.01  # on the floor
+    summary = json.loads((run / "cleaned.txt.clean.json").read_text())
+    assert summary["status"] == "converged" and "figures" in summary
+    capsys.readouterr()
+    assert main(["play", str(run), "--episodes", "1"]) == 0
+    assert "clip completed:" in capsys.readouterr().out
+    assert main(["imitate", str(src), "--clean-config", "x.toml", "--steps", "8", "--out", str(tmp_path / "r2")]) == 1
+    assert "--clean-config configures --clean" in capsys.readouterr().err

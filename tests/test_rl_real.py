@@ -1,5 +1,6 @@
 """Short non-looping clips (issue 30): the evaluation's share of the clip completed, the raw and cleaned reference
-builder and the ``imitate ESTIMATE --clean`` library function of ``benchmarks/_real_refs.py``."""
+builder and the ``imitate ESTIMATE --clean`` library function (:mod:`motionfix.app.imitation`), and the benchmark's
+clip set (``benchmarks/_real_refs.py``)."""
 from __future__ import annotations
 
 import json
@@ -16,6 +17,8 @@ from rl.imitate import completed_share, evaluate, imitate
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 
 import _real_refs  # noqa: E402
+
+from motionfix.app import imitation  # noqa: E402
 
 TINY = dict(num_envs=1, workers=1, rollout_steps=64, minibatches=2, total_steps=64)
 
@@ -75,7 +78,7 @@ def test_evaluation_of_a_short_clip_reports_completion_and_tells_clip_ends_from_
 
 def test_place_on_floor_puts_the_fitted_ground_at_zero(walk):
     lifted = walk.translated([0.0, 0.07, 0.0])
-    placed, info = _real_refs.place_on_floor(lifted)
+    placed, info = imitation.place_on_floor(lifted)
     assert info["offset_m"] == pytest.approx(-0.07, abs=0.01)
     assert np.allclose(placed.root_position - lifted.root_position, [0.0, info["offset_m"], 0.0])
     # only moved: rotations untouched
@@ -87,7 +90,7 @@ def test_imitate_estimate_cleans_first_and_trains_on_the_cleaned_reference(walk,
     src = tmp_path / "estimate.txt"
     mf.save(noisy, src)
     run = tmp_path / "run"
-    res = _real_refs.imitate_estimate(src, run, clean=True, report=False, ppo_config=PPOConfig.imitation(**TINY))
+    res = imitation.imitate_estimate(src, run, clean=True, report=False, ppo_config=PPOConfig.imitation(**TINY))
     assert res.global_step == 64
     summary = json.loads((run / "cleaned.txt.clean.json").read_text())
     assert summary["status"] == "converged"
@@ -98,9 +101,9 @@ def test_imitate_estimate_cleans_first_and_trains_on_the_cleaned_reference(walk,
     assert abs(float(ref.kinematics.lowest_points.min())) < 0.01
     # raw: placed on the floor, nothing else; a resume continues on the run's own reference
     raw_run = tmp_path / "raw"
-    _real_refs.imitate_estimate(src, raw_run, clean=False, ppo_config=PPOConfig.imitation(**TINY))
+    imitation.imitate_estimate(src, raw_run, clean=False, ppo_config=PPOConfig.imitation(**TINY))
     assert json.loads((raw_run / "placed.json").read_text())["offset_m"] == pytest.approx(-0.05, abs=0.01)
-    res = _real_refs.imitate_estimate(None, raw_run, resume=True,
+    res = imitation.imitate_estimate(None, raw_run, resume=True,
                                       ppo_config=PPOConfig.imitation(**{**TINY, "total_steps": 128}))
     assert res.global_step == 128
 

@@ -12,7 +12,13 @@ def add_parser(sub) -> None:
         description="Reinforcement learning of a controller that makes the simulated DeepMimic humanoid imitate "
                     "the motion (240 Hz stable PD, 30 Hz policy, the DeepMimic reward). Writes a run folder with "
                     "config.json, checkpoint.pt, log.csv, log.json and learning_curve.png.")
-    p.add_argument("motion", help="reference motion file or example:NAME")
+    p.add_argument("motion", help="reference motion file or example:NAME (with --clean: the estimate to clean first)")
+    p.add_argument("--clean", action="store_true",
+                   help="clean the motion first (motionfix clean's defaults, or --clean-config) and train on the "
+                        "result; RUN then holds cleaned.txt with its config, summary and quality report")
+    p.add_argument("--clean-config", default=None, metavar="FILE", help="with --clean: the clean configuration file")
+    p.add_argument("--frames", type=int, nargs=2, default=None, metavar=("START", "STOP"),
+                   help="imitate frames START..STOP-1 of the motion only")
     p.add_argument("--steps", type=int, default=100_000, help="environment steps to train for (default 100000)")
     p.add_argument("--out", required=True, help="run folder to create (or to continue with --resume)")
     p.add_argument("--envs", type=int, default=None, help="parallel environments (default: the number of cores)")
@@ -57,14 +63,28 @@ def run(args) -> int:
     env = EnvConfig(episode_seconds=args.episode_seconds, residual_actions=not args.absolute_actions,
                     velocity_targets=args.velocity_targets)
     from ..inputs import read_input
+    from ..imitation import imitate_estimate
 
-    motion = read_input(args.motion, args, "imitate")
+    if args.clean_config and not args.clean:
+        raise ValueError("--clean-config configures --clean: give both")
+    clean_config = None
+    if args.clean_config:
+        from trajopt import CleanConfig
+
+        clean_config = CleanConfig.load(args.clean_config)
+    # a resumed --clean run goes on with the reference it holds; a plain run checks the motion against it
+    motion = None if (args.resume and args.clean) else read_input(args.motion, args, "imitate")
     with Progress(ppo.num_updates * ppo.batch_size, "imitating") as bar:
         def show(row):
             bar.update(completed=row["global_step"],
                        info=f"return {row['mean_return']:.2f}  episode {row['mean_length_s']:.2f} s  "
                             f"reward/step {row['step_reward']:.3f}")
-        result = imitate(motion, args.out, env, ppo, resume=args.resume, callback=show)
+        if args.clean or args.frames:
+            result = imitate_estimate(motion, args.out, clean=args.clean, frames=args.frames,
+                                      clean_config=clean_config, env_config=env, ppo_config=ppo,
+                                      resume=args.resume, callback=show)
+        else:
+            result = imitate(motion, args.out, env, ppo, resume=args.resume, callback=show)
     final = result.final
     print(f"{result.out_dir}: {result.global_step} steps in {result.seconds:.0f} s; last update: mean return "
           f"{final.get('mean_return', float('nan')):.2f}, mean episode {final.get('mean_length_s', float('nan')):.2f}"
