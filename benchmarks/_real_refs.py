@@ -16,11 +16,11 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
 
 import motionfix as mf
 from motionfix import Motion
 from motionfix.app.imitation import clean_reference, imitate_estimate, place_on_floor
+from motionfix.arrays import json_default
 from motionfix.fileio import atomic_write
 
 __all__ = ["Clip", "CLIPS", "DATA", "place_on_floor", "load_clip", "clean_reference", "build_references",
@@ -106,13 +106,5 @@ def build_references(clip: Clip | str, out_dir: str | Path, *, report: bool = Tr
             "raw": {"floor_offset_m": placed["offset_m"], "notes": placed["notes"]},
             "cleaned": {k: summary.get(k) for k in ("status", "iterations", "seconds", "warnings", "notes")
                         if k in summary}}
-    atomic_write(meta_path, json.dumps(meta, indent=2, default=_plain) + "\n")
+    atomic_write(meta_path, json.dumps(meta, indent=2, default=json_default) + "\n")
     return meta
-
-
-def _plain(o):
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, (np.floating, np.integer)):
-        return o.item()
-    return str(o)

@@ -29,6 +29,7 @@ from motionfix.retarget import axis_conversion, humanoid_leg_length, source_leg_
 from motionfix.skeleton import Skeleton
 
 from . import smpl
+from .smpl_family import choose_track
 from .openpose import BODY_25, TO_HUMANOID as OPENPOSE_TO_HUMANOID
 
 __all__ = ["load", "sniff", "read_tracks", "track_ids", "synthesize", "SPIN_JOINTS", "camera_translation",
@@ -108,18 +109,6 @@ def track_ids(path: str | Path) -> list:
     """The file's track ids, the longest track first (what ``load(track=...)`` takes)."""
     tracks = read_tracks(path)
     return sorted(tracks, key=lambda k: -len(np.atleast_1d(tracks[k].get("frame_ids", ()))))
-
-
-def _choose_track(path: Path, tracks: dict, track: Any) -> Any:
-    """The track id to read: ``track`` (also given as a string), or the longest track."""
-    if track is None:
-        return max(tracks, key=lambda k: _length(tracks[k].get("frame_ids")))
-    if track in tracks:
-        return track
-    alt = {str(k): k for k in tracks}
-    if str(track) not in alt:
-        raise FormatError(path, f"no track {track!r}; tracks are {sorted(map(str, tracks))}", field="track")
-    return alt[str(track)]
 
 
 def _frame_ids(path: Path, tr: dict, track: Any) -> np.ndarray:
@@ -223,7 +212,7 @@ def load(path: str | Path, *, track: Any = None, fps: float = 30.0, focal_length
     if not np.isfinite(fps) or fps <= 0 or fps > 1000:
         raise ValueError(f"{path}: fps must be in (0, 1000], got {fps}")
     tracks = read_tracks(path)
-    track = _choose_track(path, tracks, track)
+    track = choose_track(path, tracks, track, lambda t: _length(t.get("frame_ids")))
     tr = tracks[track]
     for key in _REQUIRED:
         if key not in tr or tr[key] is None:

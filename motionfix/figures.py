@@ -18,12 +18,12 @@ baseline filters and a cleaned motion, for ``motionfix bench --estimates``.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
+from .arrays import jsonable
 from .motion import Motion
 
 __all__ = ["Figures", "compute", "clean_summary", "EstimateScores", "score_estimate", "FILTERS", "SAVGOL_WINDOWS",
@@ -91,7 +91,7 @@ class Figures:
         """The JSON both ``OUT.clean.json`` (key ``"figures"``) and the report's metrics JSON hold."""
         from .metrics import METRICS
 
-        return _jsonable({
+        return jsonable({
             "schema": SCHEMA,
             "metrics": dict(self.metrics),
             "label_free": dict(self.label_free),
@@ -104,22 +104,6 @@ class Figures:
         })
 
 
-def _jsonable(v):
-    if v is None or isinstance(v, (bool, str)):
-        return v
-    if isinstance(v, np.bool_):
-        return bool(v)
-    if isinstance(v, (int, np.integer)):
-        return int(v)
-    if isinstance(v, (float, np.floating)):
-        return float(v) if math.isfinite(float(v)) else None
-    if isinstance(v, Mapping):
-        return {str(k): _jsonable(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_jsonable(x) for x in v]
-    if isinstance(v, np.ndarray):
-        return _jsonable(v.tolist())
-    return str(v)
 
 
 def _dynamics_stage(result) -> dict | None:
@@ -289,7 +273,7 @@ class EstimateScores:
     verdict_level: str | None
 
     def to_json(self) -> dict:
-        return _jsonable({"rows": dict(self.rows), "best_filter": self.best_filter,
+        return jsonable({"rows": dict(self.rows), "best_filter": self.best_filter,
                           "savgol_window": self.savgol_window, "ratios": self.ratios,
                           "verdict_level": self.verdict_level})
 

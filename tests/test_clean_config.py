@@ -5,8 +5,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import subprocess
-import sys
 import tomllib
 from pathlib import Path
 
@@ -145,9 +143,3 @@ def test_ground_notes_are_typed_and_the_floor_shift_is_a_field():
     assert r.summary()["input_moved_m"] == r.input_moved_m
     r0 = trajopt.clean(floating, CleanConfig(dynamics=False, ground_height=0.0))
     assert r0.input_moved_m == 0.0 and not _moved_onto_floor(r0.motion, r0)
-
-
-def test_trajopt_has_no_import_cycle_and_the_stages_stay_apart():
-    out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "check_import_cycles.py")], capture_output=True,
-                         text=True)
-    assert out.returncode == 0, out.stdout + out.stderr

@@ -210,6 +210,19 @@ def test_no_import_cycles(graph):
     assert not cycles, "import cycles (lazy imports included): " + "; ".join(" <-> ".join(c) for c in cycles)
 
 
+def test_the_two_stages_stay_apart(graph):
+    """The kinematic stage (``trajopt.kinematic``) and the dynamics stage (``trajopt.dynamics`` and its modules)
+    import neither each other nor the pipeline above them (``trajopt.pipeline``) nor the package ``trajopt``."""
+    edges, _ = graph
+    kinematic = {"trajopt.kinematic"}
+    dynamics = {m for m in edges if m == "trajopt.dynamics" or m.startswith("trajopt.dynamics.")}
+    assert dynamics and {"trajopt.kinematic", "trajopt.dynamics"} <= edges["trajopt.pipeline"]  # the graph sees them
+    for stage, other in ((kinematic, dynamics), (dynamics, kinematic)):
+        for m in stage:
+            bad = edges[m] & (other | {"trajopt.pipeline", "trajopt"})
+            assert not bad, f"{m} imports {sorted(bad)}"
+
+
 def test_only_the_app_floor_imports_trajopt_or_rl(graph):
     edges, _ = graph
     users = {m for m, ts in edges.items() if m.startswith("motionfix") and any(layer(t) in ("trajopt", "rl")

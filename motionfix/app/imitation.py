@@ -17,6 +17,7 @@ import numpy as np
 
 import motionfix as mf
 from motionfix import Motion
+from motionfix.arrays import json_default
 from motionfix.fileio import atomic_write
 
 __all__ = ["place_on_floor", "clean_reference", "imitate_estimate"]
@@ -67,7 +68,8 @@ def clean_reference(motion: Motion, out_dir: str | Path, config=None, *, name: s
     target = out / f"{name}.txt"
     mf.save(result.motion, target)
     config.save(target.with_name(target.name + ".config.toml"))
-    atomic_write(target.with_name(target.name + ".clean.json"), json.dumps(summary, indent=2, default=_plain) + "\n")
+    atomic_write(target.with_name(target.name + ".clean.json"),
+                 json.dumps(summary, indent=2, default=json_default) + "\n")
     return mf.load(target), summary
 
 
@@ -119,11 +121,3 @@ def imitate_estimate(estimate: str | Path | Motion, out_dir: str | Path, *, clea
         out.mkdir(parents=True, exist_ok=True)
         atomic_write(out / "placed.json", json.dumps(placed, indent=2) + "\n")
     return imitate(reference, out, env_config, ppo_config, callback=callback)
-
-
-def _plain(o):
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, (np.floating, np.integer)):
-        return o.item()
-    return str(o)

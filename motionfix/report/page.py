@@ -18,6 +18,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from ..errors import FormatError
+from ..arrays import jsonable
 from ..motion import Motion
 from . import plots
 from .plots import Band, Series
@@ -70,9 +71,9 @@ class ReportContent:
         from ..metrics import METRICS
 
         out = {
-            "before": _jsonable(self.metrics.get("before")),
-            "after": _jsonable(self.metrics.get("after")),
-            "ground_truth": _jsonable(self.metrics.get("ground_truth")),
+            "before": jsonable(self.metrics.get("before")),
+            "after": jsonable(self.metrics.get("after")),
+            "ground_truth": jsonable(self.metrics.get("ground_truth")),
             "units": {k: getattr(v, "unit", "") for k, v in METRICS.items()},
             "status": self.status,
             "failure": self.failure,
@@ -88,33 +89,17 @@ class ReportContent:
             out["figures"] = self.figures.to_json()
         stats = getattr(self.result, "stats", None)
         if stats is not None:
-            out["solver"] = _jsonable(_fields(stats))
+            out["solver"] = jsonable(_fields(stats))
         objective = getattr(self.result, "objective", None)
         if objective:
-            out["objective"] = _jsonable(dict(objective))
+            out["objective"] = jsonable(dict(objective))
         dyn = getattr(self.result, "dynamics", None)
         if dyn is not None:
-            out["dynamics"] = _jsonable({k: getattr(dyn, k, None) for k in (
+            out["dynamics"] = jsonable({k: getattr(dyn, k, None) for k in (
                 "status", "iterations", "seconds", "body_weight", "mean_residual_share", "mean_input_residual_share")})
         return out
 
 
-def _jsonable(v):
-    if v is None or isinstance(v, (bool, str)):
-        return v
-    if isinstance(v, np.bool_):
-        return bool(v)
-    if isinstance(v, (int, np.integer)):
-        return int(v)
-    if isinstance(v, (float, np.floating)):
-        return float(v) if math.isfinite(float(v)) else None
-    if isinstance(v, Mapping):
-        return {str(k): _jsonable(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_jsonable(x) for x in v]
-    if isinstance(v, np.ndarray):
-        return _jsonable(v.tolist())
-    return str(v)
 
 
 def _fields(obj) -> dict:
@@ -241,7 +226,6 @@ def _metrics_html(c: ReportContent) -> str:
         info = METRICS.get(n)
         label = getattr(info, "label", n) or n
         unit = getattr(info, "unit", "") or ""
-        lower = getattr(info, "lower_is_better", True)
         b = mb.get(n)
         a = ma.get(n) if ma else None
         cells = [f'<td title="{escape(n)}">{escape(label)}</td>', f'<td><span class="unit">{escape(unit)}</span></td>']

@@ -11,6 +11,7 @@ import json
 from pathlib import Path
 
 from motionfix.app.flags import add_config_flags, apply_flags, config_flags
+from motionfix.arrays import json_default
 
 ORDER = 30
 
@@ -114,7 +115,7 @@ def _clean_one(args, motion, config, out: Path, report: Path | None) -> None:
                     "written_unconverged": result.status != "converged"})
     mf.save(result.motion, out, format=getattr(args, "to", None))
     config.save(config_path)
-    atomic_write(summary_path, json.dumps(summary, indent=2, default=_json_default) + "\n")
+    atomic_write(summary_path, json.dumps(summary, indent=2, default=json_default) + "\n")
     if not args.quiet:
         print(f"{args.input} -> {out}: {line}")
         for w in result.warnings:
@@ -125,13 +126,3 @@ def _clean_one(args, motion, config, out: Path, report: Path | None) -> None:
             print(f"warning: written although the solve did not converge (status {result.status}); "
                   f"see {summary_path}")
         print(f"config: {config_path}; summary: {summary_path}" + (f"; report: {report}" if report else ""))
-
-
-def _json_default(o):
-    import numpy as np
-
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, (np.floating, np.integer)):
-        return o.item()
-    return str(o)
