@@ -109,7 +109,8 @@ def follow_end_effectors(motion: Motion, targets: Mapping[str, np.ndarray], *,
         poles: end joint name -> (T, 3) world positions the limb's hinge (knee, elbow) should point to (the source's
             knee or elbow): the limb's bending plane is turned through it. Without one, the upper joint turns by the
             smallest rotation and the bending plane stays the rotation transfer's.
-        weights: end joint name -> (T,) share of the correction to apply in [0, 1] (default 1 everywhere).
+        weights: end joint name -> (T,) share of the way from the end joint's position to its target to go, in
+            [0, 1] (default 1 everywhere): the limb is solved for the blended target.
 
     Returns:
         The corrected motion (root and every joint outside the limbs unchanged; end links keep their world
@@ -139,13 +140,13 @@ def follow_end_effectors(motion: Motion, targets: Mapping[str, np.ndarray], *,
         r_parent = fk.rotation(ju.parent) @ rot.to_matrix(ju.origin_rotation)
         before[end] = np.linalg.norm(fk.position(end) - target, axis=1)
 
-        w = np.ones(motion.n_frames) if weights is None or end not in weights else np.clip(weights[end], 0, 1)
+        if weights is not None and end in weights:
+            w = np.clip(np.asarray(weights[end], float), 0.0, 1.0)[:, None]
+            target = fk.position(end) + w * (target - fk.position(end))
         r_origin_h = rot.to_matrix(jh.origin_rotation)
         q_old = joints[hinge]
-        want = np.linalg.norm(target - p_upper, axis=1)
-        now = np.linalg.norm(fk.position(end) - p_upper, axis=1)
-        q_new = _hinge_angle_for_distance(jh.offset, r_origin_h, jh.axis, je.offset, now + w * (want - now), q_old,
-                                          jh.limits)
+        q_new = _hinge_angle_for_distance(jh.offset, r_origin_h, jh.axis, je.offset,
+                                          np.linalg.norm(target - p_upper, axis=1), q_old, jh.limits)
         r_hinge_local = r_origin_h @ rot.to_matrix(rot.from_axis_angle(jh.axis, q_new))  # (T, 3, 3)
         v = jh.offset + np.einsum("tij,j->ti", r_hinge_local, je.offset)  # (T, 3) end in the upper frame
         current_dir = np.einsum("tij,tj->ti", r_upper, v)
@@ -155,8 +156,6 @@ def follow_end_effectors(motion: Motion, targets: Mapping[str, np.ndarray], *,
             turn = _aim(current_dir, np.einsum("tij,j->ti", r_upper, jh.offset), wanted_dir, pole - p_upper)
         else:
             turn = minimal_rotation(current_dir, wanted_dir)
-        if weights is not None and end in weights:
-            turn = rot.to_matrix(rot.from_rotvec(rot.to_rotvec(rot.from_matrix(turn)) * w[:, None]))
         r_upper_new = turn @ r_upper
         joints[upper] = rot.continuous(rot.from_matrix(np.swapaxes(r_parent, -1, -2) @ r_upper_new))
         joints[hinge] = q_new

@@ -127,3 +127,17 @@ def test_follow_end_effectors_bad_input():
         follow_end_effectors(walk, {"left_ankle": np.zeros((9, 3))})
     with pytest.raises(ValueError, match="finite"):
         follow_end_effectors(walk, {"left_ankle": np.full((10, 3), np.nan)})
+
+
+def test_follow_end_effectors_weights_blend_the_correction():
+    walk = mf.load("example:walk").slice(0, 20)
+    k = walk.kinematics
+    target = k.position("left_ankle") + np.array([0.05, 0.03, 0.0])
+    none, _ = follow_end_effectors(walk, {"left_ankle": target}, weights={"left_ankle": np.zeros(20)})
+    assert np.allclose(none.kinematics.positions, k.positions, atol=1e-9)
+    full, _ = follow_end_effectors(walk, {"left_ankle": target})
+    half, _ = follow_end_effectors(walk, {"left_ankle": target}, weights={"left_ankle": np.full(20, 0.5)})
+    d_full = np.linalg.norm(full.kinematics.position("left_ankle") - k.position("left_ankle"), axis=1)
+    d_half = np.linalg.norm(half.kinematics.position("left_ankle") - k.position("left_ankle"), axis=1)
+    np.testing.assert_allclose(d_full, 0.05831, atol=1e-4)  # |(0.05, 0.03, 0)|: reachable, reached
+    np.testing.assert_allclose(d_half, 0.5 * d_full, atol=1e-6)  # half way to the target
