@@ -15,9 +15,8 @@ frame (target <= 10), ``height cm`` mean root height error (target <= 3), ``flig
 collision point is more than 3 cm above the floor y = 0 vs the ground truth's (target within 5 points; no invented
 flight where the truth never leaves the ground). Clips supported by hands, knees or back are reported separately.
 
-Real root-relative estimates (no ground truth): VideoPose3D dance (video2bvh's file holds z-up world joints: turned
-into camera axes first, :data:`Z_UP_WORLD`), MHFormer turn (its ``reconstruction`` array is
-read through the VideoPose3D reader: same H36M-17 layout), MotionBERT cycling (no ground contact): recovery applied
+Real root-relative estimates (no ground truth): VideoPose3D dance (video2bvh's ``3d_pose.npy``, z-up joints the
+reader tells from camera axes), MHFormer turn, MotionBERT cycling (no ground contact): recovery applied
 or not, its contact evidence, flight share and mean lowest-point height after cleaning, with and without recovery,
 and the warnings.
 
@@ -28,7 +27,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -78,25 +76,9 @@ def scores(out: mf.Motion, truth: mf.Motion) -> dict[str, float]:
             "flight_pct": 100 * flight_share(out)}
 
 
-#: video2bvh's 3d_pose.npy is not in camera axes: it holds z-up world joints in millimetres (pelvis to ankle -0.82 m
-#: along z); turned here into the camera axes (x right, y down, z forward) the VideoPose3D reader expects (a reader
-#: gap: read as camera axes, the dancer lies on her back)
-Z_UP_WORLD = ("videopose3d_dance",)
-
-
 def _load_real(name: str, path: Path) -> mf.Motion:
-    if path.suffix == ".npz" or name in Z_UP_WORLD:
-        if path.suffix == ".npz":
-            with np.load(path, allow_pickle=False) as z:
-                x = np.asarray(z["reconstruction"], float)
-        else:
-            x = np.asarray(np.load(path, allow_pickle=False), float)
-            x = np.stack([x[..., 0], -x[..., 2], x[..., 1]], axis=-1)
-        with tempfile.TemporaryDirectory() as d:
-            p = Path(d) / f"{name}.npy"
-            np.save(p, x)
-            m = mf.load(p)
-        return m.replace(metadata={**m.metadata_dict(), "source": str(path)})
+    """The estimate as its reader reads it (video2bvh's z-up ``3d_pose.npy`` is told from camera axes by the
+    VideoPose3D reader; MHFormer's ``.npz`` has its own reader)."""
     return mf.load(path)
 
 

@@ -124,6 +124,14 @@ def load(path: str | Path, *, fps: float = 30.0, skeleton: Skeleton | None = Non
                      assumptions=["no translation in the file: the root stays above the origin"])
 
 
+def _axes(x: np.ndarray) -> str:
+    """``"camera"`` (x right, y down, z forward: the lifters' convention, the pelvis-to-head line along -y) unless
+    the clip's median pelvis-to-head line runs more along +z than along -y (``"z-up"``: video2bvh's ``3d_pose.npy``,
+    a z-up world); x is (N, 17, 3)."""
+    up = np.nanmedian(x[:, H36M_JOINTS.index("head")] - x[:, H36M_JOINTS.index("pelvis")], axis=0)
+    return "z-up" if np.all(np.isfinite(up)) and up[2] > max(-up[1], 0.0) else "camera"
+
+
 def from_h36m(path: Path, x: np.ndarray, fps: float, *, fmt: str, assumptions: list[str] | None = None,
               skeleton: Skeleton | None = None) -> Motion:
     """Humanoid motion from (N, 17, 3) Human3.6M-17 joints in camera axes (x right, y down, z forward; any unit):
@@ -141,7 +149,8 @@ def from_h36m(path: Path, x: np.ndarray, fps: float, *, fmt: str, assumptions: l
         _limits.check_magnitude(path, None, x[absurd], "max_position_m", "joint position (metres)")
     x, conf = _fill_gaps(path, x)
     sk = skeleton or Skeleton.humanoid()
-    w = axis_conversion("camera")
+    axes = _axes(x)
+    w = axis_conversion(axes)
     world = (x - x[:, :1]) @ w.T  # root-relative: a lifter's root position is no trajectory
     named = {TO_HUMANOID[n]: world[:, i] for i, n in enumerate(H36M_JOINTS) if n in TO_HUMANOID}
     leg = leg_length(named)
@@ -153,7 +162,9 @@ def from_h36m(path: Path, x: np.ndarray, fps: float, *, fmt: str, assumptions: l
     fitted = rescale_to_humanoid(named, sk)
     fitted["head"] = fitted["neck"] + (named["head"] - named["neck"])
     assumptions = [f"{fps:g} fps (the file stores none)",
-                   "camera axes (x right, y down, z forward) turned 180 degrees about x to y-up; camera assumed level",
+                   ("camera axes (x right, y down, z forward) turned 180 degrees about x to y-up; camera assumed level"
+                    if axes == "camera" else
+                    "z-up joints (the pelvis-to-head line runs along +z, as video2bvh writes them) turned to y-up"),
                    f"bone lengths rescaled to the humanoid's (overall scale {scale:.3f})",
                    *(assumptions or []),
                    "no foot keypoints in Human3.6M-17: ankles keep the shank's orientation"]

@@ -114,3 +114,14 @@ def test_2d_files_with_code_in_their_pickles_are_refused(tmp_path):
     np.savez(tmp_path / "evil.npz", positions_2d=np.array({"v": Evil()}, dtype=object))
     with pytest.raises(UnsafePickleError, match="system"):
         vp.load_2d(tmp_path / "evil.npz")
+
+
+def test_z_up_joints_as_video2bvh_saves_them_read_upright():
+    """video2bvh's ``3d_pose.npy`` holds z-up joints in millimetres, not camera axes: read as such, not on its back."""
+    from pathlib import Path
+
+    m = mf.load(Path(__file__).parent / "data" / "video2bvh_dance" / "3d_pose_first90.npy")
+    k = m.kinematics
+    assert np.all(k.position("neck")[:, 1] - k.position("root")[:, 1] > 0.25)
+    assert any("z-up joints" in a for a in m.metadata["assumptions"])
+    assert m.metadata["root"] == "absent"
