@@ -254,8 +254,8 @@ def write_summary(names: list[str], args) -> dict:
                       + (f"update {f['update']} ({f['train_s'] / 3600:.2f} h)" if f and f["train_s"] is not None
                          else "none") + " |")
     md += ["", "*At equal samples*: the checkpoint evaluations (from frame 0, every `--eval-every` updates) of raw and "
-           "cleaned at the latest update both runs reached. Training logs count every `terminated` episode in "
-           "`falls`, clip ends included (`rl/rollout.py`); the falls here are the evaluation's (`info[\"fell\"]`).",
+           "cleaned at the latest update both runs reached. Training logs count falls from `info[\"fell\"]` (a "
+           "clip's end is no fall; runs trained before that fix counted it); the falls here are the evaluation's.",
            "", "Curves: `rl_real/NAME.png` (mean training episode return and length per update; markers: "
            "checkpoints run from frame 0). `motionfix play benchmarks/rl_real/NAME_cleaned` reproduces an "
            "evaluation. The clips:", ""]
