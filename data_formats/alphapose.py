@@ -25,7 +25,7 @@ import numpy as np
 from motionfix.errors import FormatError
 from motionfix.fileio import check_input_file
 
-from .openpose import BODY_25B, Keypoints2D, track_people
+from .openpose import BODY_25B, Keypoints2D, track_people, track_score
 
 __all__ = ["load", "sniff", "HALPE_26", "COCO_17"]
 
@@ -167,17 +167,7 @@ def load(path: str | Path, *, fps: float = 30.0, track: Any = None, image_size: 
         for f, _, a in dets:
             frames[f - first].append(a)
         tracks = track_people(frames)
-
-        def score(tr: dict[int, int]) -> float:
-            s = 0.0
-            for t, i in tr.items():
-                a = frames[t][i]
-                ok = a[:, 2] > 0.05
-                if ok.sum() >= 2:
-                    s += float(a[ok, 2].mean() * np.linalg.norm(np.ptp(a[ok, :2], axis=0)))
-            return s
-
-        main = max(tracks, key=score)
+        main = max(tracks, key=lambda tr: track_score(frames, tr))
         for t, i in main.items():
             put(t + first, frames[t][i])
         assumptions.append("no usable track ids (idx repeats within frames): the main person tracked across frames")

@@ -20,7 +20,7 @@ import numpy as np
 from motionfix.errors import FormatError
 from motionfix.motion import Camera, Motion, Observations
 
-__all__ = ["load", "Keypoints2D", "attach_keypoints", "track_people", "BODY_25", "BODY_25B", "TO_HUMANOID",
+__all__ = ["load", "Keypoints2D", "attach_keypoints", "track_people", "track_score", "BODY_25", "BODY_25B", "TO_HUMANOID",
            "detect_model"]
 
 MOTION_READER = False  # a folder holds 2D keypoints, not a motion: motionfix.load points to load/attach_keypoints
@@ -174,6 +174,18 @@ def _cost(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.mean(np.linalg.norm(a[both, :2] - b[both, :2], axis=1)) / size)
 
 
+def track_score(frames: Sequence[Sequence[np.ndarray]], track: dict[int, int]) -> float:
+    """How much a track is the main person: over its frames, the mean confidence of the detection's confident
+    keypoints times the size of their bounding box (a large, well-seen person scores high)."""
+    s = 0.0
+    for t, i in track.items():
+        a = frames[t][i]
+        ok = a[:, 2] > 0.05
+        if ok.sum() >= 2:
+            s += float(a[ok, 2].mean() * np.linalg.norm(np.ptp(a[ok, :2], axis=0)))
+    return s
+
+
 def track_people(frames: Sequence[Sequence[np.ndarray]], gate: float = 0.35, max_gap: int = 10
                  ) -> list[dict[int, int]]:
     """Greedy multi-person tracking: each track is ``{frame: detection index}``.
@@ -248,17 +260,7 @@ def load(path: str | Path, *, fps: float = 30.0, model: str = "auto", person: in
     else:
         raise ValueError(f"model must be 'auto', 'BODY_25' or 'BODY_25B', got {model!r}")
     tracks = track_people(frames)
-
-    def score(tr: dict[int, int]) -> float:
-        s = 0.0
-        for t, i in tr.items():
-            a = frames[t][i]
-            ok = a[:, 2] > 0.05
-            if ok.sum() >= 2:
-                s += float(a[ok, 2].mean() * np.linalg.norm(np.ptp(a[ok, :2], axis=0)))
-        return s
-
-    order = sorted(range(len(tracks)), key=lambda k: -score(tracks[k]))
+    order = sorted(range(len(tracks)), key=lambda k: -track_score(frames, tracks[k]))
     if person is not None and not 0 <= person < len(order):
         raise ValueError(f"{folder}: person {person} out of range (found {len(order)} tracks)")
     chosen = tracks[order[0 if person is None else person]]
