@@ -82,6 +82,10 @@ class ContactConfig:
             penetration constraint lifts the rest of the foot is contradictory. The bench clips' ground truth
             reaches 0.108 m in stance (the crawl's feet lie on their backs, the toe point above the instep); a foot
             pointing straight down puts its heel about a foot length (0.19 m) above its toe.
+        swing: a point is not in contact where its height above the ground (m, from 0) times its speed (m/s)
+            exceeds this, m^2/s (``inf`` disables): a foot lifted only a little but moving is swinging (a slow
+            walker's shuffling step, a glide), however low both are on their own; a stance foot that is down but
+            slides (an estimate's drift) or is still but raised (a sunk or floating estimate) stays in contact.
     """
 
     height_on: float = 0.035
@@ -98,9 +102,11 @@ class ContactConfig:
     rest_speed: float = 0.3
     touch_height: float = 0.01
     sole_gap: float = 0.12
+    swing: float = float("inf")
 
     def __post_init__(self):
-        for name in ("height_on", "height_off", "speed_on", "speed_off", "body_height", "body_speed", "sole_gap"):
+        for name in ("height_on", "height_off", "speed_on", "speed_off", "body_height", "body_speed", "sole_gap",
+                     "swing"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"ContactConfig.{name} must be positive, got {getattr(self, name)}")
         for name in ("rest_height", "rest_speed", "touch_height"):
@@ -283,7 +289,7 @@ def _detect(motion: Motion, ground: Ground, config: ContactConfig, probabilities
     """(T, P) contact mask and label confidence; ``probabilities`` (T, P) from an estimator (``nan``: none) are
     soft evidence as :class:`motionfix.contact_evidence.ContactEvidence` describes."""
     _, h, speed = _point_heights_speeds(motion, ground, config.derivative_method)
-    sole = _sole_gaps(motion, ground, h) <= config.sole_gap
+    sole = (_sole_gaps(motion, ground, h) <= config.sole_gap) & ~(np.maximum(h, 0.0) * speed > config.swing)
     enter = (h < config.height_on) & (speed < config.speed_on) & sole
     stay = (h < config.height_off) & (speed < config.speed_off) & sole
     ch = np.clip(1.0 - np.maximum(h, 0.0) / config.height_off, 0.0, 1.0)

@@ -2,6 +2,9 @@
 (noise-free input kept, lowered input put back on the ground, stance points locked, limits, determinism, bad input)."""
 from __future__ import annotations
 
+import re
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -710,7 +713,9 @@ def test_a_floating_estimate_lands_on_its_missed_stances(floating_walk):
     assert low_l.max() < 1e-3
     assert not landed.contacts.flight.any()
     (warning,) = [w for w in landed.warnings if "does not fall freely" in w]
-    assert "frames 9-26" in warning
+    # the float: raised over frames 6-9 (feet rising and moving: swinging), lowered over 24-27
+    first, last = map(int, re.search(r"frames (\d+)-(\d+)", warning).groups())
+    assert 6 <= first <= 9 and last == 26
     # the dynamics stage then has no flight to invent: nothing left to warn about
     assert trajopt.clean(floating_walk).dynamics.warnings == ()
 
@@ -737,3 +742,31 @@ def test_config_rejects_bad_values(tmp_path):
     f.write_text("accel_sigma = [")
     with pytest.raises(mf.FormatError, match="bad.toml"):
         CleanConfig.load(f)
+
+
+def test_a_slow_walkers_shuffling_step_stays_a_step():
+    """TRAM on a slow walker (ASAP's filtered estimate): the first step lifts the left foot only 2-6 cm at under
+    1 m/s, inside the stance thresholds of height and speed on their own. Locked as a stance, it was erased: the
+    body stalled and then lurched forward, 5 cm from the estimate's path on average. A point both lifted and moving
+    is swinging (``contact_swing``), so the step stays and the root keeps to the estimate."""
+    walk = mf.load(Path(__file__).parent / "data" / "asap_tram_smpl" / "video_walk_level1_filter_amass.npz")
+    deviation, lifted = {}, {}
+    for swing in (CleanConfig().contact_swing, 1e9):
+        result = trajopt.clean(walk, CleanConfig(dynamics=False, contact_swing=swing))
+        assert result.converged
+        gap = (result.motion.root_position - result.input.root_position)[:, [0, 2]]
+        deviation[swing] = float(np.linalg.norm(gap, axis=1).mean())
+        left = result.contacts.mask_of(["left_heel", "left_toe"]).any(axis=1)
+        lifted[swing] = int((~left[25:45]).sum())
+    default = CleanConfig().contact_swing
+    assert lifted[default] >= 5 and lifted[1e9] == 0
+    assert deviation[default] < 0.025 < 2 * deviation[default] < deviation[1e9]
+
+
+def test_contact_swing_is_validated():
+    from motionfix.contacts import ContactConfig
+
+    with pytest.raises(ValueError, match="contact_swing"):
+        CleanConfig(contact_swing=0.0)
+    with pytest.raises(ValueError, match="swing"):
+        ContactConfig(swing=-1.0)

@@ -489,7 +489,8 @@ def _resolve_contacts(motion: Motion, config: CleanConfig, contacts, ground, war
     if contacts is None:
         cc = ContactConfig(height_on=config.contact_height, height_off=max(config.contact_height * 1.7,
                                                                              ContactConfig().height_off),
-                           speed_on=config.contact_speed, speed_off=config.contact_speed * 1.7)
+                           speed_on=config.contact_speed, speed_off=config.contact_speed * 1.7,
+                           swing=config.contact_swing)
         source = reference if reference is not None else motion
         detected = detect_contacts(source, ground, cc, probabilities=probabilities)
         if config.flight_fall > 0:
