@@ -86,6 +86,18 @@ def load_clip(clip: Clip | str | Path, frames: tuple[int, int] | None = None) ->
     return motion
 
 
+def _code_version() -> str | None:
+    """The checkout's commit (``git describe --always --dirty``) the references were built with, or ``None``."""
+    import subprocess
+
+    try:
+        out = subprocess.run(["git", "describe", "--always", "--dirty"], cwd=Path(__file__).parent,
+                             capture_output=True, text=True, timeout=10)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out.stdout.strip() or None
+
+
 def build_references(clip: Clip | str, out_dir: str | Path, *, report: bool = True, force: bool = False) -> dict:
     """Write ``clip``'s raw and cleaned references into ``out_dir``: ``raw.txt`` (placed on the floor, nothing
     else), ``cleaned.txt`` with the clean's config, summary and report (:func:`clean_reference`), and
@@ -102,6 +114,7 @@ def build_references(clip: Clip | str, out_dir: str | Path, *, report: bool = Tr
     mf.save(raw, out / "raw.txt")
     _, summary = clean_reference(motion, out, name="cleaned", report=report)
     meta = {"name": clip.name, "source": clip.path, "frames": list(clip.frames) if clip.frames else None,
+            "built_with": _code_version(),
             "n_frames": motion.n_frames, "fps": motion.fps, "seconds": motion.duration, "why": clip.why,
             "raw": {"floor_offset_m": placed["offset_m"], "notes": placed["notes"]},
             "cleaned": {k: summary.get(k) for k in ("status", "iterations", "seconds", "warnings", "notes")
