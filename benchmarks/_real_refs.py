@@ -109,12 +109,13 @@ def build_references(clip: Clip | str, out_dir: str | Path, *, report: bool = Tr
     if meta_path.exists() and (out / "raw.txt").exists() and (out / "cleaned.txt").exists() and not force:
         return json.loads(meta_path.read_text())
     out.mkdir(parents=True, exist_ok=True)
+    code = _code_version()  # before this writes anything into the checkout
     motion = load_clip(clip)
     raw, placed = place_on_floor(motion)
     mf.save(raw, out / "raw.txt")
     _, summary = clean_reference(motion, out, name="cleaned", report=report)
     meta = {"name": clip.name, "source": clip.path, "frames": list(clip.frames) if clip.frames else None,
-            "built_with": _code_version(),
+            "built_with": code,
             "n_frames": motion.n_frames, "fps": motion.fps, "seconds": motion.duration, "why": clip.why,
             "raw": {"floor_offset_m": placed["offset_m"], "notes": placed["notes"]},
             "cleaned": {k: summary.get(k) for k in ("status", "iterations", "seconds", "warnings", "notes")
