@@ -87,15 +87,20 @@ def load_clip(clip: Clip | str | Path, frames: tuple[int, int] | None = None) ->
 
 
 def _code_version() -> str | None:
-    """The checkout's commit (``git describe --always --dirty``) the references were built with, or ``None``."""
+    """The commit of the checkout the references are built with, ``-dirty`` where the code (the four packages) has
+    uncommitted changes; ``None`` outside a git checkout."""
     import subprocess
 
+    root = Path(__file__).resolve().parents[1]
     try:
-        out = subprocess.run(["git", "describe", "--always", "--dirty"], cwd=Path(__file__).parent,
-                             capture_output=True, text=True, timeout=10)
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True,
+                              timeout=10)
+        changed = subprocess.run(["git", "diff", "--quiet", "HEAD", "--", "motionfix", "trajopt", "rl",
+                                  "data_formats"], cwd=root, timeout=10)
     except (OSError, subprocess.SubprocessError):
         return None
-    return out.stdout.strip() or None
+    commit = head.stdout.strip()
+    return (commit + ("-dirty" if changed.returncode else "")) if commit else None
 
 
 def build_references(clip: Clip | str, out_dir: str | Path, *, report: bool = True, force: bool = False) -> dict:
