@@ -51,7 +51,8 @@ from .arrays import read_only
 from .conventions import GRAVITY, UP_AXIS
 from .motion import Motion
 
-__all__ = ["RootRecoveryConfig", "RootRecovery", "root_needs_recovery", "recover_root", "relative_root", "WEAK_ROOTS"]
+__all__ = ["RootRecoveryConfig", "RootRecovery", "root_needs_recovery", "constant_root", "recover_root", "relative_root",
+           "WEAK_ROOTS"]
 
 #: Values of the metadata key ``"root"`` whose root translation is not evidence (a missing key means ``"world"``).
 WEAK_ROOTS: tuple[str, ...] = ("absent", "camera")
@@ -152,11 +153,35 @@ class RootRecovery:
         return float(self.flight.mean()) if self.flight.size else 0.0
 
 
+#: A root translation within this range on every axis over the whole clip does not move, m.
+CONSTANT_ROOT_M = 1e-4
+#: ... over at least this many frames ...
+CONSTANT_ROOT_MIN_FRAMES = 10
+#: ... while some foot point moves farther than this relative to the root, m (a body that does something).
+MOVING_BODY_M = 0.05
+
+
+def constant_root(motion: Motion) -> bool:
+    """Whether the motion's root translation never moves while its body does: every axis of the root position within
+    :data:`CONSTANT_ROOT_M` over at least :data:`CONSTANT_ROOT_MIN_FRAMES` frames, and some foot point moving more
+    than :data:`MOVING_BODY_M` relative to the root. Such a root is a placeholder, not a measurement (video2bvh's BVH
+    of VideoPose3D joints, an animation made in place), whatever the file calls it."""
+    if motion.n_frames < CONSTANT_ROOT_MIN_FRAMES:
+        return False
+    root = np.asarray(motion.root_position)
+    if np.ptp(root, axis=0).max() > CONSTANT_ROOT_M:
+        return False
+    feet = np.asarray(motion.kinematics.foot_points) - root[:, None, :]
+    return bool(np.ptp(feet, axis=0).max() > MOVING_BODY_M)
+
+
 def root_needs_recovery(motion: Motion, weak: tuple[str, ...] = WEAK_ROOTS) -> bool:
     """Whether the motion's root translation is not evidence: its metadata ``"root"`` is one of ``weak``
-    (``"absent"``: a 3D-keypoint lifter's constant height; ``"camera"``: a camera-relative fixed-depth root). A
-    motion without the key is taken for ``"world"`` (trustworthy)."""
-    return str(motion.metadata.get("root", "world")) in weak
+    (``"absent"``: a 3D-keypoint lifter's constant height; ``"camera"``: a camera-relative fixed-depth root), or the
+    root never moves while the body does (:func:`constant_root`). A motion without the key is taken for ``"world"``;
+    a ``"recovered"`` root is kept."""
+    key = str(motion.metadata.get("root", "world"))
+    return key in weak or (key != "recovered" and constant_root(motion))
 
 
 def _relative_points(motion: Motion):

@@ -24,6 +24,36 @@ def test_needs_recovery_reads_the_root_key():
         assert root_needs_recovery(walk.replace(metadata=meta)) is expected
 
 
+def test_a_root_that_never_moves_is_no_evidence():
+    """A root fixed in place while the body moves is a placeholder whatever the file says: video2bvh's BVH of
+    VideoPose3D joints (its root channel constant, the file a plain 'world' BVH). A still body on a fixed root, a
+    short clip, or a root that moves are kept as they are."""
+    from pathlib import Path
+
+    import trajopt
+    from motionfix.root import constant_root
+
+    dance = mf.load(Path(__file__).parent / "data" / "video2bvh_dance" / "cxk_first90.bvh")
+    assert dance.metadata.get("root", "world") == "world" and constant_root(dance) and root_needs_recovery(dance)
+    walk = mf.load("example:walk")
+    assert not constant_root(walk)
+    held = walk.replace(root_position=np.repeat(walk.root_position[:1], walk.n_frames, axis=0),
+                        root_rotation=np.repeat(walk.root_rotation[:1], walk.n_frames, axis=0),
+                        joint_rotations={k: np.repeat(v[:1], walk.n_frames, axis=0)
+                                         for k, v in walk.joint_rotations.items()})
+    assert not constant_root(held)  # nothing moves: nothing to recover
+    in_place = walk.replace(root_position=np.repeat(walk.root_position[:1], walk.n_frames, axis=0))
+    assert constant_root(in_place) and not constant_root(in_place.slice(0, 9))
+    meta = in_place.metadata_dict()
+    meta["root"] = "recovered"
+    assert not root_needs_recovery(in_place.replace(metadata=meta))
+    result = trajopt.clean(dance, trajopt.CleanConfig(dynamics=False))
+    assert result.converged and result.motion.metadata["root"] == "recovered"
+    assert any("does not move" in w for w in result.warnings)
+    # recovered, the dancer's root moves with her steps
+    assert np.ptp(result.motion.root_position[:, [0, 2]], axis=0).max() > 0.05
+
+
 def test_walk_recovered():
     walk = mf.load("example:walk")
     out, info = recover_root(relative_root(walk))

@@ -123,9 +123,9 @@ class CleanConfig:
               "left_toe, right_heel, right_toe) used as soft evidence")
     recover_root: bool = option(True, "where the input's root translation is not evidence (metadata 'root' is "
                                       "'absent', a 3D-keypoint lifter's constant height, or 'camera', a fixed-depth "
-                                      "root), first replace it by the one contacts, the ground and gravity imply "
-                                      "(motionfix.root.recover_root); without contact evidence, clean without ground "
-                                      "contact and warn")
+                                      "root; or a root that never moves while the body does), first replace it by "
+                                      "the one contacts, the ground and gravity imply (motionfix.root.recover_root); "
+                                      "without contact evidence, clean without ground contact and warn")
     # ---- the dynamics stage (trajopt.dynamics) ----
     dynamics: bool = option(True, "run the physically consistent dynamics stage after the kinematic solve "
                                   "(--no-dynamics skips it)")

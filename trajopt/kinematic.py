@@ -76,14 +76,19 @@ def solve_kinematic(motion: Motion, config: CleanConfig = CleanConfig(), contact
 
 def _recover_root(motion: Motion, config: CleanConfig, contacts, warnings: list[str]):
     """``(motion, contacts)`` to clean: where the input's root translation is not evidence (metadata ``"root"`` in
-    :data:`motionfix.root.WEAK_ROOTS`) and ``config.recover_root``, the motion with the root that contacts, the ground
+    :data:`motionfix.root.WEAK_ROOTS`, or a root that never moves, :func:`motionfix.root.constant_root`) and
+    ``config.recover_root``, the motion with the root that contacts, the ground
     and gravity imply (:func:`motionfix.root.recover_root`; its metadata ``"root"`` becomes ``"recovered"``, so a
     second pass does nothing); without contact evidence the input, and no contact (not invented) unless given."""
     from motionfix.contacts import ContactSchedule
-    from motionfix.root import recover_root, root_needs_recovery
+    from motionfix.root import WEAK_ROOTS, recover_root, root_needs_recovery
 
     if not (config.recover_root and root_needs_recovery(motion)):
         return motion, contacts
+    if str(motion.metadata.get("root", "world")) not in WEAK_ROOTS:
+        warnings.append(f"the input's root does not move over its {motion.n_frames} frames while the body does: "
+                        "taken for a root-relative pose, its root is recovered from contacts, the ground and gravity "
+                        "(recover_root = false keeps it)")
     recovered, info = recover_root(motion)
     warnings.extend(info.warnings)
     if not info.applied and contacts is None:
