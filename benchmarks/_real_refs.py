@@ -63,7 +63,7 @@ CLIPS: dict[str, Clip] = {c.name: c for c in (
          "TRAM on a squat, smoothed by the ASAP authors: deep knee flexion on both feet, 5.2 s"),
     Clip("dance", "video2bvh_dance/cxk.bvh", (360, 540),
          "OpenPose + VideoPose3D on a dance video (video2bvh's own BVH, root-relative: its root stays in place, so "
-         "the feet slide, 9 mm/frame, and sink, up to 4 cm): frames 360-540 of 900 (6.0 s: the clip's first fast "
+         "the raw feet slide, 9 mm/frame, and sink, up to 4 cm; the clean recovers the root): frames 360-540 of 900 (6.0 s: the clip's first fast "
          "turn, frames 390-450, between slower steps), unfiltered"),
 )}
 
