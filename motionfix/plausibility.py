@@ -21,7 +21,10 @@ own ground, speeds, pose differences):
   :data:`ROOT_SPEED_LIMITS_M_PER_S` (12 m/s horizontal, a sprinter's top speed; 6 m/s vertical).
 * ``root_height``: the pelvis' height above the ground, frame by frame, against the input's above its ground. Fails
   where the 95th percentile of the difference exceeds :data:`ROOT_HEIGHT_CHANGE_M` (15 cm), or where the pelvis
-  leaves [0, :data:`ROOT_HEIGHT_MAX_M`].
+  leaves [0, :data:`ROOT_HEIGHT_MAX_M`]. Where the input's root is no evidence (a 3D-keypoint lifter's constant
+  height, a camera-relative or a never-moving root: :func:`motionfix.root.root_needs_recovery`), the root the output
+  has was inferred, and a large change is still a reason to look (a cyclist's recovered root "walks" on the pedals;
+  a dancer's recovered crouch is right): the reason says so.
 * ``pose_change``: root-aligned keypoint displacement from the input (:func:`motionfix.metrics.keypoints`). Fails
   where its mean exceeds :data:`POSE_CHANGE_MEAN_MM` (60 mm) or more than :data:`POSE_CHANGE_FRAME_SHARE` (10 %) of
   the frames move by more than :data:`POSE_CHANGE_FRAME_MM` (150 mm) on average.
@@ -246,6 +249,8 @@ def _root_speed(after) -> Check:
 
 
 def _root_height(after, before, ga, gb) -> Check:
+    from .root import root_needs_recovery
+
     ha = _pelvis_height(after, ga)
     lo, hi = float(ha.min()), float(ha.max())
     bad_range = lo < 0.0 or hi > ROOT_HEIGHT_MAX_M
@@ -266,6 +271,9 @@ def _root_height(after, before, ga, gb) -> Check:
     else:
         text = (f"Implausible root height: the pelvis' height above the ground differs from the input's by "
                 f"{_cm(p95)} (95th percentile; {d[worst] * 100:+.0f} cm at frame {worst}).")
+        if root_needs_recovery(before):
+            text += (" The input's root is no evidence of its height (root-relative or fixed in place): the "
+                     "output's was inferred from contacts and the ground; check that the body stands on them.")
     return Check("root_height", ok, p95, ROOT_HEIGHT_CHANGE_M, "m", None, text)
 
 

@@ -65,6 +65,20 @@ def test_tuck_jumps_from_a_grounded_input_make_the_verdict_check(tmp_path, walk,
     assert not figs.plausibility.passed and figs.verdict.to_dict() == v
 
 
+def test_root_height_change_from_a_root_that_is_no_evidence_says_so(walk):
+    """Against a lifter's constant root the output's root was inferred: a large change of the pelvis' height still
+    makes the verdict CHECK (a cyclist's inferred root walking on the pedals looks like a dancer's right crouch), and
+    the reason says that the input's root was no evidence; against a world root it does not."""
+    from motionfix.root import relative_root
+
+    lifted = relative_root(walk, height=float(walk.root_position[:, 1].mean()) + 0.2)
+    root = {c.name: c for c in plausibility.check(walk, lifted).checks}["root_height"]
+    assert not root.passed and "no evidence" in root.text
+    sunk = walk.translated(np.array([0.0, -0.2, 0.0]))
+    root = {c.name: c for c in plausibility.check(sunk, walk).checks}["root_height"]
+    assert not root.passed and "no evidence" not in root.text
+
+
 def test_plausible_outputs_pass(walk):
     g = estimate_ground(walk)[0]
     assert plausibility.check(walk, walk, ground=g).passed
