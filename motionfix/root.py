@@ -51,8 +51,8 @@ from .arrays import read_only
 from .conventions import GRAVITY, UP_AXIS
 from .motion import Motion
 
-__all__ = ["RootRecoveryConfig", "RootRecovery", "root_needs_recovery", "constant_root", "recover_root", "relative_root",
-           "WEAK_ROOTS"]
+__all__ = ["RootRecoveryConfig", "RootRecovery", "root_needs_recovery", "constant_root", "recover_root",
+           "relative_root", "WEAK_ROOTS"]
 
 #: Values of the metadata key ``"root"`` whose root translation is not evidence (a missing key means ``"world"``).
 WEAK_ROOTS: tuple[str, ...] = ("absent", "camera")

@@ -102,8 +102,8 @@ class CleanConfig:
                                        "it); higher than for mocap, as estimates jitter", unit="m/s")
     contact_swing: float = option(0.015, "a foot point is not in contact where its height above the ground times its "
                                          "speed (in the low-pass reference) exceeds this: lifted a little but "
-                                         "moving, it is swinging (a slow walker's shuffling step; a large value disables)",
-                                  unit="m^2/s")
+                                         "moving, it is swinging (a slow walker's shuffling step; a large value "
+                                         "disables)", unit="m^2/s")
     max_stance_slide: float = option(0.0, "detected contact intervals whose point slides farther than this in the "
                                           "low-pass reference are dropped (0 keeps them all)", unit="m")
     soft_stance_sigma: float = option(0.1, "horizontal speed scale of a soft lock on foot points likely in contact "
@@ -171,8 +171,7 @@ class CleanConfig:
                 raise ValueError(f"CleanConfig.{f.name} must be a finite number, got {v!r}")
         positive = ("rotation_sigma", "root_rotation_sigma", "twist_sigma", "translation_sigma", "point_sigma",
                     "keypoint_sigma", "huber", "accel_sigma", "hinge_accel_sigma", "constraint_tolerance", "contact_height",
-                    "contact_swing",
-                    "contact_speed", "soft_stance_height", "soft_stance_speed",
+                    "contact_speed", "contact_swing", "soft_stance_height", "soft_stance_speed",
                     "inequality_tolerance", "dynamics_time_limit")
         for name in positive:
             if not getattr(self, name) > 0:

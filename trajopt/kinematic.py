@@ -77,9 +77,9 @@ def solve_kinematic(motion: Motion, config: CleanConfig = CleanConfig(), contact
 def _recover_root(motion: Motion, config: CleanConfig, contacts, warnings: list[str]):
     """``(motion, contacts)`` to clean: where the input's root translation is not evidence (metadata ``"root"`` in
     :data:`motionfix.root.WEAK_ROOTS`, or a root that never moves, :func:`motionfix.root.constant_root`) and
-    ``config.recover_root``, the motion with the root that contacts, the ground
-    and gravity imply (:func:`motionfix.root.recover_root`; its metadata ``"root"`` becomes ``"recovered"``, so a
-    second pass does nothing); without contact evidence the input, and no contact (not invented) unless given."""
+    ``config.recover_root``, the motion with the root that contacts, the ground and gravity imply
+    (:func:`motionfix.root.recover_root`; its metadata ``"root"`` becomes ``"recovered"``, so a second pass does
+    nothing); without contact evidence the input, and no contact (not invented) unless given."""
     from motionfix.contacts import ContactSchedule
     from motionfix.root import WEAK_ROOTS, recover_root, root_needs_recovery
 
