@@ -48,6 +48,7 @@ sys.path.insert(0, str(HERE.parent))
 sys.path.insert(0, str(HERE))
 
 import motionfix as mf  # noqa: E402
+from motionfix.arrays import json_default  # noqa: E402
 from motionfix.fileio import atomic_write  # noqa: E402
 from rl.config import EnvConfig, PPOConfig, to_dict  # noqa: E402
 from rl.imitate import evaluate, imitate  # noqa: E402
@@ -265,7 +266,7 @@ def write_summary(names: list[str], args) -> dict:
         md.append(f"- **{name}** (`{c.path}`{frames}): {c.why}.")
     md.append("")
     where = HERE if ROOT == HERE / "rl_real" else ROOT
-    atomic_write(where / "rl_real.json", json.dumps(out, indent=2, default=_real_refs._plain) + "\n")
+    atomic_write(where / "rl_real.json", json.dumps(out, indent=2, default=json_default) + "\n")
     atomic_write(where / "rl_real.md", "\n".join(md))
     print("\n".join(md))
     return out
