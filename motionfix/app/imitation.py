@@ -17,7 +17,6 @@ import numpy as np
 
 import motionfix as mf
 from motionfix import Motion
-from motionfix.arrays import json_default
 from motionfix.fileio import atomic_write
 
 __all__ = ["place_on_floor", "clean_reference", "imitate_estimate"]
@@ -47,29 +46,15 @@ def clean_reference(motion: Motion, out_dir: str | Path, config=None, *, name: s
     Raises :class:`motionfix.errors.SolveError` for a solve that did not converge (after writing the report, which
     says why), as ``motionfix clean`` does without ``--allow-unconverged``."""
     import trajopt
-    from motionfix.errors import SolveError
-    from motionfix.figures import clean_summary, compute
+
+    from .commands.clean import clean_to_files
 
     config = config if config is not None else trajopt.CleanConfig()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    result = trajopt.clean(motion, config)
-    figures = compute(motion, result.motion, result)  # the report's figures, once
-    if report:
-        from motionfix.report import write as write_report
-
-        write_report(motion, result.motion, out / f"{name}.report.html", result=result,
-                     json_path=out / f"{name}.report.metrics.json", figures=figures)
-    if result.status != "converged":
-        raise SolveError(f"the clean did not converge ({result.status}); no reference written",
-                         status=result.status, result=result)
-    summary = clean_summary(motion, result, figures)
-    summary.update({"input": str(motion.metadata.get("source", "")), "frames": motion.n_frames, "fps": motion.fps})
     target = out / f"{name}.txt"
-    mf.save(result.motion, target)
-    config.save(target.with_name(target.name + ".config.toml"))
-    atomic_write(target.with_name(target.name + ".clean.json"),
-                 json.dumps(summary, indent=2, default=json_default) + "\n")
+    _, summary = clean_to_files(motion, config, target, out / f"{name}.report.html" if report else None,
+                                input_name=str(motion.metadata.get("source", "")))
     return mf.load(target), summary
 
 

@@ -87,8 +87,18 @@ def run(args) -> int:
     return 0
 
 
-def _clean_one(args, motion, config, out: Path, report: Path | None) -> None:
-    """Clean one motion and write ``out``, its sidecars and (optionally) the report."""
+def clean_to_files(motion, config, out: Path, report: Path | None = None, *, input_name: str = "",
+                   allow_unconverged: bool = False, output_format: str | None = None, unconverged_hint: str = ""):
+    """Clean ``motion`` with ``config`` and write what ``motionfix clean`` writes: ``out`` (``output_format``, default
+    by extension), its configuration and summary beside it (:func:`sidecar_paths`) and, with ``report``, the quality
+    report and its metrics JSON (``report`` with the suffix ``.metrics.json``), the figures computed once for both.
+
+    Returns ``(result, summary)``: the :class:`trajopt.CleanResult` and the summary written.
+
+    Raises:
+        motionfix.errors.SolveError: the solve did not converge and not ``allow_unconverged`` (nothing but the
+            report, which says why, is written; ``unconverged_hint`` ends the message).
+    """
     import motionfix as mf
     import trajopt
     from motionfix.errors import SolveError
@@ -97,25 +107,39 @@ def _clean_one(args, motion, config, out: Path, report: Path | None) -> None:
 
     config_path, summary_path = sidecar_paths(out)
     result = trajopt.clean(motion, config)
-    s = result.stats
-    line = (f"{result.status}: {s.iterations} iterations, {s.windows} window(s), {s.seconds:.2f} s; "
-            + ", ".join(f"{k} {v:.2g}" for k, v in s.violations.items()))
     figures = compute(motion, result.motion, result)  # one computation for the report and OUT.clean.json
     if report is not None:  # before the convergence check: the report of a failed or unconverged solve says why
         from motionfix.report import write as write_report
 
         write_report(motion, result.motion, report, result=result, json_path=report.with_suffix(".metrics.json"),
                      figures=figures)
-    if result.status != "converged" and not args.allow_unconverged:
+    if result.status != "converged" and not allow_unconverged:
         written = "no motion written" + (f" (the report {report} says why)" if report is not None else "")
-        raise SolveError(f"the solve did not converge ({line}); {written}; use --allow-unconverged to write it "
-                         "anyway", status=result.status, result=result)
+        raise SolveError(f"the solve did not converge ({status_line(result)}); {written}{unconverged_hint}",
+                         status=result.status, result=result)
     summary = clean_summary(motion, result, figures)
-    summary.update({"input": str(args.input), "output": str(out), "frames": motion.n_frames, "fps": motion.fps,
+    summary.update({"input": input_name, "output": str(out), "frames": motion.n_frames, "fps": motion.fps,
                     "written_unconverged": result.status != "converged"})
-    mf.save(result.motion, out, format=getattr(args, "to", None))
+    mf.save(result.motion, out, format=output_format)
     config.save(config_path)
     atomic_write(summary_path, json.dumps(summary, indent=2, default=json_default) + "\n")
+    return result, summary
+
+
+def status_line(result) -> str:
+    """One line on a clean's solve: status, iterations, windows, time and the largest constraint violations."""
+    s = result.stats
+    return (f"{result.status}: {s.iterations} iterations, {s.windows} window(s), {s.seconds:.2f} s; "
+            + ", ".join(f"{k} {v:.2g}" for k, v in s.violations.items()))
+
+
+def _clean_one(args, motion, config, out: Path, report: Path | None) -> None:
+    """Clean one motion and write ``out``, its sidecars and (optionally) the report."""
+    config_path, summary_path = sidecar_paths(out)
+    result, _ = clean_to_files(motion, config, out, report, input_name=str(args.input),
+                               allow_unconverged=args.allow_unconverged, output_format=getattr(args, "to", None),
+                               unconverged_hint="; use --allow-unconverged to write it anyway")
+    line = status_line(result)
     if not args.quiet:
         print(f"{args.input} -> {out}: {line}")
         for w in result.warnings:
