@@ -20,8 +20,8 @@ import numpy as np
 from motionfix.errors import FormatError
 from motionfix.motion import Camera, Motion, Observations
 
-__all__ = ["load", "Keypoints2D", "attach_keypoints", "track_people", "track_score", "BODY_25", "BODY_25B", "TO_HUMANOID",
-           "detect_model"]
+__all__ = ["load", "Keypoints2D", "attach_keypoints", "track_people", "track_score", "BODY_25", "BODY_25B",
+           "TO_HUMANOID", "detect_model"]
 
 MOTION_READER = False  # a folder holds 2D keypoints, not a motion: motionfix.load points to load/attach_keypoints
 EXTENSIONS = ("/",)

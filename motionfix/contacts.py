@@ -289,9 +289,10 @@ def _detect(motion: Motion, ground: Ground, config: ContactConfig, probabilities
     """(T, P) contact mask and label confidence; ``probabilities`` (T, P) from an estimator (``nan``: none) are
     soft evidence as :class:`motionfix.contact_evidence.ContactEvidence` describes."""
     _, h, speed = _point_heights_speeds(motion, ground, config.derivative_method)
-    sole = (_sole_gaps(motion, ground, h) <= config.sole_gap) & ~(np.maximum(h, 0.0) * speed > config.swing)
-    enter = (h < config.height_on) & (speed < config.speed_on) & sole
-    stay = (h < config.height_off) & (speed < config.speed_off) & sole
+    swinging = np.maximum(h, 0.0) * speed > config.swing
+    can_touch = (_sole_gaps(motion, ground, h) <= config.sole_gap) & ~swinging
+    enter = (h < config.height_on) & (speed < config.speed_on) & can_touch
+    stay = (h < config.height_off) & (speed < config.speed_off) & can_touch
     ch = np.clip(1.0 - np.maximum(h, 0.0) / config.height_off, 0.0, 1.0)
     cs = np.clip(1.0 - speed / config.speed_off, 0.0, 1.0)
     likelihood = np.sqrt(ch * cs)
@@ -302,7 +303,7 @@ def _detect(motion: Motion, ground: Ground, config: ContactConfig, probabilities
         p = np.asarray(probabilities, float)
         known = np.isfinite(p)
         p0 = np.where(known, p, 0.5)
-        reachable = (h < ev.max_height) & sole
+        reachable = (h < ev.max_height) & can_touch
         enter = np.where(known, (enter & (p0 >= ev.veto)) | ((p0 >= ev.enter) & reachable & (speed < config.speed_off)),
                          enter)
         stay = np.where(known, (stay & (p0 >= ev.veto)) | ((p0 >= ev.stay) & reachable), stay)

@@ -104,8 +104,6 @@ class Figures:
         })
 
 
-
-
 def _dynamics_stage(result) -> dict | None:
     dyn = getattr(result, "dynamics", None) if result is not None else None
     if dyn is None:  # a summary read back from OUT.clean.json keeps the stage's own summary
