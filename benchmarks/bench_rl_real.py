@@ -78,14 +78,17 @@ class StopRun(Exception):
 class RunCallback:
     """``rl.imitate``'s per-update callback: checkpoint evaluations from frame 0 every ``eval_every`` updates
     (``RUN/evals.json``, kept across resumes; evaluation time is not training time), and the stop after
-    ``budget_s`` of training in this invocation.
+    ``budget_s`` of training in this invocation or, with ``until_completed``, at the first checkpoint evaluation
+    that completes every episode (that checkpoint is then the run's).
 
     The row of update ``u`` comes before update ``u``'s checkpoint is written, so the checkpoint on disk then is the
     one of update ``u - 1``: that is the one evaluated, and a stop is made only where ``u - 1`` was a checkpoint (the
     work of update ``u`` is dropped; its log row is cut on resume)."""
 
-    def __init__(self, run: Path, eval_every: int, ppo: PPOConfig, budget_s: float | None, start_update: int = 0):
+    def __init__(self, run: Path, eval_every: int, ppo: PPOConfig, budget_s: float | None, start_update: int = 0,
+                 until_completed: bool = False):
         self.run, self.eval_every, self.checkpoint_every = run, eval_every, ppo.checkpoint_every
+        self.until_completed = until_completed
         self.batch = ppo.batch_size
         self.budget_s, self.start_update, self.spent_s = budget_s, start_update, 0.0
         self.path = run / "evals.json"
@@ -103,6 +106,9 @@ class RunCallback:
                               "completed": ev.mean_completed, "frame0_s": ev.mean_episode_seconds,
                               "falls": ev.falls, "all_completed": ev.all_completed, "episodes": EVAL_EPISODES})
             atomic_write(self.path, json.dumps(self.rows, indent=1) + "\n")
+            if self.until_completed and ev.all_completed:
+                raise StopRun(f"{self.run.name}: update {done} completes {EVAL_EPISODES}/{EVAL_EPISODES} episodes "
+                              "from frame 0")
         if self.budget_s is not None and on_disk and done > self.start_update and self.spent_s >= self.budget_s:
             raise StopRun(f"{self.run.name}: {self.spent_s / 3600:.2f} h of training in this invocation")
 
@@ -130,7 +136,8 @@ def checkpoint_update(run: Path) -> int:
     return int(load_checkpoint(path)["update"]) if path.exists() else 0
 
 
-def train_run(name: str, variant: str, steps: int, *, eval_every: int, budget_s: float | None) -> str:
+def train_run(name: str, variant: str, steps: int, *, eval_every: int, budget_s: float | None,
+              until_completed: bool = False) -> str:
     """Train (or resume) ``ROOT/NAME_VARIANT`` up to ``steps``; returns what happened, in words."""
     refs = ROOT / "refs" / name
     _real_refs.build_references(name, refs)
@@ -140,7 +147,9 @@ def train_run(name: str, variant: str, steps: int, *, eval_every: int, budget_s:
     start = checkpoint_update(run)
     if start >= ppo_cfg.num_updates:
         return f"{run.name}: done ({start} updates, {start * ppo_cfg.batch_size} steps)"
-    callback = RunCallback(run, eval_every, ppo_cfg, budget_s, start)
+    if until_completed and any(e["all_completed"] for e in RunCallback(run, eval_every, ppo_cfg, None).rows):
+        return f"{run.name}: a checkpoint already completes the clip (--until-completed)"
+    callback = RunCallback(run, eval_every, ppo_cfg, budget_s, start, until_completed)
     try:
         if start:
             imitate(mf.load(run / "reference.txt"), run, env_cfg, ppo_cfg, resume=True, callback=callback)
@@ -285,6 +294,9 @@ def main(argv=None) -> dict:
                          "run again to resume (default: train to --steps)")
     ap.add_argument("--eval-every", type=int, default=20,
                     help="evaluate the checkpoint from frame 0 every N updates (a multiple of 10; 0: never)")
+    ap.add_argument("--until-completed", action="store_true",
+                    help="stop a run at the first checkpoint evaluation that completes every episode from frame 0 "
+                         "(needs --eval-every)")
     ap.add_argument("--reuse", action="store_true", help="train nothing: evaluate the run folders as they are")
     ap.add_argument("--root", default=None,
                     help="folder of the references and runs (default benchmarks/rl_real; the summary is written "
@@ -299,13 +311,16 @@ def main(argv=None) -> dict:
         ap.error(f"--eval-every must be a multiple of {REAL_PPO['checkpoint_every']}, got {args.eval_every}")
     if args.hours_per_run is not None and not args.hours_per_run > 0:
         ap.error(f"--hours-per-run must be positive, got {args.hours_per_run}")
+    if args.until_completed and not args.eval_every:
+        ap.error("--until-completed needs --eval-every > 0")
     names = args.only or list(_real_refs.CLIPS)
     budget = None if args.hours_per_run is None else args.hours_per_run * 3600.0
     if not args.reuse:
         for name in names:
             for variant in args.variants:
                 t0 = time.perf_counter()
-                msg = train_run(name, variant, args.steps, eval_every=args.eval_every, budget_s=budget)
+                msg = train_run(name, variant, args.steps, eval_every=args.eval_every, budget_s=budget,
+                                until_completed=args.until_completed)
                 print(f"{msg} [{(time.perf_counter() - t0) / 60:.1f} min wall]", flush=True)
     # the summary covers every clip (a run of --only some clips keeps the others' rows)
     return write_summary(list(_real_refs.CLIPS), args)
