@@ -36,6 +36,8 @@ from rl.config import EnvConfig, PPOConfig, to_dict  # noqa: E402
 from rl.imitate import evaluate, imitate  # noqa: E402
 from rl.ppo import LOG_FIELDS, plot_learning_curve  # noqa: E402
 
+from _rl_runs import CheckpointEvals, log_rows  # noqa: E402
+
 #: The learner of the long run: :meth:`PPOConfig.imitation` (2048 steps per environment per update, gamma 0.99, a
 #: smaller initial action noise, a KL-adaptive step) with 2 environments, 4096 samples per update in 16 minibatches.
 LONG_PPO = dict(num_envs=2, minibatches=16, seed=0, checkpoint_every=10)
@@ -44,8 +46,8 @@ WINDOW = 5
 
 
 def train_seconds(rows: list[dict]) -> np.ndarray:
-    """(updates,) training time summed over the updates up to each row, s (rows carry ``global_step_delta``)."""
-    return np.cumsum([r["global_step_delta"] / r["steps_per_s"] for r in rows])
+    """(updates,) training time summed over the updates up to each row, s (rows of :func:`_rl_runs.log_rows`)."""
+    return np.array([r["train_s"] for r in rows], float)
 
 
 def milestones(rows: list[dict], levels=(2.0, 5.0, 10.0)) -> dict[str, dict | None]:
@@ -75,26 +77,6 @@ def at_budget(rows: list[dict], budget_s: float = BUDGET_S) -> dict:
     i = max(int(np.searchsorted(secs, budget_s, side="right")) - 1, 0)
     lengths = [r["mean_length_s"] for r in rows[max(0, i - WINDOW + 1): i + 1] if r["mean_length_s"] is not None]
     return {"step": int(rows[i]["global_step"]), "train_s": float(secs[i]), "episode_s": float(np.mean(lengths))}
-
-
-class CheckpointEvals:
-    """``--eval-every N``: every N updates (a multiple of ``checkpoint_every``), the checkpoint just written is run
-    deterministically from frame 0 for 3 episodes; results go to ``RUN/evals.json`` (kept across resumes). Called as
-    ``imitate``'s per-update callback, after the row's rate was measured, so evaluation time is not training time."""
-
-    def __init__(self, run: Path, every: int):
-        self.run, self.every = run, every
-        self.path = run / "evals.json"
-        self.rows = json.loads(self.path.read_text()) if self.path.exists() else []
-
-    def __call__(self, row: dict) -> None:
-        done = row["update"] - 1  # the checkpoint on disk was written after update `done`
-        if done < 1 or done % self.every or any(e["update"] == done for e in self.rows):
-            return
-        ev = evaluate(self.run, episodes=3, deterministic=True)  # (between updates: nothing writes the checkpoint)
-        self.rows.append({"update": done, "frame0_s": ev.mean_episode_seconds, "falls": ev.falls,
-                          "episodes": len(ev.episode_seconds)})
-        atomic_write(self.path, json.dumps(self.rows, indent=1) + "\n")
 
 
 def _run_config(run: Path) -> dict:
@@ -134,9 +116,7 @@ def main(argv=None) -> dict:
     run = Path(args.work)
     env_cfg = EnvConfig(episode_seconds=10.0, velocity_targets=args.velocity_targets)
     ppo_cfg = PPOConfig.imitation(total_steps=args.steps, **LONG_PPO, desired_kl=args.desired_kl or None)
-    if args.eval_every < 0 or args.eval_every % ppo_cfg.checkpoint_every:
-        raise ValueError(f"--eval-every must be a multiple of {ppo_cfg.checkpoint_every}, got {args.eval_every}")
-    evals = CheckpointEvals(run, args.eval_every) if args.eval_every else None
+    evals = CheckpointEvals(run, args.eval_every, ppo_cfg) if args.eval_every else None
     t0 = time.perf_counter()
     if not args.reuse:
         if args.resume:
@@ -146,10 +126,7 @@ def main(argv=None) -> dict:
 
             imitate(references()["cleaned"], run, env_cfg, ppo_cfg, callback=evals)
     wall = time.perf_counter() - t0
-    rows = json.loads((run / "log.json").read_text())["rows"]
-    prev = 0
-    for r in rows:
-        r["global_step_delta"], prev = r["global_step"] - prev, r["global_step"]
+    rows = log_rows(run)
     cum_s = train_seconds(rows)
     train_s = float(cum_s[-1])
     marks = milestones(rows)

@@ -54,6 +54,7 @@ from rl.config import EnvConfig, PPOConfig, to_dict  # noqa: E402
 from rl.imitate import evaluate, imitate  # noqa: E402
 
 import _real_refs  # noqa: E402
+from _rl_runs import EVAL_EPISODES, CheckpointEvals, StopRun, log_rows  # noqa: E402
 from motionfix.report.page import POLICY_EVAL, POLICY_VIDEO  # noqa: E402
 
 #: Where the references and the run folders live (committed; ``--root`` for a trial elsewhere).
@@ -65,67 +66,8 @@ REAL_PPO = dict(num_envs=2, minibatches=16, seed=0, checkpoint_every=10)
 #: The environment: ``motionfix imitate``'s defaults (the episode also ends at the clip's end, 2-8 s here).
 REAL_ENV = dict(velocity_targets=True, episode_seconds=10.0)
 VARIANTS = ("cleaned", "raw")
-#: Deterministic episodes from frame 0 per evaluation.
-EVAL_EPISODES = 3
 #: Issue 30's training-time budget per run, s.
 BUDGET_S = 2 * 3600.0
-
-
-class StopRun(Exception):
-    """Raised by :class:`RunCallback` to end this invocation's share of a run (right after a checkpoint)."""
-
-
-class RunCallback:
-    """``rl.imitate``'s per-update callback: checkpoint evaluations from frame 0 every ``eval_every`` updates
-    (``RUN/evals.json``, kept across resumes; evaluation time is not training time), and the stop after
-    ``budget_s`` of training in this invocation or, with ``until_completed``, at the first checkpoint evaluation
-    that completes every episode (that checkpoint is then the run's).
-
-    The row of update ``u`` comes before update ``u``'s checkpoint is written, so the checkpoint on disk then is the
-    one of update ``u - 1``: that is the one evaluated, and a stop is made only where ``u - 1`` was a checkpoint (the
-    work of update ``u`` is dropped; its log row is cut on resume)."""
-
-    def __init__(self, run: Path, eval_every: int, ppo: PPOConfig, budget_s: float | None, start_update: int = 0,
-                 until_completed: bool = False):
-        self.run, self.eval_every, self.checkpoint_every = run, eval_every, ppo.checkpoint_every
-        self.until_completed = until_completed
-        self.batch = ppo.batch_size
-        self.budget_s, self.start_update, self.spent_s = budget_s, start_update, 0.0
-        self.path = run / "evals.json"
-        self.rows = json.loads(self.path.read_text()) if self.path.exists() else []
-
-    def __call__(self, row: dict) -> None:
-        batch = self.batch
-        self.spent_s += batch / max(row["steps_per_s"], 1e-9)
-        done = row["update"] - 1  # the checkpoint on disk was written after update `done`
-        on_disk = done >= 1 and done % self.checkpoint_every == 0
-        if (on_disk and self.eval_every and done % self.eval_every == 0
-                and not any(e["update"] == done for e in self.rows)):
-            ev = evaluate(self.run, episodes=EVAL_EPISODES, deterministic=True)
-            self.rows.append({"update": done, "global_step": row["global_step"] - batch,
-                              "completed": ev.mean_completed, "frame0_s": ev.mean_episode_seconds,
-                              "falls": ev.falls, "all_completed": ev.all_completed, "episodes": EVAL_EPISODES})
-            atomic_write(self.path, json.dumps(self.rows, indent=1) + "\n")
-            if self.until_completed and ev.all_completed:
-                raise StopRun(f"{self.run.name}: update {done} completes {EVAL_EPISODES}/{EVAL_EPISODES} episodes "
-                              "from frame 0")
-        if self.budget_s is not None and on_disk and done > self.start_update and self.spent_s >= self.budget_s:
-            raise StopRun(f"{self.run.name}: {self.spent_s / 3600:.2f} h of training in this invocation")
-
-
-def read_rows(run: Path) -> list[dict]:
-    """The log rows of a run folder (empty if none), each with ``global_step_delta`` and cumulative ``train_s``
-    (training time summed over the updates: a resumed run counts only the time it trained)."""
-    log = run / "log.json"
-    if not log.exists():
-        return []
-    rows = json.loads(log.read_text())["rows"]
-    prev, total = 0, 0.0
-    for r in rows:
-        r["global_step_delta"], prev = r["global_step"] - prev, r["global_step"]
-        total += r["global_step_delta"] / max(r["steps_per_s"], 1e-9)
-        r["train_s"] = total
-    return rows
 
 
 def checkpoint_update(run: Path) -> int:
@@ -147,9 +89,9 @@ def train_run(name: str, variant: str, steps: int, *, eval_every: int, budget_s:
     start = checkpoint_update(run)
     if start >= ppo_cfg.num_updates:
         return f"{run.name}: done ({start} updates, {start * ppo_cfg.batch_size} steps)"
-    if until_completed and any(e["all_completed"] for e in RunCallback(run, eval_every, ppo_cfg, None).rows):
+    if until_completed and any(e["all_completed"] for e in CheckpointEvals(run, eval_every, ppo_cfg).rows):
         return f"{run.name}: a checkpoint already completes the clip (--until-completed)"
-    callback = RunCallback(run, eval_every, ppo_cfg, budget_s, start, until_completed)
+    callback = CheckpointEvals(run, eval_every, ppo_cfg, budget_s, start, until_completed)
     try:
         if start:
             imitate(mf.load(run / "reference.txt"), run, env_cfg, ppo_cfg, resume=True, callback=callback)
@@ -163,7 +105,7 @@ def train_run(name: str, variant: str, steps: int, *, eval_every: int, budget_s:
 def summarize_run(name: str, variant: str) -> dict | None:
     """The table row of a run folder: its final evaluation from frame 0 and its training."""
     run = ROOT / f"{name}_{variant}"
-    rows = read_rows(run)
+    rows = log_rows(run)
     start = checkpoint_update(run)
     if not start:
         return None
@@ -208,7 +150,7 @@ def plot_clip(name: str, results: dict) -> Path | None:
     curves, points = {}, {}
     for variant in VARIANTS:
         run = ROOT / f"{name}_{variant}"
-        rows = read_rows(run)
+        rows = log_rows(run)
         if not rows:
             continue
         curves[variant] = rows

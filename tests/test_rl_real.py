@@ -143,16 +143,37 @@ def test_report_imitation_section_shows_the_policy_video_and_its_evaluation(tmp_
 
 def test_benchmark_stops_a_run_only_right_after_a_checkpoint(tmp_path):
     import bench_rl_real as bench
+    from _rl_runs import CheckpointEvals, StopRun
 
     ppo = PPOConfig.imitation(**bench.REAL_PPO)  # 4096 samples per update, a checkpoint every 10
-    cb = bench.RunCallback(tmp_path, eval_every=0, ppo=ppo, budget_s=100.0, start_update=10)
+    cb = CheckpointEvals(tmp_path, eval_every=0, ppo=ppo, budget_s=100.0, start_update=10)
     for update in range(11, 21):  # 41 s an update: past the budget at update 13, but no checkpoint after it yet
         cb({"update": update, "global_step": update * 4096, "steps_per_s": 100.0})
-    with pytest.raises(bench.StopRun):
+    with pytest.raises(StopRun):
         cb({"update": 21, "global_step": 21 * 4096, "steps_per_s": 100.0})  # update 20's checkpoint is on disk
     # a resumed run never stops before it has written a checkpoint of its own
-    cb = bench.RunCallback(tmp_path, eval_every=0, ppo=ppo, budget_s=1.0, start_update=20)
+    cb = CheckpointEvals(tmp_path, eval_every=0, ppo=ppo, budget_s=1.0, start_update=20)
     cb({"update": 21, "global_step": 21 * 4096, "steps_per_s": 100.0})
+    with pytest.raises(ValueError, match="multiple of checkpoint_every=10, got 15"):
+        CheckpointEvals(tmp_path, eval_every=15, ppo=ppo)
+
+
+def test_benchmark_stops_at_the_first_checkpoint_that_completes_the_clip(walk, tmp_path):
+    from _rl_runs import CheckpointEvals, StopRun
+
+    ppo = PPOConfig.imitation(**TINY, checkpoint_every=1)
+    short = walk.replace(loop="none").slice(0, 16)  # completed by any policy without early termination
+    done = _run(tmp_path, short, EnvConfig(velocity_targets=True, early_termination=False), "short")
+    falls = _run(tmp_path, walk.replace(loop="none"), EnvConfig(velocity_targets=False), "falls")
+    row = {"update": 2, "global_step": 128, "steps_per_s": 100.0}  # update 1's checkpoint is on disk
+    CheckpointEvals(done, eval_every=1, ppo=ppo)(row)  # evaluated, but without until_completed no stop
+    assert json.loads((done / "evals.json").read_text())[0]["all_completed"]
+    CheckpointEvals(falls, eval_every=1, ppo=ppo, until_completed=True)(row)  # evaluated: it falls, so training goes on
+    ev = json.loads((falls / "evals.json").read_text())
+    assert len(ev) == 1 and ev[0]["falls"] == 3 and not ev[0]["all_completed"] and ev[0]["global_step"] == 64
+    (done / "evals.json").unlink()
+    with pytest.raises(StopRun, match="update 1 completes 3/3"):
+        CheckpointEvals(done, eval_every=1, ppo=ppo, until_completed=True)(row)
 
 
 def test_benchmark_compares_raw_and_cleaned_at_equal_samples():
