@@ -2,7 +2,10 @@
 memory, the solver comparison (IPOPT + MUMPS on the same problem) and window sizes.
 
 Run: ``OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 python benchmarks/bench_clean_speed.py [--quick]`` (writes
-``benchmarks/bench_clean_speed.md`` and ``.json`` beside this file). Inputs: the shipped walk resampled to 30 fps,
+``benchmarks/bench_clean_speed.md`` and ``.json`` beside this file). Against older code:
+``... bench_clean_speed.py --against REV [--rounds N]`` checks REV out into a temporary git worktree and times the
+300-frame throughput (kinematic and default) of both checkouts in fresh processes, alternating which goes first in
+each round, on the same input file; it writes ``bench_clean_speed_against.{md,json}`` (the ratio of the medians). Inputs: the shipped walk resampled to 30 fps,
 repeated to length (the root advancing one cycle per repetition), then corrupted with ``motionfix.noise.corrupt``
 (seed 0), so the noise is not periodic. Every number comes from this one run on this machine; ratios compare numbers
 measured side by side.
@@ -119,6 +122,81 @@ def _memory_child(mode: str, path: str, out: str) -> None:
         mf.load(path)
     peak_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     print(json.dumps({"peak_mb": peak_kb / 1024.0, "seconds": time.perf_counter() - t0, "status": status}))
+
+
+def _throughput_child(checkout: str, mode: str, path: str, repeats: str) -> None:
+    """One side of ``--against``: the 300-frame throughput with the ``motionfix`` / ``trajopt`` of ``checkout``."""
+    sys.path.insert(0, checkout)
+    import trajopt
+
+    if not Path(trajopt.__file__).resolve().is_relative_to(Path(checkout).resolve()):
+        raise RuntimeError(f"imported {trajopt.__file__}, not the checkout {checkout}")
+    config = trajopt.CleanConfig(dynamics=False) if mode == "kinematic" else trajopt.CleanConfig()
+    with tempfile.TemporaryDirectory() as d:
+        load_clean_save(Path(path), Path(d, "warmup.txt"), config)
+        runs = [load_clean_save(Path(path), Path(d, f"out_{k}.txt"), config) for k in range(int(repeats))]
+    print(json.dumps({"seconds": [s for s, _ in runs], "status": [r.status for _, r in runs]}))
+
+
+def against(rev: str, rounds: int, n_frames: int = 300, repeats: int = 3) -> dict:
+    """This checkout and git revision ``rev`` side by side: per mode (kinematic, default), the median load-clean-save
+    time of each over ``rounds`` rounds of fresh processes (each: a warm-up, then ``repeats`` timed runs), the order
+    alternating per round; ``ratio`` is this checkout's median over ``rev``'s (above 1: slower now)."""
+    repo = HERE.parent
+    sha = subprocess.run(["git", "rev-parse", rev], cwd=repo, capture_output=True, text=True,
+                         check=True).stdout.strip()
+    head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=repo, capture_output=True, text=True,
+                          check=True).stdout.strip()
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
+    load0 = os.getloadavg()[0]
+    with tempfile.TemporaryDirectory() as d:
+        tmp = Path(d)
+        old = tmp / "old"
+        subprocess.run(["git", "worktree", "add", "--detach", str(old), sha], cwd=repo, check=True,
+                       capture_output=True)
+        try:
+            path = _input_file(tmp, n_frames)
+            sides = {"new": str(repo), "old": str(old)}
+            times = {m: {k: [] for k in sides} for m in ("kinematic", "default")}
+            status = {m: {k: [] for k in sides} for m in times}
+            for r in range(rounds):
+                for mode in times:
+                    for side in (("old", "new") if r % 2 == 0 else ("new", "old")):
+                        proc = subprocess.run([sys.executable, str(Path(__file__)), "--throughput-child", sides[side],
+                                               mode, str(path), str(repeats)], capture_output=True, text=True,
+                                              check=True, env=env, cwd=tmp)
+                        out = json.loads(proc.stdout.strip().splitlines()[-1])
+                        times[mode][side] += out["seconds"]
+                        status[mode][side] += out["status"]
+                        print(f"round {r} {mode} {side}: {np.median(out['seconds']):.3f} s", flush=True)
+        finally:
+            subprocess.run(["git", "worktree", "remove", "--force", str(old)], cwd=repo, capture_output=True)
+    res = {"old": sha, "new": head, "rounds": rounds, "repeats": repeats, "frames": n_frames, "modes": {},
+           "load_average_1min_start_end": [load0, os.getloadavg()[0]], "cores": os.cpu_count()}
+    for mode in times:
+        med = {k: float(np.median(v)) for k, v in times[mode].items()}
+        res["modes"][mode] = {"seconds": times[mode], "status": status[mode], "median_s": med,
+                              "frames_per_s": {k: n_frames / v for k, v in med.items()},
+                              "ratio": med["new"] / med["old"]}
+    return res
+
+
+def render_against(res: dict) -> str:
+    lines = ["# trajopt.clean speed against older code (`bench_clean_speed.py --against`)", "",
+             f"This checkout (`{res['new'][:10]}`, plus any uncommitted change) and `{res['old'][:10]}`, side by side "
+             f"on one {res['frames']}-frame input (load -> clean -> save), {res['rounds']} rounds of fresh processes "
+             f"alternating which goes first, each a warm-up and {res['repeats']} timed runs. Target (issue 26): the "
+             f"new time at most 1.2x the old. Machine: {res['cores']} cores, 1-minute load average "
+             f"{res['load_average_1min_start_end'][0]:.1f} at the start and {res['load_average_1min_start_end'][1]:.1f} "
+             "at the end (other work on the machine slows both sides alike).", "",
+             "| config | old s (median) | new s (median) | old frames/s | new frames/s | new / old time | statuses |",
+             "|---|---:|---:|---:|---:|---:|---|"]
+    for mode, m in res["modes"].items():
+        st = sorted(set(m["status"]["old"] + m["status"]["new"]))
+        lines.append(f"| {mode} | {m['median_s']['old']:.3f} | {m['median_s']['new']:.3f} | "
+                     f"{m['frames_per_s']['old']:.0f} | {m['frames_per_s']['new']:.0f} | **{m['ratio']:.2f}** | "
+                     f"{', '.join(st)} |")
+    return "\n".join(lines) + "\n"
 
 
 def ipopt_versus_lm(n_frames: int = 60) -> dict:
@@ -248,11 +326,28 @@ def render(res: dict) -> str:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--memory-child", nargs=3, metavar=("MODE", "IN", "OUT"), help=argparse.SUPPRESS)
+    ap.add_argument("--throughput-child", nargs=4, metavar=("CHECKOUT", "MODE", "IN", "REPEATS"),
+                    help=argparse.SUPPRESS)
+    ap.add_argument("--against", metavar="REV", default=None,
+                    help="time this checkout and git revision REV side by side (300 frames, kinematic and default)")
+    ap.add_argument("--rounds", type=int, default=4, help="--against: rounds of fresh processes (default 4)")
     ap.add_argument("--quick", action="store_true", help="throughput and scaling to 3000 frames only")
     ap.add_argument("--out", default=str(HERE / "bench_clean_speed"), help="output path without extension")
     args = ap.parse_args(argv)
     if args.memory_child:
         _memory_child(*args.memory_child)
+        return 0
+    if args.throughput_child:
+        _throughput_child(*args.throughput_child)
+        return 0
+    if args.against:
+        if args.rounds < 1:
+            ap.error(f"--rounds must be >= 1, got {args.rounds}")
+        res = against(args.against, args.rounds)
+        text = render_against(res)
+        Path(args.out + "_against.md").write_text(text)
+        Path(args.out + "_against.json").write_text(json.dumps(res, indent=2) + "\n")
+        print(text)
         return 0
     res = {}
     with tempfile.TemporaryDirectory() as d:
