@@ -182,3 +182,28 @@ def test_cli_estimates_scores_filters_and_the_cleaner(tmp_path, capsys):
     assert clip["best_filter"] in clip["rows"] and clip["status"] == "converged"
     assert clip["verdict"]["level"] in ("ok", "warn", "bad")
     assert main(["bench", "--estimates", "example:walk", "--cleaners", "identity"]) == 1
+
+
+@pytest.mark.slow
+def test_speed_against_an_older_revision_times_each_checkout_with_its_own_code(tmp_path):
+    """``bench_clean_speed.py --against``: each side imports its own checkout (the child refuses otherwise), both
+    clean the same input, and the temporary worktree is removed."""
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    out = tmp_path / "speed"
+    before = subprocess.run(["git", "worktree", "list"], cwd=root, capture_output=True, text=True).stdout
+    proc = subprocess.run([sys.executable, str(root / "benchmarks" / "bench_clean_speed.py"), "--against", "HEAD~1",
+                           "--rounds", "1", "--out", str(out)], capture_output=True, text=True, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    res = json.loads(Path(str(out) + "_against.json").read_text())
+    assert res["old"] != res["new"] and set(res["modes"]) == {"kinematic", "default"}
+    for m in res["modes"].values():
+        assert m["status"]["old"] == m["status"]["new"] == ["converged"] * 3
+        assert m["ratio"] == pytest.approx(m["median_s"]["new"] / m["median_s"]["old"]) and m["ratio"] > 0
+    assert "new / old time" in Path(str(out) + "_against.md").read_text()
+    assert subprocess.run(["git", "worktree", "list"], cwd=root, capture_output=True, text=True).stdout == before
+    # a child given a checkout that is not where its trajopt comes from refuses to time it
+    bad = subprocess.run([sys.executable, str(root / "benchmarks" / "bench_clean_speed.py"), "--throughput-child",
+                          str(tmp_path), "kinematic", "none.txt", "1"], capture_output=True, text=True, cwd=tmp_path)
+    assert bad.returncode != 0 and "not the checkout" in bad.stderr
