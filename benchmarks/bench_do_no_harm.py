@@ -1,6 +1,6 @@
 """Do no harm (issue #26 part 2): how much ``trajopt.clean`` changes input that needs no cleaning.
 
-    python benchmarks/bench_do_no_harm.py [--clips walk,run] [--no-kinematic] [--out benchmarks/bench_do_no_harm]
+    python benchmarks/bench_do_no_harm.py [--clips walk,run] [--no-kinematic | --no-full] [--out OUT]
 
 For each of the 15 shipped (noise-free mocap) clips, cleaned with the default config, with and without the dynamics
 stage:
@@ -92,12 +92,17 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--clips", default=",".join(mf.example_clips()))
     ap.add_argument("--no-kinematic", action="store_true", help="skip the kinematic-only (--no-dynamics) runs")
+    ap.add_argument("--no-full", action="store_true", help="skip the full (kinematic + dynamics) runs")
     ap.add_argument("--out", default=str(Path(__file__).with_name("bench_do_no_harm")))
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="a CleanConfig option for every run (JSON value), e.g. --set max_stance_slide=0.03")
     args = ap.parse_args(argv)
     overrides = {k: json.loads(v) for k, v in (kv.split("=", 1) for kv in args.set)}
-    stages = [("full", True)] + ([] if args.no_kinematic else [("kinematic", False)])
+    if "dynamics" in overrides:
+        ap.error("the stages are chosen with --no-full / --no-kinematic, not --set dynamics=...")
+    stages = ([] if args.no_full else [("full", True)]) + ([] if args.no_kinematic else [("kinematic", False)])
+    if not stages:
+        ap.error("--no-full and --no-kinematic leave nothing to run")
     rows = {}
     for clip in args.clips.split(","):
         m = mf.load(f"example:{clip}")
