@@ -5,11 +5,13 @@ dynamics stage's CoM correction must not add oscillation).
 
 For every clip of ``bench_estimates.CLIPS``: the jitter (:func:`motionfix.physical_metrics.jitter`, mean jerk norm
 of the keypoints, m/s^3) of the input, of the kinematic stage alone (``dynamics=False``), of the default clean
-(kinematic + dynamics stage) and of the default clean with the dynamics stage's final ballistic pass off
-(``DynamicsConfig(ballistic=False)``), over all keypoints and per body part (arms: elbows and wrists; legs: knees,
-ankles and the foot points; trunk: root, chest, neck, hips, shoulders); and the largest one-frame step of the root's
+(kinematic + dynamics stage), of the default clean with the dynamics stage's final ballistic pass off
+(``DynamicsConfig(ballistic=False)``) and with its pose re-fit's frames coupled (``refit_smooth_hz=2``), over
+all keypoints and per body part (arms: elbows and wrists; legs: knees, ankles and the foot points; trunk: root,
+chest, neck, hips, shoulders); the dynamics stage's mean residual force; and the largest one-frame step of the root's
 change by the dynamics stage (full minus kinematic, mm: the ballistic pass translates a flight run as a whole).
-Writes ``OUT.md`` and ``OUT.json``.
+Every clean runs with the dynamics stage's time limit raised to 600 s, so that the numbers do not depend on how busy
+the machine is (the default 30 s can cut a long clip's second, tightened solve). Writes ``OUT.md`` and ``OUT.json``.
 """
 from __future__ import annotations
 
@@ -31,6 +33,9 @@ from motionfix.fileio import atomic_write  # noqa: E402
 from motionfix.physical_metrics import jitter  # noqa: E402
 
 from bench_estimates import CLIPS  # noqa: E402
+
+#: The dynamics stage's time limit in every clean here, s (the default's 30 s depends on the machine's load).
+TIME_LIMIT = 600.0
 
 PARTS = {"arms": ("elbow", "wrist"), "legs": ("knee", "ankle", "heel", "toe"),
          "trunk": ("root", "chest", "neck", "hip", "shoulder")}
@@ -54,30 +59,41 @@ def measure(path: Path) -> dict:
     m = mf.load(path)
     cols = part_columns(m)
     kin = trajopt.clean(m, trajopt.CleanConfig(dynamics=False))
-    dyn_cfg = trajopt.CleanConfig().dynamics_options
-    full = trajopt.clean(m, trajopt.CleanConfig())
+    dyn_cfg = dataclasses.replace(trajopt.CleanConfig().dynamics_options, time_limit=TIME_LIMIT)
+    full = trajopt.clean(m, trajopt.CleanConfig(dynamics_options=dyn_cfg))
     nob = trajopt.clean(m, trajopt.CleanConfig(dynamics_options=dataclasses.replace(dyn_cfg, ballistic=False)))
+    smoothed = trajopt.clean(m, trajopt.CleanConfig(dynamics_options=dataclasses.replace(dyn_cfg, refit_smooth_hz=2.0)))
     step = {k: 1e3 * float(np.abs(np.diff(r.motion.root_position - kin.motion.root_position, axis=0)).max())
             for k, r in (("full", full), ("ballistic_off", nob))}
     return {"frames": m.n_frames, "input": jerk_row(m, cols), "kinematic": jerk_row(kin.motion, cols),
             "full": jerk_row(full.motion, cols), "ballistic_off": jerk_row(nob.motion, cols),
-            "status": {"kinematic": str(kin.status), "full": str(full.status), "ballistic_off": str(nob.status)},
+            "refit_smoothed": jerk_row(smoothed.motion, cols),
+            "status": {"kinematic": str(kin.status), "full": str(full.status), "ballistic_off": str(nob.status),
+                       "refit_smoothed": str(smoothed.status)},
+            "residual_bw": {k: float(r.dynamics.mean_residual_share)
+                            for k, r in (("full", full), ("ballistic_off", nob), ("refit_smoothed", smoothed))},
             "root_step_mm": step}
 
 
 def render(rows: dict) -> str:
     lines = ["# Jerk by stage on the real estimates (`benchmarks/bench_stage_jerk.py`)", "",
              "Jitter (mean jerk norm of the keypoints, m/s^3), all / arms / legs / trunk; *ballistic off*: the default "
-             "clean with the dynamics stage's ballistic pass off. Root step: the largest one-frame step of the root's "
-             "change by the dynamics stage (full minus kinematic), mm.", "",
-             "| clip | frames | input | kinematic | full | full, ballistic off | full / kinematic, arms | root step mm "
-             "(full / ballistic off) |", "|---|---:|---|---|---|---|---:|---|"]
+             "clean with the dynamics stage's ballistic pass off; *re-fit smoothed*: the default clean with the pose "
+             "re-fit's frames coupled (`refit_smooth_hz=2`; the default re-fits frame by frame). Root step: the "
+             "largest one-frame step of the root's change by the dynamics stage (full minus kinematic), mm. Residual: "
+             "the dynamics stage's mean residual force, bw.", "",
+             "| clip | frames | input | kinematic | full | full, ballistic off | full, re-fit smoothed | "
+             "full / kinematic, arms (re-fit smoothed) | residual bw full / re-fit smoothed | root step mm "
+             "(full / ballistic off) |", "|---|---:|---|---|---|---|---|---:|---|---|"]
 
     def f(r):
         return f"{r['all']:.0f} / {r['arms']:.0f} / {r['legs']:.0f} / {r['trunk']:.0f}"
     for name, r in rows.items():
         lines.append(f"| {name} | {r['frames']} | {f(r['input'])} | {f(r['kinematic'])} | {f(r['full'])} | "
-                     f"{f(r['ballistic_off'])} | {r['full']['arms'] / max(r['kinematic']['arms'], 1e-12):.2f} | "
+                     f"{f(r['ballistic_off'])} | {f(r['refit_smoothed'])} | "
+                     f"{r['full']['arms'] / max(r['kinematic']['arms'], 1e-12):.2f} "
+                     f"({r['refit_smoothed']['arms'] / max(r['kinematic']['arms'], 1e-12):.2f}) | "
+                     f"{r['residual_bw']['full']:.4f} / {r['residual_bw']['refit_smoothed']:.4f} | "
                      f"{r['root_step_mm']['full']:.0f} / {r['root_step_mm']['ballistic_off']:.0f} |")
     return "\n".join(lines) + "\n"
 

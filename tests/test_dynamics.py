@@ -214,6 +214,55 @@ def test_refit_from_a_scaled_change_reaches_the_scaled_target_in_fewer_steps(wal
         refit_com(walk, com, start=info.change[:-1])
 
 
+def test_coupled_refit_step_solves_the_dense_normal_equations():
+    """The banded solve of the frame-coupled Gauss-Newton step equals the dense solve of the same system: the
+    frames' own blocks plus ``k D2^T D2 (x) diag(reg)``, with the price's pull on the change so far."""
+    from trajopt.dynamics.refit import _coupled_step
+
+    rng = np.random.default_rng(3)
+    t_n, n = 9, 5
+    m = rng.normal(size=(t_n, n, n))
+    lhs = m @ np.swapaxes(m, 1, 2) + np.eye(n)
+    rhs, total = rng.normal(size=(t_n, n)), rng.normal(size=(t_n, n))
+    reg, k = rng.uniform(1.0, 3.0, n), 2.5
+    d2 = np.zeros((t_n - 2, t_n))
+    for r in range(t_n - 2):
+        d2[r, r:r + 3] = (1.0, -2.0, 1.0)
+    price = k * np.kron(d2.T @ d2, np.diag(reg))
+    dense = np.zeros((t_n * n, t_n * n))
+    for t in range(t_n):
+        dense[t * n:(t + 1) * n, t * n:(t + 1) * n] = lhs[t]
+    want = np.linalg.solve(dense + price, rhs.reshape(-1) - price @ total.reshape(-1))
+    np.testing.assert_allclose(_coupled_step(lhs, rhs, reg, k, total).reshape(-1), want, atol=1e-12)
+
+
+def test_smoothed_refit_meets_the_same_targets_with_a_smoother_change(walk):
+    """``smooth_hz`` prices the change's second difference where the CoM and the feet leave it free: the targets are
+    met within the stage's tolerance (the price pulls a little: a few micrometres of CoM), and the change's
+    (regularisation-weighted) second difference is smaller; a bad cut-off is refused."""
+    t = walk.times
+    com = np.asarray(walk.kinematics.com)
+    fast = 0.01 * np.tanh((t - t.mean()) / 0.03)  # a 2 cm sway within a tenth of a second
+    target = com + np.stack([0.02 * np.sin(2 * np.pi * t) + fast, -0.01 * np.ones_like(t), 0.01 * np.cos(3 * t)],
+                            axis=1)
+    free, info_free = refit_com(walk, target, tolerance=1e-6)
+    smooth, info = refit_com(walk, target, tolerance=1e-6, smooth_hz=2.0)
+    assert info_free.com_error < 1e-6 and info.com_error < 5e-6 and info.point_error < 1e-5
+    np.testing.assert_allclose(smooth.kinematics.com, target, atol=1e-5)
+    np.testing.assert_allclose(smooth.kinematics.foot_points, walk.kinematics.foot_points, atol=1e-5)
+    scale = np.full(info.change.shape[1], 0.3)
+    scale[:3] = 0.1  # refit_com's translation_sigma and rotation_sigma
+
+    def roughness(change):
+        return float(np.sum((np.diff(change / scale, 2, axis=0)) ** 2))
+
+    assert roughness(info.change) < 0.2 * roughness(info_free.change), (roughness(info.change),
+                                                                          roughness(info_free.change))
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(ValueError, match="smooth_hz"):
+            refit_com(walk, target, smooth_hz=bad)
+
+
 def test_refit_holds_a_weighted_body_point_and_frees_an_unweighted_one(walk):
     """A hand's lowest point (a per-frame offset, as the stage pins touching body links) is held where its weight is
     1 and left free where it is 0, while the CoM moves and the feet stay."""
@@ -505,7 +554,8 @@ def test_bad_configs_and_schedules(walk):
     for bad in (dict(mu=-0.1), dict(com_sigma=0.0), dict(iterations=0), dict(solver="cplex"),
                 dict(timing_shift=-1.0), dict(max_flight_share=0.0), dict(time_limit=float("nan")),
                 dict(flight_shift=-0.1), dict(flight_shift=float("inf")), dict(flight_fall=1.5),
-                dict(refit_root_sigma=0.0), dict(refit_hanging_sigma=float("nan"))):
+                dict(refit_root_sigma=0.0), dict(refit_hanging_sigma=float("nan")), dict(refit_smooth_hz=0.0),
+                dict(refit_smooth_hz=-2.0)):
         with pytest.raises(ValueError):
             DynamicsConfig(**bad)
     short = ContactSchedule(tuple(p.name for p in walk.skeleton.foot_points), np.zeros((3, 4), bool))
@@ -807,6 +857,38 @@ def test_a_correction_the_gate_shrinks_is_solved_again_priced_higher():
     moved, accel = pose_change(tight.motion, kin.motion)
     assert moved <= gated.max_pose_change and accel <= gated.max_accel_change
     assert tight.summary()["correction_scale"] == tight.correction_scale
+
+
+def test_a_second_solve_skipped_for_time_is_reported(monkeypatch):
+    """Where the first solve used up the time limit, the tightened second solve is skipped and the result says so
+    (the result then depends on the machine's speed); the clock is advanced past the limit right after the first
+    solve."""
+    import dataclasses
+    import types
+
+    import trajopt
+    import trajopt.dynamics.stage as stage
+    from motionfix.noise import corrupt
+    from motionfix.resample import resample
+
+    kin = trajopt.clean(corrupt(resample(mf.load("example:kick"), 30.0), seed=0), trajopt.CleanConfig(dynamics=False))
+    gated = dataclasses.replace(kin.config.dynamics_options, max_accel_change=1.0)
+    late = [0.0]
+    clock = types.SimpleNamespace(perf_counter=lambda: time.perf_counter() + late[0])
+    real_once = stage._solve_once
+
+    def once_then_late(*args):
+        out = real_once(*args)
+        late[0] = 1e6
+        return out
+
+    monkeypatch.setattr(stage, "time", clock)
+    monkeypatch.setattr(stage, "_solve_once", once_then_late)
+    res = dyn.solve_dynamics(kin.motion, kin.contacts, kin.ground, gated)
+    assert 0 < res.correction_scale < 1
+    assert not any("solved again" in w for w in res.warnings)
+    assert res.warnings[-1] == ("the second, tightened solve was skipped: the time limit "
+                                f"({gated.time_limit:g} s) was used up")
 
 
 def test_ik_refit_check_catches_penetration_sliding_and_limits():

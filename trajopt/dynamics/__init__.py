@@ -33,9 +33,13 @@ jump that hangs in the air). This stage moves the body so that its centroidal dy
    out of the terrain where they are deeper than ``keep_depth``), touching body links are held softly near their
    contacts (:func:`refit_com`'s ``point_weights``) and swing feet move with the correction; with
    ``rigid_feet`` (on inside ``trajopt.clean``) a sole corner is pinned too (:func:`sole_points`: each foot's
-   position *and* orientation) and swing feet translate rigidly, never lower than they were near the floor. The
-   pose changes, so ``dL/dt`` changes: steps 1-3 repeat up to ``iterations`` times (``stop_below``: no further once
-   the re-fitted motion's residual is that low).
+   position *and* orientation) and swing feet translate rigidly, never lower than they were near the floor. Frames
+   are independent unless ``refit_smooth_hz`` is set: then, where the CoM and the pins leave the pose change free
+   (arms, trunk), three final Gauss-Newton steps price the change's second difference too (one banded solve each),
+   so the free limbs do not swing within a frame or two where the legs reach their stretch (off by default:
+   ``benchmarks/bench_stage_jerk.md`` has what it gains and costs). The pose changes, so ``dL/dt`` changes: steps
+   1-3 repeat up to ``iterations`` times (``stop_below``: no further once the re-fitted motion's residual is that
+   low).
 4. **Quality gate** (:func:`keep_quality`, on inside ``trajopt.clean``): the result may move the pose at most
    ``max_pose_change`` (root-aligned MPJPE against the kinematic result) and its accelerations at most
    ``max_accel_change``; beyond that the CoM correction is scaled down and re-fitted, or the input kept. A

@@ -87,6 +87,11 @@ class DynamicsConfig:
     refit_hanging_sigma: float | None = option(None, "the re-fit's rotation scale of the joints that carry no pinned "
                                                      "point (arms, neck, trunk while only the feet touch; unset: "
                                                      "rotation_sigma)", unit="rad")
+    refit_smooth_hz: float | None = option(None, "the re-fit couples the frames: where the CoM and the pins leave the "
+                                                 "pose change free, it has no content much above this (unset: each "
+                                                 "frame on its own; 2 Hz lowers the arms' jerk on real estimates, and "
+                                                 "the quality gate then keeps more of the CoM correction: "
+                                                 "benchmarks/bench_stage_jerk.md)", unit="Hz")
     time_limit: float = option(30.0, "wall-clock limit of the whole stage; the best motion so far is returned when "
                                      "it is hit", unit="s")
     # ---- the QP solver ----
@@ -149,7 +154,7 @@ class DynamicsConfig:
                 raise ValueError(f"DynamicsConfig.{name} must be finite and >= 0, got {v!r}")
         if not (np.isfinite(self.mu) and self.mu >= 0):
             raise ValueError(f"DynamicsConfig.mu (friction coefficient) must be finite and >= 0, got {self.mu!r}")
-        for name in ("refit_root_sigma", "refit_hanging_sigma"):
+        for name in ("refit_root_sigma", "refit_hanging_sigma", "refit_smooth_hz"):
             v = getattr(self, name)
             if v is not None and not (np.isfinite(v) and v > 0):
                 raise ValueError(f"DynamicsConfig.{name} must be positive and finite (or None), got {v!r}")

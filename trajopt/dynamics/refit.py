@@ -67,6 +67,10 @@ def _points_world(motion: Motion, points) -> np.ndarray:
     return np.stack(out, axis=1)
 
 
+#: Frame-coupled Gauss-Newton steps of a smoothed re-fit (``refit_com(smooth_hz=...)``), after the per-frame ones:
+#: near the per-frame solution the problem is almost linear, and three banded solves reach the coupled optimum.
+_COUPLED_STEPS = 3
+
 #: Weight of a touching body link's lowest point in the pose re-fit, relative to a foot point's.
 _BODY_POINT_WEIGHT = 1e-4
 
@@ -182,14 +186,24 @@ def refit_com(motion: Motion, com_target: np.ndarray, point_targets: np.ndarray 
               iterations: int = 6, tolerance: float = 1e-7, com_sigma: float = 1e-4, point_sigma: float = 1e-5,
               translation_sigma: float = 0.1, rotation_sigma: float = 0.3, points=None,
               point_weights: np.ndarray | None = None, max_step: float = 0.25, root_rotation_sigma: float | None = None,
-              hanging_sigma: float | None = None, start: np.ndarray | None = None) -> tuple[Motion, RefitInfo]:
+              hanging_sigma: float | None = None, start: np.ndarray | None = None,
+              smooth_hz: float | None = None) -> tuple[Motion, RefitInfo]:
     """Move root and joints so the CoM follows ``com_target`` while the foot points stay at ``point_targets``.
 
     Per frame, damped Gauss-Newton on ``|c(q) - c*|/com_sigma`` and ``|p(q) - p*|/point_sigma`` plus the total change
     ``|dq|`` (root translation over ``translation_sigma`` m, rotations over ``rotation_sigma`` rad) from the input
-    pose; Jacobians are analytic (each joint rotates its subtree). Frames are independent and the solution depends
-    smoothly on the targets, so a smooth target gives a smooth motion. The feet weigh more than the CoM
+    pose; Jacobians are analytic (each joint rotates its subtree). The feet weigh more than the CoM
     (``point_sigma < com_sigma``): where a CoM target is out of the legs' reach the feet stay and the CoM falls short.
+
+    Without ``smooth_hz`` frames are independent. The CoM and the pins fix only some directions of the pose change;
+    the rest is chosen per frame by the regularisation, and where the Jacobian changes fast (a leg reaching its
+    stretch at a take-off, pins switching between follow and stay) that choice jumps from one frame to the next: the
+    free arms swing in a frame or two. ``smooth_hz`` couples the frames: it prices the second difference of the total
+    change too, ``k |c[t-1] - 2 c[t] + c[t+1]|^2`` per DoF with the regularisation's weights and
+    ``k = (fps / (2 pi smooth_hz))^4``, so that the change has no content much above ``smooth_hz`` where the targets
+    leave it free (a second-order low-pass of that cut-off); the targets themselves are still met per frame. The
+    per-frame steps run first, then three frame-coupled ones (one banded solve each) move the change to the coupled
+    optimum.
 
     Args:
         motion: the pose trajectory to adjust.
@@ -201,8 +215,8 @@ def refit_com(motion: Motion, com_target: np.ndarray, point_targets: np.ndarray 
             link is held only near the frames where it touches the ground. The reported point error counts the
             points with weight 1 only.
         iterations: Gauss-Newton steps at most.
-        tolerance: the steps stop once every frame's CoM is within this of its target and every point of weight 1
-            within 10 times it (m).
+        tolerance: the per-frame steps stop once every frame's CoM is within this of its target and every point of
+            weight 1 within 10 times it (m).
         max_step: largest change of any DoF in one Gauss-Newton step (m or rad); a longer step is shortened (where
             the targets are out of reach, full steps overshoot and the iteration can run away).
         root_rotation_sigma: rotation scale of the root instead of ``rotation_sigma`` (rad; ``None``: the same).
@@ -212,11 +226,14 @@ def refit_com(motion: Motion, com_target: np.ndarray, point_targets: np.ndarray 
         start: optional (T, n_dof) DoF change to start from (applied as one step, and counted in the total the
             regularisation prices), e.g. a scaled :attr:`RefitInfo.change` of a re-fit to targets nearby: the steps
             then only correct what the change misses.
+        smooth_hz: cut-off of the change where the targets leave it free, Hz (``None``: frames independent).
     """
     sk = motion.skeleton
     target = np.asarray(com_target, float)
     if target.shape != (motion.n_frames, 3):
         raise ValueError(f"com_target must have shape ({motion.n_frames}, 3), got {target.shape}")
+    if smooth_hz is not None and not (np.isfinite(smooth_hz) and smooth_hz > 0):
+        raise ValueError(f"refit_com: smooth_hz must be positive and finite (or None), got {smooth_hz!r}")
     layout = _dof_layout(sk)
     subtree = sk.subtree
     def pinned_world(m: Motion) -> np.ndarray:  # (T, P, 3) the pinned points of ``m``
@@ -252,30 +269,80 @@ def refit_com(motion: Motion, com_target: np.ndarray, point_targets: np.ndarray 
         current = _apply_step(motion, layout, total)
     com_err = point_err = np.inf
     done = 0
+    smooth = None  # the second-difference price's factor k, where the frames are coupled
+    if smooth_hz is not None and motion.n_frames >= 3:
+        smooth = (motion.fps / (2.0 * np.pi * smooth_hz)) ** 4
     foot_link = sk.indices(pinned_joints)
-    for done in range(1, iterations + 2):
+    coupled = 0  # frame-coupled steps taken (they follow the per-frame steps: see smooth_hz)
+    while True:
         feet = pinned_world(current)
         err = np.concatenate([target - np.asarray(current.kinematics.com),
                               (pts_target - feet).reshape(motion.n_frames, -1)], axis=1)  # (T, 3 + 3P)
         com_err = float(np.abs(err[:, :3]).max())
         point_err = float(np.abs(np.where(held, err[:, 3:], 0.0)).max()) if P else 0.0
-        if done > iterations or (com_err < tolerance and point_err < 10 * tolerance):
-            done -= 1
+        per_frame = not coupled and done < iterations and not (com_err < tolerance and point_err < 10 * tolerance)
+        if not per_frame and (smooth is None or coupled >= _COUPLED_STEPS):
             break
         jac = _refit_jacobian(current, layout, subtree, foot_link, feet)
         jwt = np.swapaxes(jac * w[:, :, None], 1, 2)
         lhs = jwt @ jac + np.diag(reg)[None]
         rhs = (jwt @ err[..., None])[..., 0] - reg[None] * total
-        step = np.empty_like(total)
+        if per_frame:
+            step = np.empty_like(total)
 
-        def solve_frames(lo, hi, lhs=lhs, rhs=rhs, step=step):  # LAPACK releases the GIL: two halves side by side
-            step[lo:hi] = np.linalg.solve(lhs[lo:hi], rhs[lo:hi, :, None])[..., 0]
+            def solve_frames(lo, hi, lhs=lhs, rhs=rhs, step=step):  # LAPACK releases the GIL: two halves side by side
+                step[lo:hi] = np.linalg.solve(lhs[lo:hi], rhs[lo:hi, :, None])[..., 0]
 
-        split_frames(solve_frames, motion.n_frames)
+            split_frames(solve_frames, motion.n_frames)
+            done += 1
+        else:
+            step = _coupled_step(lhs, rhs, reg, smooth, total)
+            coupled += 1
         step *= np.minimum(1.0, max_step / np.maximum(np.abs(step).max(axis=1, keepdims=True), 1e-300))
         total += step
         current = _apply_step(current, layout, step)
+    done += coupled
     return current, RefitInfo(com_err, point_err, done, _ro(total))
+
+
+def _second_difference_weights(n_frames: int) -> np.ndarray:
+    """(3, T) the bands of ``D2^T D2`` (``D2`` the (T - 2, T) second-difference matrix, rows ``(1, -2, 1)``): row 0
+    the diagonal, row 1 the entries (t, t + 1), row 2 the entries (t, t + 2) (the last one or two unused)."""
+    stencil = np.array([1.0, -2.0, 1.0])
+    out = np.zeros((3, n_frames))
+    rows = np.arange(n_frames - 2)
+    for a in range(3):  # each row r of D2 adds stencil[a] stencil[b] at (r + a, r + b)
+        for b in range(a, 3):
+            np.add.at(out[b - a], rows + a, stencil[a] * stencil[b])
+    return out
+
+
+def _coupled_step(lhs: np.ndarray, rhs: np.ndarray, reg: np.ndarray, k: float, total: np.ndarray) -> np.ndarray:
+    """The Gauss-Newton step (T, n) with the frames coupled: the per-frame normal equations ``lhs`` (T, n, n),
+    ``rhs`` (T, n) plus the price ``k sum_t |reg^(1/2) (c[t-1] - 2 c[t] + c[t+1])|^2`` of the total change
+    ``c = total + step`` (``reg`` (n,) the regularisation's weights). One banded Cholesky solve on one BLAS thread: in
+    frame-major order the matrix is symmetric positive definite with ``3 n - 1`` bands above the diagonal (a block
+    factorisation frame by frame, or a general sparse LU, measured slower)."""
+    from scipy.linalg import solveh_banded
+
+    from .._blas import single_threaded_blas
+
+    t_n, n = rhs.shape
+    price = k * _second_difference_weights(t_n)[:, :, None] * reg[None, None, :]  # (3, T, n): (t, d) with (t + s, d)
+    u = 3 * n - 1
+    ab = np.zeros((u + 1, t_n * n))  # upper form: ab[u + i - j, j] = A[i, j] for i <= j
+    for off in range(n):  # the frames' own blocks: A[t n + a, t n + a + off]
+        cols = (np.arange(t_n)[:, None] * n + np.arange(off, n)[None, :]).reshape(-1)
+        ab[u - off, cols] = np.diagonal(lhs, off, axis1=1, axis2=2).reshape(-1)
+    for s in range(3):
+        ab[u - s * n, s * n:] += price[s, :t_n - s].reshape(-1)
+    c = np.asarray(total, float)
+    pull = price[0] * c  # the price's gradient at the change so far
+    for s in (1, 2):
+        pull[:-s] += price[s, :t_n - s] * c[s:]
+        pull[s:] += price[s, :t_n - s] * c[:-s]
+    with single_threaded_blas():
+        return solveh_banded(ab, (rhs - pull).reshape(-1), check_finite=False).reshape(t_n, n)
 
 
 def _swing_follow(allowed: np.ndarray, ramp: int) -> np.ndarray:

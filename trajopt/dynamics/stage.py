@@ -69,9 +69,12 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
     first = _solve_once(motion, setup, config, check, t0)
     scale = first.correction_scale
     left = config.time_limit - (time.perf_counter() - t0)
-    if not (config.tighten and 0.0 < scale < 1.0 and left > 0 and first.status in ("converged", "infeasible")
+    if not (config.tighten and 0.0 < scale < 1.0 and first.status in ("converged", "infeasible")
             and first.mean_residual_share > config.tighten_above):
         return first
+    if left <= 0:  # the result then depends on the machine's speed: say so
+        return dataclasses.replace(first, warnings=first.warnings + (
+            f"the second, tightened solve was skipped: the time limit ({config.time_limit:g} s) was used up",))
 
     def or_tight(sigma):
         return TIGHT_REFIT_SIGMA if sigma is None else sigma
@@ -85,7 +88,8 @@ def solve_dynamics(motion: Motion, contacts: ContactSchedule | None = None, grou
     kept = again if better else first
     note = (f"solved again with the correction priced {1 / scale ** 2:.0f}x higher and a stiffer re-fit (the gate "
             f"kept {scale:.0%} of the first): residual {first.mean_residual_share:.1%} -> "
-            f"{again.mean_residual_share:.1%} of body weight, {'kept' if better else 'not kept'}")
+            f"{again.mean_residual_share:.1%} of body weight, {'kept' if better else 'not kept'}"
+            + ("" if again.status in ("converged", "infeasible") else f" (it ended {again.status})"))
     return dataclasses.replace(kept, seconds=time.perf_counter() - t0, warnings=kept.warnings + (note,))
 
 
@@ -266,7 +270,7 @@ class _Pins:
         """The keyword arguments of :func:`refit_com` for these points."""
         return dict(iterations=int(config.refit_iterations), tolerance=config.refit_tolerance, points=self.points,
                     point_weights=self.weight, root_rotation_sigma=config.refit_root_sigma,
-                    hanging_sigma=config.refit_hanging_sigma)
+                    hanging_sigma=config.refit_hanging_sigma, smooth_hz=config.refit_smooth_hz)
 
 
 @dataclass(frozen=True, eq=False)
