@@ -5,10 +5,10 @@ Run: ``OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 python benchmarks/bench_clean_sp
 ``benchmarks/bench_clean_speed.md`` and ``.json`` beside this file). Against older code:
 ``... bench_clean_speed.py --against REV [--rounds N]`` checks REV out into a temporary git worktree and times the
 300-frame throughput (kinematic and default) of both checkouts in fresh processes, alternating which goes first in
-each round, on the same input file; it writes ``bench_clean_speed_against.{md,json}`` (the ratio of the medians). Inputs: the shipped walk resampled to 30 fps,
-repeated to length (the root advancing one cycle per repetition), then corrupted with ``motionfix.noise.corrupt``
-(seed 0), so the noise is not periodic. Every number comes from this one run on this machine; ratios compare numbers
-measured side by side.
+each round, on the same input file; it writes ``bench_clean_speed_against.{md,json}`` (the ratio of the medians).
+Inputs: the shipped walk resampled to 30 fps, repeated to length (the root advancing one cycle per repetition), then
+corrupted with ``motionfix.noise.corrupt`` (seed 0), so the noise is not periodic. Every number comes from this one
+run on this machine; ratios compare numbers measured side by side.
 """
 from __future__ import annotations
 
@@ -143,10 +143,8 @@ def against(rev: str, rounds: int, n_frames: int = 300, repeats: int = 3) -> dic
     time of each over ``rounds`` rounds of fresh processes (each: a warm-up, then ``repeats`` timed runs), the order
     alternating per round; ``ratio`` is this checkout's median over ``rev``'s (above 1: slower now)."""
     repo = HERE.parent
-    sha = subprocess.run(["git", "rev-parse", rev], cwd=repo, capture_output=True, text=True,
-                         check=True).stdout.strip()
-    head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=repo, capture_output=True, text=True,
-                          check=True).stdout.strip()
+    sha, head = subprocess.run(["git", "rev-parse", rev, "HEAD"], cwd=repo, capture_output=True, text=True,
+                               check=True).stdout.split()
     env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
     load0 = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as d:
@@ -182,13 +180,13 @@ def against(rev: str, rounds: int, n_frames: int = 300, repeats: int = 3) -> dic
 
 
 def render_against(res: dict) -> str:
+    load0, load1 = res["load_average_1min_start_end"]
     lines = ["# trajopt.clean speed against older code (`bench_clean_speed.py --against`)", "",
              f"This checkout (`{res['new'][:10]}`, plus any uncommitted change) and `{res['old'][:10]}`, side by side "
              f"on one {res['frames']}-frame input (load -> clean -> save), {res['rounds']} rounds of fresh processes "
              f"alternating which goes first, each a warm-up and {res['repeats']} timed runs. Target (issue 26): the "
-             f"new time at most 1.2x the old. Machine: {res['cores']} cores, 1-minute load average "
-             f"{res['load_average_1min_start_end'][0]:.1f} at the start and {res['load_average_1min_start_end'][1]:.1f} "
-             "at the end (other work on the machine slows both sides alike).", "",
+             f"new time at most 1.2x the old. Machine: {res['cores']} cores, 1-minute load average {load0:.1f} at the "
+             f"start and {load1:.1f} at the end (other work on the machine slows both sides alike).", "",
              "| config | old s (median) | new s (median) | old frames/s | new frames/s | new / old time | statuses |",
              "|---|---:|---:|---:|---:|---:|---|"]
     for mode, m in res["modes"].items():
@@ -340,13 +338,15 @@ def main(argv=None) -> int:
     if args.throughput_child:
         _throughput_child(*args.throughput_child)
         return 0
+    from motionfix.fileio import atomic_write  # not before the children: each imports the code it is to time
+
     if args.against:
         if args.rounds < 1:
             ap.error(f"--rounds must be >= 1, got {args.rounds}")
         res = against(args.against, args.rounds)
         text = render_against(res)
-        Path(args.out + "_against.md").write_text(text)
-        Path(args.out + "_against.json").write_text(json.dumps(res, indent=2) + "\n")
+        atomic_write(Path(args.out + "_against.md"), text)
+        atomic_write(Path(args.out + "_against.json"), json.dumps(res, indent=2) + "\n")
         print(text)
         return 0
     res = {}
@@ -366,8 +366,8 @@ def main(argv=None) -> int:
             res["windows"] = window_sizes(tmp)
             print(json.dumps(res["windows"]), flush=True)
     text = render(res)
-    Path(args.out + ".md").write_text(text)
-    Path(args.out + ".json").write_text(json.dumps(res, indent=2) + "\n")
+    atomic_write(Path(args.out + ".md"), text)
+    atomic_write(Path(args.out + ".json"), json.dumps(res, indent=2) + "\n")
     print(text)
     return 0
 
